@@ -1,0 +1,32 @@
+"""Build script for ff_snap_ros (ament_python)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'ff_snap_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages',
+            ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='ff_snap_ros maintainers',
+    maintainer_email='maintainers@ff-snap-ros.dev',
+    description='Sampled-data acceleration and snap feedforward '
+                '(multirate ZOH differentiator) for ROS 2 Jazzy.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'basis_table = ff_snap_ros.cli:basis_table_main',
+        ],
+    },
+)
