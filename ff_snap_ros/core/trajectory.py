@@ -1,0 +1,409 @@
+"""Snap-limited (4th-order) point-to-point trajectories, evaluated exactly.
+
+The profile is the symmetric 15-segment profile of Lambrechts, Boerlage and
+Steinbuch (2005): snap is piecewise constant in ``{+d, 0, -d}``, jerk is
+continuous, so ``r(t)`` is C^3.  Its shape is fixed by four phase durations
+
+* ``t1``: constant snap,   * ``t2``: constant jerk,
+* ``t3``: constant acceleration,   * ``t4``: constant velocity,
+
+arranged as ``t1 t2 t1 t3 t1 t2 t1 t4 t1 t2 t1 t3 t1 t2 t1``, for a total
+time ``8 t1 + 4 t2 + 2 t3 + t4``.
+
+Planning (:func:`plan`) is greedy in the order make4 uses: ``t1`` as long as
+the distance and the jerk, acceleration and velocity bounds allow, then
+``t2`` for that ``t1``, then ``t3``, then ``t4`` for the remaining
+distance.  A bound that the distance does not let the profile reach gives a
+zero-length phase.  With ``ts`` and ``quantize=True`` every phase is then
+rounded *up* to a whole number of samples and the snap level lowered to
+``d' = p / f(t1..t4)``, where ``f`` is the distance per unit snap, so the
+end position stays exact.  Because ``f``, ``f/t1``, ``f/(t1(t1+t2))`` and
+``f/(t1(t1+t2)(2t1+t2+t3))`` all grow with every phase, the peak jerk,
+acceleration and velocity of the quantised profile never exceed those of
+the unquantised one: every bound still holds.
+
+Evaluation (:meth:`Profile.evaluate`) is a closed-form piecewise polynomial
+(a quartic per segment, Horner form), vectorised over any array of times.
+Before the start the profile is at rest at 0; after the end it holds ``p``.
+"""
+
+from dataclasses import dataclass, field
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+__all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
+           'plan_sequence']
+
+_SIGNS = np.array([1, 0, -1, 0, -1, 0, 1, 0, -1, 0, 1, 0, 1, 0, -1], float)
+_PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
+ORDER = 4  # derivatives returned: r, r', r'', r''', r''''
+
+
+def _positive(name, value):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError('%s must be a number, got %r' % (name, value)) \
+            from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError('%s must be finite and > 0, got %r' % (name, value))
+    return value
+
+
+def _nonnegative(name, value):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError('%s must be a number, got %r' % (name, value)) \
+            from None
+    if not math.isfinite(value) or value < 0.0:
+        raise ValueError('%s must be finite and >= 0, got %r'
+                         % (name, value))
+    return value
+
+
+def _distance_per_snap(t1, t2, t3, t4):
+    """Distance of the profile with unit snap and the given phases."""
+    return t1 * (t1 + t2) * (2 * t1 + t2 + t3) * (4 * t1 + 2 * t2 + t3 + t4)
+
+
+def _phases(p, v, a, j, d):
+    """Greedy (make4-style) phase durations for a distance p >= 0."""
+    if p == 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    t1 = min((p / (8 * d)) ** 0.25, j / d, math.sqrt(a / d),
+             (v / (2 * d)) ** (1 / 3))
+    # t2: jerk plateau, limited by a, v and the distance.
+    t2_a = a / (d * t1) - t1
+    t2_v = (-3 * t1 + math.sqrt(t1 * t1 + 4 * v / (d * t1))) / 2
+
+    def dist2(t2):
+        return 2 * d * t1 * (t1 + t2) * (2 * t1 + t2) ** 2 - p
+
+    t2 = max(0.0, min(t2_a, t2_v))
+    if dist2(0.0) >= 0.0:
+        t2 = 0.0        # t1 was set by the distance
+    elif t2 > 0.0 and dist2(t2) > 0.0:
+        t2 = brentq(dist2, 0.0, t2, xtol=1e-300, rtol=4 * np.finfo(float).eps)
+    # t3: acceleration plateau, limited by v and the distance.
+    acc = d * t1 * (t1 + t2)
+    b = 2 * t1 + t2
+    t3_v = v / acc - b
+    t3_d = (-3 * b + math.sqrt(b * b + 4 * p / acc)) / 2
+    t3 = max(0.0, min(t3_v, t3_d))
+    # t4: what distance remains, at the peak velocity.
+    vel = acc * (b + t3)
+    t4 = max(0.0, p / vel - (2 * b + t3))
+    # Clean rounding-level phases (relative to the whole motion).
+    total = 8 * t1 + 4 * t2 + 2 * t3 + t4
+    return tuple(0.0 if tk < 1e-12 * total else tk
+                 for tk in (t1, t2, t3, t4))
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One planned point-to-point move, starting at rest at t = 0, r = 0.
+
+    Attributes
+    ----------
+    distance : float
+        Signed move distance p [unit].
+    bounds : tuple of float
+        ``(v, a, j, d)``: velocity, acceleration, jerk and snap bounds.
+    phases : tuple of float
+        ``(t1, t2, t3, t4)`` [s].
+    snap : float
+        Signed snap level actually used [unit/s^4] (``|snap| <= d``).
+    ts : float or None
+        Sampling time the phases were quantised to, if any.
+
+    """
+
+    distance: float
+    bounds: tuple
+    phases: tuple
+    snap: float
+    ts: float = None
+    _starts: np.ndarray = field(repr=False, compare=False, default=None)
+    _coef: np.ndarray = field(repr=False, compare=False, default=None)
+
+    @property
+    def duration(self):
+        """Total time ``8 t1 + 4 t2 + 2 t3 + t4`` [s]."""
+        t1, t2, t3, t4 = self.phases
+        return 8 * t1 + 4 * t2 + 2 * t3 + t4
+
+    def segments(self):
+        """Segment start times (16, the last is the end) and snap (15)."""
+        return self._starts.copy(), _SIGNS * self.snap
+
+    def active_bounds(self):
+        """Which bounds the profile reaches: dict of name -> bool.
+
+        ``'d'`` is reached when the snap level equals d (unquantised, or
+        quantisation did not lower it); ``'j'``, ``'a'``, ``'v'`` when the
+        constant-jerk, -acceleration, -velocity phase has non-zero length
+        or the peak equals the bound to 1e-9.
+        """
+        v, a, j, d = self.bounds
+        t1, t2, t3, t4 = self.phases
+        peaks = self.peaks()
+        return {
+            'd': bool(t1 > 0 and abs(abs(self.snap) - d) <= 1e-9 * d),
+            'j': bool(t2 > 0 or abs(peaks['j'] - j) <= 1e-9 * j),
+            'a': bool(t3 > 0 or abs(peaks['a'] - a) <= 1e-9 * a),
+            'v': bool(t4 > 0 or abs(peaks['v'] - v) <= 1e-9 * v),
+        }
+
+    def peaks(self):
+        """Peak |jerk|, |acceleration|, |velocity| in closed form."""
+        t1, t2, t3, _ = self.phases
+        s = abs(self.snap)
+        return {'j': s * t1, 'a': s * t1 * (t1 + t2),
+                'v': s * t1 * (t1 + t2) * (2 * t1 + t2 + t3)}
+
+    def evaluate(self, t):
+        """Exact ``[r, r', r'', r''', r'''']`` at the times ``t``.
+
+        Parameters
+        ----------
+        t : array_like, shape (...)
+            Times [s] relative to the start of the move.
+
+        Returns
+        -------
+        out : ndarray, shape (..., 5)
+
+        """
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape + (ORDER + 1,))
+        if self.duration == 0.0:
+            out[..., 0] = np.where(t >= 0, self.distance, 0.0)
+            return out
+        starts = self._starts
+        seg = np.clip(np.searchsorted(starts, t, side='right') - 1, 0, 14)
+        tau = t - starts[seg]
+        c = self._coef[seg]                 # (..., 5): p0, v0, a0, j0, s
+        # Horner forms of the quartic and its derivatives.
+        out[..., 4] = c[..., 4]
+        out[..., 3] = c[..., 3] + tau * c[..., 4]
+        out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
+        out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
+            c[..., 3] / 2 + tau * c[..., 4] / 6))
+        out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
+            c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
+        before = t < 0
+        after = t >= starts[-1]
+        out[before] = 0.0
+        out[after] = 0.0
+        out[after, 0] = self.distance
+        return out
+
+
+def _build(distance, bounds, phases, snap, ts):
+    durations = np.array([phases[i] for i in _PHASE_OF_SEGMENT])
+    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    coef = np.zeros((15, 5))
+    state = np.zeros(4)                     # p, v, a, j at segment start
+    for i in range(15):
+        s = _SIGNS[i] * snap
+        coef[i, :4] = state
+        coef[i, 4] = s
+        h = durations[i]
+        p0, v0, a0, j0 = state
+        state = np.array([
+            p0 + h * (v0 + h * (a0 / 2 + h * (j0 / 6 + h * s / 24))),
+            v0 + h * (a0 + h * (j0 / 2 + h * s / 6)),
+            a0 + h * (j0 + h * s / 2),
+            j0 + h * s])
+    return Profile(distance=float(distance), bounds=bounds, phases=phases,
+                   snap=float(snap), ts=ts, _starts=starts, _coef=coef)
+
+
+def plan(distance, v, a, j, d, ts=None, quantize=False):
+    """Plan a snap-limited point-to-point move.
+
+    Parameters
+    ----------
+    distance : float
+        Signed distance p [unit].
+    v, a, j, d : float
+        Bounds on |velocity| [unit/s], |acceleration| [unit/s^2], |jerk|
+        [unit/s^3] and |snap| [unit/s^4], all finite and > 0.
+    ts : float, optional
+        Sampling time [s]; required for ``quantize``.
+    quantize : bool
+        Round every phase up to whole samples and lower the snap level so
+        the end position stays exact (module docstring).
+
+    Returns
+    -------
+    Profile
+
+    Raises
+    ------
+    ValueError
+        A bound is not finite and > 0, the distance is not finite, or
+        ``quantize`` without a valid ``ts``.
+
+    """
+    try:
+        p = float(distance)
+    except (TypeError, ValueError):
+        raise ValueError('distance must be a number, got %r' % (distance,)) \
+            from None
+    if not math.isfinite(p):
+        raise ValueError('distance must be finite, got %r' % (distance,))
+    v, a, j, d = (_positive(n, x) for n, x in
+                  (('v', v), ('a', a), ('j', j), ('d', d)))
+    if ts is not None:
+        ts = _positive('ts', ts)
+    elif quantize:
+        raise ValueError('ts is required to quantize the phases')
+    phases = _phases(abs(p), v, a, j, d)
+    if quantize and p != 0.0:
+        phases = tuple(math.ceil(tk / ts - 1e-9) * ts for tk in phases)
+    f = _distance_per_snap(*phases)
+    snap = abs(p) / f if f > 0 else 0.0
+    if not quantize:
+        snap = min(snap, d)  # rounding: never above the bound
+    return _build(p, (v, a, j, d), phases, math.copysign(snap, p), ts)
+
+
+class Sequence:
+    """A C^3 reference made of moves from a start position.
+
+    ``r(t) = start`` until ``delay``; then the moves follow one another,
+    each separated from the next by its dwell time, and after the last the
+    reference holds its end position.
+
+    Parameters
+    ----------
+    start : float
+        Start position [unit].
+    profiles : sequence of Profile
+    dwells : sequence of float
+        Dwell after each move [s] (length ``len(profiles)``; the last dwell
+        extends :attr:`duration`).
+    delay : float
+        Start delay [s].
+
+    """
+
+    def __init__(self, start, profiles, dwells, delay=0.0):
+        self.start = float(start)
+        if not math.isfinite(self.start):
+            raise ValueError('start must be finite, got %r' % (start,))
+        self.profiles = list(profiles)
+        self.dwells = [_nonnegative('dwell', w) for w in dwells]
+        if len(self.dwells) != len(self.profiles):
+            raise ValueError('dwells must have one entry per move: %d moves, '
+                             '%d dwells' % (len(self.profiles),
+                                            len(self.dwells)))
+        self.delay = _nonnegative('delay', delay)
+        starts, offsets = [], []
+        t, pos = self.delay, self.start
+        for prof, dwell in zip(self.profiles, self.dwells):
+            starts.append(t)
+            offsets.append(pos)
+            t += prof.duration + dwell
+            pos += prof.distance
+        self.move_starts = np.array(starts)
+        self.offsets = np.array(offsets)
+        self.duration = t
+        self.end = pos
+
+    def move_intervals(self):
+        """(start, end) time of every move [s]."""
+        return [(s, s + p.duration)
+                for s, p in zip(self.move_starts, self.profiles)]
+
+    def evaluate(self, t):
+        """Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5)."""
+        t = np.asarray(t, dtype=float)
+        out = np.zeros(t.shape + (ORDER + 1,))
+        out[..., 0] = self.start
+        if not self.profiles:
+            return out
+        idx = np.searchsorted(self.move_starts, t, side='right') - 1
+        for i, prof in enumerate(self.profiles):
+            sel = idx == i
+            if np.any(sel):
+                tt = t[sel] - self.move_starts[i]
+                vals = prof.evaluate(tt)
+                vals[..., 0] += self.offsets[i]
+                out[sel] = vals
+        return out
+
+
+def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
+                  repeat=1, ts=None, quantize=False):
+    """Plan a sequence of moves with shared bounds.
+
+    Parameters
+    ----------
+    moves : sequence of float
+        Signed distances [unit], e.g. ``[0.1, -0.1]`` for back-and-forth.
+    v, a, j, d : float
+        Bounds (see :func:`plan`).
+    start : float
+        Start position [unit].
+    dwell : float or sequence of float
+        Dwell after each move [s].
+    delay : float
+        Start delay [s].
+    repeat : int
+        How many times the move list is run, >= 1.
+    ts, quantize
+        See :func:`plan`.
+
+    Returns
+    -------
+    Sequence
+
+    """
+    if isinstance(repeat, bool) or int(repeat) != repeat or repeat < 1:
+        raise ValueError('repeat must be an integer >= 1, got %r' % (repeat,))
+    moves = list(moves)
+    if np.ndim(dwell) == 0:
+        dwells = [dwell] * len(moves)
+    else:
+        dwells = list(dwell)
+        if len(dwells) != len(moves):
+            raise ValueError('dwell must be a number or have one entry per '
+                             'move (%d), got %d' % (len(moves), len(dwells)))
+    profiles = [plan(m, v, a, j, d, ts=ts, quantize=quantize) for m in moves]
+    return Sequence(start, profiles * int(repeat), dwells * int(repeat),
+                    delay)
+
+
+class MultiJointReference:
+    """Independent sequences for J joints, evaluated together.
+
+    Parameters
+    ----------
+    sequences : sequence of Sequence
+        One per joint.
+
+    """
+
+    def __init__(self, sequences):
+        self.sequences = list(sequences)
+        if not self.sequences:
+            raise ValueError('at least one joint is required')
+        self.duration = max(s.duration for s in self.sequences)
+
+    @property
+    def joints(self):
+        """Number of joints J."""
+        return len(self.sequences)
+
+    def evaluate(self, t):
+        """Exact states of every joint, shape (J, ..., 5)."""
+        return np.stack([s.evaluate(t) for s in self.sequences])
+
+    def move_intervals(self):
+        """Union over joints of the (start, end) intervals of every move."""
+        return sorted(iv for s in self.sequences for iv in s.move_intervals())
