@@ -1,0 +1,471 @@
+"""The multi-modal motion system (eq. 3) and its exact sampled-data simulation.
+
+Model.  ``G(s) = 1/(m s^2) + sum_i k_i / (m (s^2 + 2 zeta_i w_i s + w_i^2))``
+in modal state-space form with state
+``[y_rb, y_rb', q_1, q_1', ..., q_n, q_n']`` and output
+``y = y_rb + sum_i q_i``.  The paper's two-inertia setup (section 4.1) is the
+default: m = 0.0004, k = -1, zeta = 0.01, w = 2 pi 54 rad/s.
+
+Integration.  The control input is held (ZOH) over each control period Ts
+and the state propagated by the matrix exponential of the augmented matrix
+``[[A, B], [0, 0]]``.  The continuous-time output at ``k Ts + i h``
+(``h = Ts / substeps``) is ``C e^{A i h} x_k + C Gamma(i h) u_k`` with each
+substep map computed directly from ``expm`` (never by repeated
+multiplication), so the result at shared instants does not depend on the
+substep count beyond rounding.  There is no Euler step anywhere.
+
+Options (all off by default), see :class:`PlantOptions`.
+"""
+
+from dataclasses import dataclass, field
+import functools
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ['JointPlants', 'ModalModel', 'PlantOptions', 'PlantSimulator',
+           'discretize', 'frequency_response', 'frequency_response_d',
+           'zoh']
+
+PAPER = dict(m=4e-4, k=(-1.0,), zeta=(0.01,), omega=(2 * math.pi * 54.0,))
+
+
+def _finite(name, value, positive=False, nonnegative=False):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError('%s must be a number, got %r' % (name, value)) \
+            from None
+    if not math.isfinite(value):
+        raise ValueError('%s must be finite, got %r' % (name, value))
+    if positive and value <= 0:
+        raise ValueError('%s must be > 0, got %r' % (name, value))
+    if nonnegative and value < 0:
+        raise ValueError('%s must be >= 0, got %r' % (name, value))
+    return value
+
+
+@dataclass(frozen=True)
+class ModalModel:
+    """Rigid body plus flexible modes, eq. (3).
+
+    Parameters
+    ----------
+    m : float
+        Total mass (inertia) [kg], > 0.
+    k : tuple of float
+        Mode gains; each must be -1 or +1 unless ``allow_any_gain``.
+    zeta : tuple of float
+        Damping ratios, >= 0.
+    omega : tuple of float
+        Resonance frequencies [rad/s], > 0.
+    viscous : float
+        Viscous friction on the rigid mode [N s/m], >= 0: the rigid part
+        becomes ``1/(m s^2 + c s)``.
+    allow_any_gain : bool
+        Accept any finite mode gain (e.g. from identification).
+
+    """
+
+    m: float = PAPER['m']
+    k: tuple = PAPER['k']
+    zeta: tuple = PAPER['zeta']
+    omega: tuple = PAPER['omega']
+    viscous: float = 0.0
+    allow_any_gain: bool = False
+
+    def __post_init__(self):
+        """Validate and normalise the parameters."""
+        object.__setattr__(self, 'm', _finite('m', self.m, positive=True))
+        object.__setattr__(self, 'viscous', _finite(
+            'viscous', self.viscous, nonnegative=True))
+        lists = {}
+        for name in ('k', 'zeta', 'omega'):
+            vals = np.atleast_1d(np.asarray(getattr(self, name), dtype=float))
+            if vals.ndim != 1:
+                raise ValueError('%s must be a flat sequence' % name)
+            lists[name] = vals
+        sizes = {len(v) for v in lists.values()}
+        if len(sizes) != 1:
+            raise ValueError('k, zeta and omega must have the same length, '
+                             'got %s' % {n: len(v) for n, v in lists.items()})
+        for name, vals in lists.items():
+            if not np.all(np.isfinite(vals)):
+                raise ValueError('%s must be finite, got %s'
+                                 % (name, vals.tolist()))
+        if np.any(lists['zeta'] < 0):
+            raise ValueError('zeta must be >= 0, got %s'
+                             % lists['zeta'].tolist())
+        if np.any(lists['omega'] <= 0):
+            raise ValueError('omega must be > 0, got %s'
+                             % lists['omega'].tolist())
+        if not self.allow_any_gain and not np.all(
+                np.isin(lists['k'], (-1.0, 1.0))):
+            raise ValueError('k must be -1 or +1 (set allow_any_gain for '
+                             'other values), got %s' % lists['k'].tolist())
+        for name, vals in lists.items():
+            object.__setattr__(self, name, tuple(float(v) for v in vals))
+
+    @property
+    def modes(self):
+        """Number of flexible modes."""
+        return len(self.k)
+
+    @property
+    def order(self):
+        """State dimension ``2 + 2 * modes``."""
+        return 2 + 2 * self.modes
+
+    def scaled(self, mass=1.0, frequency=1.0):
+        """A mismatched copy: mass times ``mass``, every w_i times ``frequency``."""
+        return ModalModel(m=self.m * mass, k=self.k, zeta=self.zeta,
+                          omega=tuple(w * frequency for w in self.omega),
+                          viscous=self.viscous,
+                          allow_any_gain=self.allow_any_gain)
+
+    def state_space(self):
+        """Continuous-time ``(A, B, C)``, shapes (n, n), (n,), (n,)."""
+        n = self.order
+        a = np.zeros((n, n))
+        b = np.zeros(n)
+        c = np.zeros(n)
+        a[0, 1] = 1.0
+        a[1, 1] = -self.viscous / self.m
+        b[1] = 1.0 / self.m
+        c[0] = 1.0
+        for i, (k, z, w) in enumerate(zip(self.k, self.zeta, self.omega)):
+            r = 2 + 2 * i
+            a[r, r + 1] = 1.0
+            a[r + 1, r] = -w * w
+            a[r + 1, r + 1] = -2 * z * w
+            b[r + 1] = k / self.m
+            c[r] = 1.0
+        return a, b, c
+
+    def transfer_function(self):
+        """Numerator and denominator of G(s), highest power first."""
+        den_rb = np.array([self.m, self.viscous, 0.0])
+        dens = [np.array([1.0, 2 * z * w, w * w])
+                for z, w in zip(self.zeta, self.omega)]
+        den = den_rb
+        for d in dens:
+            den = np.polymul(den, d)
+        num = np.array([1.0])
+        for d in dens:
+            num = np.polymul(num, d)
+        for i, k in enumerate(self.k):
+            term = den_rb * (k / self.m)
+            for j, d in enumerate(dens):
+                if j != i:
+                    term = np.polymul(term, d)
+            num = np.polyadd(num, term)
+        return num, den
+
+
+def frequency_response(model, w):
+    """``G_c(j w)`` of the model, for ``w`` [rad/s] of any shape."""
+    w = np.asarray(w, dtype=float)
+    s = 1j * w
+    g = 1.0 / (model.m * s * s + model.viscous * s)
+    for k, z, om in zip(model.k, model.zeta, model.omega):
+        g = g + k / (model.m * (s * s + 2 * z * om * s + om * om))
+    return g
+
+
+@functools.lru_cache(maxsize=256)
+def _zoh_cached(a_bytes, b_bytes, n, nu, h):
+    a = np.frombuffer(a_bytes).reshape(n, n)
+    b = np.frombuffer(b_bytes).reshape(n, nu)
+    aug = np.zeros((n + nu, n + nu))
+    aug[:n, :n] = a
+    aug[:n, n:] = b
+    e = expm(aug * h)
+    return e[:n, :n].copy(), e[:n, n:].copy()
+
+
+def zoh(a, b, h):
+    """Exact ZOH discretisation over ``h`` seconds: ``(Phi, Gamma)``.
+
+    ``b`` may be a vector (one input) or a matrix (n, nu).
+    """
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    vec = b.ndim == 1
+    b2 = np.ascontiguousarray(b.reshape(a.shape[0], -1))
+    phi, gam = _zoh_cached(a.tobytes(), b2.tobytes(), a.shape[0],
+                           b2.shape[1], float(h))
+    return phi, (gam[:, 0] if vec else gam)
+
+
+def discretize(model, ts):
+    """Exact ZOH discretisation ``G_d``: ``(Phi, Gamma, C)`` over ``ts``."""
+    a, b, c = model.state_space()
+    phi, gam = zoh(a, b, _finite('ts', ts, positive=True))
+    return phi, gam, c
+
+
+def frequency_response_d(model, ts, w):
+    """``G_d(e^{j w Ts})`` of the ZOH-discretised model, ``w`` in rad/s."""
+    phi, gam, c = discretize(model, ts)
+    w = np.atleast_1d(np.asarray(w, dtype=float))
+    z = np.exp(1j * w * ts)
+    eye = np.eye(phi.shape[0])
+    out = np.array([c @ np.linalg.solve(zi * eye - phi, gam) for zi in z])
+    return out.reshape(np.shape(w))
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """Real-stage effects, each off by default.
+
+    Attributes
+    ----------
+    coulomb : float
+        Coulomb friction force on the rigid mode [N], >= 0:
+        ``-coulomb * sign(y_rb')``.  Being nonlinear it is evaluated at the
+        start of each substep and held over it, so it is the one option
+        whose result depends on the substep (first order in h).
+    saturation : float
+        Input limit |u| <= saturation [N], > 0 (inf: none).
+    quantization : float
+        Encoder resolution of the *measured* output [unit], >= 0 (0: none).
+        The fine-grid output y(t) for evaluation is never quantised.
+    noise_std : float
+        Standard deviation of additive Gaussian measurement noise [unit].
+    seed : int
+        Seed of the measurement noise; the same seed gives the same output.
+    delay : bool
+        One-sample computational delay: the input for sample k is applied
+        over [(k+1) Ts, (k+2) Ts); zero is applied over the first period.
+
+    """
+
+    coulomb: float = 0.0
+    saturation: float = math.inf
+    quantization: float = 0.0
+    noise_std: float = 0.0
+    seed: int = 0
+    delay: bool = False
+
+    def __post_init__(self):
+        """Validate the options."""
+        _finite('coulomb', self.coulomb, nonnegative=True)
+        if not (self.saturation > 0):
+            raise ValueError('saturation must be > 0, got %r'
+                             % (self.saturation,))
+        _finite('quantization', self.quantization, nonnegative=True)
+        _finite('noise_std', self.noise_std, nonnegative=True)
+        if isinstance(self.seed, bool) or int(self.seed) != self.seed:
+            raise ValueError('seed must be an integer, got %r' % (self.seed,))
+
+
+@dataclass
+class _Maps:
+    phi: np.ndarray          # (n, n)  over Ts
+    gam: np.ndarray          # (n,)    over Ts
+    out_x: np.ndarray        # (N, n)  C e^{A i h}
+    out_u: np.ndarray        # (N,)    C Gamma(i h)
+    phi_h: np.ndarray        # (n, n)  over h
+    gam_h: np.ndarray        # (n, 2)  over h: [control, friction] inputs
+    c: np.ndarray = field(repr=False, default=None)
+
+
+class PlantSimulator:
+    """Exact sampled-data simulation of one joint.
+
+    Parameters
+    ----------
+    model : ModalModel
+        The simulated (true) plant.  Model mismatch: give it a model that
+        differs from the one the controller was designed with.
+    ts : float
+        Control period [s] (default 5 ms).
+    substeps : int
+        Fine-grid points per period, >= 1 (default 20: 250 us).
+    options : PlantOptions
+    x0 : array_like, shape (order,), optional
+        Initial state (default: at rest at 0).
+
+    """
+
+    def __init__(self, model=None, ts=5e-3, substeps=20, options=None,
+                 x0=None):
+        self.model = model if model is not None else ModalModel()
+        self.ts = _finite('ts', ts, positive=True)
+        if isinstance(substeps, bool) or int(substeps) != substeps \
+                or substeps < 1:
+            raise ValueError('substeps must be an integer >= 1, got %r'
+                             % (substeps,))
+        self.substeps = int(substeps)
+        self.h = self.ts / self.substeps
+        self.options = options if options is not None else PlantOptions()
+        a, b, c = self.model.state_space()
+        self._a, self._b, self._c = a, b, c
+        phi, gam = zoh(a, b, self.ts)
+        out_x = np.empty((self.substeps, a.shape[0]))
+        out_u = np.empty(self.substeps)
+        for i in range(self.substeps):
+            p_i, g_i = zoh(a, b, i * self.h)
+            out_x[i] = c @ p_i
+            out_u[i] = c @ g_i
+        bf = np.zeros(a.shape[0])
+        bf[1] = 1.0 / self.model.m            # friction acts on the rigid mode
+        phi_h, gam_h = zoh(a, np.stack([b, bf], axis=1), self.h)
+        self._maps = _Maps(phi, gam, out_x, out_u, phi_h, gam_h, c)
+        self._x0 = self._check_state(x0)
+        self.reset()
+
+    def _check_state(self, x0):
+        n = self.model.order
+        if x0 is None:
+            return np.zeros(n)
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (n,) or not np.all(np.isfinite(x0)):
+            raise ValueError('x0 must be %d finite values, got %r'
+                             % (n, x0.tolist()))
+        return x0.copy()
+
+    def reset(self, x0=None, seed=None):
+        """Return to the initial state (or ``x0``), sample 0, fresh noise."""
+        if x0 is not None:
+            self._x0 = self._check_state(x0)
+        self.x = self._x0.copy()
+        self.k = 0
+        self._held = 0.0
+        self.rng = np.random.default_rng(
+            self.options.seed if seed is None else seed)
+        self.saturated = 0
+
+    @property
+    def t(self):
+        """Current time ``k Ts`` [s]."""
+        return self.k * self.ts
+
+    @property
+    def y(self):
+        """True continuous-time output now [unit]."""
+        return float(self._c @ self.x)
+
+    def measure(self):
+        """Measured output y[k]: quantised, plus seeded noise if enabled."""
+        y = self.y
+        opt = self.options
+        if opt.noise_std > 0:
+            y += opt.noise_std * self.rng.standard_normal()
+        if opt.quantization > 0:
+            y = opt.quantization * math.floor(y / opt.quantization + 0.5)
+        return y
+
+    def applied_input(self, u):
+        """The input the plant will really see for command ``u``."""
+        u = float(u)
+        lim = self.options.saturation
+        if abs(u) > lim:
+            self.saturated += 1
+            u = math.copysign(lim, u)
+        return u
+
+    def step(self, u, out=None):
+        """Hold command ``u`` over ``[k Ts, (k+1) Ts)`` and advance k.
+
+        Parameters
+        ----------
+        u : float
+            Control command [N] for sample k.
+        out : ndarray, shape (substeps,), optional
+            Where to write the fine-grid output.
+
+        Returns
+        -------
+        y_fine : ndarray, shape (substeps,)
+            True output at ``k Ts + i h``, i = 0 ... substeps-1.
+
+        """
+        if not math.isfinite(u):
+            raise ValueError('u must be finite, got %r' % (u,))
+        u = self.applied_input(u)
+        if self.options.delay:
+            u, self._held = self._held, u
+        mp = self._maps
+        if out is None:
+            out = np.empty(self.substeps)
+        if self.options.coulomb > 0:
+            fc = self.options.coulomb
+            x = self.x
+            for i in range(self.substeps):
+                out[i] = mp.c @ x
+                f = -fc * np.sign(x[1])
+                x = mp.phi_h @ x + mp.gam_h[:, 0] * u + mp.gam_h[:, 1] * f
+            self.x = x
+        else:
+            np.dot(mp.out_x, self.x, out=out)
+            out += mp.out_u * u
+            self.x = mp.phi @ self.x + mp.gam * u
+        self.k += 1
+        return out
+
+    def propagate(self, dt, u):
+        """Advance the state by an arbitrary ``dt`` [s] with input ``u`` held.
+
+        For the real-time mode, where inputs change at arbitrary instants.
+        Does not change ``k``.
+        """
+        if dt <= 0:
+            return
+        phi, gam = zoh(self._a, self._b, float(dt))
+        self.x = phi @ self.x + gam * self.applied_input(u)
+
+    def output_after(self, dt, u):
+        """True output ``dt`` seconds ahead with ``u`` held (state unchanged)."""
+        phi, gam = zoh(self._a, self._b, float(dt))
+        return float(self._c @ (phi @ self.x + gam * self.applied_input(u)))
+
+
+class JointPlants:
+    """J independent joints, each its own :class:`PlantSimulator`."""
+
+    def __init__(self, simulators):
+        self.sims = list(simulators)
+        if not self.sims:
+            raise ValueError('at least one joint is required')
+        ts = {s.ts for s in self.sims}
+        sub = {s.substeps for s in self.sims}
+        if len(ts) != 1 or len(sub) != 1:
+            raise ValueError('all joints must share ts and substeps')
+        self.ts = ts.pop()
+        self.substeps = sub.pop()
+        self.fine = np.zeros((len(self.sims), self.substeps))
+
+    @property
+    def joints(self):
+        """Number of joints J."""
+        return len(self.sims)
+
+    @property
+    def k(self):
+        """Current sample index."""
+        return self.sims[0].k
+
+    def reset(self, seed=None):
+        """Reset every joint."""
+        for s in self.sims:
+            s.reset(seed=seed)
+
+    def measure(self):
+        """Measured outputs, shape (J,)."""
+        return np.array([s.measure() for s in self.sims])
+
+    def outputs(self):
+        """True outputs now, shape (J,)."""
+        return np.array([s.y for s in self.sims])
+
+    def step(self, u):
+        """Step every joint with its command; fine outputs, shape (J, N)."""
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.size != len(self.sims):
+            raise ValueError('u must have %d entries, got %d'
+                             % (len(self.sims), u.size))
+        for i, s in enumerate(self.sims):
+            s.step(u[i], out=self.fine[i])
+        return self.fine
