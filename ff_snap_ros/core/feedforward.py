@@ -7,6 +7,11 @@ basis is the sampled derivative ``r'(k Ts)`` for both differentiators,
 unless ``sampled_velocity=False``, in which case order 1 goes through the
 chosen differentiator like every other order.
 
+Besides the paper's two differentiators, ``'sampled'`` takes the analytic
+derivatives of the reference sampled at ``k Ts`` (``x[..., o]``): the naive
+baseline.  Fed with a reference shifted by half a sample it becomes the
+ZOH-aware half-sample baseline.
+
 theta has one entry per basis order and joint: shape (J, B).  Its physical
 values are ``theta_v = c`` (viscous friction [N s/m]), ``theta_a = m``
 (mass [kg]) and ``theta_s = D`` (eq. 8, [kg s^2]); see
@@ -26,7 +31,7 @@ __all__ = [
 ]
 
 DEFAULT_ORDERS = (1, 2, 4)
-DIFFERENTIATORS = ('mr', 'bd')
+DIFFERENTIATORS = ('mr', 'bd', 'sampled')
 
 
 def check_orders(orders):
@@ -133,6 +138,8 @@ def preview_samples(orders, differentiator):
     _check_differentiator(differentiator)
     if differentiator == 'mr':
         return max(orders)
+    if differentiator == 'sampled':
+        return 0
     return max((o + 1) // 2 for o in orders)
 
 
@@ -144,7 +151,7 @@ def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
     ----------
     x : array_like, shape (..., K, m)
         Reference states ``[r, r', r'', ...](k Ts)`` with m >= max(orders)
-        for mr (m >= 2 suffices for bd).
+        for mr, m > max(orders) for sampled (m >= 2 suffices for bd).
     ts : float
         Sampling time [s].
     orders : sequence of int
@@ -162,10 +169,11 @@ def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
     x = np.asarray(x, dtype=float)
     cols = []
     for o in orders:
-        if o == 1 and sampled_velocity:
-            if x.shape[-1] < 2 or not np.all(np.isfinite(x[..., 1])):
-                raise ValueError('x must carry a finite velocity column')
-            cols.append(x[..., 1])
+        if (o == 1 and sampled_velocity) or differentiator == 'sampled':
+            if x.shape[-1] <= o or not np.all(np.isfinite(x[..., o])):
+                raise ValueError('x must carry a finite column for '
+                                 'derivative order %d' % o)
+            cols.append(x[..., o])
         elif differentiator == 'mr':
             cols.append(xi_mr(x, o, ts))
         else:
@@ -233,10 +241,12 @@ class FeedforwardStream:
         self.sampled_velocity = bool(sampled_velocity)
         self.preview = preview_samples(self.orders, differentiator)
         self.width = max(max(self.orders), 2)
+        if differentiator == 'sampled':
+            self.width = max(self.orders) + 1
         streams = []
         for o in self.orders:
-            if o == 1 and sampled_velocity:
-                streams.append(None)
+            if (o == 1 and sampled_velocity) or differentiator == 'sampled':
+                streams.append(o)
             elif differentiator == 'mr':
                 streams.append(MrStream(o, ts, self.joints))
             else:
@@ -290,8 +300,8 @@ class FeedforwardStream:
         k = self.received
         size = self._size
         for b, stream in enumerate(self._streams):
-            if stream is None:
-                self._ring[b, :, k % size] = x[:, 1]
+            if isinstance(stream, int):       # a sampled derivative
+                self._ring[b, :, k % size] = x[:, stream]
                 self._defined[b] = k + 1
                 continue
             out = stream.push(x)

@@ -1,0 +1,80 @@
+"""Summaries of the continuous-time error e(t) on the fine grid.
+
+The fine grid is ``t = k Ts + i h`` with ``h = Ts / N``; index ``k N + i``.
+On-sample points are ``i = 0``, intersample points ``i = 1 ... N-1``.
+"""
+
+import math
+
+import numpy as np
+
+__all__ = ['PHASES', 'interval_mask', 'rms', 'summarize']
+
+PHASES = ('acceleration', 'constant_velocity', 'settling')
+
+
+def rms(x):
+    """Root mean square over all entries (nan for an empty array)."""
+    x = np.asarray(x, dtype=float)
+    return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
+
+
+def interval_mask(t, intervals):
+    """Boolean mask of ``t`` inside any half-open interval [a, b)."""
+    t = np.asarray(t, dtype=float)
+    mask = np.zeros(t.shape, dtype=bool)
+    for a, b in intervals:
+        mask |= (t >= a) & (t < b)
+    return mask
+
+
+def summarize(t_fine, e_fine, substeps, phases=None):
+    """RMS and max of e(t), on-sample and intersample, and per phase.
+
+    Parameters
+    ----------
+    t_fine : ndarray, shape (M,)
+        Fine-grid times [s], M a multiple of ``substeps``.
+    e_fine : ndarray, shape (J, M) or (M,)
+        Continuous-time error ``r(t) - y(t)`` [unit].
+    substeps : int
+        Fine points per control period N.
+    phases : dict, optional
+        Name -> list of (start, end) intervals, per joint a list of such
+        dicts or one for all (see ``Sequence.phase_intervals``).
+
+    Returns
+    -------
+    dict
+        Per joint: ``rms``, ``max``, ``rms_on_sample``, ``rms_intersample``,
+        ``max_on_sample``, ``max_intersample`` and ``rms_<phase>``; over
+        all joints the same keys under ``'all'``.
+
+    """
+    e = np.atleast_2d(np.asarray(e_fine, dtype=float))
+    t = np.asarray(t_fine, dtype=float)
+    if e.shape[-1] != t.size or t.size % substeps:
+        raise ValueError('e_fine must have shape (J, M) with M = len(t_fine),'
+                         ' a multiple of substeps')
+    on = np.zeros(t.size, dtype=bool)
+    on[::substeps] = True
+    out = {'joints': []}
+    if phases is not None and isinstance(phases, dict):
+        phases = [phases] * e.shape[0]
+    for j in range(e.shape[0]):
+        ej = e[j]
+        row = {'rms': rms(ej), 'max': float(np.max(np.abs(ej))),
+               'rms_on_sample': rms(ej[on]),
+               'rms_intersample': rms(ej[~on]),
+               'max_on_sample': float(np.max(np.abs(ej[on]))),
+               'max_intersample': float(np.max(np.abs(ej[~on])))}
+        if phases is not None:
+            for name in PHASES:
+                row['rms_' + name] = rms(ej[interval_mask(
+                    t, phases[j].get(name, []))])
+        out['joints'].append(row)
+    flat = {'rms': rms(e), 'max': float(np.max(np.abs(e))),
+            'rms_on_sample': rms(e[:, on]),
+            'rms_intersample': rms(e[:, ~on])}
+    out['all'] = flat
+    return out
