@@ -1,0 +1,115 @@
+"""Tests of the linearly parameterised feedforward and its streaming form."""
+
+import numpy as np
+import pytest
+
+from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import plant as pl
+from ff_snap_ros.core import trajectory as tr
+
+TS = 5e-3
+
+
+def reference(joints=2, k=300):
+    seqs = [tr.plan_sequence([0.05 * (j + 1), -0.05 * (j + 1)], 0.5, 20.0,
+                             2000.0, 4e5, dwell=0.1, delay=0.02)
+            for j in range(joints)]
+    ref = tr.MultiJointReference(seqs)
+    return ref.evaluate(np.arange(k) * TS)
+
+
+def run_stream(stream, x):
+    out = np.zeros((x.shape[0], x.shape[1]))
+    for k in range(x.shape[1]):
+        first, vals = stream.push(x[:, k])
+        for c in range(vals.shape[1]):
+            if first + c < x.shape[1]:
+                out[:, first + c] = vals[:, c]
+    return out
+
+
+@pytest.mark.parametrize('diff', ['mr', 'bd', 'sampled'])
+@pytest.mark.parametrize('orders', [(1, 2, 4), (1, 2, 3, 4), (2,)])
+def test_stream_equals_batch(diff, orders):
+    x = reference()
+    theta = np.array([[0.01, 4e-4, 3e-9, 1e-7][:len(orders)],
+                      [0.02, 8e-4, 6e-9, 2e-7][:len(orders)]])
+    batch = ffm.feedforward(x, theta, TS, orders, diff)
+    stream = ffm.FeedforwardStream(2, TS, theta, orders, diff)
+    got = run_stream(stream, x)
+    valid = x.shape[1] - stream.preview - stream.superframe
+    scale = np.max(np.abs(batch))
+    np.testing.assert_allclose(got[:, :valid], batch[:, :valid], rtol=0,
+                               atol=1e-12 * scale)
+    # Multi-joint equals per joint.
+    single = ffm.feedforward(x[1], theta[1], TS, orders, diff)
+    np.testing.assert_array_equal(single, batch[1])
+
+
+def test_preview_and_superframe():
+    s = ffm.FeedforwardStream(1, TS, [0.0, 1.0, 1.0], (1, 2, 4), 'mr')
+    assert s.preview == 4 and s.superframe == 4
+    s = ffm.FeedforwardStream(1, TS, [0.0, 1.0, 1.0, 1.0], (1, 2, 3, 4),
+                              'mr')
+    assert s.superframe == 12
+    assert ffm.preview_samples((1, 2, 4), 'bd') == 2
+    assert ffm.preview_samples((1, 2, 3, 4), 'bd') == 2
+    assert ffm.preview_samples((1, 2, 4), 'sampled') == 0
+
+
+def test_theta_change_applies_at_superframe_boundary():
+    x = reference(joints=1)
+    th0 = np.array([[0.0, 4e-4, 3e-9]])
+    th1 = 2 * th0
+    stream = ffm.FeedforwardStream(1, TS, th0)
+    outs = {}
+    for k in range(x.shape[1]):
+        if k == 11:
+            emitted = stream.emitted
+            stream.set_theta(th1)
+        first, vals = stream.push(x[:, k])
+        for c in range(vals.shape[1]):
+            outs[first + c] = vals[0, c]
+    first_new = -(-emitted // 4) * 4       # next frame boundary
+    assert first_new >= emitted
+    b0 = ffm.feedforward(x, th0, TS)[0]
+    b1 = ffm.feedforward(x, th1, TS)[0]
+    assert np.abs(b1[first_new - 4:first_new + 4]).max() > 0
+    for k in sorted(outs):
+        expect = b0[k] if k < first_new else b1[k]
+        assert abs(outs[k] - expect) <= 1e-12 * abs(b1).max(), k
+
+
+def test_bad_theta_is_rejected_and_nothing_changes():
+    s = ffm.FeedforwardStream(2, TS, np.zeros((2, 3)))
+    for bad in ([1.0, 2.0], np.full((2, 3), np.nan), np.zeros((3, 3))):
+        with pytest.raises(ValueError, match='theta'):
+            s.set_theta(bad)
+    assert s._pending is None
+    s.set_theta(np.arange(6.0))     # flat, joint-major
+    assert s._pending.shape == (2, 3)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match='orders'):
+        ffm.check_orders([2, 1])
+    with pytest.raises(ValueError, match='orders'):
+        ffm.check_orders([0, 2])
+    with pytest.raises(ValueError, match='differentiator'):
+        ffm.FeedforwardStream(1, TS, [1.0], (2,), 'zz')
+    s = ffm.FeedforwardStream(1, TS, [1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match='non-finite'):
+        s.push([np.nan, 0, 0, 0, 0])
+    with pytest.raises(ValueError, match='shape'):
+        s.push(np.zeros((2, 5)))
+    assert s.received == 0
+
+
+def test_physical_theta_paper():
+    th = ffm.physical_theta(pl.ModalModel())
+    assert th[0] == 0.0 and th[1] == 4e-4
+    assert th[2] == pytest.approx(4e-4 / (2 * np.pi * 54) ** 2, rel=1e-15)
+    three = pl.ModalModel(m=1.0, k=(-1.0, 1.0, -1.0), zeta=(0.0, 0.0, 0.0),
+                          omega=(1.0, 2.0, 4.0), viscous=0.5)
+    th = ffm.physical_theta(three, (1, 2, 3, 4))
+    np.testing.assert_allclose(th, [0.5, 1.0, 0.0, 1 - 0.25 + 1 / 16])
