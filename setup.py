@@ -26,7 +26,15 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'trajectory_node = ff_snap_ros.nodes.trajectory_node:main',
+            'feedforward_node = ff_snap_ros.nodes.feedforward_node:main',
+            'feedback_node = ff_snap_ros.nodes.feedback_node:main',
+            'plant_simulator_node = '
+            'ff_snap_ros.nodes.plant_simulator_node:main',
+            'logger_node = ff_snap_ros.nodes.logger_node:main',
+            'demo = ff_snap_ros.cli:demo_main',
             'basis_table = ff_snap_ros.cli:basis_table_main',
+            'bode_plot = ff_snap_ros.cli:bode_main',
         ],
     },
 )

@@ -18,7 +18,7 @@ Because both pipelines call the same objects in the same order, the ROS
 loop reproduces these numbers (``test_closed_loop.py``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -28,7 +28,7 @@ from .control import Controller, ControllerDesign, design
 from .feedforward import (DEFAULT_ORDERS, FeedforwardStream, check_orders,
                           physical_theta)
 from .plant import JointPlants, ModalModel, PlantOptions, PlantSimulator
-from .trajectory import MultiJointReference, plan_sequence
+from .trajectory import plan_joints
 
 __all__ = ['LoopResult', 'Setup', 'paper_setup', 'reference_samples',
            'run', 'run_method']
@@ -55,6 +55,8 @@ class LoopResult:
         Reference, measured output, command and feedforward per sample.
     r_fine, y_fine, e_fine : ndarray, shape (J, K N)
         Exact reference, true output and error on the fine grid.
+    v_fine, a_fine : ndarray, shape (J, K N)
+        Exact r' and r'' on the fine grid (phase labels).
 
     """
 
@@ -69,102 +71,142 @@ class LoopResult:
     r_fine: np.ndarray
     y_fine: np.ndarray
     e_fine: np.ndarray
+    v_fine: np.ndarray
+    a_fine: np.ndarray
 
-    def summary(self, phases=None):
+    def labels(self):
+        """Phase label of every fine point (:func:`.metrics.classify_phases`)."""
+        return metrics.classify_phases(self.v_fine, self.a_fine)
+
+    def summary(self):
         """Metrics of e(t) (see :func:`.metrics.summarize`)."""
         return metrics.summarize(self.t_fine, self.e_fine, self.substeps,
-                                 phases)
+                                 self.labels())
+
+
+# The paper's experiment (section 4): a back-and-forth 4th-order move.
+PAPER_MOVE = dict(moves=(0.05, -0.05), v=0.5, a=20.0, j=2000.0, d=4e5,
+                  dwell=0.3, delay=0.05, repeat=1, quantize=False)
+
+
+def _per_joint(name, values, joints, default):
+    values = list(values or ())
+    if not values:
+        return [default] * joints
+    if len(values) != joints:
+        raise ValueError('%s must have one entry per joint (%d), got %d'
+                         % (name, joints, len(values)))
+    return [float(v) for v in values]
 
 
 @dataclass
 class Setup:
     """A complete experiment: reference, plant, controller and timing.
 
+    Every field maps one to one onto a node parameter (see
+    ``ff_snap_ros.bringup``), so the offline loop and the ROS loop are
+    configured from the same object.
+
     Attributes
     ----------
-    reference : MultiJointReference
-    plants : list of ModalModel
-        True plant of each joint.
-    nominal : list of ModalModel
-        Model each joint's controller and physical theta come from.
+    joints : tuple of str
+        Joint names.
+    move : dict
+        Move list and bounds (keys of :data:`PAPER_MOVE`).
+    scale, start : tuple of float
+        Per-joint factor on the distances and start position (empty: 1, 0).
+    plant : ModalModel
+        True plant (before the per-joint scales).
+    mass_scale, frequency_scale : tuple of float
+        Per-joint mismatch of the true plant (empty: 1).
+    nominal : ModalModel
+        The model K and physical theta come from (default: ``plant``).
     controller : ControllerDesign
+    options : PlantOptions
     ts : float
+        Control period [s].
     substeps : int
     samples : int
-        Number of control samples K.
-    options : PlantOptions
+        Run length K (0: reference duration plus one sample).
 
     """
 
-    reference: MultiJointReference
-    plants: list
-    nominal: list
-    controller: ControllerDesign
+    joints: tuple = ('joint1',)
+    move: dict = field(default_factory=lambda: dict(PAPER_MOVE))
+    scale: tuple = ()
+    start: tuple = ()
+    plant: ModalModel = field(default_factory=ModalModel)
+    mass_scale: tuple = ()
+    frequency_scale: tuple = ()
+    nominal: ModalModel = None
+    controller: ControllerDesign = None
+    options: PlantOptions = field(default_factory=PlantOptions)
     ts: float = TS
     substeps: int = SUBSTEPS
     samples: int = 0
-    options: PlantOptions = None
+
+    def __post_init__(self):
+        """Fill the defaults that depend on other fields; plan."""
+        self.joints = tuple(self.joints)
+        self.move = dict(PAPER_MOVE, **self.move)
+        if self.nominal is None:
+            self.nominal = self.plant
+        if self.controller is None:
+            self.controller = ControllerDesign(mass=self.nominal.m)
+        mv = self.move
+        self.reference = plan_joints(
+            len(self.joints), mv['moves'], mv['v'], mv['a'], mv['j'],
+            mv['d'], scale=list(self.scale), start=list(self.start),
+            dwell=mv['dwell'], delay=mv['delay'], repeat=mv['repeat'],
+            ts=self.ts, quantize=mv['quantize'])
+        if not self.samples:
+            self.samples = int(math.ceil(self.reference.duration / self.ts))
+        self.true_plants = [
+            self.plant.scaled(mass=ms, frequency=fs) for ms, fs in zip(
+                _per_joint('mass_scale', self.mass_scale, self.joints_n, 1.0),
+                _per_joint('frequency_scale', self.frequency_scale,
+                           self.joints_n, 1.0))]
 
     @property
-    def joints(self):
+    def joints_n(self):
         """Number of joints J."""
-        return self.reference.joints
+        return len(self.joints)
 
     def theta(self, orders=DEFAULT_ORDERS):
-        """Physical theta of every joint's nominal model, shape (J, B)."""
-        return np.stack([physical_theta(m, orders) for m in self.nominal])
+        """Physical theta of the nominal model for every joint, (J, B)."""
+        return np.tile(physical_theta(self.nominal, orders),
+                       (self.joints_n, 1))
 
     def make_plants(self):
-        """Fresh simulators of the true plants, at rest."""
-        return JointPlants([PlantSimulator(m, self.ts, self.substeps,
-                                           self.options)
-                            for m in self.plants])
+        """Fresh simulators of the true plants, at rest (seed + j)."""
+        opts = self.options
+        sims = []
+        for j, model in enumerate(self.true_plants):
+            x0 = np.zeros(model.order)
+            x0[0] = self.reference.sequences[j].start
+            o = PlantOptions(**{**opts.__dict__, 'seed': opts.seed + j})
+            sims.append(PlantSimulator(model, self.ts, self.substeps, o, x0))
+        return JointPlants(sims)
 
     def make_controller(self):
         """A fresh streaming K for all joints."""
         b, a = design(self.controller, self.ts)
-        return Controller(b, a, self.joints)
+        return Controller(b, a, self.joints_n)
 
 
-# The paper's experiment (section 4): a back-and-forth 4th-order move.
-PAPER_MOVE = dict(moves=(0.05, -0.05), v=0.5, a=20.0, j=2000.0, d=4e5,
-                  dwell=0.3, delay=0.05)
-
-
-def paper_setup(joints=1, samples=None, move=None, plant=None, nominal=None,
-                controller=None, options=None, ts=TS, substeps=SUBSTEPS):
+def paper_setup(joints=1, **kwargs):
     """The paper's setup: two-inertia stage, 5 ms, 250 us evaluation grid.
 
     Parameters
     ----------
     joints : int
-        Identical joints to run side by side.
-    samples : int, optional
-        Run length; default: the reference plus 0.3 s of settling.
-    move : dict, optional
-        Overrides of :data:`PAPER_MOVE`.
-    plant, nominal : ModalModel, optional
-        True and nominal model (default: the paper's, no mismatch).
-    controller : ControllerDesign, optional
-    options : PlantOptions, optional
-
-    Returns
-    -------
-    Setup
+        Number of joints (named joint1 ... jointJ).
+    **kwargs
+        Any other :class:`Setup` field.
 
     """
-    mv = dict(PAPER_MOVE, **(move or {}))
-    seq = plan_sequence(mv['moves'], mv['v'], mv['a'], mv['j'], mv['d'],
-                        dwell=mv['dwell'], delay=mv['delay'])
-    ref = MultiJointReference([seq] * joints)
-    plant = plant or ModalModel()
-    nominal = nominal or plant
-    if samples is None:
-        samples = int(math.ceil(ref.duration / ts))
-    return Setup(reference=ref, plants=[plant] * joints,
-                 nominal=[nominal] * joints,
-                 controller=controller or ControllerDesign(mass=nominal.m),
-                 ts=ts, substeps=substeps, samples=samples, options=options)
+    names = tuple('joint%d' % (i + 1) for i in range(joints))
+    return Setup(joints=names, **kwargs)
 
 
 def reference_samples(reference, ts, samples, shift=0.0):
@@ -192,7 +234,7 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None):
 
     """
     ts, n, kk = setup.ts, setup.substeps, setup.samples
-    jj = setup.joints
+    jj = setup.joints_n
     plants = plants or setup.make_plants()
     ctrl = setup.make_controller()
     preview = feedforward.preview if feedforward is not None else 0
@@ -201,7 +243,8 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None):
             if feedforward is not None else None)
     t_fine = (np.arange(kk)[:, None] * ts
               + np.arange(n)[None, :] * (ts / n)).reshape(-1)
-    r_fine = setup.reference.evaluate(t_fine)[..., 0]
+    x_fine = setup.reference.evaluate(t_fine)
+    r_fine = x_fine[..., 0]
     y = np.zeros((jj, kk))
     u = np.zeros((jj, kk))
     u_ff = np.zeros((jj, kk))
@@ -224,7 +267,8 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None):
         y_fine[:, k * n:(k + 1) * n] = plants.step(u[:, k])
     return LoopResult(ts=ts, substeps=n, t=np.arange(kk) * ts,
                       t_fine=t_fine, r=x_ref[..., 0], y=y, u=u, u_ff=u_ff,
-                      r_fine=r_fine, y_fine=y_fine, e_fine=r_fine - y_fine)
+                      r_fine=r_fine, y_fine=y_fine, e_fine=r_fine - y_fine,
+                      v_fine=x_fine[..., 1], a_fine=x_fine[..., 2])
 
 
 METHODS = ('feedback', 'sampled', 'sampled_half', 'bd', 'mr')
@@ -256,6 +300,6 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS):
         return run(setup, None)
     theta = setup.theta(orders) if theta is None else theta
     diff = 'sampled' if method.startswith('sampled') else method
-    ff = FeedforwardStream(setup.joints, setup.ts, theta, orders, diff)
+    ff = FeedforwardStream(setup.joints_n, setup.ts, theta, orders, diff)
     shift = setup.ts / 2 if method == 'sampled_half' else 0.0
     return run(setup, ff, ff_shift=shift)

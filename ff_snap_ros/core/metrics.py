@@ -8,9 +8,38 @@ import math
 
 import numpy as np
 
-__all__ = ['PHASES', 'interval_mask', 'rms', 'summarize']
+__all__ = ['PHASES', 'classify_phases', 'interval_mask', 'rms',
+           'summarize']
 
 PHASES = ('acceleration', 'constant_velocity', 'settling')
+
+
+def classify_phases(velocity, acceleration, rel_tol=1e-9):
+    """Label each fine-grid point by the phase of the exact reference.
+
+    ``0`` acceleration (r'' != 0), ``1`` constant velocity (r'' = 0,
+    r' != 0), ``2`` settling (r' = r'' = 0).  "Zero" is relative to the
+    largest magnitude in the run (``rel_tol``), so rounding-level values in
+    a constant phase count as zero.
+
+    Parameters
+    ----------
+    velocity, acceleration : ndarray, shape (J, M)
+        ``r'(t)`` and ``r''(t)`` on the fine grid.
+
+    Returns
+    -------
+    labels : ndarray of int8, shape (J, M)
+
+    """
+    v = np.atleast_2d(np.abs(np.asarray(velocity, dtype=float)))
+    a = np.atleast_2d(np.abs(np.asarray(acceleration, dtype=float)))
+    vtol = rel_tol * max(float(v.max(initial=0.0)), 1e-300)
+    atol = rel_tol * max(float(a.max(initial=0.0)), 1e-300)
+    labels = np.full(v.shape, 2, dtype=np.int8)
+    labels[v > vtol] = 1
+    labels[a > atol] = 0
+    return labels
 
 
 def rms(x):
@@ -28,7 +57,7 @@ def interval_mask(t, intervals):
     return mask
 
 
-def summarize(t_fine, e_fine, substeps, phases=None):
+def summarize(t_fine, e_fine, substeps, labels=None):
     """RMS and max of e(t), on-sample and intersample, and per phase.
 
     Parameters
@@ -39,9 +68,8 @@ def summarize(t_fine, e_fine, substeps, phases=None):
         Continuous-time error ``r(t) - y(t)`` [unit].
     substeps : int
         Fine points per control period N.
-    phases : dict, optional
-        Name -> list of (start, end) intervals, per joint a list of such
-        dicts or one for all (see ``Sequence.phase_intervals``).
+    labels : ndarray, shape (J, M), optional
+        Phase of every point (:func:`classify_phases`).
 
     Returns
     -------
@@ -59,8 +87,8 @@ def summarize(t_fine, e_fine, substeps, phases=None):
     on = np.zeros(t.size, dtype=bool)
     on[::substeps] = True
     out = {'joints': []}
-    if phases is not None and isinstance(phases, dict):
-        phases = [phases] * e.shape[0]
+    if labels is not None:
+        labels = np.broadcast_to(np.atleast_2d(labels), e.shape)
     for j in range(e.shape[0]):
         ej = e[j]
         row = {'rms': rms(ej), 'max': float(np.max(np.abs(ej))),
@@ -68,10 +96,9 @@ def summarize(t_fine, e_fine, substeps, phases=None):
                'rms_intersample': rms(ej[~on]),
                'max_on_sample': float(np.max(np.abs(ej[on]))),
                'max_intersample': float(np.max(np.abs(ej[~on])))}
-        if phases is not None:
-            for name in PHASES:
-                row['rms_' + name] = rms(ej[interval_mask(
-                    t, phases[j].get(name, []))])
+        if labels is not None:
+            for code, name in enumerate(PHASES):
+                row['rms_' + name] = rms(ej[labels[j] == code])
         out['joints'].append(row)
     flat = {'rms': rms(e), 'max': float(np.max(np.abs(e))),
             'rms_on_sample': rms(e[:, on]),

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 __all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
-           'plan_sequence']
+           'plan_joints', 'plan_sequence']
 
 _SIGNS = np.array([1, 0, -1, 0, -1, 0, 1, 0, -1, 0, 1, 0, 1, 0, -1], float)
 _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
@@ -445,3 +445,48 @@ class MultiJointReference:
     def move_intervals(self):
         """Union over joints of the (start, end) intervals of every move."""
         return sorted(iv for s in self.sequences for iv in s.move_intervals())
+
+
+def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
+                delay=0.0, repeat=1, ts=None, quantize=False):
+    """One call for J joints: the same move list, scaled per joint.
+
+    Parameters
+    ----------
+    joints : int
+        Number of joints J.
+    moves : sequence of float
+        Signed distances [unit] of the shared move list.
+    v, a, j, d : float
+        Bounds, shared (see :func:`plan`).
+    scale : sequence of float, optional
+        Per-joint factor on every distance (default 1).
+    start : sequence of float, optional
+        Per-joint start position (default 0).
+    dwell, delay, repeat, ts, quantize
+        See :func:`plan_sequence`.
+
+    Returns
+    -------
+    MultiJointReference
+
+    """
+    if isinstance(joints, bool) or int(joints) != joints or joints < 1:
+        raise ValueError('joints must be an integer >= 1, got %r' % (joints,))
+    joints = int(joints)
+    scale = [1.0] * joints if not scale else [float(s) for s in scale]
+    start = [0.0] * joints if not start else [float(s) for s in start]
+    if len(scale) != joints:
+        raise ValueError('scale must have one entry per joint (%d), got %d'
+                         % (joints, len(scale)))
+    if len(start) != joints:
+        raise ValueError('start must have one entry per joint (%d), got %d'
+                         % (joints, len(start)))
+    if not all(math.isfinite(s) for s in scale):
+        raise ValueError('scale must be finite')
+    moves = [float(m) for m in moves]
+    return MultiJointReference([
+        plan_sequence([m * sc for m in moves], v, a, j, d, start=st,
+                      dwell=dwell, delay=delay, repeat=repeat, ts=ts,
+                      quantize=quantize)
+        for sc, st in zip(scale, start)])

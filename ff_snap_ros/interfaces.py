@@ -1,0 +1,295 @@
+"""Message layouts of ff_snap_ros: packing, unpacking and validation.
+
+Every topic uses a common_interfaces type; the layouts are documented in
+``docs/interfaces.md`` and implemented only here, so nodes and users' code
+share them.
+
+Time and sample index.  All nodes share one ROS clock (sim time from the
+plant simulator's ``/clock`` in lockstep, wall time otherwise).  Control
+sample ``k`` is the instant ``k * Ts`` of that clock, with ``Ts`` a whole
+number of nanoseconds; fine-grid point ``i`` of period ``k`` is
+``k * Ts + i * h``.  An index is recovered from a stamp exactly, in integer
+nanoseconds.
+
+Layouts
+-------
+reference (trajectory_msgs/JointTrajectory)
+    ``header.stamp`` = time of the first point's sample; ``joint_names``;
+    ``points[p].time_from_start = p * Ts``; per point ``positions = r``,
+    ``velocities = r'``, ``accelerations = r''`` (per joint) and
+    ``effort = [r'''_1 .. r'''_J, r''''_1 .. r''''_J]`` (2J values: jerk
+    then snap; a length that no trajectory controller accepts as efforts).
+fine grid (trajectory_msgs/JointTrajectory)
+    ``reference_fine`` (exact r(t)) and ``output_fine`` (true y(t)):
+    ``header.stamp = k Ts``; ``points[i].time_from_start = i h``,
+    ``positions`` = the value of each joint at ``k Ts + i h``.
+measurement (sensor_msgs/JointState)
+    ``header.stamp = k Ts``; ``name``; ``position = y[k]``.
+stamped effort (sensor_msgs/JointState)
+    ``header.stamp = k Ts``; ``name``; ``effort`` = the command for sample k
+    (``feedforward_stamped``, ``effort_command_stamped``).
+effort command (std_msgs/Float64MultiArray)
+    one value per joint in the configured joint order, empty layout: what
+    ros2_control's ``effort_controllers/JointGroupEffortController`` (a
+    forward command controller) accepts on ``~/commands``.
+"""
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+__all__ = [
+    'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
+    'pack_command',
+    'pack_fine', 'pack_joint_values', 'pack_reference', 'period_ns',
+    'stamp_ns', 'to_time', 'unpack_command', 'unpack_fine',
+    'unpack_joint_values', 'unpack_reference',
+]
+
+STATE_WIDTH = 5  # r, r', r'', r''', r''''
+
+
+class InterfaceError(ValueError):
+    """A message does not follow its documented layout."""
+
+
+def period_ns(seconds, name='ts'):
+    """A period in whole nanoseconds, or raise ``ValueError``."""
+    try:
+        seconds = float(seconds)
+    except (TypeError, ValueError):
+        raise ValueError('%s must be a number, got %r' % (name, seconds)) \
+            from None
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise ValueError('%s must be finite and > 0, got %r'
+                         % (name, seconds))
+    ns = round(seconds * 1e9)
+    if ns < 1 or abs(ns - seconds * 1e9) > 1e-3:
+        raise ValueError('%s must be a whole number of nanoseconds, got %r'
+                         % (name, seconds))
+    return int(ns)
+
+
+def stamp_ns(stamp):
+    """builtin_interfaces/Time to integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def duration_ns(d):
+    """builtin_interfaces/Duration to integer nanoseconds."""
+    return int(d.sec) * 1_000_000_000 + int(d.nanosec)
+
+
+def to_time(ns):
+    """Integer nanoseconds to builtin_interfaces/Time."""
+    ns = int(ns)
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _to_duration(ns):
+    ns = int(ns)
+    return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def index_of(ns, step_ns):
+    """Exact index of an instant on a grid of ``step_ns``, or raise."""
+    k, rest = divmod(int(ns), int(step_ns))
+    if rest:
+        raise InterfaceError('stamp %d ns is not on the %d ns grid'
+                             % (ns, step_ns))
+    return k
+
+
+def name_permutation(msg_names, expected):
+    """Permutation from message order to ``expected`` order, or raise."""
+    names = list(msg_names)
+    if names == list(expected):
+        return None
+    unknown = [n for n in names if n not in expected]
+    missing = [n for n in expected if n not in names]
+    if unknown or missing or len(set(names)) != len(names):
+        raise InterfaceError('joint names %s do not match the configured %s'
+                             ' (unknown: %s, missing: %s)'
+                             % (names, list(expected), unknown, missing))
+    return np.array([names.index(n) for n in expected])
+
+
+def _finite(values, what):
+    arr = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise InterfaceError('%s contains non-finite values' % what)
+    return arr
+
+
+# -- reference ---------------------------------------------------------------
+
+def pack_reference(names, first_index, ts_ns, states):
+    """Reference samples with preview as a JointTrajectory.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names, J.
+    first_index : int
+        Sample index k0 of the first point.
+    ts_ns : int
+        Control period [ns].
+    states : ndarray, shape (P, J, 5)
+        ``[r, r', r'', r''', r'''']`` of each point and joint.
+
+    """
+    states = np.asarray(states, dtype=float)
+    msg = JointTrajectory()
+    msg.header.stamp = to_time(first_index * ts_ns)
+    msg.joint_names = list(names)
+    pts = []
+    for p in range(states.shape[0]):
+        s = states[p]
+        pt = JointTrajectoryPoint()
+        pt.positions = s[:, 0].tolist()
+        pt.velocities = s[:, 1].tolist()
+        pt.accelerations = s[:, 2].tolist()
+        pt.effort = s[:, 3].tolist() + s[:, 4].tolist()
+        pt.time_from_start = _to_duration(p * ts_ns)
+        pts.append(pt)
+    msg.points = pts
+    return msg
+
+
+def unpack_reference(msg, names, ts_ns):
+    """Validate a reference message and return its samples.
+
+    Returns
+    -------
+    first_index : int
+    states : ndarray, shape (P, J, 5), in the order of ``names``
+
+    Raises
+    ------
+    InterfaceError
+        Unknown or missing joints, wrong lengths, off-grid times, non-finite
+        values.
+
+    """
+    perm = name_permutation(msg.joint_names, names)
+    j = len(names)
+    k0 = index_of(stamp_ns(msg.header.stamp), ts_ns)
+    if not msg.points:
+        raise InterfaceError('reference message has no points')
+    out = np.empty((len(msg.points), j, STATE_WIDTH))
+    for p, pt in enumerate(msg.points):
+        if duration_ns(pt.time_from_start) != p * ts_ns:
+            raise InterfaceError('point %d: time_from_start must be %d ns'
+                                 % (p, p * ts_ns))
+        if (len(pt.positions), len(pt.velocities), len(pt.accelerations),
+                len(pt.effort)) != (j, j, j, 2 * j):
+            raise InterfaceError(
+                'point %d: expected %d positions, velocities, accelerations '
+                'and %d effort (jerk, snap) values' % (p, j, 2 * j))
+        out[p, :, 0] = pt.positions
+        out[p, :, 1] = pt.velocities
+        out[p, :, 2] = pt.accelerations
+        eff = np.asarray(pt.effort)
+        out[p, :, 3] = eff[:j]
+        out[p, :, 4] = eff[j:]
+    _finite(out, 'reference')
+    if perm is not None:
+        out = out[:, perm, :]
+    return k0, out
+
+
+# -- fine grid -----------------------------------------------------------------
+
+def pack_fine(names, index, ts_ns, h_ns, values):
+    """Fine-grid values of one control period as a JointTrajectory.
+
+    Parameters
+    ----------
+    names : sequence of str
+    index : int
+        Control sample k.
+    ts_ns, h_ns : int
+        Control period and fine step [ns].
+    values : ndarray, shape (N, J)
+
+    """
+    msg = JointTrajectory()
+    msg.header.stamp = to_time(index * ts_ns)
+    msg.joint_names = list(names)
+    pts = []
+    for i, row in enumerate(np.asarray(values, dtype=float)):
+        pt = JointTrajectoryPoint()
+        pt.positions = row.tolist()
+        pt.time_from_start = _to_duration(i * h_ns)
+        pts.append(pt)
+    msg.points = pts
+    return msg
+
+
+def unpack_fine(msg, names, ts_ns, h_ns):
+    """Validate a fine-grid message: ``(k, values (N, J))``."""
+    perm = name_permutation(msg.joint_names, names)
+    k = index_of(stamp_ns(msg.header.stamp), ts_ns)
+    n = len(msg.points)
+    if n * h_ns != ts_ns:
+        raise InterfaceError('fine message must have %d points, got %d'
+                             % (ts_ns // h_ns, n))
+    vals = np.empty((n, len(names)))
+    for i, pt in enumerate(msg.points):
+        if duration_ns(pt.time_from_start) != i * h_ns:
+            raise InterfaceError('point %d: time_from_start must be %d ns'
+                                 % (i, i * h_ns))
+        if len(pt.positions) != len(names):
+            raise InterfaceError('point %d: expected %d positions, got %d'
+                                 % (i, len(names), len(pt.positions)))
+        vals[i] = pt.positions
+    _finite(vals, 'fine-grid values')
+    if perm is not None:
+        vals = vals[:, perm]
+    return k, vals
+
+
+# -- stamped per-joint values (measurement, stamped efforts) -------------------
+
+def pack_joint_values(names, index, ts_ns, values, field='position'):
+    """JointState at sample k with ``field`` (position or effort) set."""
+    msg = JointState()
+    msg.header.stamp = to_time(index * ts_ns)
+    msg.name = list(names)
+    setattr(msg, field, np.asarray(values, dtype=float).tolist())
+    return msg
+
+
+def unpack_joint_values(msg, names, ts_ns, field='position'):
+    """Validate a JointState: ``(k, values (J,))`` in ``names`` order."""
+    perm = name_permutation(msg.name, names)
+    k = index_of(stamp_ns(msg.header.stamp), ts_ns)
+    vals = getattr(msg, field)
+    if len(vals) != len(names):
+        raise InterfaceError('expected %d %s values, got %d'
+                             % (len(names), field, len(vals)))
+    vals = _finite(vals, field)
+    if perm is not None:
+        vals = vals[perm]
+    return k, vals
+
+
+# -- effort command ------------------------------------------------------------
+
+def pack_command(values):
+    """Float64MultiArray of one effort per joint (forward-command layout)."""
+    msg = Float64MultiArray()
+    msg.data = np.asarray(values, dtype=float).tolist()
+    return msg
+
+
+def unpack_command(msg, joints):
+    """Validate an effort command: ``values (J,)``."""
+    if len(msg.data) != joints:
+        raise InterfaceError('effort command must have %d values (one per '
+                             'joint), got %d' % (joints, len(msg.data)))
+    return _finite(msg.data, 'effort command')

@@ -1,0 +1,181 @@
+"""Shared glue of the nodes: parameters, QoS, executors and ``main()``."""
+
+import math
+import os
+import sys
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,
+                                ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                       ReliabilityPolicy)
+
+__all__ = ['DATA_QOS', 'ParameterError', 'declare', 'make_executor',
+           'result', 'run', 'spin_until', 'value']
+
+#: Reliable, keep-last 200: no sample of the lockstep loop may be lost, and
+#: a burst of preview samples must fit.
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+}
+
+
+class ParameterError(ValueError):
+    """A parameter set is invalid; the message says which and why."""
+
+
+def declare(node, name, default, description, read_only=False,
+            low=None, high=None, array_type=None):
+    """Declare a typed parameter with a descriptor (and range if given).
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    name : str
+    default : bool, int, float, str or list
+        Typed default; for a list, ``array_type`` gives the element type
+        (so an empty default still has a type).
+    description : str
+        Text for ``ros2 param describe``, with units.
+    read_only : bool
+        True where a change at run time makes no sense.
+    low, high : number, optional
+        Inclusive range (scalars only).
+
+    Returns
+    -------
+    The parameter's value.
+
+    """
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if isinstance(default, list):
+        kind = array_type or (type(default[0]) if default else float)
+        desc.type = {
+            bool: ParameterType.PARAMETER_BOOL_ARRAY,
+            int: ParameterType.PARAMETER_INTEGER_ARRAY,
+            float: ParameterType.PARAMETER_DOUBLE_ARRAY,
+            str: ParameterType.PARAMETER_STRING_ARRAY,
+        }[kind]
+    else:
+        desc.type = _TYPES[type(default)]
+        if low is not None or high is not None:
+            if isinstance(default, float):
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(-math.inf if low is None else low),
+                    to_value=float(math.inf if high is None else high),
+                    step=0.0)]
+            elif isinstance(default, int) and not isinstance(default, bool):
+                desc.integer_range = [IntegerRange(
+                    from_value=int(-2 ** 63 if low is None else low),
+                    to_value=int(2 ** 63 - 1 if high is None else high),
+                    step=0)]
+    if isinstance(default, list) and not default:
+        # An empty list has no type of its own: declare the type statically;
+        # an unset value reads as [].
+        from rclpy.parameter import Parameter
+        kind = {ParameterType.PARAMETER_BOOL_ARRAY: Parameter.Type.BOOL_ARRAY,
+                ParameterType.PARAMETER_INTEGER_ARRAY:
+                    Parameter.Type.INTEGER_ARRAY,
+                ParameterType.PARAMETER_DOUBLE_ARRAY:
+                    Parameter.Type.DOUBLE_ARRAY,
+                ParameterType.PARAMETER_STRING_ARRAY:
+                    Parameter.Type.STRING_ARRAY}[desc.type]
+        value = node.declare_parameter(name, kind, desc).value
+        return [] if value is None else list(value)
+    return node.declare_parameter(name, default, desc).value
+
+
+def value(node, name):
+    """A parameter's value; arrays as lists, an unset typed array as []."""
+    from rclpy.exceptions import ParameterUninitializedException
+    try:
+        v = node.get_parameter(name).value
+    except ParameterUninitializedException:
+        return []
+    if v is None:
+        return []
+    if isinstance(v, (list, tuple)) or hasattr(v, 'tolist'):
+        return list(v)
+    return v
+
+
+def result(ok, reason=''):
+    """A SetParametersResult."""
+    return SetParametersResult(successful=bool(ok), reason=reason)
+
+
+def make_executor(kind='events', context=None):
+    """An executor: ``'events'`` (EventsExecutor) or ``'single'``.
+
+    EventsExecutor is about 5x faster here; in rclpy 7.1.6 it only fires
+    timers when every spin call has a finite timeout, so always spin it
+    through :func:`spin_until` or ``spin_once(timeout_sec=...)``.
+    """
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    if kind == 'single':
+        return rclpy.executors.SingleThreadedExecutor(context=context)
+    raise ValueError("executor must be 'events' or 'single', got %r"
+                     % (kind,))
+
+
+def spin_until(executor, done, timeout, step=0.05):
+    """Spin with finite timeouts until ``done()`` or ``timeout`` seconds.
+
+    Returns ``done()``.
+    """
+    import time
+    end = time.monotonic() + timeout
+    while not done():
+        left = end - time.monotonic()
+        if left <= 0:
+            break
+        executor.spin_once(timeout_sec=min(step, left))
+    return done()
+
+
+def run(node_factory, args=None):
+    """The Jazzy ``main()`` idiom, with a finite-timeout spin loop.
+
+    The executor is EventsExecutor unless ``FF_SNAP_EXECUTOR=single``.
+
+    Start-up errors (invalid parameters) are printed and exit non-zero;
+    Ctrl-C and external shutdown end cleanly, and the node's
+    ``shutdown()`` hook (if any) runs before it is destroyed so that logged
+    data is flushed.
+    """
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = node_factory()
+        executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
+                                                'events'))
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParameterError as exc:
+        print('[ERROR] %s: invalid parameters: %s'
+              % (getattr(node_factory, '__name__', 'node'), exc),
+              file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            hook = getattr(node, 'shutdown', None)
+            if hook is not None:
+                hook()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,219 @@
+"""feedback_node: the paper's K, ``u[k] = K (r[k] - y[k]) + u_ff[k]``.
+
+Topics (relative, remappable)
+    ``joint_states`` (in, JointState): the measurement y[k] (stamp k Ts).
+    ``reference`` (in, JointTrajectory): r[k] from trajectory_node.
+    ``feedforward_stamped`` (in, JointState effort): u_ff[k].
+    ``effort_command`` (out, Float64MultiArray): u[k], to the plant (or a
+    ros2_control effort controller's ``~/commands``).
+    ``effort_command_stamped`` (out, JointState effort): u[k] with its
+    stamp, for the logger.
+
+Rule for missing inputs.  y[k] triggers sample k.  If r[k] or u_ff[k] has
+not arrived, the node waits up to ``input_timeout`` seconds (wall time;
+lockstep runs use a long timeout so that the result is deterministic, real
+time runs 0).  After that it uses ``u_ff[k] = 0`` (counted in
+``late_feedforward``); with r[k] missing it repeats its last command
+(counted in ``late_reference``).  Nothing ever raises in a callback.
+"""
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import control as ct
+from ff_snap_ros.core import loop as core_loop
+from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
+                                      run)
+
+DESIGN_FIELDS = ('bandwidth', 'mass', 'alpha', 'beta', 'lowpass',
+                 'lowpass_damping', 'notch', 'notch_zeta_zero',
+                 'notch_zeta_pole')
+
+
+class FeedbackNode(Node):
+    """Discrete-time feedback plus feedforward; see the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__('feedback_node', **kwargs)
+        self.joints = declare(self, 'joints', ['joint1'],
+                              'Joint names, in order.', read_only=True)
+        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
+                          read_only=True, low=1e-6, high=10.0)
+        spec = ct.ControllerDesign()
+        for name in DESIGN_FIELDS:
+            declare(self, 'controller.' + name, float(getattr(spec, name)),
+                    'ControllerDesign.%s (see ff_snap_ros.core.control).'
+                    % name, read_only=True)
+        self.use_ff = declare(self, 'use_feedforward', True,
+                              'Add u_ff[k] from feedforward_stamped.',
+                              read_only=True)
+        self.timeout = declare(self, 'input_timeout', 0.0,
+                               'Wait for a late r[k] or u_ff[k] [s].',
+                               low=0.0, high=3600.0)
+        try:
+            self.ts_ns = itf.period_ns(self.ts)
+            self.spec = ct.ControllerDesign(**{
+                n: self.get_parameter('controller.' + n).value
+                for n in DESIGN_FIELDS})
+            b, a = ct.design(self.spec, self.ts)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        self.controller = ct.Controller(b, a, len(self.joints))
+        self.pub = self.create_publisher(Float64MultiArray, 'effort_command',
+                                         DATA_QOS)
+        self.pub_stamped = self.create_publisher(
+            JointState, 'effort_command_stamped', DATA_QOS)
+        self.create_subscription(JointState, 'joint_states',
+                                 self._on_measurement, DATA_QOS)
+        self.create_subscription(JointTrajectory, 'reference',
+                                 self._on_reference, DATA_QOS)
+        if self.use_ff:
+            self.create_subscription(JointState, 'feedforward_stamped',
+                                     self._on_feedforward, DATA_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._wait_timer = None
+        self.r = {}
+        self.u_ff = {}
+        self.pending = None          # (k, y) waiting for inputs
+        self.last_u = np.zeros(len(self.joints))
+        self.last_k = None
+        self.late_feedforward = 0
+        self.late_reference = 0
+        self.rejected = 0
+        self.get_logger().info('K: %s' % (self.spec,))
+
+    def _reject(self, what, exc):
+        self.rejected += 1
+        self.get_logger().warn('%s rejected: %s' % (what, exc),
+                               throttle_duration_sec=1.0)
+
+    def _on_reset(self, request, response):
+        self.controller.reset()
+        self.r.clear()
+        self.u_ff.clear()
+        self.pending = None
+        self.last_k = None
+        self.last_u[:] = 0.0
+        self._cancel_wait()
+        response.success = True
+        response.message = 'controller state cleared'
+        return response
+
+    def _on_reference(self, msg):
+        try:
+            k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
+        except itf.InterfaceError as exc:
+            self._reject('reference', exc)
+            return
+        for p in range(states.shape[0]):
+            self.r[k0 + p] = states[p, :, 0].copy()
+        self._trim(self.r)
+        self._try()
+
+    def _on_feedforward(self, msg):
+        try:
+            k, u = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
+                                           'effort')
+        except itf.InterfaceError as exc:
+            self._reject('feedforward', exc)
+            return
+        self.u_ff[k] = u
+        self._trim(self.u_ff)
+        self._try()
+
+    def _on_measurement(self, msg):
+        try:
+            k, y = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
+        except itf.InterfaceError as exc:
+            self._reject('measurement', exc)
+            return
+        if self.pending is not None:
+            self._finish()       # a newer sample overtakes
+        self.pending = (k, y)
+        if not self._try():
+            self._arm_wait()
+
+    @staticmethod
+    def _trim(buf, keep=2000):
+        while len(buf) > keep:
+            buf.pop(min(buf))
+
+    def _ready(self, k):
+        return k in self.r and (not self.use_ff or k in self.u_ff)
+
+    def _try(self):
+        if self.pending is None:
+            return False
+        if self._ready(self.pending[0]) or self.timeout <= 0.0:
+            self._finish()
+            return True
+        return False
+
+    def _arm_wait(self):
+        self._cancel_wait()
+        self._wait_timer = self.create_timer(
+            self.timeout, self._on_wait_timeout, clock=self._steady)
+
+    def _cancel_wait(self):
+        if self._wait_timer is not None:
+            self.destroy_timer(self._wait_timer)
+            self._wait_timer = None
+
+    def _on_wait_timeout(self):
+        self._cancel_wait()
+        if self.pending is not None:
+            self._finish()
+
+    def _finish(self):
+        k, y = self.pending
+        self.pending = None
+        self._cancel_wait()
+        r = self.r.get(k)
+        if r is None:
+            self.late_reference += 1
+            self.get_logger().warn('r[%d] missing: repeated the last command'
+                                   ' (%d so far)' % (k, self.late_reference),
+                                   throttle_duration_sec=1.0)
+            u = self.last_u
+        else:
+            uff = np.zeros(len(self.joints))
+            if self.use_ff:
+                got = self.u_ff.get(k)
+                if got is None:
+                    self.late_feedforward += 1
+                    self.get_logger().warn(
+                        'u_ff[%d] missing: feedback only for this sample (%d '
+                        'so far)' % (k, self.late_feedforward),
+                        throttle_duration_sec=1.0)
+                else:
+                    uff = got
+            u = self.controller.step(r - y) + uff
+            if not np.all(np.isfinite(u)):
+                self.get_logger().error('non-finite command at %d: held'
+                                        % k)
+                u = self.last_u
+        self.last_u = np.array(u, dtype=float)
+        self.last_k = k
+        for buf in (self.r, self.u_ff):
+            for old in [kk for kk in buf if kk <= k]:
+                del buf[old]
+        self.pub.publish(itf.pack_command(self.last_u))
+        self.pub_stamped.publish(itf.pack_joint_values(
+            self.joints, k, self.ts_ns, self.last_u, field='effort'))
+
+
+def main(args=None):
+    """Run feedback_node."""
+    return run(FeedbackNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
+

@@ -1,0 +1,262 @@
+"""logger_node: records e(t) = r(t) - y(t) on the fine grid, and the loop.
+
+Topics (relative, remappable; all in)
+    ``reference_fine`` (JointTrajectory): exact r, r', r'' on the fine grid.
+    ``output_fine`` (JointTrajectory): the plant's true y(t).
+    ``joint_states`` (JointState): y[k].
+    ``feedforward_stamped``, ``effort_command_stamped`` (JointState effort):
+    u_ff[k] and u[k].
+
+Files, per run, in ``output_dir`` (schema in :mod:`ff_snap_ros.records`):
+``<run_name>.npz`` (data), ``<run_name>.json`` (summary: RMS and max of
+e(t), on-sample and intersample RMS, RMS per reference phase) and
+``<run_name>.png`` (e(t) with the phases shaded).  All are written
+atomically: when ``samples`` complete periods have been recorded, every
+``checkpoint_period`` seconds while data arrives, on ``~/save``, on
+``~/reset`` (which then starts a new, empty run) and on shutdown or
+Ctrl-C.  Nothing recorded is lost.
+
+A run's sample 0 is the first period for which both r(t) and y(t) arrived
+after start-up or ``~/reset``; e(t) uses only periods that have both.
+"""
+
+import os
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros import plots, records
+from ff_snap_ros.core import loop as core_loop
+from ff_snap_ros.core import metrics
+from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
+                                      run)
+
+
+class LoggerNode(Node):
+    """Continuous-time error logger; see the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__('logger_node', **kwargs)
+        self.joints = declare(self, 'joints', ['joint1'],
+                              'Joint names, in order.', read_only=True)
+        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
+                          read_only=True, low=1e-6, high=10.0)
+        self.substeps = declare(self, 'substeps', core_loop.SUBSTEPS,
+                                'Fine-grid points per period.',
+                                read_only=True, low=1, high=10000)
+        declare(self, 'output_dir', 'ff_snap_ros_runs',
+                'Folder of the run files.')
+        declare(self, 'run_name', 'run', 'Base name of the run files (used '
+                'at the next save).')
+        self.samples = declare(self, 'samples', 0, 'Write the run when this '
+                               'many periods are complete (0: never by '
+                               'count).', low=0)
+        declare(self, 'plot', True, 'Write the PNG plot with each save.')
+        declare(self, 'checkpoint_period', 5.0, 'Checkpoint while data '
+                'arrives [s, wall] (0: off).', low=0.0)
+        try:
+            self.ts_ns = itf.period_ns(self.ts)
+            self.h_ns = itf.period_ns(self.ts / self.substeps, 'ts/substeps')
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        J = len(self.joints)
+        self._j = J
+        qos = DATA_QOS
+        self.create_subscription(JointTrajectory, 'reference_fine',
+                                 self._on_ref_fine, qos)
+        self.create_subscription(JointTrajectory, 'output_fine',
+                                 self._on_out_fine, qos)
+        self.create_subscription(
+            JointState, 'joint_states',
+            lambda m: self._on_values(m, 'y', 'position'), qos)
+        self.create_subscription(
+            JointState, 'feedforward_stamped',
+            lambda m: self._on_values(m, 'u_ff', 'effort'), qos)
+        self.create_subscription(
+            JointState, 'effort_command_stamped',
+            lambda m: self._on_values(m, 'u', 'effort'), qos)
+        self.create_service(Trigger, '~/save', self._on_save)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        period = self.get_parameter('checkpoint_period').value
+        if period > 0:
+            self.create_timer(period, self._on_checkpoint,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.rejected = 0
+        self.saved = []
+        self._clear()
+
+    def _clear(self):
+        self.ref = {}          # k -> (N, J, 3)
+        self.out = {}          # k -> (N, J)
+        self.vals = {'y': {}, 'u': {}, 'u_ff': {}}
+        self.first = None
+        self.complete = 0
+        self.dirty = False
+        self.written_complete = False
+
+    def _reject(self, what, exc):
+        self.rejected += 1
+        self.get_logger().warn('%s rejected: %s' % (what, exc),
+                               throttle_duration_sec=1.0)
+
+    def _on_ref_fine(self, msg):
+        try:
+            k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
+                                      self.h_ns)
+        except itf.InterfaceError as exc:
+            self._reject('reference_fine', exc)
+            return
+        perm = itf.name_permutation(msg.joint_names, self.joints)
+        pts = msg.points
+        try:
+            extra = np.array([[p.velocities, p.accelerations] for p in pts],
+                             dtype=float)          # (N, 2, J)
+            if extra.shape != (len(pts), 2, self._j):
+                raise ValueError
+        except ValueError:
+            self._reject('reference_fine', 'velocities and accelerations '
+                         'must have one value per joint')
+            return
+        if perm is not None:
+            extra = extra[:, :, perm]
+        self.ref[k] = np.concatenate([vals[:, None, :], extra], axis=1)
+        self._arrived(k)
+
+    def _on_out_fine(self, msg):
+        try:
+            k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
+                                      self.h_ns)
+        except itf.InterfaceError as exc:
+            self._reject('output_fine', exc)
+            return
+        self.out[k] = vals
+        self._arrived(k)
+
+    def _on_values(self, msg, key, field):
+        try:
+            k, v = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
+                                           field)
+        except itf.InterfaceError as exc:
+            self._reject(key, exc)
+            return
+        self.vals[key][k] = v
+        self.dirty = True
+
+    def _arrived(self, k):
+        self.dirty = True
+        if k in self.ref and k in self.out:
+            if self.first is None or k < self.first:
+                self.first = k
+            self.complete += 1
+            if self.samples and self.complete >= self.samples \
+                    and not self.written_complete:
+                self.written_complete = True
+                self.save()
+
+    # -- assembling and writing ----------------------------------------------
+
+    def arrays(self):
+        """The run as arrays (see the schema), or None if empty."""
+        ks = sorted(k for k in self.ref if k in self.out)
+        if not ks:
+            return None
+        k0 = ks[0]
+        ks = [k for k in ks if k >= k0]
+        n, jj = self.substeps, self._j
+        rel = np.array(ks) - k0
+        ref = np.stack([self.ref[k] for k in ks])      # (K, N, 3, J)
+        out = np.stack([self.out[k] for k in ks])      # (K, N, J)
+        t_fine = (rel[:, None] * self.ts
+                  + np.arange(n)[None, :] * (self.ts / n)).reshape(-1)
+
+        def fine(a):
+            return np.transpose(a, (2, 0, 1)).reshape(jj, -1)
+
+        r_fine = fine(ref[:, :, 0, :])
+        v_fine = fine(ref[:, :, 1, :])
+        a_fine = fine(ref[:, :, 2, :])
+        y_fine = fine(out)
+        per_k = {}
+        for key, buf in self.vals.items():
+            a = np.full((jj, len(ks)), np.nan)
+            for i, k in enumerate(ks):
+                if k in buf:
+                    a[:, i] = buf[k]
+            per_k[key] = a
+        return dict(joints=np.array(self.joints), ts=self.ts,
+                    substeps=n, first_index=k0, k=rel, t=rel * self.ts,
+                    t_fine=t_fine, r_fine=r_fine, v_fine=v_fine,
+                    a_fine=a_fine, y_fine=y_fine, e_fine=r_fine - y_fine,
+                    phase=metrics.classify_phases(v_fine, a_fine), **per_k)
+
+    def summary(self, data):
+        """The JSON summary of a run's arrays."""
+        s = metrics.summarize(data['t_fine'], data['e_fine'],
+                              self.substeps, data['phase'])
+        s['samples'] = int(data['k'].size)
+        s['joint_names'] = list(self.joints)
+        s['first_index'] = int(data['first_index'])
+        s['gaps'] = int(data['k'][-1] + 1 - data['k'].size)
+        return s
+
+    def save(self):
+        """Write the current run (NPZ, JSON, PNG) atomically; paths or []."""
+        data = self.arrays()
+        if data is None:
+            return []
+        folder = self.get_parameter('output_dir').value
+        name = self.get_parameter('run_name').value
+        base = os.path.join(folder, name)
+        paths = [records.save_run(base + '.npz', **data),
+                 records.save_json(base + '.json', self.summary(data))]
+        if self.get_parameter('plot').value:
+            try:
+                paths.append(plots.errors(
+                    base + '.png', data['t_fine'],
+                    {j: data['e_fine'][i] for i, j in enumerate(
+                        self.joints)}, data['phase'][0],
+                    title='e(t): %s' % name))
+            except Exception as exc:   # a plot must never cost the data
+                self.get_logger().error('plot failed: %s' % exc)
+        self.dirty = False
+        self.saved = paths
+        self.get_logger().info('wrote %s (%d samples)'
+                               % (base, data['k'].size))
+        return paths
+
+    def _on_checkpoint(self):
+        if self.dirty:
+            self.save()
+
+    def _on_save(self, request, response):
+        paths = self.save()
+        response.success = bool(paths)
+        response.message = ' '.join(paths) if paths else 'nothing recorded'
+        return response
+
+    def _on_reset(self, request, response):
+        paths = self.save()
+        self._clear()
+        response.success = True
+        response.message = ('saved %s; new run' % ' '.join(paths)
+                            if paths else 'new run')
+        return response
+
+    def shutdown(self):
+        """Flush the run on shutdown (called by ``run()``)."""
+        if self.dirty:
+            self.save()
+
+
+def main(args=None):
+    """Run logger_node."""
+    return run(LoggerNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,219 @@
+"""trajectory_node: publishes the snap-limited reference with preview.
+
+Topics (relative, remappable)
+    ``reference`` (out, JointTrajectory): samples ``k .. k + preview``.
+    ``reference_fine`` (out, JointTrajectory): exact r, r', r'' on the fine
+    grid of period k (for the logger).
+    ``joint_states`` (in, JointState): the measurement, in
+    ``sync:=measurement`` mode only (the lockstep handshake).
+
+Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
+(wall time, or sim time with ``use_sim_time``); the reference starts at the
+first tick.  ``sync:=measurement``: each measurement y[k] triggers sample k;
+the first after start-up or ``~/reset`` starts the reference.  Either way,
+when sample k is due the node has published every sample up to
+``k + preview`` and the fine grid of period k.
+
+Parameters are validated as a whole by planning the reference; an invalid
+or infeasible set is refused at start-up (exit 2) and at run time (the
+change is rejected with the reason; the node keeps its reference).  An
+accepted change takes effect at the next ``~/reset``.
+"""
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import loop as core_loop
+from ff_snap_ros.core import trajectory as tr
+from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
+                                      result, run, value)
+
+PLAN_PARAMS = ('moves', 'scale', 'start', 'v', 'a', 'j', 'd', 'dwell',
+               'start_delay', 'repeat', 'quantize')
+
+
+def reference_from(values, joints, ts):
+    """Plan the reference from a dict of parameter values (or raise)."""
+    moves = list(values['moves'])
+    if not moves:
+        raise ValueError('moves must not be empty')
+    return tr.plan_joints(
+        joints, moves, values['v'], values['a'], values['j'], values['d'],
+        scale=list(values['scale']), start=list(values['start']),
+        dwell=values['dwell'], delay=values['start_delay'],
+        repeat=values['repeat'], ts=ts, quantize=values['quantize'])
+
+
+class TrajectoryNode(Node):
+    """Reference publisher; see the module docstring."""
+
+    def __init__(self, **kwargs):
+        super().__init__('trajectory_node', **kwargs)
+        mv = core_loop.PAPER_MOVE
+        self.joints = declare(self, 'joints', ['joint1'],
+                              'Joint names, in order.', read_only=True)
+        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
+                          read_only=True, low=1e-6, high=10.0)
+        self.substeps = declare(self, 'substeps', core_loop.SUBSTEPS,
+                                'Fine-grid points per period.',
+                                read_only=True, low=1, high=10000)
+        self.preview = declare(
+            self, 'preview', 8, 'Samples published ahead of the due sample '
+            '(>= the highest mr order, 4 by default).', read_only=True,
+            low=0, high=1000)
+        self.time_shift = declare(
+            self, 'time_shift', 0.0, 'Reference evaluated at k Ts + shift '
+            '[s] (Ts/2: the half-sample baseline).', read_only=True,
+            low=-1.0, high=1.0)
+        self.sync = declare(self, 'sync', 'timer',
+                            "'timer' (ROS clock) or 'measurement' (lockstep "
+                            'handshake on joint_states).', read_only=True)
+        declare(self, 'moves', list(mv['moves']),
+                'Signed move distances [rad or m], run in order.')
+        declare(self, 'scale', [], 'Per-joint factor on the distances '
+                '(empty: 1).', array_type=float)
+        declare(self, 'start', [], 'Per-joint start position (empty: 0).',
+                array_type=float)
+        declare(self, 'v', mv['v'], 'Velocity bound [unit/s].', low=0.0)
+        declare(self, 'a', mv['a'], 'Acceleration bound [unit/s^2].',
+                low=0.0)
+        declare(self, 'j', mv['j'], 'Jerk bound [unit/s^3].', low=0.0)
+        declare(self, 'd', mv['d'], 'Snap bound [unit/s^4].', low=0.0)
+        declare(self, 'dwell', mv['dwell'], 'Dwell after each move [s].',
+                low=0.0)
+        declare(self, 'start_delay', mv['delay'], 'Rest before the first '
+                'move [s].', low=0.0)
+        declare(self, 'repeat', 1, 'Runs of the move list.', low=1)
+        declare(self, 'quantize', False, 'Round phases up to whole samples.')
+        try:
+            self.ts_ns = itf.period_ns(self.ts)
+            self.h_ns = itf.period_ns(self.ts / self.substeps, 'ts/substeps')
+            if self.h_ns * self.substeps != self.ts_ns:
+                raise ValueError('ts must be a multiple of substeps ns')
+            if self.sync not in ('timer', 'measurement'):
+                raise ValueError("sync must be 'timer' or 'measurement', "
+                                 'got %r' % self.sync)
+            if not self.joints or len(set(self.joints)) != len(self.joints):
+                raise ValueError('joints must be unique, non-empty names')
+            self.reference = reference_from(self._plan_values(), len(
+                self.joints), self.ts)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        self._next_reference = None
+        self.add_on_set_parameters_callback(self._on_set)
+        self.pub = self.create_publisher(JointTrajectory, 'reference',
+                                         DATA_QOS)
+        self.pub_fine = self.create_publisher(JointTrajectory,
+                                              'reference_fine', DATA_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.epoch = None            # index of the reference's t = 0
+        self.published = None        # last sample index published
+        self.last_tick = None
+        self.rejected = 0
+        self._fine_offsets = np.arange(self.substeps) * (self.ts
+                                                         / self.substeps)
+        if self.sync == 'measurement':
+            self.create_subscription(JointState, 'joint_states',
+                                     self._on_measurement, DATA_QOS)
+        else:
+            self.create_timer(self.ts, self._on_timer)
+        self.get_logger().info(
+            'reference: %d joints, %.3f s, preview %d, sync %s'
+            % (len(self.joints), self.reference.duration, self.preview,
+               self.sync))
+
+    def _plan_values(self, overrides=None):
+        values = {n: value(self, n) for n in PLAN_PARAMS}
+        for p in overrides or ():
+            values[p.name] = p.value
+        return values
+
+    def _on_set(self, params):
+        if not any(p.name in PLAN_PARAMS for p in params):
+            return result(True)
+        try:
+            ref = reference_from(self._plan_values(params), len(self.joints),
+                                 self.ts)
+        except (ValueError, TypeError) as exc:
+            self.get_logger().warn('parameter change rejected: %s' % exc)
+            return result(False, str(exc))
+        self._next_reference = ref
+        self.get_logger().info('new reference accepted (%.3f s); it starts '
+                               'at the next ~/reset' % ref.duration)
+        return result(True)
+
+    def _on_reset(self, request, response):
+        if self._next_reference is not None:
+            self.reference = self._next_reference
+            self._next_reference = None
+        self.epoch = None
+        self.published = None
+        self.last_tick = None
+        response.success = True
+        response.message = 'reference restarts at the next sample'
+        return response
+
+    # -- publishing ----------------------------------------------------------
+
+    def samples(self, first, last):
+        """Reference states of samples first..last, shape (P, J, 5)."""
+        krel = np.arange(first - self.epoch, last - self.epoch + 1)
+        x = self.reference.evaluate(krel * self.ts + self.time_shift)
+        return np.transpose(x, (1, 0, 2))
+
+    def fine(self, k):
+        """Exact r, r', r'' on the fine grid of period k, shape (N, J, 3)."""
+        t = (k - self.epoch) * self.ts + self._fine_offsets
+        return np.transpose(self.reference.evaluate(t)[..., :3], (1, 0, 2))
+
+    def tick(self, k):
+        """Sample k is due: publish up to k + preview and the fine grid."""
+        if self.epoch is None:
+            self.epoch = k
+            self.published = k - 1
+        if self.last_tick is not None and k <= self.last_tick:
+            return
+        first_fine = k if self.last_tick is None else self.last_tick + 1
+        self.last_tick = k
+        last = k + self.preview
+        if last > self.published:
+            first = self.published + 1
+            self.pub.publish(itf.pack_reference(
+                self.joints, first, self.ts_ns, self.samples(first, last)))
+            self.published = last
+        for kk in range(max(first_fine, k - 100), k + 1):
+            f = self.fine(kk)
+            msg = itf.pack_fine(self.joints, kk, self.ts_ns, self.h_ns,
+                                f[:, :, 0])
+            for i, pt in enumerate(msg.points):
+                pt.velocities = f[i, :, 1].tolist()
+                pt.accelerations = f[i, :, 2].tolist()
+            self.pub_fine.publish(msg)
+
+    def _on_timer(self):
+        now = self.get_clock().now().nanoseconds
+        self.tick(now // self.ts_ns)
+
+    def _on_measurement(self, msg):
+        try:
+            k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
+        except itf.InterfaceError as exc:
+            self.rejected += 1
+            self.get_logger().warn('measurement rejected: %s' % exc,
+                                   throttle_duration_sec=1.0)
+            return
+        self.tick(k)
+
+
+def main(args=None):
+    """Run trajectory_node."""
+    return run(TrajectoryNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
