@@ -27,7 +27,7 @@ import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
+from sensor_msgs.msg import JointState
 
 from ff_snap_ros import records
 from ff_snap_ros.core import feedforward as ffm
@@ -188,15 +188,19 @@ def _parameters(params):
 
 
 class _Watcher(Node):
-    """Bringup's own node: graph queries, service calls, progress."""
+    """Bringup's own node: graph queries, service calls, progress.
+
+    Progress is counted on the light ``joint_states`` topic: one
+    measurement per sample.
+    """
 
     def __init__(self, **kwargs):
         super().__init__('ff_snap_ros_bringup', **kwargs)
         self.periods = 0
-        self.create_subscription(JointTrajectory, 'output_fine',
-                                 self._on_fine, DATA_QOS)
+        self.create_subscription(JointState, 'joint_states', self._on_y,
+                                 DATA_QOS)
 
-    def _on_fine(self, msg):
+    def _on_y(self, msg):
         self.periods += 1
 
 
@@ -353,8 +357,8 @@ class Bringup:
     def _expected_graph(self):
         names = {c.name for c in self.configs}
         ff = 'feedforward_node' in names
-        graph = {'/joint_states': (1, 3), '/effort_command': (1, 1),
-                 '/output_fine': (1, 2), '/reference_fine': (1, 1),
+        graph = {'/joint_states': (1, 4), '/effort_command': (1, 1),
+                 '/output_fine': (1, 1), '/reference_fine': (1, 1),
                  '/reference': (1, 2 if ff else 1)}
         if ff:
             graph['/feedforward_stamped'] = (1, 2)
@@ -393,7 +397,7 @@ class Bringup:
             self.call(name)
 
     def run(self, samples, timeout=600.0, progress=None):
-        """Start the plant and spin until ``samples`` periods are logged.
+        """Start the plant and spin until ``samples`` samples are measured.
 
         Returns the wall time of the run [s].
         """

@@ -43,7 +43,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 __all__ = [
-    'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
+    'FinePacker', 'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
     'pack_command',
     'pack_fine', 'pack_joint_values', 'pack_reference', 'period_ns',
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_fine',
@@ -228,6 +228,42 @@ def pack_fine(names, index, ts_ns, h_ns, values):
         pts.append(pt)
     msg.points = pts
     return msg
+
+
+class FinePacker:
+    """Reusable fine-grid message for one publisher (the hot path).
+
+    Equivalent to :func:`pack_fine`, but the N points (and their
+    ``time_from_start``) are built once; each call only writes the values.
+    The returned message is reused: publish it before the next call.
+    """
+
+    def __init__(self, names, ts_ns, h_ns, substeps, derivatives=1):
+        self.ts_ns = int(ts_ns)
+        self.msg = pack_fine(names, 0, ts_ns, h_ns,
+                             np.zeros((substeps, len(names))))
+        self.derivatives = derivatives
+
+    def pack(self, index, values):
+        """Fill the message for period ``index``.
+
+        ``values`` has shape (N, J) (positions) or (N, J, d) with d <= 3
+        (positions, velocities, accelerations).
+        """
+        msg = self.msg
+        ns = int(index) * self.ts_ns
+        msg.header.stamp.sec = ns // 1_000_000_000
+        msg.header.stamp.nanosec = ns % 1_000_000_000
+        values = np.asarray(values, dtype=float)
+        if values.ndim == 2:
+            values = values[:, :, None]
+        for pt, row in zip(msg.points, values):
+            pt.positions = row[:, 0].tolist()
+            if values.shape[2] > 1:
+                pt.velocities = row[:, 1].tolist()
+            if values.shape[2] > 2:
+                pt.accelerations = row[:, 2].tolist()
+        return msg
 
 
 def unpack_fine(msg, names, ts_ns, h_ns):

@@ -320,6 +320,7 @@ class Sequence:
         self.offsets = np.array(offsets)
         self.duration = t
         self.end = pos
+        self._pieces = self._table()
 
     def move_intervals(self):
         """(start, end) time of every move [s]."""
@@ -354,21 +355,44 @@ class Sequence:
         return {'acceleration': acc, 'constant_velocity': cvel,
                 'settling': settle}
 
+    def _table(self):
+        """Piece table of the whole sequence: starts (P,), coefficients (P, 5).
+
+        One piece per segment of every move, plus a hold piece before the
+        first move and after each move, so that evaluation is a single
+        search and one quartic whatever the number of moves.
+        """
+        starts = [-math.inf]
+        coef = [[self.start, 0.0, 0.0, 0.0, 0.0]]
+        for t0, pos, prof in zip(self.move_starts, self.offsets,
+                                 self.profiles):
+            if prof.duration > 0:
+                for s0, c in zip(prof._starts[:-1], prof._coef):
+                    starts.append(t0 + s0)
+                    coef.append([pos + c[0], c[1], c[2], c[3], c[4]])
+            starts.append(t0 + prof.duration)
+            coef.append([pos + prof.distance, 0.0, 0.0, 0.0, 0.0])
+        return np.array(starts), np.array(coef)
+
     def evaluate(self, t):
-        """Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5)."""
+        """Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5).
+
+        Vectorised: one ``searchsorted`` over the piece table and a Horner
+        evaluation of the quartic of each point's piece.
+        """
         t = np.asarray(t, dtype=float)
-        out = np.zeros(t.shape + (ORDER + 1,))
-        out[..., 0] = self.start
-        if not self.profiles:
-            return out
-        idx = np.searchsorted(self.move_starts, t, side='right') - 1
-        for i, prof in enumerate(self.profiles):
-            sel = idx == i
-            if np.any(sel):
-                tt = t[sel] - self.move_starts[i]
-                vals = prof.evaluate(tt)
-                vals[..., 0] += self.offsets[i]
-                out[sel] = vals
+        starts, table = self._pieces
+        idx = np.searchsorted(starts, t, side='right') - 1
+        c = table[np.maximum(idx, 0)]
+        tau = np.where(idx > 0, t - starts[np.maximum(idx, 0)], 0.0)
+        out = np.empty(t.shape + (ORDER + 1,))
+        out[..., 4] = c[..., 4]
+        out[..., 3] = c[..., 3] + tau * c[..., 4]
+        out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
+        out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
+            c[..., 3] / 2 + tau * c[..., 4] / 6))
+        out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
+            c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
         return out
 
 

@@ -163,6 +163,8 @@ class PlantSimulatorNode(Node):
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
+                                    self.substeps)
         self.u = np.zeros(len(self.joints))   # last valid input
         self.k = 0                   # next sample index
         self.run_start = None
@@ -261,8 +263,7 @@ class PlantSimulatorNode(Node):
         self.waiting = False
         self._cancel_timeout()
         fine = self.plants.step(self.u)
-        self.pub_fine.publish(itf.pack_fine(self.joints, self.k, self.ts_ns,
-                                            self.h_ns, fine.T))
+        self.pub_fine.publish(self._fine.pack(self.k, fine.T))
         self.k += 1
         self.steps += 1
         if self.samples and self.k - self.run_start >= self.samples:

@@ -117,6 +117,8 @@ class TrajectoryNode(Node):
         self.rejected = 0
         self._fine_offsets = np.arange(self.substeps) * (self.ts
                                                          / self.substeps)
+        self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
+                                    self.substeps)
         if self.sync == 'measurement':
             self.create_subscription(JointState, 'joint_states',
                                      self._on_measurement, DATA_QOS)
@@ -160,16 +162,18 @@ class TrajectoryNode(Node):
 
     # -- publishing ----------------------------------------------------------
 
-    def samples(self, first, last):
-        """Reference states of samples first..last, shape (P, J, 5)."""
-        krel = np.arange(first - self.epoch, last - self.epoch + 1)
-        x = self.reference.evaluate(krel * self.ts + self.time_shift)
-        return np.transpose(x, (1, 0, 2))
+    def states(self, times):
+        """Exact reference states at relative times, shape (T, J, 5)."""
+        return np.transpose(self.reference.evaluate(times), (1, 0, 2))
 
-    def fine(self, k):
-        """Exact r, r', r'' on the fine grid of period k, shape (N, J, 3)."""
-        t = (k - self.epoch) * self.ts + self._fine_offsets
-        return np.transpose(self.reference.evaluate(t)[..., :3], (1, 0, 2))
+    def sample_times(self, first, last):
+        """Relative times of samples first..last (with the time shift)."""
+        krel = np.arange(first - self.epoch, last - self.epoch + 1)
+        return krel * self.ts + self.time_shift
+
+    def fine_times(self, k):
+        """Relative times of the fine grid of period k."""
+        return (k - self.epoch) * self.ts + self._fine_offsets
 
     def tick(self, k):
         """Sample k is due: publish up to k + preview and the fine grid."""
@@ -181,19 +185,22 @@ class TrajectoryNode(Node):
         first_fine = k if self.last_tick is None else self.last_tick + 1
         self.last_tick = k
         last = k + self.preview
-        if last > self.published:
-            first = self.published + 1
+        first = self.published + 1
+        periods = list(range(max(first_fine, k - 100), k + 1))
+        # One exact evaluation for the new samples and the fine grids.
+        times = [self.sample_times(first, last)] if last >= first else []
+        times += [self.fine_times(kk) for kk in periods]
+        x = self.states(np.concatenate(times))
+        if last >= first:
+            n_new = last - first + 1
             self.pub.publish(itf.pack_reference(
-                self.joints, first, self.ts_ns, self.samples(first, last)))
+                self.joints, first, self.ts_ns, x[:n_new]))
             self.published = last
-        for kk in range(max(first_fine, k - 100), k + 1):
-            f = self.fine(kk)
-            msg = itf.pack_fine(self.joints, kk, self.ts_ns, self.h_ns,
-                                f[:, :, 0])
-            for i, pt in enumerate(msg.points):
-                pt.velocities = f[i, :, 1].tolist()
-                pt.accelerations = f[i, :, 2].tolist()
-            self.pub_fine.publish(msg)
+            x = x[n_new:]
+        n = self.substeps
+        for i, kk in enumerate(periods):
+            self.pub_fine.publish(self._fine.pack(
+                kk, x[i * n:(i + 1) * n, :, :3]))
 
     def _on_timer(self):
         now = self.get_clock().now().nanoseconds
