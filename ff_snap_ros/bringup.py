@@ -1,4 +1,19 @@
-"""Launch-free bringup of the closed loop: in one process or as processes.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Launch-free bringup of the closed loop: in one process or as processes.
 
 :func:`node_configs` turns a :class:`ff_snap_ros.core.loop.Setup` into the
 parameters and remaps of each node, so the ROS loop is configured from the
@@ -60,15 +75,19 @@ def _model_params(model, prefix='model.'):
 def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None, preview=8,
                  timeout=10.0):
-    """The nodes, parameters and remaps that run ``method`` on ``setup``.
+    """
+    Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
     Parameters
     ----------
     setup : ff_snap_ros.core.loop.Setup
+        The experiment.
     method : {'feedback', 'sampled', 'sampled_half', 'bd', 'mr'}
+        Which feedforward runs.
     theta : array_like, shape (J, B), optional
         Default: physical theta of the nominal model.
     orders : sequence of int
+        Basis derivative orders.
     output_dir, run_name : str
         Where the logger writes (run_name defaults to the method).
     preview : int
@@ -188,7 +207,8 @@ def _parameters(params):
 
 
 class _Watcher(Node):
-    """Bringup's own node: graph queries, service calls, progress.
+    """
+    Bringup's own node: graph queries, service calls, progress.
 
     Progress is counted on the light ``joint_states`` topic: one
     measurement per sample.
@@ -205,7 +225,8 @@ class _Watcher(Node):
 
 
 class Bringup:
-    """Bring the loop up, run it, tear it down.
+    """
+    Bring the loop up, run it, tear it down.
 
     Parameters
     ----------
@@ -397,7 +418,8 @@ class Bringup:
             self.call(name)
 
     def run(self, samples, timeout=600.0, progress=None):
-        """Start the plant and spin until ``samples`` samples are measured.
+        """
+        Start the plant and spin until ``samples`` samples are measured.
 
         Returns the wall time of the run [s].
         """
@@ -427,4 +449,3 @@ class Bringup:
                 newer_than
         if not self.spin_until(ok, timeout):
             raise TimeoutError('%s was not written' % path)
-

@@ -1,4 +1,19 @@
-"""Message layouts of ff_snap_ros: packing, unpacking and validation.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Message layouts of ff_snap_ros: packing, unpacking and validation.
 
 Every topic uses a common_interfaces type; the layouts are documented in
 ``docs/interfaces.md`` and implemented only here, so nodes and users' code
@@ -58,7 +73,7 @@ class InterfaceError(ValueError):
 
 
 def period_ns(seconds, name='ts'):
-    """A period in whole nanoseconds, or raise ``ValueError``."""
+    """Return a period in whole nanoseconds, or raise ``ValueError``."""
     try:
         seconds = float(seconds)
     except (TypeError, ValueError):
@@ -128,7 +143,8 @@ def _finite(values, what):
 # -- reference ---------------------------------------------------------------
 
 def pack_reference(names, first_index, ts_ns, states):
-    """Reference samples with preview as a JointTrajectory.
+    """
+    Pack reference samples with preview into a JointTrajectory.
 
     Parameters
     ----------
@@ -161,7 +177,8 @@ def pack_reference(names, first_index, ts_ns, states):
 
 
 def unpack_reference(msg, names, ts_ns):
-    """Validate a reference message and return its samples.
+    """
+    Validate a reference message and return its samples.
 
     Returns
     -------
@@ -205,16 +222,19 @@ def unpack_reference(msg, names, ts_ns):
 # -- fine grid -----------------------------------------------------------------
 
 def pack_fine(names, index, ts_ns, h_ns, values):
-    """Fine-grid values of one control period as a JointTrajectory.
+    """
+    Fine-grid values of one control period as a JointTrajectory.
 
     Parameters
     ----------
     names : sequence of str
+        Joint names, J.
     index : int
         Control sample k.
     ts_ns, h_ns : int
         Control period and fine step [ns].
     values : ndarray, shape (N, J)
+        Value of each joint at each fine point.
 
     """
     msg = JointTrajectory()
@@ -231,7 +251,8 @@ def pack_fine(names, index, ts_ns, h_ns, values):
 
 
 class FinePacker:
-    """Reusable fine-grid message for one publisher (the hot path).
+    """
+    Reusable fine-grid message for one publisher (the hot path).
 
     Equivalent to :func:`pack_fine`, but the N points (and their
     ``time_from_start``) are built once; each call only writes the values.
@@ -245,7 +266,8 @@ class FinePacker:
         self.derivatives = derivatives
 
     def pack(self, index, values):
-        """Fill the message for period ``index``.
+        """
+        Fill the message for period ``index``.
 
         ``values`` has shape (N, J) (positions) or (N, J, d) with d <= 3
         (positions, velocities, accelerations).
@@ -292,7 +314,7 @@ def unpack_fine(msg, names, ts_ns, h_ns):
 # -- stamped per-joint values (measurement, stamped efforts) -------------------
 
 def pack_joint_values(names, index, ts_ns, values, field='position'):
-    """JointState at sample k with ``field`` (position or effort) set."""
+    """Pack a JointState at sample k with ``field`` (position or effort)."""
     msg = JointState()
     msg.header.stamp = to_time(index * ts_ns)
     msg.name = list(names)

@@ -1,3 +1,17 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """PNG plots in the spirit of the paper's figures (matplotlib, Agg)."""
 
 import math
@@ -42,17 +56,23 @@ def _shade(ax, t, labels):
 
 def errors(path, t_fine, curves, labels=None, title='Tracking error e(t)',
            unit='rad'):
-    """Fig. 8: e(t) of several methods on one axis, phases shaded.
+    """
+    Fig. 8: e(t) of several methods on one axis, phases shaded.
 
     Parameters
     ----------
     path : str
         PNG to write.
     t_fine : ndarray, shape (M,)
+        Fine-grid times [s].
     curves : dict
         Label -> e(t), shape (M,).
     labels : ndarray, shape (M,), optional
         Phase labels (``metrics.classify_phases``) for the shading.
+    title : str
+        Plot title.
+    unit : str
+        Unit of the position.
 
     """
     plt, (fig, ax) = _figure(figsize=(9, 4.5))

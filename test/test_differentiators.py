@@ -1,3 +1,17 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Tests of the sampled-data differentiators against closed forms."""
 
 from fractions import Fraction
@@ -32,7 +46,8 @@ def references(n, k):
 
 
 def integrate_chain(psi, x0, n, ts):
-    """Push psi through the exact ZOH n-th integrator; states per sample.
+    """
+    Push psi through the exact ZOH n-th integrator; states per sample.
 
     The chain runs in time scaled by ts (state j times ts^j, input times
     ts^n), where its matrices are exact rationals, so that the harness adds

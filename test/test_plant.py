@@ -1,3 +1,17 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Tests of the modal model and the exact sampled-data simulator."""
 
 import math
@@ -81,7 +95,8 @@ def test_transfer_function_matches_modal_sum():
 
 @pytest.mark.parametrize('hz', [5.0, 30.0, 54.0, 80.0])
 def test_simulated_sinusoid_matches_gc(hz):
-    """Drive the simulator with a finely held sinusoid; fit gain and phase.
+    """
+    Drive the simulator with a finely held sinusoid; fit gain and phase.
 
     With Ts = 20 us the ZOH is a delay of Ts/2 with a sinc gain, known in
     closed form, so the fit must equal G_c(jw) times that ZOH factor.

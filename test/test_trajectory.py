@@ -1,3 +1,17 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Tests of the snap-limited planner and its exact evaluation."""
 
 import numpy as np
@@ -27,7 +41,8 @@ def dense(profile, n=200001):
 
 
 def min_time_search(p, v, a, j, d, seed=0):
-    """Independent optimiser over (t1, t2, t3) of the total time.
+    """
+    Independent optimiser over (t1, t2, t3) of the total time.
 
     For given t1, t2, t3 the best snap level is the largest one the bounds
     allow, and t4 follows from the distance; if t4 would be negative the

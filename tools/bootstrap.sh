@@ -37,8 +37,8 @@ fi
 cd "$repo"
 # shellcheck disable=SC1091
 . "$venv/bin/activate"
-colcon --log-base "$repo/log" build --paths "$repo" \
-  --build-base "$repo/build" --install-base "$repo/install" \
+colcon --log-base "$repo/_ws/log" build --paths "$repo" \
+  --build-base "$repo/_ws/build" --install-base "$repo/_ws/install" \
   --event-handlers console_cohesion- summary- status- terminal_title- >/dev/null
-test -x "$repo/install/lib/ff_snap_ros" || true
-echo "bootstrap: install tree ready at $repo/install" >&2
+test -x "$repo/_ws/install/ff_snap_ros/lib/ff_snap_ros/demo"
+echo "bootstrap: install tree ready at $repo/_ws/install" >&2

@@ -1,4 +1,19 @@
-"""Discrete-time feedback controller K and sampled-data stability margins.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Discrete-time feedback controller K and sampled-data stability margins.
 
 K is a PID in series form with a tamed derivative and a low-pass, optionally
 followed by a notch, designed in continuous time and discretised by the
@@ -31,7 +46,8 @@ __all__ = ['Controller', 'ControllerDesign', 'Margins', 'design',
 
 @dataclass(frozen=True)
 class ControllerDesign:
-    """Parameters of K; the defaults suit the paper's two-inertia stage.
+    """
+    Parameters of K; the defaults suit the paper's two-inertia stage.
 
     The defaults (8 Hz, lead ratio 3, integrator at wc/5, no extra
     low-pass) give on the paper's plant at 5 ms: gain margin 12.8 dB,
@@ -112,11 +128,13 @@ class ControllerDesign:
 
 
 def design(spec, ts):
-    """Discretise K by Tustin with pre-warping at the bandwidth.
+    """
+    Discretise K by Tustin with pre-warping at the bandwidth.
 
     Parameters
     ----------
     spec : ControllerDesign
+        The continuous-time design.
     ts : float
         Sampling time [s].
 
@@ -140,7 +158,8 @@ def design(spec, ts):
 
 
 class Controller:
-    """Streaming discrete-time K for J joints (direct form II transposed).
+    """
+    Streaming discrete-time K for J joints (direct form II transposed).
 
     Parameters
     ----------
@@ -180,7 +199,8 @@ class Controller:
 
 @dataclass(frozen=True)
 class Margins:
-    """Sampled-data loop margins.
+    """
+    Sampled-data loop margins.
 
     Attributes
     ----------
@@ -236,7 +256,8 @@ def _closed_loop_poles(model, b, a, ts):
 
 
 def margins(model, b, a, ts, points=20000):
-    """Gain, phase and modulus margins of the sampled-data loop.
+    """
+    Gain, phase and modulus margins of the sampled-data loop.
 
     Parameters
     ----------

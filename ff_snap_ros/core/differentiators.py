@@ -1,4 +1,19 @@
-"""Sampled-data differentiators: backward (xi_bd) and multirate ZOH (xi_mr).
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Sampled-data differentiators: backward (xi_bd) and multirate ZOH (xi_mr).
 
 Notation follows Mae et al., IFAC-PapersOnLine 55(37), 2022 ("the paper").
 
@@ -67,7 +82,8 @@ def _check_finite(name, a):
 # ---------------------------------------------------------------------------
 
 def zoh_integrator(n, ts):
-    """Exact ZOH discretisation of ``1/s^n`` in controllable canonical form.
+    """
+    Exact ZOH discretisation of ``1/s^n`` in controllable canonical form.
 
     The state is ``[y, y', ..., y^(n-1)]`` (eq. 17).  The closed forms are
     ``A_d[i, i+j] = Ts^j / j!`` and ``b_d[i] = Ts^(n-i) / (n-i)!``.
@@ -100,7 +116,8 @@ def zoh_integrator(n, ts):
 
 
 def lift(a, b, c, d, n):
-    """Lift a discrete-time state-space system over ``n`` samples (eq. 23).
+    """
+    Lift a discrete-time state-space system over ``n`` samples (eq. 23).
 
     Parameters
     ----------
@@ -160,7 +177,8 @@ def _fraction_inverse(m):
 
 @functools.lru_cache(maxsize=None)
 def _scaled_mr_rationals(n):
-    """Exact scaled lifted matrices of the n-th integrator (Ts = 1).
+    """
+    Exact scaled lifted matrices of the n-th integrator (Ts = 1).
 
     Returns ``(a_n, b, binv)`` as tuples of tuples of Fractions: the lifted
     state matrix ``A~^n``, input matrix ``B~`` and ``B~^-1``.
@@ -183,7 +201,8 @@ def _to_float(rows):
 
 @dataclass(frozen=True)
 class MrCoefficients:
-    """Precomputed coefficients of ``xi_mr^n`` for one (n, Ts).
+    """
+    Precomputed coefficients of ``xi_mr^n`` for one (n, Ts).
 
     A frame is computed as
 
@@ -224,7 +243,8 @@ class MrCoefficients:
         return self.gain * self.binv_scaled * self.scale
 
     def lifted_system(self):
-        """Return the SI lifted pair ``(A^n, B)`` of eq. (25), for analysis.
+        """
+        Return the SI lifted pair ``(A^n, B)`` of eq. (25), for analysis.
 
         Returns
         -------
@@ -237,11 +257,13 @@ class MrCoefficients:
         return a_l, b_l
 
     def frames(self, x_prev, x_next):
-        """Frame outputs from the states at the frame's two ends.
+        """
+        Frame outputs from the states at the frame's two ends.
 
         Parameters
         ----------
         x_prev, x_next : ndarray, shape (..., n)
+            States ``[r, ..., r^(n-1)]`` at the frame's start and end.
 
         Returns
         -------
@@ -254,7 +276,8 @@ class MrCoefficients:
 
 
 def mr_coefficients(n, ts):
-    """Coefficients of the n-th order multirate ZOH differentiator (eq. 31).
+    """
+    Coefficients of the n-th order multirate ZOH differentiator (eq. 31).
 
     Parameters
     ----------
@@ -278,7 +301,8 @@ def mr_coefficients(n, ts):
 
 
 def bd_taps(n, ts):
-    """FIR taps of ``xi_bd^n`` (eq. 12): ``psi[k] = sum_m w[m] r[k + off[m]]``.
+    """
+    FIR taps of ``xi_bd^n`` (eq. 12): ``psi[k] = sum_m w[m] r[k + off[m]]``.
 
     Parameters
     ----------
@@ -311,7 +335,8 @@ def bd_taps(n, ts):
 # ---------------------------------------------------------------------------
 
 def xi_bd(r, n, ts):
-    """Backward differentiator ``xi_bd^n`` over a whole sampled reference.
+    """
+    Backward differentiator ``xi_bd^n`` over a whole sampled reference.
 
     Outside the given samples the reference is taken to be at rest: before
     ``k = 0`` it holds ``r[0]``, after ``K-1`` it holds ``r[K-1]``.
@@ -353,7 +378,8 @@ def _rest_state(x_last, n):
 
 
 def xi_mr(x, n, ts):
-    """Multirate ZOH differentiator ``xi_mr^n`` over a whole reference.
+    """
+    Multirate ZOH differentiator ``xi_mr^n`` over a whole reference.
 
     Frame ``i`` (samples ``n*i ... n*i+n-1``) uses the states at samples
     ``n*i`` and ``n*(i+1)``.  A frame boundary beyond the last given sample
@@ -422,7 +448,8 @@ class _Stream:
 
 
 class BdStream(_Stream):
-    """Streaming ``xi_bd^n``: one reference sample in, one output out.
+    """
+    Streaming ``xi_bd^n``: one reference sample in, one output out.
 
     Output ``psi[k]`` is emitted when sample ``k + lead`` arrives
     (``lead = ceil(n/2)``, the least preview possible).  Before the first
@@ -451,7 +478,8 @@ class BdStream(_Stream):
         self._empty = np.zeros((self.joints, 0))
 
     def push(self, x):
-        """Consume reference sample ``k = received``.
+        """
+        Consume reference sample ``k = received``.
 
         Parameters
         ----------
@@ -480,7 +508,8 @@ class BdStream(_Stream):
 
 
 class MrStream(_Stream):
-    """Streaming ``xi_mr^n``: frames of ``n`` outputs per frame boundary.
+    """
+    Streaming ``xi_mr^n``: frames of ``n`` outputs per frame boundary.
 
     When the state at sample ``n*(i+1)`` arrives, the ``n`` outputs of frame
     ``i`` become defined and are returned together (the least preview
@@ -513,7 +542,8 @@ class MrStream(_Stream):
         self._empty = np.zeros((self.joints, 0))
 
     def push(self, x):
-        """Consume reference state ``k = received``.
+        """
+        Consume reference state ``k = received``.
 
         Parameters
         ----------

@@ -1,4 +1,19 @@
-"""Linearly parameterised feedforward ``u_ff[k] = Psi[k] theta`` (eqs. 10-14, 35).
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Linearly parameterised feedforward ``u_ff[k] = Psi[k] theta`` (eqs. 10-14, 35).
 
 A basis is an ordered tuple of derivative orders, default ``(1, 2, 4)``:
 velocity (viscous friction), acceleration ``xi^2 r`` and snap ``xi^4 r``;
@@ -56,7 +71,8 @@ def _check_differentiator(differentiator):
 
 
 def check_theta(theta, joints, n_basis):
-    """Return theta as a finite float array of shape (J, B), or raise.
+    """
+    Return theta as a finite float array of shape (J, B), or raise.
 
     A 1-D theta of length B is accepted for one joint, and a flat sequence
     of length J*B (joint-major) for J joints.
@@ -74,7 +90,8 @@ def check_theta(theta, joints, n_basis):
 
 
 def snap_coefficient(m, k, omega):
-    """Low-frequency snap coefficient ``D`` of eq. (8) [kg s^2].
+    """
+    Low-frequency snap coefficient ``D`` of eq. (8) [kg s^2].
 
     ``D = -m sum_i k_i prod_{j != i} w_j^2 / prod_i w_i^2 = -m sum_i k_i/w_i^2``.
 
@@ -104,7 +121,8 @@ def snap_coefficient(m, k, omega):
 
 
 def physical_theta(model, orders=DEFAULT_ORDERS):
-    """Physical theta for a modal model, one value per basis order.
+    """
+    Physical theta for a modal model, one value per basis order.
 
     Order 1 gets the viscous friction ``c``, order 2 the mass ``m``, order 4
     the snap coefficient ``D`` (eq. 8); any other order gets 0.
@@ -115,6 +133,7 @@ def physical_theta(model, orders=DEFAULT_ORDERS):
         With attributes ``m``, ``k``, ``omega`` and optionally ``viscous``
         (e.g. :class:`ff_snap_ros.core.plant.ModalModel`).
     orders : sequence of int
+        Basis derivative orders.
 
     Returns
     -------
@@ -129,7 +148,8 @@ def physical_theta(model, orders=DEFAULT_ORDERS):
 
 
 def preview_samples(orders, differentiator):
-    """Samples of reference preview the streaming feedforward needs.
+    """
+    Return the reference preview [samples] the streaming form needs.
 
     ``max(n)`` for mr (one frame of the highest order), ``max(ceil(n/2))``
     for bd; 0 for a sampled velocity alone.
@@ -145,7 +165,8 @@ def preview_samples(orders, differentiator):
 
 def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
           sampled_velocity=True):
-    """Basis functions ``Psi`` over a whole sampled reference (batch form).
+    """
+    Basis functions ``Psi`` over a whole sampled reference (batch form).
 
     Parameters
     ----------
@@ -155,7 +176,9 @@ def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
     ts : float
         Sampling time [s].
     orders : sequence of int
-    differentiator : {'mr', 'bd'}
+        Basis derivative orders.
+    differentiator : {'mr', 'bd', 'sampled'}
+        Which sampled-data differentiator realises ``xi^n``.
     sampled_velocity : bool
         Order 1 is the sampled ``r'(k Ts)`` (the paper's choice).
 
@@ -183,12 +206,19 @@ def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
 
 def feedforward(x, theta, ts, orders=DEFAULT_ORDERS, differentiator='mr',
                 sampled_velocity=True):
-    """Batch feedforward ``u_ff[k] = Psi[k] theta``.
+    """
+    Batch feedforward ``u_ff[k] = Psi[k] theta``.
 
     Parameters
     ----------
     x : array_like, shape (J, K, m) or (K, m)
+        Reference states (see :func:`basis`).
     theta : array_like, shape (J, B) or (B,)
+        Parameters, one per basis order and joint.
+    ts : float
+        Sampling time [s].
+    orders, differentiator, sampled_velocity
+        See :func:`basis`.
 
     Returns
     -------
@@ -206,7 +236,8 @@ def feedforward(x, theta, ts, orders=DEFAULT_ORDERS, differentiator='mr',
 
 
 class FeedforwardStream:
-    """Streaming ``u_ff[k] = Psi[k] theta`` for J joints.
+    """
+    Streaming ``u_ff[k] = Psi[k] theta`` for J joints.
 
     Push one reference state per control sample; ``u_ff[k]`` becomes
     available once every basis function is defined at ``k``, i.e. after
@@ -264,7 +295,8 @@ class FeedforwardStream:
         self._out = np.zeros((self.joints, self._size))
 
     def set_theta(self, theta):
-        """Schedule a new theta for the next super-frame boundary.
+        """
+        Schedule a new theta for the next super-frame boundary.
 
         Raises ``ValueError`` (and changes nothing) on a wrong shape or a
         non-finite value.
@@ -272,11 +304,13 @@ class FeedforwardStream:
         self._pending = check_theta(theta, self.joints, len(self.orders))
 
     def push(self, x):
-        """Consume the reference state for sample ``k = received``.
+        """
+        Consume the reference state for sample ``k = received``.
 
         Parameters
         ----------
         x : array_like, shape (J, m), m >= max(max(orders), 2)
+            Reference state ``[r, r', ...]`` of every joint.
 
         Returns
         -------

@@ -1,4 +1,19 @@
-"""The offline sampled-data closed loop of Fig. 1, with no ROS.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The offline sampled-data closed loop of Fig. 1, with no ROS.
 
 It wires the same core objects the ROS nodes use -- the reference
 (:mod:`.trajectory`), :class:`.feedforward.FeedforwardStream`,
@@ -39,7 +54,8 @@ SUBSTEPS = 20
 
 @dataclass
 class LoopResult:
-    """Everything one closed-loop run records.
+    """
+    Everything one closed-loop run records.
 
     Attributes
     ----------
@@ -101,7 +117,8 @@ def _per_joint(name, values, joints, default):
 
 @dataclass
 class Setup:
-    """A complete experiment: reference, plant, controller and timing.
+    """
+    A complete experiment: reference, plant, controller and timing.
 
     Every field maps one to one onto a node parameter (see
     ``ff_snap_ros.bringup``), so the offline loop and the ROS loop are
@@ -169,7 +186,7 @@ class Setup:
 
     @property
     def joints_n(self):
-        """Number of joints J."""
+        """Return the number of joints J."""
         return len(self.joints)
 
     def theta(self, orders=DEFAULT_ORDERS):
@@ -189,13 +206,14 @@ class Setup:
         return JointPlants(sims)
 
     def make_controller(self):
-        """A fresh streaming K for all joints."""
+        """Return a fresh streaming K for all joints."""
         b, a = design(self.controller, self.ts)
         return Controller(b, a, self.joints_n)
 
 
 def paper_setup(joints=1, **kwargs):
-    """The paper's setup: two-inertia stage, 5 ms, 250 us evaluation grid.
+    """
+    Return the paper's setup: two-inertia stage, 5 ms, 250 us grid.
 
     Parameters
     ----------
@@ -210,16 +228,18 @@ def paper_setup(joints=1, **kwargs):
 
 
 def reference_samples(reference, ts, samples, shift=0.0):
-    """Reference states at ``k Ts + shift``, shape (J, samples, 5)."""
+    """Evaluate the reference at ``k Ts + shift``: shape (J, samples, 5)."""
     return reference.evaluate(np.arange(samples) * ts + shift)
 
 
 def run(setup, feedforward=None, ff_shift=0.0, plants=None):
-    """Run the closed loop once.
+    """
+    Run the closed loop once.
 
     Parameters
     ----------
     setup : Setup
+        The experiment.
     feedforward : FeedforwardStream or None
         None: feedback only.
     ff_shift : float
@@ -275,17 +295,20 @@ METHODS = ('feedback', 'sampled', 'sampled_half', 'bd', 'mr')
 
 
 def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS):
-    """Run one of the comparison's methods.
+    """
+    Run one of the comparison's methods.
 
     Parameters
     ----------
     setup : Setup
+        The experiment.
     method : {'feedback', 'sampled', 'sampled_half', 'bd', 'mr'}
         Feedback only; analytic derivatives sampled at k Ts; the same half
         a sample later; backward differentiator; multirate ZOH.
     theta : array_like, shape (J, B), optional
         Default: physical theta of the nominal models.
     orders : sequence of int
+        Basis derivative orders.
 
     Returns
     -------

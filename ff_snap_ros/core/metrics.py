@@ -1,4 +1,19 @@
-"""Summaries of the continuous-time error e(t) on the fine grid.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Summaries of the continuous-time error e(t) on the fine grid.
 
 The fine grid is ``t = k Ts + i h`` with ``h = Ts / N``; index ``k N + i``.
 On-sample points are ``i = 0``, intersample points ``i = 1 ... N-1``.
@@ -15,7 +30,8 @@ PHASES = ('acceleration', 'constant_velocity', 'settling')
 
 
 def classify_phases(velocity, acceleration, rel_tol=1e-9):
-    """Label each fine-grid point by the phase of the exact reference.
+    """
+    Label each fine-grid point by the phase of the exact reference.
 
     ``0`` acceleration (r'' != 0), ``1`` constant velocity (r'' = 0,
     r' != 0), ``2`` settling (r' = r'' = 0).  "Zero" is relative to the
@@ -26,6 +42,8 @@ def classify_phases(velocity, acceleration, rel_tol=1e-9):
     ----------
     velocity, acceleration : ndarray, shape (J, M)
         ``r'(t)`` and ``r''(t)`` on the fine grid.
+    rel_tol : float
+        Relative threshold below which a value counts as zero.
 
     Returns
     -------
@@ -58,7 +76,8 @@ def interval_mask(t, intervals):
 
 
 def summarize(t_fine, e_fine, substeps, labels=None):
-    """RMS and max of e(t), on-sample and intersample, and per phase.
+    """
+    RMS and max of e(t), on-sample and intersample, and per phase.
 
     Parameters
     ----------

@@ -1,4 +1,19 @@
-"""The multi-modal motion system (eq. 3) and its exact sampled-data simulation.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The multi-modal motion system (eq. 3) and its exact sampled-data simulation.
 
 Model.  ``G(s) = 1/(m s^2) + sum_i k_i / (m (s^2 + 2 zeta_i w_i s + w_i^2))``
 in modal state-space form with state
@@ -48,7 +63,8 @@ def _finite(name, value, positive=False, nonnegative=False):
 
 @dataclass(frozen=True)
 class ModalModel:
-    """Rigid body plus flexible modes, eq. (3).
+    """
+    Rigid body plus flexible modes, eq. (3).
 
     Parameters
     ----------
@@ -109,7 +125,7 @@ class ModalModel:
 
     @property
     def modes(self):
-        """Number of flexible modes."""
+        """Return the number of flexible modes."""
         return len(self.k)
 
     @property
@@ -118,7 +134,7 @@ class ModalModel:
         return 2 + 2 * self.modes
 
     def scaled(self, mass=1.0, frequency=1.0):
-        """A mismatched copy: mass times ``mass``, every w_i times ``frequency``."""
+        """Return a mismatched copy: m times ``mass``, w_i times ``frequency``."""
         return ModalModel(m=self.m * mass, k=self.k, zeta=self.zeta,
                           omega=tuple(w * frequency for w in self.omega),
                           viscous=self.viscous,
@@ -185,7 +201,8 @@ def _zoh_cached(a_bytes, b_bytes, n, nu, h):
 
 
 def zoh(a, b, h):
-    """Exact ZOH discretisation over ``h`` seconds: ``(Phi, Gamma)``.
+    """
+    Exact ZOH discretisation over ``h`` seconds: ``(Phi, Gamma)``.
 
     ``b`` may be a vector (one input) or a matrix (n, nu).
     """
@@ -217,7 +234,8 @@ def frequency_response_d(model, ts, w):
 
 @dataclass(frozen=True)
 class PlantOptions:
-    """Real-stage effects, each off by default.
+    """
+    Real-stage effects, each off by default.
 
     Attributes
     ----------
@@ -272,7 +290,8 @@ class _Maps:
 
 
 class PlantSimulator:
-    """Exact sampled-data simulation of one joint.
+    """
+    Exact sampled-data simulation of one joint.
 
     Parameters
     ----------
@@ -339,12 +358,12 @@ class PlantSimulator:
 
     @property
     def t(self):
-        """Current time ``k Ts`` [s]."""
+        """Return the current time ``k Ts`` [s]."""
         return self.k * self.ts
 
     @property
     def y(self):
-        """True continuous-time output now [unit]."""
+        """Return the true continuous-time output now [unit]."""
         return float(self._c @ self.x)
 
     def measure(self):
@@ -358,7 +377,7 @@ class PlantSimulator:
         return y
 
     def applied_input(self, u):
-        """The input the plant will really see for command ``u``."""
+        """Return the input the plant really sees for command ``u``."""
         u = float(u)
         lim = self.options.saturation
         if abs(u) > lim:
@@ -367,7 +386,8 @@ class PlantSimulator:
         return u
 
     def step(self, u, out=None):
-        """Hold command ``u`` over ``[k Ts, (k+1) Ts)`` and advance k.
+        """
+        Hold command ``u`` over ``[k Ts, (k+1) Ts)`` and advance k.
 
         Parameters
         ----------
@@ -406,7 +426,8 @@ class PlantSimulator:
         return out
 
     def propagate(self, dt, u):
-        """Advance the state by an arbitrary ``dt`` [s] with input ``u`` held.
+        """
+        Advance the state by an arbitrary ``dt`` [s] with input ``u`` held.
 
         For the real-time mode, where inputs change at arbitrary instants.
         Does not change ``k``.
@@ -417,7 +438,7 @@ class PlantSimulator:
         self.x = phi @ self.x + gam * self.applied_input(u)
 
     def output_after(self, dt, u):
-        """True output ``dt`` seconds ahead with ``u`` held (state unchanged)."""
+        """Return the true output ``dt`` s ahead with ``u`` held (no step)."""
         phi, gam = zoh(self._a, self._b, float(dt))
         return float(self._c @ (phi @ self.x + gam * self.applied_input(u)))
 
@@ -439,12 +460,12 @@ class JointPlants:
 
     @property
     def joints(self):
-        """Number of joints J."""
+        """Return the number of joints J."""
         return len(self.sims)
 
     @property
     def k(self):
-        """Current sample index."""
+        """Return the current sample index."""
         return self.sims[0].k
 
     def reset(self, seed=None):
@@ -457,7 +478,7 @@ class JointPlants:
         return np.array([s.measure() for s in self.sims])
 
     def outputs(self):
-        """True outputs now, shape (J,)."""
+        """Return the true outputs now, shape (J,)."""
         return np.array([s.y for s in self.sims])
 
     def step(self, u):

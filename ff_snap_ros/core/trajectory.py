@@ -1,4 +1,19 @@
-"""Snap-limited (4th-order) point-to-point trajectories, evaluated exactly.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Snap-limited (4th-order) point-to-point trajectories, evaluated exactly.
 
 The profile is the symmetric 15-segment profile of Lambrechts, Boerlage and
 Steinbuch (2005): snap is piecewise constant in ``{+d, 0, -d}``, jerk is
@@ -104,7 +119,8 @@ def _phases(p, v, a, j, d):
 
 @dataclass(frozen=True)
 class Profile:
-    """One planned point-to-point move, starting at rest at t = 0, r = 0.
+    """
+    One planned point-to-point move, starting at rest at t = 0, r = 0.
 
     Attributes
     ----------
@@ -146,7 +162,8 @@ class Profile:
         return self._starts.copy(), _SIGNS * self.snap
 
     def active_bounds(self):
-        """Which bounds the profile reaches: dict of name -> bool.
+        """
+        Which bounds the profile reaches: dict of name -> bool.
 
         ``'d'`` is reached when the snap level equals d (unquantised, or
         quantisation did not lower it); ``'j'``, ``'a'``, ``'v'`` when the
@@ -171,7 +188,8 @@ class Profile:
                 'v': s * t1 * (t1 + t2) * (2 * t1 + t2 + t3)}
 
     def evaluate(self, t):
-        """Exact ``[r, r', r'', r''', r'''']`` at the times ``t``.
+        """
+        Exact ``[r, r', r'', r''', r'''']`` at the times ``t``.
 
         Parameters
         ----------
@@ -229,7 +247,8 @@ def _build(distance, bounds, phases, snap, ts):
 
 
 def plan(distance, v, a, j, d, ts=None, quantize=False):
-    """Plan a snap-limited point-to-point move.
+    """
+    Plan a snap-limited point-to-point move.
 
     Parameters
     ----------
@@ -279,7 +298,8 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
 
 
 class Sequence:
-    """A C^3 reference made of moves from a start position.
+    """
+    A C^3 reference made of moves from a start position.
 
     ``r(t) = start`` until ``delay``; then the moves follow one another,
     each separated from the next by its dwell time, and after the last the
@@ -328,7 +348,8 @@ class Sequence:
                 for s, p in zip(self.move_starts, self.profiles)]
 
     def phase_intervals(self):
-        """Time intervals of each kind of phase, for phase-wise metrics.
+        """
+        Time intervals of each kind of phase, for phase-wise metrics.
 
         Returns
         -------
@@ -356,7 +377,8 @@ class Sequence:
                 'settling': settle}
 
     def _table(self):
-        """Piece table of the whole sequence: starts (P,), coefficients (P, 5).
+        """
+        Piece table of the whole sequence: starts (P,), coefficients (P, 5).
 
         One piece per segment of every move, plus a hold piece before the
         first move and after each move, so that evaluation is a single
@@ -375,7 +397,8 @@ class Sequence:
         return np.array(starts), np.array(coef)
 
     def evaluate(self, t):
-        """Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5).
+        """
+        Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5).
 
         Vectorised: one ``searchsorted`` over the piece table and a Horner
         evaluation of the quartic of each point's piece.
@@ -398,7 +421,8 @@ class Sequence:
 
 def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
                   repeat=1, ts=None, quantize=False):
-    """Plan a sequence of moves with shared bounds.
+    """
+    Plan a sequence of moves with shared bounds.
 
     Parameters
     ----------
@@ -438,7 +462,8 @@ def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
 
 
 class MultiJointReference:
-    """Independent sequences for J joints, evaluated together.
+    """
+    Independent sequences for J joints, evaluated together.
 
     Parameters
     ----------
@@ -455,7 +480,7 @@ class MultiJointReference:
 
     @property
     def joints(self):
-        """Number of joints J."""
+        """Return the number of joints J."""
         return len(self.sequences)
 
     def evaluate(self, t):
@@ -473,7 +498,8 @@ class MultiJointReference:
 
 def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
                 delay=0.0, repeat=1, ts=None, quantize=False):
-    """One call for J joints: the same move list, scaled per joint.
+    """
+    One call for J joints: the same move list, scaled per joint.
 
     Parameters
     ----------

@@ -1,3 +1,17 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Shared glue of the nodes: parameters, QoS, executors and ``main()``."""
 
 import math
@@ -35,12 +49,15 @@ class ParameterError(ValueError):
 
 def declare(node, name, default, description, read_only=False,
             low=None, high=None, array_type=None):
-    """Declare a typed parameter with a descriptor (and range if given).
+    """
+    Declare a typed parameter with a descriptor (and range if given).
 
     Parameters
     ----------
     node : rclpy.node.Node
+        The node that owns the parameter.
     name : str
+        Parameter name.
     default : bool, int, float, str or list
         Typed default; for a list, ``array_type`` gives the element type
         (so an empty default still has a type).
@@ -50,6 +67,8 @@ def declare(node, name, default, description, read_only=False,
         True where a change at run time makes no sense.
     low, high : number, optional
         Inclusive range (scalars only).
+    array_type : type, optional
+        Element type of a list parameter.
 
     Returns
     -------
@@ -95,7 +114,7 @@ def declare(node, name, default, description, read_only=False,
 
 
 def value(node, name):
-    """A parameter's value; arrays as lists, an unset typed array as []."""
+    """Return a parameter's value; arrays as lists, an unset array as []."""
     from rclpy.exceptions import ParameterUninitializedException
     try:
         v = node.get_parameter(name).value
@@ -109,12 +128,13 @@ def value(node, name):
 
 
 def result(ok, reason=''):
-    """A SetParametersResult."""
+    """Return a SetParametersResult."""
     return SetParametersResult(successful=bool(ok), reason=reason)
 
 
 def make_executor(kind='events', context=None):
-    """An executor: ``'events'`` (EventsExecutor) or ``'single'``.
+    """
+    Create an executor: ``'events'`` (EventsExecutor) or ``'single'``.
 
     EventsExecutor is about 5x faster here; in rclpy 7.1.6 it only fires
     timers when every spin call has a finite timeout, so always spin it
@@ -130,7 +150,8 @@ def make_executor(kind='events', context=None):
 
 
 def spin_until(executor, done, timeout, step=0.05):
-    """Spin with finite timeouts until ``done()`` or ``timeout`` seconds.
+    """
+    Spin with finite timeouts until ``done()`` or ``timeout`` seconds.
 
     Returns ``done()``.
     """
@@ -145,7 +166,8 @@ def spin_until(executor, done, timeout, step=0.05):
 
 
 def run(node_factory, args=None):
-    """The Jazzy ``main()`` idiom, with a finite-timeout spin loop.
+    """
+    Run a node with the Jazzy ``main()`` idiom and finite-timeout spins.
 
     The executor is EventsExecutor unless ``FF_SNAP_EXECUTOR=single``.
 

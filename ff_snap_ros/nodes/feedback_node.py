@@ -1,4 +1,19 @@
-"""feedback_node: the paper's K, ``u[k] = K (r[k] - y[k]) + u_ff[k]``.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+feedback_node: the paper's K, ``u[k] = K (r[k] - y[k]) + u_ff[k]``.
 
 Topics (relative, remappable)
     ``joint_states`` (in, JointState): the measurement y[k] (stamp k Ts).
@@ -216,4 +231,3 @@ def main(args=None):
 
 if __name__ == '__main__':
     raise SystemExit(main())
-

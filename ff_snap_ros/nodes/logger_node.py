@@ -1,4 +1,19 @@
-"""logger_node: records e(t) = r(t) - y(t) on the fine grid, and the loop.
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+logger_node: records e(t) = r(t) - y(t) on the fine grid, and the loop.
 
 Topics (relative, remappable; all in)
     ``reference_fine`` (JointTrajectory): exact r, r', r'' on the fine grid.
@@ -161,7 +176,7 @@ class LoggerNode(Node):
     # -- assembling and writing ----------------------------------------------
 
     def arrays(self):
-        """The run as arrays (see the schema), or None if empty."""
+        """Assemble the recorded run (see the schema); None if empty."""
         ks = sorted(k for k in self.ref if k in self.out)
         if not ks:
             return None
@@ -195,7 +210,7 @@ class LoggerNode(Node):
                     phase=metrics.classify_phases(v_fine, a_fine), **per_k)
 
     def summary(self, data):
-        """The JSON summary of a run's arrays."""
+        """Compute the JSON summary of a run's arrays."""
         s = metrics.summarize(data['t_fine'], data['e_fine'],
                               self.substeps, data['phase'])
         s['samples'] = int(data['k'].size)
@@ -248,7 +263,7 @@ class LoggerNode(Node):
         return response
 
     def shutdown(self):
-        """Flush the run on shutdown (called by ``run()``)."""
+        """Flush the recorded run when the node stops."""
         if self.dirty:
             self.save()
 
