@@ -239,12 +239,19 @@ class Bringup:
     executor : {'events', 'single'}
     workdir : str, optional
         Where params files and process logs go (default: a temp folder).
+    remaps : dict, optional
+        Topic remaps applied to every node (and to the bringup's own
+        watcher), e.g. ``{'effort_command': '/effort_controller/commands'}``;
+        a node's own remaps take precedence.
 
     """
 
     def __init__(self, nodes, processes=False, domain_id=None,
-                 executor='events', workdir=None):
-        self.configs = list(nodes)
+                 executor='events', workdir=None, remaps=None):
+        self.remaps = dict(remaps or {})
+        self.configs = [NodeConfig(c.exe, c.name, c.params,
+                                   {**self.remaps, **c.remaps})
+                        for c in nodes]
         self.processes = processes
         self.domain_id = domain_id
         self.executor_kind = executor
@@ -272,7 +279,10 @@ class Bringup:
             kw['domain_id'] = int(self.domain_id)
         rclpy.init(context=self.context, **kw)
         self.executor = make_executor(self.executor_kind, self.context)
-        self.watcher = _Watcher(context=self.context)
+        args = ['--ros-args']
+        for a, b in self.remaps.items():
+            args += ['-r', '%s:=%s' % (a, b)]
+        self.watcher = _Watcher(context=self.context, cli_args=args)
         self.executor.add_node(self.watcher)
         if self.processes:
             self._start_processes()
@@ -386,7 +396,11 @@ class Bringup:
         if 'trajectory_ff' in names:
             graph['/reference'] = (1, 1)
             graph['/reference_ff'] = (1, 1)
-        return graph
+
+        def resolved(topic):
+            target = self.remaps.get(topic[1:], topic[1:])
+            return target if target.startswith('/') else '/' + target
+        return {resolved(t): v for t, v in graph.items()}
 
     def _services(self):
         out = ['/plant_simulator_node/start']

@@ -1,0 +1,73 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Shared fixtures of the ROS tests: isolated contexts, domains, executables.
+
+Every ROS test runs on its own ROS_DOMAIN_ID (a per-session base plus a
+counter) and discovery is kept on this machine
+(``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``), so parallel runs and other
+ROS graphs on the host never meet.
+"""
+
+import itertools
+import os
+
+import pytest
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.pop('ROS_LOCALHOST_ONLY', None)
+
+_BASE = 1 + (os.getpid() * 37) % 150
+_COUNTER = itertools.count()
+
+
+def next_domain():
+    """Return a fresh domain id for one test (1 ... 230)."""
+    return _BASE + next(_COUNTER) % 80
+
+
+@pytest.fixture
+def domain_id():
+    """Return a ROS_DOMAIN_ID private to this test."""
+    return next_domain()
+
+
+@pytest.fixture
+def ros(domain_id):
+    """Yield an initialised rclpy Context on a private domain, and its id."""
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        yield ctx, domain_id
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def executor(ros):
+    """Return an EventsExecutor bound to the test's context."""
+    from ff_snap_ros.nodes.common import make_executor
+    ex = make_executor('events', ros[0])
+    yield ex
+    ex.shutdown()
+
+
+@pytest.fixture
+def sub_env(domain_id):
+    """Return the environment for node subprocesses of this test."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    return env

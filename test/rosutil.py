@@ -1,0 +1,77 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Helpers of the ROS tests: a probe node, spinning, parameters."""
+
+import subprocess
+import time
+
+from ff_snap_ros.nodes.common import DATA_QOS, spin_until
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+
+class Probe(Node):
+    """A test node: records what arrives, publishes what the test says."""
+
+    def __init__(self, context, name='probe', cli_args=None):
+        super().__init__(name, context=context, cli_args=cli_args)
+        self.got = {}
+        self.pubs = {}
+
+    def listen(self, msg_type, topic):
+        """Record every message on ``topic`` in ``self.got[topic]``."""
+        self.got[topic] = []
+        self.create_subscription(msg_type, topic,
+                                 self.got[topic].append, DATA_QOS)
+        return self.got[topic]
+
+    def publisher(self, msg_type, topic):
+        """Return (and keep) a publisher on ``topic``."""
+        self.pubs[topic] = self.create_publisher(msg_type, topic, DATA_QOS)
+        return self.pubs[topic]
+
+    def matched(self, topic, publishers=0, subscribers=0):
+        """Return True when ``topic`` has at least these endpoints."""
+        return (self.count_publishers(topic) >= publishers
+                and self.count_subscribers(topic) >= subscribers)
+
+
+def spin(executor, cond, timeout=10.0):
+    """Spin until ``cond()``; fail the test if it does not happen."""
+    assert spin_until(executor, cond, timeout), 'timed out after %.1f s' % (
+        timeout,)
+
+
+def spin_for(executor, seconds):
+    """Spin for a while (to let messages that should not come, not come)."""
+    spin_until(executor, lambda: False, seconds)
+
+
+def set_params(node, **values):
+    """Set parameters on an in-process node; return the results."""
+    return node.set_parameters([Parameter(k, value=v)
+                                for k, v in values.items()])
+
+
+def stop_process(proc, timeout=15.0):
+    """SIGINT a node process (like Ctrl-C) and return its exit code."""
+    if proc.poll() is None:
+        proc.send_signal(subprocess.signal.SIGINT)
+    end = time.monotonic() + timeout
+    while proc.poll() is None and time.monotonic() < end:
+        time.sleep(0.05)
+    if proc.poll() is None:
+        proc.kill()
+    return proc.wait()

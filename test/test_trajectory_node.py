@@ -1,0 +1,174 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""trajectory_node over real DDS: in-process and as a ros2-run process."""
+
+import subprocess
+
+from ff_snap_ros import bringup
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import trajectory as tr
+from ff_snap_ros.nodes.trajectory_node import TrajectoryNode
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from rosutil import Probe, set_params, spin, spin_for, stop_process
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+pytestmark = pytest.mark.ros
+TS_NS = 5_000_000
+PARAMS = dict(joints=['a', 'b'], moves=[0.02, -0.02], scale=[1.0, -3.0],
+              start=[0.1, 0.0], v=0.5, a=20.0, j=2000.0, d=4e5, dwell=0.05,
+              start_delay=0.01, sync='measurement', preview=6)
+
+
+def planned():
+    return tr.plan_joints(2, [0.02, -0.02], 0.5, 20.0, 2000.0, 4e5,
+                          scale=[1.0, -3.0], start=[0.1, 0.0], dwell=0.05,
+                          delay=0.01)
+
+
+def received_samples(msgs):
+    """Sample index -> states (J, 5) from reference messages."""
+    out = {}
+    for m in msgs:
+        k0, x = itf.unpack_reference(m, ['a', 'b'], TS_NS)
+        for p in range(x.shape[0]):
+            out[k0 + p] = x[p]
+    return out
+
+
+def drive(executor, probe, got, first, count, topic='joint_states'):
+    pub = probe.pubs[topic]
+    for k in range(first, first + count):
+        pub.publish(itf.pack_joint_values(['a', 'b'], k, TS_NS, [0.0, 0.0]))
+        spin(executor, lambda: received_samples(got).get(k + 6) is not None)
+
+
+def check_against_planner(samples, epoch, ref):
+    ks = sorted(samples)
+    x = np.stack([samples[k] for k in ks])            # (K, J, 5)
+    expect = ref.evaluate((np.array(ks) - epoch) * 0.005)  # (J, K, 5)
+    expect = np.transpose(expect, (1, 0, 2))
+    scale = np.max(np.abs(expect), axis=(0, 1))
+    err = np.max(np.abs(x - expect), axis=(0, 1)) / scale
+    assert np.all(err <= 1e-12), err
+
+
+def test_in_process_samples_match_planner(ros, executor):
+    ctx, _ = ros
+    node = TrajectoryNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in PARAMS.items()])
+    probe = Probe(ctx)
+    for n in (node, probe):
+        executor.add_node(n)
+    got = probe.listen(JointTrajectory, 'reference')
+    fine = probe.listen(JointTrajectory, 'reference_fine')
+    probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/reference', publishers=1))
+    drive(executor, probe, got, 1000, 60)
+    samples = received_samples(got)
+    assert min(samples) == 1000 and max(samples) == 1059 + 6
+    check_against_planner(samples, 1000, planned())
+    # Fine grid: exact r(t) at k Ts + i h.
+    spin(executor, lambda: len(fine) >= 60)
+    k, vals = itf.unpack_fine(fine[10], ['a', 'b'], TS_NS, 250_000)
+    t = (k - 1000) * 0.005 + np.arange(20) * 0.00025
+    np.testing.assert_allclose(vals, planned().evaluate(t)[..., 0].T,
+                               rtol=0, atol=1e-15)
+
+
+def test_timer_mode_on_sim_time(ros, executor):
+    """sync=timer follows /clock with use_sim_time."""
+    ctx, _ = ros
+    params = dict(PARAMS, sync='timer', use_sim_time=True)
+    node = TrajectoryNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    probe = Probe(ctx)
+    for n in (node, probe):
+        executor.add_node(n)
+    got = probe.listen(JointTrajectory, 'reference')
+    clock = probe.publisher(Clock, '/clock')
+    spin(executor, lambda: probe.matched('/clock', subscribers=1))
+    for k in range(200, 240):
+        clock.publish(Clock(clock=itf.to_time(k * TS_NS)))
+        spin_for(executor, 0.01)
+    samples = received_samples(got)
+    assert samples, 'no reference on sim time'
+    assert max(samples) >= 230
+    check_against_planner(samples, min(samples), planned())
+
+
+def test_runtime_rejection_keeps_running(ros, executor):
+    ctx, _ = ros
+    node = TrajectoryNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in PARAMS.items()])
+    probe = Probe(ctx)
+    for n in (node, probe):
+        executor.add_node(n)
+    got = probe.listen(JointTrajectory, 'reference')
+    probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1))
+    res = set_params(node, v=-1.0)[0]          # outside the declared range
+    assert not res.successful and 'out of range' in res.reason
+    res = set_params(node, v=0.0)[0]           # in range, but infeasible
+    assert not res.successful and 'v must be finite and > 0' in res.reason
+    res = set_params(node, scale=[1.0])[0]
+    assert not res.successful and 'scale' in res.reason
+    assert node.get_parameter('v').value == 0.5
+    drive(executor, probe, got, 0, 10)
+    check_against_planner(received_samples(got), 0, planned())
+    # A bad measurement (unknown joint) is rejected and logged; still alive.
+    probe.pubs['joint_states'].publish(itf.pack_joint_values(
+        ['a', 'zz'], 10, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.rejected == 1)
+    drive(executor, probe, got, 10, 5)
+
+
+def test_subprocess_with_remap_and_params_file(ros, executor, sub_env,
+                                               tmp_path):
+    ctx, _ = ros
+    pfile = bringup.write_params_file(tmp_path / 'traj.yaml',
+                                      'trajectory_node', PARAMS)
+    cmd = [bringup.executable('trajectory_node'), '--ros-args',
+           '--params-file', str(pfile), '-r', 'reference:=/test/ref',
+           '-r', 'joint_states:=/stage/y']
+    proc = subprocess.Popen(cmd, env=sub_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        probe = Probe(ctx)
+        executor.add_node(probe)
+        got = probe.listen(JointTrajectory, '/test/ref')
+        probe.publisher(JointState, '/stage/y')
+        spin(executor, lambda: probe.matched('/stage/y', subscribers=1)
+             and probe.matched('/test/ref', publishers=1), timeout=30)
+        drive(executor, probe, got, 500, 40, topic='/stage/y')
+        check_against_planner(received_samples(got), 500, planned())
+    finally:
+        assert stop_process(proc) == 0
+
+
+def test_invalid_parameters_exit_nonzero(sub_env, tmp_path):
+    bad = dict(PARAMS, v=0.0)
+    pfile = bringup.write_params_file(tmp_path / 'bad.yaml',
+                                      'trajectory_node', bad)
+    proc = subprocess.run([bringup.executable('trajectory_node'),
+                           '--ros-args', '--params-file', str(pfile)],
+                          env=sub_env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert 'v must be finite and > 0' in proc.stderr
