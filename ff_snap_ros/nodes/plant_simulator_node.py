@@ -32,7 +32,8 @@ first valid command received after y[k] is u[k]; the plant integrates
 on.  If no command arrives within ``input_timeout`` seconds (wall time),
 it holds the last input, counts the event in ``missed_inputs``, warns, and
 moves on: never a hang, never a crash.  A run starts with ``~/start`` (or,
-with ``autostart``, once a publisher on ``effort_command`` is seen) and
+with ``autostart``, once ``effort_command`` has a publisher and
+``joint_states`` a subscriber) and
 lasts ``samples`` samples (0: forever).  ``~/reset`` stops the run and
 returns the plant to its initial state; sample indices keep counting, so
 the clock never runs backwards.
@@ -126,7 +127,8 @@ class PlantSimulatorNode(Node):
         self.samples = declare(self, 'samples', 0,
                                'Run length [samples] (0: forever).', low=0)
         self.autostart = declare(self, 'autostart', True,
-                                 'Start when effort_command has a publisher.',
+                                 'Start when effort_command has a publisher '
+                                 'and joint_states a subscriber.',
                                  read_only=True)
         m = pl.ModalModel()
         ro = dict(read_only=True)
@@ -207,7 +209,8 @@ class PlantSimulatorNode(Node):
             self.destroy_timer(self._auto)
             return
         if self.count_publishers(self.resolve_topic_name(
-                'effort_command')) > 0:
+                'effort_command')) > 0 and self.pub_y.get_subscription_count(
+                ) > 0:
             self.destroy_timer(self._auto)
             self.begin()
 

@@ -1,0 +1,226 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""plant_simulator_node over real DDS against the offline model."""
+
+import subprocess
+
+from ff_snap_ros import bringup
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import plant as pl
+from ff_snap_ros.nodes.plant_simulator_node import PlantSimulatorNode
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from rosutil import Probe, spin, spin_for, stop_process
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+pytestmark = pytest.mark.ros
+TS_NS = 5_000_000
+H_NS = 250_000
+JOINTS = ['x', 'y']
+PARAMS = dict(joints=JOINTS, autostart=False, samples=0, input_timeout=5.0,
+              mass_scale=[1.0, 1.2], frequency_scale=[1.0, 0.9],
+              initial_position=[0.0, 0.3])
+
+
+def scripted(k):
+    return np.array([0.01 * np.sin(0.1 * k), -0.02 * np.cos(0.07 * k)])
+
+
+def offline(n):
+    sims = [pl.PlantSimulator(pl.ModalModel().scaled(mass=ms, frequency=fs),
+                              5e-3, 20, x0=[p0, 0, 0, 0])
+            for ms, fs, p0 in ((1.0, 1.0, 0.0), (1.2, 0.9, 0.3))]
+    plants = pl.JointPlants(sims)
+    ys, fine = [], []
+    for k in range(n):
+        ys.append(plants.measure())
+        fine.append(plants.step(scripted(k)).T.copy())
+    return np.array(ys), np.array(fine)
+
+
+class Driver:
+    """Answers every measurement y[k] with the scripted u[k]."""
+
+    def __init__(self, probe, topic='effort_command', stop_at=None,
+                 skip=()):
+        self.probe, self.y, self.stop_at, self.skip = probe, {}, stop_at, skip
+        self.pub = probe.publisher(Float64MultiArray, topic)
+        self.bad = []
+
+    def __call__(self, msg):
+        k, y = itf.unpack_joint_values(msg, JOINTS, TS_NS)
+        self.y[k] = y
+        if self.stop_at is not None and len(self.y) > self.stop_at:
+            return
+        for bad in self.bad:      # rejected first, must change nothing
+            self.pub.publish(bad)
+        if k not in self.skip:
+            self.pub.publish(itf.pack_command(scripted(len(self.y) - 1)))
+
+
+def bring_up(ctx, executor, params, topics=None):
+    node = PlantSimulatorNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    return node, probe
+
+
+def start(executor, probe, name='/plant_simulator_node/start'):
+    cli = probe.create_client(Trigger, name)
+    spin(executor, cli.service_is_ready, 30)
+    fut = cli.call_async(Trigger.Request())
+    spin(executor, fut.done)
+    assert fut.result().success
+
+
+def fine_values(msgs):
+    return np.array([itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[1]
+                     for m in msgs])
+
+
+def test_lockstep_matches_offline_model(ros, executor):
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, dict(PARAMS, samples=120))
+    drv = Driver(probe)
+    probe.create_subscription(JointState, 'joint_states', drv, 200)
+    fine = probe.listen(JointTrajectory, 'output_fine')
+    clock = probe.listen(Clock, '/clock')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1)
+         and probe.matched('/joint_states', publishers=1))
+    start(executor, probe)
+    spin(executor, lambda: len(fine) >= 120, 60)
+    spin_for(executor, 0.2)
+    assert len(fine) == 120 and not node.running     # the run ended
+    ys, expect = offline(120)
+    got_y = np.array([drv.y[k] for k in sorted(drv.y)])
+    np.testing.assert_allclose(got_y, ys, rtol=0, atol=1e-12 * np.abs(
+        ys).max())
+    np.testing.assert_allclose(fine_values(fine), expect, rtol=0,
+                               atol=1e-12 * np.abs(expect).max())
+    stamps = [itf.stamp_ns(c.clock) for c in clock]
+    assert stamps[:3] == [0, TS_NS, 2 * TS_NS]
+
+
+def test_bad_commands_are_rejected_and_loop_goes_on(ros, executor):
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, dict(PARAMS, samples=30))
+    drv = Driver(probe)
+    drv.bad = [itf.pack_command([np.nan, 0.0]),
+               itf.pack_command([1.0, 2.0, 3.0])]
+    probe.create_subscription(JointState, 'joint_states', drv, 200)
+    fine = probe.listen(JointTrajectory, 'output_fine')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
+    start(executor, probe)
+    spin(executor, lambda: len(fine) >= 30, 60)
+    assert node.rejected == 60 and node.missed_inputs == 0
+    _, expect = offline(30)
+    np.testing.assert_allclose(fine_values(fine), expect, rtol=0,
+                               atol=1e-12 * np.abs(expect).max())
+
+
+def test_missing_input_holds_last_after_timeout(ros, executor):
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, dict(PARAMS, samples=12,
+                                               input_timeout=0.2))
+    drv = Driver(probe, skip=(5, 6))
+    probe.create_subscription(JointState, 'joint_states', drv, 200)
+    fine = probe.listen(JointTrajectory, 'output_fine')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
+    start(executor, probe)
+    spin(executor, lambda: len(fine) >= 12, 30)
+    assert node.missed_inputs == 2
+    # Offline: samples 5 and 6 hold u[4]; then the script goes on.
+    sims = [pl.PlantSimulator(pl.ModalModel().scaled(mass=ms, frequency=fs),
+                              5e-3, 20, x0=[p0, 0, 0, 0])
+            for ms, fs, p0 in ((1.0, 1.0, 0.0), (1.2, 0.9, 0.3))]
+    plants = pl.JointPlants(sims)
+    expect, sent = [], 0
+    u = np.zeros(2)
+    for k in range(12):
+        if k not in (5, 6):
+            u = scripted(sent)
+        sent += 1
+        expect.append(plants.step(u).T.copy())
+    np.testing.assert_allclose(fine_values(fine), np.array(expect), rtol=0,
+                               atol=1e-12)
+
+
+def test_reset_and_restart(ros, executor):
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, dict(PARAMS, samples=10))
+    drv = Driver(probe)
+    probe.create_subscription(JointState, 'joint_states', drv, 200)
+    fine = probe.listen(JointTrajectory, 'output_fine')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
+    start(executor, probe)
+    spin(executor, lambda: len(fine) >= 10)
+    first = fine_values(fine)
+    drv.y.clear()
+    start(executor, probe, '/plant_simulator_node/reset')
+    start(executor, probe)
+    spin(executor, lambda: len(fine) >= 20)
+    second = fine_values(fine[10:])
+    np.testing.assert_array_equal(first, second)   # same state, same input
+    k, _ = itf.unpack_fine(fine[10], JOINTS, TS_NS, H_NS)
+    assert k == 10                                  # time never goes back
+
+
+def test_subprocess_matches_offline(ros, executor, sub_env, tmp_path):
+    ctx, _ = ros
+    pfile = bringup.write_params_file(tmp_path / 'plant.yaml',
+                                      'plant_simulator_node',
+                                      dict(PARAMS, samples=50,
+                                           autostart=True))
+    proc = subprocess.Popen(
+        [bringup.executable('plant_simulator_node'), '--ros-args',
+         '--params-file', str(pfile), '-r', 'effort_command:=/stage/u'],
+        env=sub_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        probe = Probe(ctx)
+        executor.add_node(probe)
+        fine = probe.listen(JointTrajectory, 'output_fine')
+        drv = Driver(probe, topic='/stage/u')
+        probe.create_subscription(JointState, 'joint_states', drv, 200)
+        spin(executor, lambda: len(fine) >= 50, 60)
+        _, expect = offline(50)
+        np.testing.assert_allclose(fine_values(fine), expect, rtol=0,
+                                   atol=1e-12 * np.abs(expect).max())
+    finally:
+        assert stop_process(proc) == 0
+
+
+@pytest.mark.parametrize('bad,reason', [
+    (dict(**{'model.m': -1.0}), 'm must be > 0'),
+    (dict(**{'model.k': [0.5]}), 'k must be -1 or +1'),
+    (dict(mass_scale=[1.0]), 'mass_scale must have one entry per joint'),
+    (dict(mode='warp'), 'mode must be'),
+])
+def test_bad_parameters_exit_nonzero(bad, reason, sub_env, tmp_path):
+    pfile = bringup.write_params_file(tmp_path / 'p.yaml',
+                                      'plant_simulator_node',
+                                      dict(PARAMS, **bad))
+    proc = subprocess.run([bringup.executable('plant_simulator_node'),
+                           '--ros-args', '--params-file', str(pfile)],
+                          env=sub_env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert reason in proc.stderr
