@@ -1,0 +1,178 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""feedforward_node and feedback_node over real DDS."""
+
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import control as ct
+from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import trajectory as tr
+from ff_snap_ros.nodes.feedback_node import FeedbackNode
+from ff_snap_ros.nodes.feedforward_node import FeedforwardNode
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosutil import Probe, set_params, spin, spin_for
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import JointTrajectory
+
+pytestmark = pytest.mark.ros
+TS_NS = 5_000_000
+JOINTS = ['a', 'b']
+THETA = [0.01, 4e-4, 3.5e-9, 0.02, 8e-4, 7e-9]
+
+
+def reference(k):
+    ref = tr.plan_joints(2, [0.05, -0.05], 0.5, 20.0, 2000.0, 4e5,
+                         scale=[1.0, 2.0], dwell=0.05, delay=0.01)
+    return np.transpose(ref.evaluate(np.arange(k) * 0.005), (1, 0, 2))
+
+
+def make(ctx, executor, **params):
+    p = dict(joints=JOINTS, theta=THETA, timed_output=False)
+    p.update(params)
+    node = FeedforwardNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in p.items()])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    out = probe.listen(JointState, 'feedforward_stamped')
+    pub = probe.publisher(JointTrajectory, 'reference')
+    spin(executor, lambda: probe.matched('/reference', subscribers=1)
+         and probe.matched('/feedforward_stamped', publishers=1))
+    return node, probe, out, pub
+
+
+def values(msgs):
+    got = {}
+    for m in msgs:
+        k, v = itf.unpack_joint_values(m, JOINTS, TS_NS, 'effort')
+        got[k] = v
+    return got
+
+
+@pytest.mark.parametrize('diff', ['mr', 'bd'])
+def test_stream_over_ros_equals_batch(ros, executor, diff):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor, differentiator=diff)
+    x = reference(150)
+    k0 = 7000
+    for i in range(0, 150, 3):           # messages of 3 samples
+        pub.publish(itf.pack_reference(JOINTS, k0 + i, TS_NS, x[i:i + 3]))
+    preview = ffm.preview_samples((1, 2, 4), diff)
+    spin(executor, lambda: len(out) >= 150 - preview - 4)
+    got = values(out)
+    batch = ffm.feedforward(np.transpose(x, (1, 0, 2)),
+                            np.reshape(THETA, (2, 3)), 0.005,
+                            differentiator=diff)
+    ks = sorted(got)
+    assert ks[0] == k0
+    np.testing.assert_allclose(np.array([got[k] for k in ks]).T,
+                               batch[:, :len(ks)], rtol=0,
+                               atol=1e-12 * np.abs(batch).max())
+
+
+def test_live_theta_validation_and_frame_boundary(ros, executor):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor)
+    for bad, why in (([1.0, 2.0], 'theta must have 2 x 3 = 6 entries'),
+                     ([float('nan')] * 6, 'non-finite')):
+        res = set_params(node, theta=bad)[0]
+        assert not res.successful and why in res.reason
+    x = reference(80)
+    for i in range(40):
+        pub.publish(itf.pack_reference(JOINTS, i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: len(out) >= 36)
+    new = list(2 * np.array(THETA))
+    assert set_params(node, theta=new)[0].successful
+    emitted = node.stream.emitted
+    for i in range(40, 80):
+        pub.publish(itf.pack_reference(JOINTS, i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: len(out) >= 76)
+    got = values(out)
+    b0 = ffm.feedforward(np.transpose(x, (1, 0, 2)),
+                         np.reshape(THETA, (2, 3)), 0.005)
+    b1 = ffm.feedforward(np.transpose(x, (1, 0, 2)),
+                         np.reshape(new, (2, 3)), 0.005)
+    switch = -(-emitted // 4) * 4
+    for k in sorted(got):
+        expect = b0[:, k] if k < switch else b1[:, k]
+        np.testing.assert_allclose(got[k], expect, rtol=0,
+                                   atol=1e-12 * np.abs(b1).max())
+
+
+def test_bad_reference_rejected_and_node_keeps_going(ros, executor):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor)
+    x = reference(20)
+    pub.publish(itf.pack_reference(['a', 'zz'], 0, TS_NS, x[:1]))
+    bad = itf.pack_reference(JOINTS, 0, TS_NS, x[:1])
+    bad.points[0].positions = [float('nan'), 0.0]
+    pub.publish(bad)
+    spin(executor, lambda: node.rejected == 2)
+    for i in range(20):
+        pub.publish(itf.pack_reference(JOINTS, i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: len(out) >= 16)
+    # A gap restarts the stream and is counted.
+    pub.publish(itf.pack_reference(JOINTS, 40, TS_NS, x[:1]))
+    spin(executor, lambda: node.gaps == 1)
+
+
+def test_late_reference_gives_zeros_on_the_timer(ros, executor):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor, timed_output=True)
+    timed = probe.listen(Float64MultiArray, 'feedforward')
+    x = reference(8)
+    # Reference for samples far in the past: nothing is due now.
+    pub.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
+    spin(executor, lambda: len(timed) >= 5 and node.late >= 3)
+    assert all(list(m.data) == [0.0, 0.0] for m in timed)
+
+
+def test_feedback_node_rules(ros, executor):
+    """u = K e + u_ff; a missing u_ff uses 0 (counted), never raises."""
+    ctx, _ = ros
+    node = FeedbackNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('input_timeout', value=0.0)])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    cmds = probe.listen(JointState, 'effort_command_stamped')
+    ref = probe.publisher(JointTrajectory, 'reference')
+    ff = probe.publisher(JointState, 'feedforward_stamped')
+    y = probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/feedforward_stamped', subscribers=1)
+         and probe.matched('/reference', subscribers=1))
+    x = reference(10)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
+    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
+    spin_for(executor, 0.2)
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.001, -0.002]))
+    spin(executor, lambda: len(cmds) == 1)
+    b, a = ct.design(ct.ControllerDesign(), 0.005)
+    k = ct.Controller(b, a, 2)
+    expect = k.step(x[0, :, 0] - np.array([0.001, -0.002])) + [1.0, 2.0]
+    np.testing.assert_allclose(cmds[0].effort, expect, rtol=1e-15)
+    # Sample 1 without u_ff: feedback only, counted.
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 2)
+    assert node.late_feedforward == 1
+    np.testing.assert_allclose(cmds[1].effort, k.step(x[1, :, 0]),
+                               rtol=1e-15)
+    # A malformed measurement is rejected; the node stays up.
+    y.publish(itf.pack_joint_values(['a'], 2, TS_NS, [0.0]))
+    spin(executor, lambda: node.rejected == 1)
