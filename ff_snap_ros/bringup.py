@@ -116,8 +116,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     opts = setup.options
     plant = dict(common, substeps=setup.substeps, mode='lockstep',
                  input_timeout=float(timeout), samples=int(setup.samples),
-                 autostart=False, mass_scale=[float(v) for v in
-                                              setup.mass_scale],
+                 autostart=False, command_transient_local=True,
+                 mass_scale=[float(v) for v in setup.mass_scale],
                  frequency_scale=[float(v) for v in setup.frequency_scale],
                  initial_position=[float(s) for s in setup.start],
                  **_model_params(setup.plant))

@@ -55,7 +55,7 @@ def _summary_all_joints(data_or_result):
 
 def compare(setup, methods=loop.METHODS, processes=False, out='.',
             domain_id=None, executor='events', progress=True,
-            theta=None):
+            theta=None, remaps=None):
     """
     Run each method over ROS and offline; return both sets of summaries.
 
@@ -76,7 +76,8 @@ def compare(setup, methods=loop.METHODS, processes=False, out='.',
                                     output_dir=out)
         t_start = time.time()
         with bringup.Bringup(cfgs, processes=processes,
-                             domain_id=domain_id, executor=executor) as b:
+                             domain_id=domain_id, executor=executor,
+                             remaps=remaps) as b:
             b.wait_for_graph(timeout=60.0)
             b.reset()
 

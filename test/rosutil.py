@@ -30,11 +30,11 @@ class Probe(Node):
         self.got = {}
         self.pubs = {}
 
-    def listen(self, msg_type, topic):
+    def listen(self, msg_type, topic, qos=DATA_QOS):
         """Record every message on ``topic`` in ``self.got[topic]``."""
         self.got[topic] = []
         self.create_subscription(msg_type, topic,
-                                 self.got[topic].append, DATA_QOS)
+                                 self.got[topic].append, qos)
         return self.got[topic]
 
     def publisher(self, msg_type, topic):

@@ -142,7 +142,7 @@ def test_late_reference_gives_zeros_on_the_timer(ros, executor):
 
 
 def test_feedback_node_rules(ros, executor):
-    """u = K e + u_ff; a missing u_ff uses 0 (counted), never raises."""
+    """Check u = K e + u_ff; a missing u_ff uses 0 (counted), no raise."""
     ctx, _ = ros
     node = FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),

@@ -103,7 +103,7 @@ def test_lockstep_matches_offline_model(ros, executor):
     drv = Driver(probe)
     probe.create_subscription(JointState, 'joint_states', drv, 200)
     fine = probe.listen(JointTrajectory, 'output_fine')
-    clock = probe.listen(Clock, '/clock')
+    clock = probe.listen(Clock, '/clock', qos=10)
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1)
          and probe.matched('/joint_states', publishers=1))
     start(executor, probe)

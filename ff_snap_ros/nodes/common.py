@@ -26,14 +26,23 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-__all__ = ['DATA_QOS', 'ParameterError', 'declare', 'make_executor',
+__all__ = ['DATA_QOS', 'INPUT_QOS', 'ParameterError', 'declare', 'make_executor',
            'result', 'run', 'spin_until', 'value']
 
-#: Reliable, keep-last 200: no sample of the lockstep loop may be lost, and
-#: a burst of preview samples must fit.
+#: The loop's own topics: reliable, keep-last 200 and transient-local, so
+#: that no sample of the lockstep loop is lost -- not even one published
+#: before a reader and writer have finished matching (discovery is
+#: asynchronous), which a late reader then still receives.  Readers with the
+#: default (volatile) QoS are compatible with these writers.
 DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: For inputs from other stacks (effort commands): volatile, so that every
+#: publisher, whatever its durability, is compatible.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,

@@ -25,7 +25,8 @@ Topics (relative, remappable; all in)
 Files, per run, in ``output_dir`` (schema in :mod:`ff_snap_ros.records`):
 ``<run_name>.npz`` (data), ``<run_name>.json`` (summary: RMS and max of
 e(t), on-sample and intersample RMS, RMS per reference phase) and
-``<run_name>.png`` (e(t) with the phases shaded).  All are written
+``<run_name>.png`` (e(t) with the phases shaded), in that order, so the
+JSON's presence means the run is complete on disk.  All are written
 atomically: when ``samples`` complete periods have been recorded, every
 ``checkpoint_period`` seconds while data arrives, on ``~/save``, on
 ``~/reset`` (which then starts a new, empty run) and on shutdown or
@@ -227,8 +228,8 @@ class LoggerNode(Node):
         folder = self.get_parameter('output_dir').value
         name = self.get_parameter('run_name').value
         base = os.path.join(folder, name)
-        paths = [records.save_run(base + '.npz', **data),
-                 records.save_json(base + '.json', self.summary(data))]
+        paths = [records.save_run(base + '.npz', **data)]
+        self.dirty = False
         if self.get_parameter('plot').value:
             try:
                 paths.append(plots.errors(
@@ -238,7 +239,8 @@ class LoggerNode(Node):
                     title='e(t): %s' % name))
             except Exception as exc:   # a plot must never cost the data
                 self.get_logger().error('plot failed: %s' % exc)
-        self.dirty = False
+        # The summary comes last: its presence means the run is on disk.
+        paths.append(records.save_json(base + '.json', self.summary(data)))
         self.saved = paths
         self.get_logger().info('wrote %s (%d samples)'
                                % (base, data['k'].size))

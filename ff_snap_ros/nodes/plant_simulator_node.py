@@ -58,8 +58,8 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core import plant as pl
-from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      run, value)
+from ff_snap_ros.nodes.common import (DATA_QOS, INPUT_QOS, ParameterError,
+                                      declare, run, value)
 
 
 def plants_from(values, joints, ts, substeps):
@@ -130,6 +130,11 @@ class PlantSimulatorNode(Node):
                                  'Start when effort_command has a publisher '
                                  'and joint_states a subscriber.',
                                  read_only=True)
+        self.command_latched = declare(
+            self, 'command_transient_local', False, 'Subscribe to '
+            'effort_command with transient-local durability (lockstep with '
+            'feedback_node: no command lost at start; needs a transient-local'
+            ' publisher).', read_only=True)
         m = pl.ModalModel()
         ro = dict(read_only=True)
         declare(self, 'model.m', m.m, 'Mass [kg].', **ro)
@@ -175,8 +180,9 @@ class PlantSimulatorNode(Node):
                                            DATA_QOS)
         self.pub_fine = self.create_publisher(JointTrajectory, 'output_fine',
                                               DATA_QOS)
-        self.create_subscription(Float64MultiArray, 'effort_command',
-                                 self._on_command, DATA_QOS)
+        self.create_subscription(
+            Float64MultiArray, 'effort_command', self._on_command,
+            DATA_QOS if self.command_latched else INPUT_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)

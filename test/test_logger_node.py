@@ -1,0 +1,116 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""logger_node: e(t) against the exact r(t); files survive Ctrl-C."""
+
+import json
+import os
+import subprocess
+
+from ff_snap_ros import bringup, records
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.nodes.logger_node import LoggerNode
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosutil import Probe, spin, spin_for, stop_process
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+pytestmark = pytest.mark.ros
+TS_NS, H_NS, N = 5_000_000, 250_000, 20
+JOINTS = ['a']
+
+
+def publish_period(probe, k, r, y):
+    """Fine r (with r', r'') and y for period k."""
+    ref = itf.pack_fine(JOINTS, k, TS_NS, H_NS, r[:, None])
+    for i, pt in enumerate(ref.points):
+        pt.velocities = [1.0]
+        pt.accelerations = [0.0]
+    probe.pubs['reference_fine'].publish(ref)
+    probe.pubs['output_fine'].publish(itf.pack_fine(JOINTS, k, TS_NS, H_NS,
+                                                    y[:, None]))
+    probe.pubs['joint_states'].publish(itf.pack_joint_values(
+        JOINTS, k, TS_NS, [y[0]]))
+
+
+def setup_probe(ctx, executor):
+    probe = Probe(ctx)
+    executor.add_node(probe)
+    probe.publisher(JointTrajectory, 'reference_fine')
+    probe.publisher(JointTrajectory, 'output_fine')
+    probe.publisher(JointState, 'joint_states')
+    return probe
+
+
+def signal(k):
+    t = k * 0.005 + np.arange(N) * 0.00025
+    return np.sin(t), np.sin(t) - 1e-3 * np.cos(40 * t)
+
+
+def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
+    ctx, _ = ros
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(tmp_path)),
+        Parameter('run_name', value='unit'),
+        Parameter('checkpoint_period', value=0.0)])
+    executor.add_node(node)
+    probe = setup_probe(ctx, executor)
+    spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
+         and probe.matched('/reference_fine', subscribers=1))
+    for k in range(100, 130):
+        publish_period(probe, k, *signal(k))
+    # A malformed message is rejected, and nothing recorded is lost.
+    bad = itf.pack_fine(JOINTS, 131, TS_NS, H_NS, np.zeros((N, 1)))
+    bad.points.pop()
+    probe.pubs['output_fine'].publish(bad)
+    spin(executor, lambda: node.complete == 30 and node.rejected == 1)
+    node.shutdown()
+    data = records.load_run(tmp_path / 'unit.npz')
+    assert data['first_index'] == 100 and data['k'].size == 30
+    r = np.concatenate([signal(k)[0] for k in range(100, 130)])
+    y = np.concatenate([signal(k)[1] for k in range(100, 130)])
+    np.testing.assert_array_equal(data['e_fine'][0], r - y)
+    summary = json.loads((tmp_path / 'unit.json').read_text())
+    assert summary['all']['rms'] == pytest.approx(
+        np.sqrt(np.mean((r - y) ** 2)), rel=1e-12)
+    assert os.path.getsize(tmp_path / 'unit.png') > 1000
+
+
+def test_ctrl_c_flushes_the_run(ros, executor, sub_env, tmp_path):
+    ctx, _ = ros
+    pfile = bringup.write_params_file(
+        tmp_path / 'log.yaml', 'logger_node',
+        dict(joints=JOINTS, output_dir=str(tmp_path / 'runs'),
+             run_name='killed', checkpoint_period=0.0, plot=False))
+    proc = subprocess.Popen([bringup.executable('logger_node'), '--ros-args',
+                             '--params-file', str(pfile)], env=sub_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        probe = setup_probe(ctx, executor)
+        spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
+             and probe.matched('/reference_fine', subscribers=1), 30)
+        for k in range(40):
+            publish_period(probe, k, *signal(k))
+        spin_for(executor, 1.0)       # let the process receive it all
+    finally:
+        code = stop_process(proc)
+    assert code == 0
+    data = records.load_run(tmp_path / 'runs' / 'killed.npz')
+    assert data['k'].size == 40
+    leftovers = [f for f in os.listdir(tmp_path / 'runs')
+                 if f.endswith('.tmp')]
+    assert not leftovers
