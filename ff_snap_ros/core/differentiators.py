@@ -492,7 +492,10 @@ class BdStream(_Stream):
             The newly defined output ``psi[emitted - 1]``, if any.
 
         """
-        x = self._sample(x, 1)
+        return self._consume(self._sample(x, 1))
+
+    def _consume(self, x):
+        """Push a validated sample (J, >=1); see :meth:`push`."""
         r = x[:, 0]
         if self.received == 0:
             self._hist[:] = r[:, None]
@@ -556,7 +559,10 @@ class MrStream(_Stream):
             The outputs of the frame that has just become defined.
 
         """
-        x = self._sample(x, self.n)
+        return self._consume(self._sample(x, self.n))
+
+    def _consume(self, x):
+        """Push a validated state (J, >=n); see :meth:`push`."""
         k = self.received
         self.received += 1
         if k % self.n:

@@ -268,6 +268,7 @@ class FeedforwardStream:
         self.joints = int(joints)
         self.ts = float(ts)
         self.theta = check_theta(theta, self.joints, len(self.orders))
+        self._theta_t = self.theta.T.copy()      # (B, J), for the products
         self._pending = None
         self.sampled_velocity = bool(sampled_velocity)
         self.preview = preview_samples(self.orders, differentiator)
@@ -338,7 +339,7 @@ class FeedforwardStream:
                 self._ring[b, :, k % size] = x[:, stream]
                 self._defined[b] = k + 1
                 continue
-            out = stream.push(x)
+            out = stream._consume(x)          # x is validated above
             for c in range(out.shape[1]):
                 self._ring[b, :, (stream.emitted - out.shape[1] + c) % size] \
                     = out[:, c]
@@ -351,9 +352,11 @@ class FeedforwardStream:
             idx = first + i
             if idx % self.superframe == 0 and self._pending is not None:
                 self.theta = self._pending
+                self._theta_t = self.theta.T.copy()
                 self._pending = None
             slot = idx % size
-            self._out[:, i] = np.einsum('bj,jb->j', self._ring[:, :, slot],
-                                        self.theta)
+            # u_ff[j] = sum_b Psi[b, j] theta[j, b]
+            np.sum(self._ring[:, :, slot] * self._theta_t, axis=0,
+                   out=self._out[:, i])
         self.emitted = ready
         return first, self._out[:, :count]

@@ -44,7 +44,9 @@ state is propagated exactly (matrix exponential) between input changes.
 Only this 5 ms loop rides on a ROS timer; the fine grid does not.
 """
 
+import collections
 import math
+import time
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -197,6 +199,10 @@ class PlantSimulatorNode(Node):
         self.rejected = 0
         self.steps = 0
         self._timeout_timer = None
+        # Lockstep round trip y[k] published -> u[k] received [s], for the
+        # log and the benchmarks.
+        self.latencies = collections.deque(maxlen=100000)
+        self._t_y = None
         if self.mode == 'lockstep':
             self.pub_clock = self.create_publisher(ClockMsg, '/clock', 10)
             if self.autostart:
@@ -243,6 +249,7 @@ class PlantSimulatorNode(Node):
     def begin(self):
         """Reset to the initial state and start a lockstep run."""
         self.stop()
+        self.latencies.clear()
         self.plants.reset()
         self.u[:] = 0.0
         self.run_start = self.k
@@ -261,16 +268,20 @@ class PlantSimulatorNode(Node):
         self.pub_clock.publish(clock)
         self.pub_y.publish(itf.pack_joint_values(
             self.joints, self.k, self.ts_ns, self.plants.measure()))
+        self._t_y = time.perf_counter()
         self.waiting = True
         if self.timeout > 0:
-            self._cancel_timeout()
-            self._timeout_timer = self.create_timer(
-                self.timeout, self._on_timeout, clock=self._steady)
+            # One timer for the whole run, re-armed per sample (cheaper
+            # than creating one per sample on the hot path).
+            if self._timeout_timer is None:
+                self._timeout_timer = self.create_timer(
+                    self.timeout, self._on_timeout, clock=self._steady)
+            else:
+                self._timeout_timer.reset()
 
     def _cancel_timeout(self):
         if self._timeout_timer is not None:
-            self.destroy_timer(self._timeout_timer)
-            self._timeout_timer = None
+            self._timeout_timer.cancel()
 
     def _on_timeout(self):
         self._cancel_timeout()
@@ -292,9 +303,12 @@ class PlantSimulatorNode(Node):
         self.steps += 1
         if self.samples and self.k - self.run_start >= self.samples:
             self.stop()
-            self.get_logger().info('run complete: %d samples, %d missed '
-                                   'inputs' % (self.samples,
-                                               self.missed_inputs))
+            lat = sorted(self.latencies)
+            med = lat[len(lat) // 2] * 1e6 if lat else math.nan
+            self.get_logger().info(
+                'run complete: %d samples, %d missed inputs, median y -> u '
+                'round trip %.0f us' % (self.samples, self.missed_inputs,
+                                        med))
             return
         self._publish_sample()
 
@@ -312,6 +326,7 @@ class PlantSimulatorNode(Node):
             return
         self.u = u
         if self.running and self.waiting:
+            self.latencies.append(time.perf_counter() - self._t_y)
             self._advance()
 
     # -- real time -----------------------------------------------------------

@@ -1,0 +1,36 @@
+# Standalone workflow on a machine without apt ROS (see README).  Every
+# target first runs tools/bootstrap.sh, which installs what is missing and
+# rebuilds the package with colcon, so each command works on a fresh clone.
+SHELL := /bin/bash
+ENV := set +u; source .venv/bin/activate; source _ws/install/setup.bash; set -u;
+PYTEST_ARGS ?=
+DEMO_ARGS ?=
+
+.PHONY: setup demo demo-processes test bench lock clean
+
+setup:
+	bash tools/bootstrap.sh
+
+# The main job: the paper's experiment through the ROS nodes (lockstep).
+demo: setup
+	$(ENV) tools/ros2run ff_snap_ros demo --out out/demo $(DEMO_ARGS)
+
+demo-processes: setup
+	$(ENV) tools/ros2run ff_snap_ros demo --processes --out out/demo-processes $(DEMO_ARGS)
+
+# The whole test suite: unit, numerics, ROS nodes over DDS, linters.
+test: setup
+	$(ENV) python -m pytest $(PYTEST_ARGS)
+
+bench: setup
+	$(ENV) python bench/bench_feedforward.py
+	$(ENV) python bench/bench_trajectory.py
+	$(ENV) python bench/bench_plant.py
+	$(ENV) python bench/bench_loop.py
+
+# Regenerate requirements/jazzy.lock from requirements/jazzy.in.
+lock:
+	python3 tools/make_lock.py
+
+clean:
+	rm -rf _ws out

@@ -1,0 +1,53 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Offline plant simulation and closed loop: simulated s per wall s."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import best_of, machine  # noqa: E402
+from ff_snap_ros.core import loop  # noqa: E402
+from ff_snap_ros.core import plant as pl  # noqa: E402
+
+STEPS = 20000
+
+
+def main():
+    """Print simulated seconds per wall second (markdown)."""
+    print('Offline simulation (no ROS), simulated s per wall s (median of '
+          '5)  \n%s\n' % machine())
+    print('| what | sim s / wall s |')
+    print('|---|---|')
+    for name, opts in (('plant step, 20 substeps (exact ZOH)',
+                        pl.PlantOptions()),
+                       ('plant step with Coulomb friction (substep loop)',
+                        pl.PlantOptions(coulomb=0.01))):
+        sim = pl.PlantSimulator(pl.ModalModel(), 5e-3, 20, opts)
+
+        def run(sim=sim):
+            for _ in range(STEPS):
+                sim.step(0.01)
+        med, _ = best_of(run)
+        print('| %s | %.0f |' % (name, STEPS * 5e-3 / med))
+    setup = loop.paper_setup(move=dict(repeat=5))
+    for method in ('bd', 'mr'):
+        med, _ = best_of(lambda: loop.run_method(setup, method), 3)
+        print('| offline closed loop (%s, plant + K + feedforward + e(t)) | '
+              '%.0f |' % (method, setup.samples * setup.ts / med))
+
+
+if __name__ == '__main__':
+    main()

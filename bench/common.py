@@ -1,0 +1,48 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Shared helpers of the benchmark scripts: timing and the machine line."""
+
+import datetime
+import os
+import platform
+import statistics
+import time
+
+
+def machine():
+    """Describe this machine and the date, for the recorded results."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open('/proc/cpuinfo') as f:
+            for line in f:
+                if line.startswith('model name'):
+                    cpu = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return '%s, %d cores, Python %s, %s' % (
+        cpu, os.cpu_count(), platform.python_version(),
+        datetime.date.today().isoformat())
+
+
+def best_of(fn, repeat=5, number=1):
+    """Median and min wall time of ``fn()`` over ``repeat`` runs [s]."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(number):
+            fn()
+        times.append((time.perf_counter() - t0) / number)
+    return statistics.median(times), min(times)
