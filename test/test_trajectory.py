@@ -217,3 +217,14 @@ def test_multi_joint_independent():
     assert x.shape == (2, 101, 5)
     np.testing.assert_array_equal(x[1], seqs[1].evaluate(t))
     assert ref.duration == max(s.duration for s in seqs)
+
+
+def test_right_continuous_at_switches_on_the_sample_grid():
+    """Snap sampled exactly at a switch (k Ts) is the new segment's."""
+    seq = tr.plan_sequence([0.05, -0.05], *BOUNDS, dwell=0.3, delay=0.05,
+                           ts=TS, quantize=True)
+    k = np.arange(int(seq.duration / TS) + 2)
+    snap = seq.evaluate(k * TS)[:, 4]
+    mid = seq.evaluate((k + 0.5) * TS)[:, 4]
+    # Phases are whole samples, so snap is constant on [k Ts, (k+1) Ts).
+    np.testing.assert_array_equal(snap, mid)

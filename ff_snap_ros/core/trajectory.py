@@ -40,6 +40,8 @@ the unquantised one: every bound still holds.
 Evaluation (:meth:`Profile.evaluate`) is a closed-form piecewise polynomial
 (a quartic per segment, Horner form), vectorised over any array of times.
 Before the start the profile is at rest at 0; after the end it holds ``p``.
+At a switching instant it is right-continuous: the snap sampled exactly at
+a switch is the new segment's (see ``_nudged``).
 """
 
 from dataclasses import dataclass, field
@@ -77,6 +79,21 @@ def _nonnegative(name, value):
         raise ValueError('%s must be finite and >= 0, got %r'
                          % (name, value))
     return value
+
+
+def _nudged(t):
+    """
+    Times moved up by 4 ulp, for the segment search only.
+
+    Switching instants are sums of phase durations and sample times are
+    ``k Ts``: an instant that is a switch in exact arithmetic may land an
+    ulp either side of it.  Searching with ``t + 4 ulp`` makes evaluation at
+    a switch right-continuous (snap takes its new value) whatever the
+    rounding; the polynomial of the new segment is then evaluated a few ulp
+    before its start, which changes r, r', r'' by nothing representable and
+    r''' by ``|delta snap| * 4 ulp``.
+    """
+    return t + 4 * np.spacing(np.abs(t))
 
 
 def _distance_per_snap(t1, t2, t3, t4):
@@ -207,7 +224,8 @@ class Profile:
             out[..., 0] = np.where(t >= 0, self.distance, 0.0)
             return out
         starts = self._starts
-        seg = np.clip(np.searchsorted(starts, t, side='right') - 1, 0, 14)
+        seg = np.clip(np.searchsorted(starts, _nudged(t), side='right') - 1,
+                      0, 14)
         tau = t - starts[seg]
         c = self._coef[seg]                 # (..., 5): p0, v0, a0, j0, s
         # Horner forms of the quartic and its derivatives.
@@ -405,7 +423,7 @@ class Sequence:
         """
         t = np.asarray(t, dtype=float)
         starts, table = self._pieces
-        idx = np.searchsorted(starts, t, side='right') - 1
+        idx = np.searchsorted(starts, _nudged(t), side='right') - 1
         c = table[np.maximum(idx, 0)]
         tau = np.where(idx > 0, t - starts[np.maximum(idx, 0)], 0.0)
         out = np.empty(t.shape + (ORDER + 1,))
