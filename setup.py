@@ -37,7 +37,7 @@ setup(
     description='Sampled-data acceleration and snap feedforward '
                 '(multirate ZOH differentiator) for ROS 2 Jazzy.',
     license='Apache-2.0',
-    tests_require=['pytest'],
+    extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
             'trajectory_node = ff_snap_ros.nodes.trajectory_node:main',
@@ -49,6 +49,7 @@ setup(
             'demo = ff_snap_ros.cli:demo_main',
             'basis_table = ff_snap_ros.cli:basis_table_main',
             'bode_plot = ff_snap_ros.cli:bode_main',
+            'tuner = ff_snap_ros.tuner:main',
         ],
     },
 )

@@ -59,8 +59,8 @@ def main():
         ('BdStream n = 4 alone', lambda j: dif.BdStream(4, TS, j)),
     ]
     for name, make in cases:
-        print('| %s | %.2f | %.2f |' % (name, per_sample(make, 1),
-                                         per_sample(make, 8)))
+        one, eight = per_sample(make, 1), per_sample(make, 8)
+        print('| %s | %.2f | %.2f |' % (name, one, eight))
 
 
 if __name__ == '__main__':

@@ -74,7 +74,7 @@ def _model_params(model, prefix='model.'):
 
 def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None, preview=8,
-                 timeout=10.0):
+                 timeout=10.0, injection=False):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -94,6 +94,10 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         trajectory_node's preview [samples].
     timeout : float
         Lockstep waits of the plant and of feedback_node [s, wall].
+    injection : bool
+        The data-driven ILC trial: feedback and logger see the reference at
+        rest, while a second trajectory node feeds the real reference to
+        the feedforward (so its basis functions are injected alone).
 
     Returns
     -------
@@ -140,6 +144,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                         plant),
              NodeConfig('feedback_node', 'feedback_node', fb),
              NodeConfig('logger_node', 'logger_node', logger)]
+    if injection and method == 'feedback':
+        raise ValueError('an injection trial needs a feedforward method')
     if method != 'feedback':
         th = setup.theta(orders) if theta is None else np.asarray(theta)
         th = ffm.check_theta(th, len(setup.joints), len(orders))
@@ -147,13 +153,17 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         ff = dict(common, differentiator=diff, orders=list(orders),
                   theta=th.reshape(-1).tolist(), timed_output=False)
         remaps = {}
-        if method == 'sampled_half':
-            shifted = dict(traj, time_shift=setup.ts / 2)
+        if method == 'sampled_half' or injection:
+            ff_traj = dict(traj)
+            if method == 'sampled_half':
+                ff_traj['time_shift'] = setup.ts / 2
             nodes.append(NodeConfig(
-                'trajectory_node', 'trajectory_ff', shifted,
+                'trajectory_node', 'trajectory_ff', ff_traj,
                 {'reference': 'reference_ff',
                  'reference_fine': 'reference_ff_fine'}))
             remaps = {'reference': 'reference_ff'}
+        if injection:
+            traj['moves'] = [0.0]
         nodes.append(NodeConfig('feedforward_node', 'feedforward_node', ff,
                                 remaps))
     return nodes

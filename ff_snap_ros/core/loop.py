@@ -176,6 +176,9 @@ class Setup:
             mv['d'], scale=list(self.scale), start=list(self.start),
             dwell=mv['dwell'], delay=mv['delay'], repeat=mv['repeat'],
             ts=self.ts, quantize=mv['quantize'])
+        self.rest_reference = plan_joints(
+            len(self.joints), [0.0], mv['v'], mv['a'], mv['j'], mv['d'],
+            start=list(self.start))
         if not self.samples:
             self.samples = int(math.ceil(self.reference.duration / self.ts))
         self.true_plants = [
@@ -232,7 +235,8 @@ def reference_samples(reference, ts, samples, shift=0.0):
     return reference.evaluate(np.arange(samples) * ts + shift)
 
 
-def run(setup, feedforward=None, ff_shift=0.0, plants=None):
+def run(setup, feedforward=None, ff_shift=0.0, plants=None,
+        injection=False):
     """
     Run the closed loop once.
 
@@ -247,6 +251,11 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None):
         the half-sample baseline).
     plants : JointPlants, optional
         Simulators to use (default: fresh ones from the setup).
+    injection : bool
+        The feedforward still sees the setup's reference, but the feedback
+        (and e(t)) sees a reference held at the start positions: the trial
+        that measures the loop's response to the injected feedforward
+        alone (data-driven ILC).
 
     Returns
     -------
@@ -258,12 +267,13 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None):
     plants = plants or setup.make_plants()
     ctrl = setup.make_controller()
     preview = feedforward.preview if feedforward is not None else 0
-    x_ref = reference_samples(setup.reference, ts, kk)
+    ref = setup.rest_reference if injection else setup.reference
+    x_ref = reference_samples(ref, ts, kk)
     x_ff = (reference_samples(setup.reference, ts, kk + preview, ff_shift)
             if feedforward is not None else None)
     t_fine = (np.arange(kk)[:, None] * ts
               + np.arange(n)[None, :] * (ts / n)).reshape(-1)
-    x_fine = setup.reference.evaluate(t_fine)
+    x_fine = ref.evaluate(t_fine)
     r_fine = x_fine[..., 0]
     y = np.zeros((jj, kk))
     u = np.zeros((jj, kk))
@@ -291,10 +301,37 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None):
                       v_fine=x_fine[..., 1], a_fine=x_fine[..., 2])
 
 
+class ArrayFeedforward:
+    """
+    A feedforward that replays a given sequence (lower bound, tests).
+
+    Same interface as :class:`FeedforwardStream`: no preview; each push
+    releases ``u_ff[k]``.
+
+    Parameters
+    ----------
+    u_ff : ndarray, shape (J, K)
+
+    """
+
+    preview = 0
+
+    def __init__(self, u_ff):
+        self.u_ff = np.asarray(u_ff, dtype=float)
+        self.received = 0
+
+    def push(self, x):
+        """Release the next value, whatever the reference sample."""
+        k = self.received
+        self.received += 1
+        return k, self.u_ff[:, k:k + 1]
+
+
 METHODS = ('feedback', 'sampled', 'sampled_half', 'bd', 'mr')
 
 
-def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS):
+def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
+               injection=False):
     """
     Run one of the comparison's methods.
 
@@ -309,6 +346,8 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS):
         Default: physical theta of the nominal models.
     orders : sequence of int
         Basis derivative orders.
+    injection : bool
+        Feedback sees the reference at rest (see :func:`run`).
 
     Returns
     -------
@@ -320,9 +359,9 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS):
                          % (METHODS, method))
     orders = check_orders(orders)
     if method == 'feedback':
-        return run(setup, None)
+        return run(setup, None, injection=injection)
     theta = setup.theta(orders) if theta is None else theta
     diff = 'sampled' if method.startswith('sampled') else method
     ff = FeedforwardStream(setup.joints_n, setup.ts, theta, orders, diff)
     shift = setup.ts / 2 if method == 'sampled_half' else 0.0
-    return run(setup, ff, ff_shift=shift)
+    return run(setup, ff, ff_shift=shift, injection=injection)

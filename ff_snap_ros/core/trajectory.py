@@ -83,7 +83,7 @@ def _nonnegative(name, value):
 
 def _nudged(t):
     """
-    Times moved up by 4 ulp, for the segment search only.
+    Move times up by 4 ulp, for the segment search only.
 
     Switching instants are sums of phase durations and sample times are
     ``k Ts``: an instant that is a switch in exact arithmetic may land an

@@ -29,8 +29,9 @@ e(t), on-sample and intersample RMS, RMS per reference phase) and
 JSON's presence means the run is complete on disk.  All are written
 atomically: when ``samples`` complete periods have been recorded, every
 ``checkpoint_period`` seconds while data arrives, on ``~/save``, on
-``~/reset`` (which then starts a new, empty run) and on shutdown or
-Ctrl-C.  Nothing recorded is lost.
+``~/reset`` (if anything is unwritten; it then starts a new, empty run
+named by the current ``run_name``) and on shutdown or Ctrl-C.  Nothing
+recorded is lost.
 
 A run's sample 0 is the first period for which both r(t) and y(t) arrived
 after start-up or ``~/reset``; e(t) uses only periods that have both.
@@ -67,8 +68,8 @@ class LoggerNode(Node):
                                 read_only=True, low=1, high=10000)
         declare(self, 'output_dir', 'ff_snap_ros_runs',
                 'Folder of the run files.')
-        declare(self, 'run_name', 'run', 'Base name of the run files (used '
-                'at the next save).')
+        declare(self, 'run_name', 'run', 'Base name of the run files; a '
+                'change names the run that starts at the next ~/reset.')
         self.samples = declare(self, 'samples', 0, 'Write the run when this '
                                'many periods are complete (0: never by '
                                'count).', low=0)
@@ -107,6 +108,9 @@ class LoggerNode(Node):
         self._clear()
 
     def _clear(self):
+        # A run's file name is bound when the run starts: a later change of
+        # run_name names the next run, never rewrites this one.
+        self.run_name = self.get_parameter('run_name').value
         self.ref = {}          # k -> (N, J, 3)
         self.out = {}          # k -> (N, J)
         self.vals = {'y': {}, 'u': {}, 'u_ff': {}}
@@ -226,7 +230,7 @@ class LoggerNode(Node):
         if data is None:
             return []
         folder = self.get_parameter('output_dir').value
-        name = self.get_parameter('run_name').value
+        name = self.run_name
         base = os.path.join(folder, name)
         paths = [records.save_run(base + '.npz', **data)]
         self.dirty = False
@@ -257,7 +261,7 @@ class LoggerNode(Node):
         return response
 
     def _on_reset(self, request, response):
-        paths = self.save()
+        paths = self.save() if self.dirty else []
         self._clear()
         response.success = True
         response.message = ('saved %s; new run' % ' '.join(paths)

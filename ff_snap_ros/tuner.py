@@ -1,0 +1,345 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Learning theta over the ROS loop: norm-optimal ILC trials (console: tuner).
+
+Each trial: set theta on feedforward_node through its parameter service,
+reset every node (the plant to its initial state), run the reference once
+in lockstep, take the logger's record of e(t), compute the next theta
+(:class:`ff_snap_ros.core.ilc.Learner`).  :func:`offline_trials` runs the
+same sequence with the offline loop, for comparison.
+"""
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+
+from ff_snap_ros import bringup, records
+from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import ilc, loop
+from ff_snap_ros.core.plant import PlantOptions
+
+__all__ = ['RosTrials', 'learn', 'main', 'offline_trials', 'write_theta_yaml']
+
+
+def offline_trials(setup, learner, theta0, trials, differentiator,
+                   orders=ffm.DEFAULT_ORDERS, on_sample=False):
+    """
+    Run ILC trials on the offline loop.
+
+    Returns
+    -------
+    thetas : list of ndarray (J * B,)
+        theta_0 ... theta_trials.
+    errors : list of ndarray
+        e_j of every trial j = 0 ... trials-1.
+
+    """
+    jj, bb = setup.joints_n, len(orders)
+    thetas, errors = [np.asarray(theta0, dtype=float).reshape(-1)], []
+    for _ in range(trials):
+        res = loop.run_method(setup, differentiator,
+                              theta=thetas[-1].reshape(jj, bb),
+                              orders=orders)
+        errors.append(ilc.trial_error(res, on_sample))
+        thetas.append(learner.update(thetas[-1], errors[-1]))
+    return thetas, errors
+
+
+class RosTrials:
+    """
+    Persistent ROS loop for trials; the nodes live across trials.
+
+    Parameters
+    ----------
+    setup : ff_snap_ros.core.loop.Setup
+    differentiator : {'mr', 'bd', 'sampled'}
+    orders : sequence of int
+    out : str
+        Folder of the logger's run files.
+    processes, domain_id, executor
+        See :class:`ff_snap_ros.bringup.Bringup`.
+    injection : bool
+        Data-driven gradient trials (reference at rest for the feedback).
+
+    """
+
+    def __init__(self, setup, differentiator, orders=ffm.DEFAULT_ORDERS,
+                 out='.', processes=False, domain_id=None, executor='events',
+                 injection=False):
+        self.setup, self.orders, self.out = setup, tuple(orders), out
+        self.trial = 0
+        th = np.zeros((setup.joints_n, len(self.orders)))
+        cfgs = bringup.node_configs(setup, differentiator, theta=th,
+                                    orders=self.orders, output_dir=out,
+                                    run_name='trial', injection=injection)
+        self.bringup = bringup.Bringup(cfgs, processes=processes,
+                                       domain_id=domain_id,
+                                       executor=executor)
+
+    def __enter__(self):
+        """Bring the loop up."""
+        self.bringup.start()
+        self.bringup.wait_for_graph(60)
+        w = self.bringup.watcher
+        self.params = AsyncParameterClient(w, 'feedforward_node')
+        self.logger_params = AsyncParameterClient(w, 'logger_node')
+        return self
+
+    def __exit__(self, *exc):
+        """Tear the loop down."""
+        self.bringup.stop()
+
+    def _set(self, client, **values):
+        b = self.bringup
+        if not b.spin_until(lambda: client.services_are_ready(), 30):
+            raise TimeoutError('parameter services not available')
+        fut = client.set_parameters([Parameter(k, value=v)
+                                     for k, v in values.items()])
+        if not b.spin_until(fut.done, 30):
+            raise TimeoutError('set_parameters did not answer')
+        for res in fut.result().results:
+            if not res.successful:
+                raise ValueError('parameter refused: %s' % res.reason)
+
+    def run(self, theta):
+        """
+        One trial with ``theta`` (flat, joint-major); returns the record.
+
+        The record is the logger's run file as arrays (schema in
+        :mod:`ff_snap_ros.records`).
+        """
+        name = 'trial_%03d' % self.trial
+        self.trial += 1
+        self._set(self.params, theta=[float(v) for v in np.ravel(theta)])
+        self._set(self.logger_params, run_name=name)
+        b = self.bringup
+        t0 = time.time()
+        b.reset()
+        b.run(self.setup.samples)
+        path = os.path.join(self.out, name)
+        b.wait_for_file(path + '.json', t0, timeout=60)
+        return records.load_run(path + '.npz')
+
+
+def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
+          w_theta=0.0, w_delta=0.0, on_sample=False,
+          orders=ffm.DEFAULT_ORDERS, ros=True, out='.', processes=False,
+          domain_id=None, progress=print):
+    """
+    Learn theta by ILC, over ROS (``ros=True``) or offline.
+
+    Parameters
+    ----------
+    setup : ff_snap_ros.core.loop.Setup
+        True plant (may be mismatched), nominal model, noise options.
+    differentiator : {'mr', 'bd', 'sampled'}
+        Which differentiator makes the basis functions.
+    trials : int
+        Trial budget (after the gradient trials, if data-driven).
+    gradient : {'model', 'data'}
+        Model-based from the nominal closed loop, or data-driven from one
+        injection trial per basis function on the (true) loop.
+    we, w_theta, w_delta : float
+        Weights (see :mod:`ff_snap_ros.core.ilc`).
+    on_sample : bool
+        Learn from e[k] only instead of e(t) on the fine grid.
+    orders : sequence of int
+        Basis derivative orders.
+    ros, out, processes, domain_id
+        Where the trials run.
+    progress : callable
+        Called with a line of text per trial (None: silent).
+
+    Returns
+    -------
+    dict
+        ``thetas``, ``errors`` (RMS per trial), ``gradient`` (G),
+        ``radius`` (spectral radius), ``optimum`` (the least-squares theta
+        of this G), ``lower_bound_rms``.
+
+    """
+    orders = ffm.check_orders(orders)
+    jj, bb = setup.joints_n, len(orders)
+    say = progress or (lambda *_: None)
+
+    def injection_offline(nominal, b):
+        th = np.zeros((jj, bb))
+        th[:, b] = 1.0
+        return ilc.trial_error(loop.run_method(
+            setup, differentiator, theta=th, orders=orders, injection=True),
+            on_sample)
+
+    if gradient == 'model':
+        g = ilc.model_gradient(setup, orders, differentiator, on_sample)
+    elif gradient == 'data' and not ros:
+        g = ilc.model_gradient(setup, orders, differentiator, on_sample,
+                               injection_run=injection_offline)
+    elif gradient == 'data':
+        cols = []
+        with RosTrials(setup, differentiator, orders, out, processes,
+                       domain_id, injection=True) as rt:
+            for b in range(bb):
+                th = np.zeros((jj, bb))
+                th[:, b] = 1.0
+                rec = rt.run(th)
+                cols.append(-ilc.trial_error(rec, on_sample).reshape(jj, -1))
+                say('gradient trial %d/%d done' % (b + 1, bb))
+        m = cols[0].shape[1]
+        g = np.zeros((jj * m, jj * bb))
+        for j in range(jj):
+            for b in range(bb):
+                g[j * m:(j + 1) * m, j * bb + b] = cols[b][j]
+    else:
+        raise ValueError("gradient must be 'model' or 'data', got %r"
+                         % (gradient,))
+    learner = ilc.Learner(g, we=we, w_theta=w_theta, w_delta=w_delta)
+    theta = np.zeros(jj * bb)
+    thetas, rms = [theta], []
+    if ros:
+        with RosTrials(setup, differentiator, orders, out, processes,
+                       domain_id) as rt:
+            for j in range(trials):
+                e = ilc.trial_error(rt.run(theta), on_sample)
+                rms.append(float(np.sqrt(np.mean(e * e))))
+                theta = learner.update(theta, e)
+                thetas.append(theta)
+                say('trial %d: RMS e = %.4e, next theta = %s'
+                    % (j, rms[-1], np.array2string(theta, precision=5)))
+    else:
+        thetas, errs = offline_trials(setup, learner, theta, trials,
+                                      differentiator, orders, on_sample)
+        rms = [float(np.sqrt(np.mean(e * e))) for e in errs]
+    e0 = ilc.trial_error(loop.run(setup), on_sample)
+    _, e_star = ilc.lower_bound(setup, on_sample)
+    return dict(thetas=thetas, errors=rms, gradient=g,
+                radius=learner.radius, optimum=learner.optimum(e0),
+                lower_bound_rms=float(np.sqrt(np.mean(e_star ** 2))))
+
+
+def write_theta_yaml(path, theta, joints, orders, differentiator):
+    """Write theta as a params file feedforward_node loads directly."""
+    return bringup.write_params_file(path, 'feedforward_node', {
+        'joints': list(joints), 'orders': list(orders),
+        'differentiator': differentiator,
+        'theta': [float(v) for v in np.ravel(theta)]})
+
+
+def _plot(path, results):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, res in results.items():
+        ax.semilogy(range(len(res['errors'])), res['errors'], 'o-',
+                    label=name)
+        ax.axhline(res['lower_bound_rms'], ls=':', color='k')
+    ax.set_xlabel('trial')
+    ax.set_ylabel('RMS e(t) [rad]')
+    ax.set_title('Norm-optimal ILC with basis functions (dotted: lower '
+                 'bound)')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    records.atomic_write(path, lambda f: fig.savefig(f, format='png',
+                                                     dpi=120))
+    plt.close(fig)
+
+
+def main(argv=None):
+    """Console script: learn theta over the ROS loop, bd and/or mr."""
+    p = argparse.ArgumentParser(prog='tuner', description=__doc__.split(
+        '\n')[1])
+    p.add_argument('--differentiators', nargs='+', default=['bd', 'mr'],
+                   choices=('bd', 'mr', 'sampled'))
+    p.add_argument('--trials', type=int, default=3)
+    p.add_argument('--gradient', choices=('model', 'data'), default='model')
+    p.add_argument('--on-sample', action='store_true',
+                   help='learn from e[k] only (default: e(t), 250 us grid)')
+    p.add_argument('--we', type=float, default=1.0)
+    p.add_argument('--w-theta', type=float, default=0.0)
+    p.add_argument('--w-delta', type=float, default=0.0)
+    p.add_argument('--mass-scale', type=float, default=1.0,
+                   help='true plant mass / nominal (model mismatch)')
+    p.add_argument('--frequency-scale', type=float, default=1.0,
+                   help='true plant resonance / nominal (model mismatch)')
+    p.add_argument('--noise-std', type=float, default=0.0)
+    p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--processes', action='store_true')
+    p.add_argument('--offline', action='store_true',
+                   help='run the trials on the offline loop, not over ROS')
+    p.add_argument('--out', default='out/tuner')
+    p.add_argument('--domain-id', type=int, default=None)
+    args = p.parse_args(argv)
+    setup = loop.paper_setup(mass_scale=(args.mass_scale,),
+                             frequency_scale=(args.frequency_scale,),
+                             options=PlantOptions(noise_std=args.noise_std,
+                                                  seed=args.seed))
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    results = {}
+    for diff in args.differentiators:
+        print('== %s: %d trials, %s gradient, %s error'
+              % (diff, args.trials, args.gradient,
+                 'on-sample' if args.on_sample else 'continuous-time'))
+        try:
+            res = learn(setup, diff, args.trials, args.gradient, args.we,
+                        args.w_theta, args.w_delta, args.on_sample,
+                        ros=not args.offline,
+                        out=os.path.join(out, diff),
+                        processes=args.processes, domain_id=args.domain_id)
+        except ValueError as exc:
+            print('tuner: %s' % exc, file=sys.stderr)
+            return 2
+        results[diff] = res
+        th = res['thetas'][-1]
+        write_theta_yaml(os.path.join(out, 'theta_%s.yaml' % diff), th,
+                         setup.joints, ffm.DEFAULT_ORDERS, diff)
+        print('spectral radius %.3g; lower bound (free u_ff) RMS %.4e'
+              % (res['radius'], res['lower_bound_rms']))
+    m, d = setup.nominal.m, setup.theta()[0, 2]
+    print('\ntrial  ' + '  '.join('%-44s' % ('%s: RMS e, theta (c, m, D)' % k)
+                                  for k in results))
+    for j in range(args.trials):
+        cells = []
+        for res in results.values():
+            th = res['thetas'][j]
+            cells.append('%.4e  [%+.3e %.4e %.4e]' % (
+                res['errors'][j], th[0], th[1], th[2]))
+        print('%-5d  %s' % (j, '  '.join(cells)))
+    print('\nnominal m = %.4e, D = %.4e (eq. 8)' % (m, d))
+    for name, res in results.items():
+        th = res['thetas'][-1]
+        print('%s final theta: m %+.2f %%, D %+.2f %% of nominal; wrote %s'
+              % (name, 100 * (th[1] / m - 1), 100 * (th[2] / d - 1),
+                 os.path.join(out, 'theta_%s.yaml' % name)))
+    _plot(os.path.join(out, 'ilc_convergence.png'), results)
+    records.save_json(os.path.join(out, 'ilc.json'), {
+        k: {'thetas': [t.tolist() for t in v['thetas']],
+            'errors': v['errors'], 'radius': v['radius'],
+            'lower_bound_rms': v['lower_bound_rms']}
+        for k, v in results.items()})
+    return 0 if all(math.isfinite(r['errors'][-1]) for r in results.values()
+                    ) else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
