@@ -224,3 +224,50 @@ def test_bad_parameters_exit_nonzero(bad, reason, sub_env, tmp_path):
                           timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert reason in proc.stderr
+
+
+def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
+    """Real time: inputs held from their arrival, propagated exactly."""
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, dict(joints=JOINTS,
+                                               mode='realtime'))
+    fine = probe.listen(JointTrajectory, 'output_fine')
+    ys = probe.listen(JointState, 'joint_states')
+    pub = probe.publisher(Float64MultiArray, 'effort_command')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
+    spin(executor, lambda: len(ys) >= 3)
+    for u in ([0.02, -0.01], [0.0, 0.03], [-0.01, 0.0]):
+        pub.publish(itf.pack_command(u))
+        n = len(fine)
+        spin(executor, lambda n=n: len(fine) >= n + 4)
+    pub.publish(itf.pack_command([np.nan, 0.0]))       # rejected
+    spin(executor, lambda: node.rejected == 1)
+    assert len(node.input_events) == 3
+    # Replay offline from the recorded arrival instants.
+    sims = [pl.PlantSimulator(pl.ModalModel(), 5e-3, 20) for _ in JOINTS]
+    t, u = node._rt_t0, np.zeros(2)
+    events = list(node.input_events) + [(None, None)]
+    expect = {}
+    for te, ue in events:
+        end = te if te is not None else node._rt_t
+        g = -(-t // H_NS) * H_NS
+        while g < end:
+            expect[g] = [s.output_after((g - t) * 1e-9, ui)
+                         for s, ui in zip(sims, u)]
+            g += H_NS
+        for s, ui in zip(sims, u):
+            s.propagate((end - t) * 1e-9, ui)
+        t = end
+        if te is not None:
+            u = ue
+    checked = 0
+    for m in fine:
+        k, vals = itf.unpack_fine(m, JOINTS, TS_NS, H_NS)
+        for i in range(20):
+            g = k * TS_NS + i * H_NS
+            if g in expect:
+                np.testing.assert_allclose(vals[i], expect[g], rtol=0,
+                                           atol=1e-15)
+                checked += 1
+    assert checked >= 200
+    assert any(np.abs(v).max() > 0 for v in expect.values())

@@ -333,13 +333,17 @@ class PlantSimulatorNode(Node):
 
     def _rt_setup(self):
         self._rt_t = None            # ns of the state
+        self._rt_t0 = None           # ns where the simulation started
         self._rt_fine = []
+        # (arrival ns, input) of every accepted command: for diagnostics
+        # and for replaying a real-time run offline.
+        self.input_events = collections.deque(maxlen=100000)
         self.create_timer(self.ts, self._rt_tick)
 
     def _rt_propagate(self, t_ns):
         """Record fine points in [t_state, t_ns) and move the state there."""
         if self._rt_t is None:
-            self._rt_t = t_ns
+            self._rt_t = self._rt_t0 = t_ns
             return
         g = -(-self._rt_t // self.h_ns) * self.h_ns
         while g < t_ns:
@@ -353,8 +357,10 @@ class PlantSimulatorNode(Node):
         self._rt_t = t_ns
 
     def _rt_input(self, u):
-        self._rt_propagate(self.get_clock().now().nanoseconds)
+        now = self.get_clock().now().nanoseconds
+        self._rt_propagate(now)
         self.u = u
+        self.input_events.append((now, u.copy()))
 
     def _rt_tick(self):
         now = self.get_clock().now().nanoseconds
