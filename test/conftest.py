@@ -21,21 +21,50 @@ counter) and discovery is kept on this machine
 ROS graphs on the host never meet.
 """
 
+import fcntl
 import itertools
 import os
+import tempfile
 
 import pytest
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
-_BASE = 1 + (os.getpid() * 37) % 150
+BLOCK = 20           # domain ids per test session
+BLOCKS = 11          # 1 ... 220; Fast DDS accepts up to 232
+
+
+def _claim_block():
+    """
+    Claim a block of domain ids for this session, exclusive on the host.
+
+    A lock file per block, held (flock) for the life of the session, keeps
+    two concurrent test runs on one machine off each other's domains.
+    """
+    start = os.getpid() % BLOCKS
+    for i in range(BLOCKS):
+        block = (start + i) % BLOCKS
+        path = os.path.join(tempfile.gettempdir(),
+                            'ff_snap_ros-test-domains-%d.lock' % block)
+        f = open(path, 'w')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        return f, 1 + block * BLOCK
+    raise RuntimeError('all %d blocks of test domain ids are in use'
+                       % BLOCKS)
+
+
+_LOCK, _BASE = _claim_block()
 _COUNTER = itertools.count()
 
 
 def next_domain():
-    """Return a fresh domain id for one test (1 ... 230)."""
-    return _BASE + next(_COUNTER) % 80
+    """Return a domain id for one test, from this session's block."""
+    return _BASE + next(_COUNTER) % BLOCK
 
 
 @pytest.fixture

@@ -209,7 +209,7 @@ def test_subprocess_matches_offline(ros, executor, sub_env, tmp_path):
 
 
 @pytest.mark.parametrize('bad,reason', [
-    (dict(**{'model.m': -1.0}), 'm must be > 0'),
+    (dict(**{'model.m': -1.0}), 'm must be finite and > 0'),
     (dict(**{'model.k': [0.5]}), 'k must be -1 or +1'),
     (dict(mass_scale=[1.0]), 'mass_scale must have one entry per joint'),
     (dict(mode='warp'), 'mode must be'),

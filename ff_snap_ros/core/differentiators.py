@@ -50,6 +50,8 @@ import math
 
 import numpy as np
 
+from .checks import integer, number
+
 __all__ = [
     'BdStream', 'MrCoefficients', 'MrStream', 'bd_taps', 'lift',
     'mr_coefficients', 'xi_bd', 'xi_mr', 'zoh_integrator',
@@ -57,17 +59,11 @@ __all__ = [
 
 
 def _check_order(n):
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError('n must be an integer >= 1, got %r' % (n,))
-    return int(n)
+    return integer('n', n)
 
 
 def _check_ts(ts):
-    ts = float(ts)
-    if not math.isfinite(ts) or ts <= 0.0:
-        raise ValueError('ts must be a finite sampling time > 0 s, got %r'
-                         % (ts,))
-    return ts
+    return number('ts', ts, positive=True)
 
 
 def _check_finite(name, a):
@@ -427,10 +423,7 @@ class _Stream:
     def __init__(self, n, ts, joints):
         self.n = _check_order(n)
         self.ts = _check_ts(ts)
-        if isinstance(joints, bool) or int(joints) != joints or joints < 1:
-            raise ValueError('joints must be an integer >= 1, got %r'
-                             % (joints,))
-        self.joints = int(joints)
+        self.joints = integer('joints', joints)
         self.received = 0      # samples pushed so far
         self.emitted = 0       # index of the next output to be emitted
 

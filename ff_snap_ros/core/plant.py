@@ -39,26 +39,13 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from .checks import integer, number
+
 __all__ = ['JointPlants', 'ModalModel', 'PlantOptions', 'PlantSimulator',
            'discretize', 'frequency_response', 'frequency_response_d',
            'zoh']
 
 PAPER = dict(m=4e-4, k=(-1.0,), zeta=(0.01,), omega=(2 * math.pi * 54.0,))
-
-
-def _finite(name, value, positive=False, nonnegative=False):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError('%s must be a number, got %r' % (name, value)) \
-            from None
-    if not math.isfinite(value):
-        raise ValueError('%s must be finite, got %r' % (name, value))
-    if positive and value <= 0:
-        raise ValueError('%s must be > 0, got %r' % (name, value))
-    if nonnegative and value < 0:
-        raise ValueError('%s must be >= 0, got %r' % (name, value))
-    return value
 
 
 @dataclass(frozen=True)
@@ -93,8 +80,8 @@ class ModalModel:
 
     def __post_init__(self):
         """Validate and normalise the parameters."""
-        object.__setattr__(self, 'm', _finite('m', self.m, positive=True))
-        object.__setattr__(self, 'viscous', _finite(
+        object.__setattr__(self, 'm', number('m', self.m, positive=True))
+        object.__setattr__(self, 'viscous', number(
             'viscous', self.viscous, nonnegative=True))
         lists = {}
         for name in ('k', 'zeta', 'omega'):
@@ -218,7 +205,7 @@ def zoh(a, b, h):
 def discretize(model, ts):
     """Exact ZOH discretisation ``G_d``: ``(Phi, Gamma, C)`` over ``ts``."""
     a, b, c = model.state_space()
-    phi, gam = zoh(a, b, _finite('ts', ts, positive=True))
+    phi, gam = zoh(a, b, number('ts', ts, positive=True))
     return phi, gam, c
 
 
@@ -268,12 +255,12 @@ class PlantOptions:
 
     def __post_init__(self):
         """Validate the options."""
-        _finite('coulomb', self.coulomb, nonnegative=True)
+        number('coulomb', self.coulomb, nonnegative=True)
         if not (self.saturation > 0):
             raise ValueError('saturation must be > 0, got %r'
                              % (self.saturation,))
-        _finite('quantization', self.quantization, nonnegative=True)
-        _finite('noise_std', self.noise_std, nonnegative=True)
+        number('quantization', self.quantization, nonnegative=True)
+        number('noise_std', self.noise_std, nonnegative=True)
         if isinstance(self.seed, bool) or int(self.seed) != self.seed:
             raise ValueError('seed must be an integer, got %r' % (self.seed,))
 
@@ -311,12 +298,8 @@ class PlantSimulator:
     def __init__(self, model=None, ts=5e-3, substeps=20, options=None,
                  x0=None):
         self.model = model if model is not None else ModalModel()
-        self.ts = _finite('ts', ts, positive=True)
-        if isinstance(substeps, bool) or int(substeps) != substeps \
-                or substeps < 1:
-            raise ValueError('substeps must be an integer >= 1, got %r'
-                             % (substeps,))
-        self.substeps = int(substeps)
+        self.ts = number('ts', ts, positive=True)
+        self.substeps = integer('substeps', substeps)
         self.h = self.ts / self.substeps
         self.options = options if options is not None else PlantOptions()
         a, b, c = self.model.state_space()

@@ -50,35 +50,14 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
+from .checks import integer, number
+
 __all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
            'plan_joints', 'plan_sequence']
 
 _SIGNS = np.array([1, 0, -1, 0, -1, 0, 1, 0, -1, 0, 1, 0, 1, 0, -1], float)
 _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
 ORDER = 4  # derivatives returned: r, r', r'', r''', r''''
-
-
-def _positive(name, value):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError('%s must be a number, got %r' % (name, value)) \
-            from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise ValueError('%s must be finite and > 0, got %r' % (name, value))
-    return value
-
-
-def _nonnegative(name, value):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError('%s must be a number, got %r' % (name, value)) \
-            from None
-    if not math.isfinite(value) or value < 0.0:
-        raise ValueError('%s must be finite and >= 0, got %r'
-                         % (name, value))
-    return value
 
 
 def _nudged(t):
@@ -299,10 +278,10 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
             from None
     if not math.isfinite(p):
         raise ValueError('distance must be finite, got %r' % (distance,))
-    v, a, j, d = (_positive(n, x) for n, x in
+    v, a, j, d = (number(n, x, positive=True) for n, x in
                   (('v', v), ('a', a), ('j', j), ('d', d)))
     if ts is not None:
-        ts = _positive('ts', ts)
+        ts = number('ts', ts, positive=True)
     elif quantize:
         raise ValueError('ts is required to quantize the phases')
     phases = _phases(abs(p), v, a, j, d)
@@ -341,12 +320,12 @@ class Sequence:
         if not math.isfinite(self.start):
             raise ValueError('start must be finite, got %r' % (start,))
         self.profiles = list(profiles)
-        self.dwells = [_nonnegative('dwell', w) for w in dwells]
+        self.dwells = [number('dwell', w, nonnegative=True) for w in dwells]
         if len(self.dwells) != len(self.profiles):
             raise ValueError('dwells must have one entry per move: %d moves, '
                              '%d dwells' % (len(self.profiles),
                                             len(self.dwells)))
-        self.delay = _nonnegative('delay', delay)
+        self.delay = number('delay', delay, nonnegative=True)
         starts, offsets = [], []
         t, pos = self.delay, self.start
         for prof, dwell in zip(self.profiles, self.dwells):
@@ -464,8 +443,7 @@ def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
     Sequence
 
     """
-    if isinstance(repeat, bool) or int(repeat) != repeat or repeat < 1:
-        raise ValueError('repeat must be an integer >= 1, got %r' % (repeat,))
+    repeat = integer('repeat', repeat)
     moves = list(moves)
     if np.ndim(dwell) == 0:
         dwells = [dwell] * len(moves)
@@ -539,9 +517,7 @@ def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
     MultiJointReference
 
     """
-    if isinstance(joints, bool) or int(joints) != joints or joints < 1:
-        raise ValueError('joints must be an integer >= 1, got %r' % (joints,))
-    joints = int(joints)
+    joints = integer('joints', joints)
     scale = [1.0] * joints if not scale else [float(s) for s in scale]
     start = [0.0] * joints if not start else [float(s) for s in start]
     if len(scale) != joints:

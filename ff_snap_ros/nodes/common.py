@@ -26,7 +26,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
-__all__ = ['DATA_QOS', 'INPUT_QOS', 'ParameterError', 'declare', 'make_executor',
+__all__ = ['DATA_QOS', 'INPUT_QOS', 'ParameterError', 'declare',
+           'declare_timing', 'make_executor',
            'result', 'run', 'spin_until', 'value']
 
 #: The loop's own topics: reliable, keep-last 200 and transient-local, so
@@ -122,6 +123,45 @@ def declare(node, name, default, description, read_only=False,
     return node.declare_parameter(name, default, desc).value
 
 
+def declare_timing(node, fine=False):
+    """
+    Declare the parameters every node shares and check them.
+
+    Declares ``joints`` (names, in order), ``ts`` (control period) and, with
+    ``fine``, ``substeps`` (fine-grid points per period), all read-only, and
+    sets ``node.joints``, ``node.ts``, ``node.ts_ns`` and, with ``fine``,
+    ``node.substeps`` and ``node.h_ns``.
+
+    Raises
+    ------
+    ParameterError
+        Duplicate or no joint names, a period that is not a whole number of
+        nanoseconds, or a fine step that does not divide it.
+
+    """
+    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.core import loop
+    node.joints = declare(node, 'joints', ['joint1'], 'Joint names, in '
+                          'order.', read_only=True)
+    node.ts = declare(node, 'ts', loop.TS, 'Control period [s].',
+                      read_only=True, low=1e-6, high=10.0)
+    if fine:
+        node.substeps = declare(node, 'substeps', loop.SUBSTEPS,
+                                'Fine-grid points per period.',
+                                read_only=True, low=1, high=10000)
+    try:
+        if not node.joints or len(set(node.joints)) != len(node.joints):
+            raise ValueError('joints must be unique, non-empty names, got %s'
+                             % list(node.joints))
+        node.ts_ns = itf.period_ns(node.ts)
+        if fine:
+            node.h_ns = itf.period_ns(node.ts / node.substeps, 'ts/substeps')
+            if node.h_ns * node.substeps != node.ts_ns:
+                raise ValueError('ts must be a whole number of substeps ns')
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+
+
 def value(node, name):
     """Return a parameter's value; arrays as lists, an unset array as []."""
     from rclpy.exceptions import ParameterUninitializedException
@@ -185,10 +225,10 @@ def run(node_factory, args=None):
     ``shutdown()`` hook (if any) runs before it is destroyed so that logged
     data is flushed.
     """
-    rclpy.init(args=args)
     node = None
     code = 0
     try:
+        rclpy.init(args=args)
         node = node_factory()
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))

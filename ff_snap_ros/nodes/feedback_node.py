@@ -42,9 +42,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
-from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      run)
+                                      declare_timing, run)
 
 DESIGN_FIELDS = ('bandwidth', 'mass', 'alpha', 'beta', 'lowpass',
                  'lowpass_damping', 'notch', 'notch_zeta_zero',
@@ -56,10 +55,7 @@ class FeedbackNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('feedback_node', **kwargs)
-        self.joints = declare(self, 'joints', ['joint1'],
-                              'Joint names, in order.', read_only=True)
-        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
-                          read_only=True, low=1e-6, high=10.0)
+        declare_timing(self)
         spec = ct.ControllerDesign()
         for name in DESIGN_FIELDS:
             declare(self, 'controller.' + name, float(getattr(spec, name)),
@@ -72,7 +68,6 @@ class FeedbackNode(Node):
                                'Wait for a late r[k] or u_ff[k] [s].',
                                low=0.0, high=3600.0)
         try:
-            self.ts_ns = itf.period_ns(self.ts)
             self.spec = ct.ControllerDesign(**{
                 n: self.get_parameter('controller.' + n).value
                 for n in DESIGN_FIELDS})

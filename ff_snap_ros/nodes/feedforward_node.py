@@ -51,10 +51,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import feedforward as ffm
-from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core.plant import ModalModel
 from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      result, run, value)
+                                      declare_timing, result, run, value)
 
 
 class FeedforwardNode(Node):
@@ -62,10 +61,7 @@ class FeedforwardNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('feedforward_node', **kwargs)
-        self.joints = declare(self, 'joints', ['joint1'],
-                              'Joint names, in order.', read_only=True)
-        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
-                          read_only=True, low=1e-6, high=10.0)
+        declare_timing(self)
         self.differentiator = declare(
             self, 'differentiator', 'mr', "'mr' (multirate ZOH), 'bd' "
             "(backward) or 'sampled' (analytic derivatives at k Ts).",
@@ -95,7 +91,6 @@ class FeedforwardNode(Node):
         declare(self, 'model.viscous', 0.0, 'Viscous friction [N s/m].',
                 read_only=True)
         try:
-            self.ts_ns = itf.period_ns(self.ts)
             self.orders = ffm.check_orders(self.orders)
             theta = value(self, 'theta')
             if len(theta) == 0:

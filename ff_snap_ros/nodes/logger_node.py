@@ -48,10 +48,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, records
-from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core import metrics
-from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      run)
+from ff_snap_ros.nodes.common import DATA_QOS, declare, declare_timing, run
 
 
 class LoggerNode(Node):
@@ -59,13 +57,7 @@ class LoggerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('logger_node', **kwargs)
-        self.joints = declare(self, 'joints', ['joint1'],
-                              'Joint names, in order.', read_only=True)
-        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
-                          read_only=True, low=1e-6, high=10.0)
-        self.substeps = declare(self, 'substeps', core_loop.SUBSTEPS,
-                                'Fine-grid points per period.',
-                                read_only=True, low=1, high=10000)
+        declare_timing(self, fine=True)
         declare(self, 'output_dir', 'ff_snap_ros_runs',
                 'Folder of the run files.')
         declare(self, 'run_name', 'run', 'Base name of the run files; a '
@@ -76,13 +68,7 @@ class LoggerNode(Node):
         declare(self, 'plot', True, 'Write the PNG plot with each save.')
         declare(self, 'checkpoint_period', 5.0, 'Checkpoint while data '
                 'arrives [s, wall] (0: off).', low=0.0)
-        try:
-            self.ts_ns = itf.period_ns(self.ts)
-            self.h_ns = itf.period_ns(self.ts / self.substeps, 'ts/substeps')
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from None
-        J = len(self.joints)
-        self._j = J
+        self._j = len(self.joints)
         qos = DATA_QOS
         self.create_subscription(JointTrajectory, 'reference_fine',
                                  self._on_ref_fine, qos)

@@ -58,10 +58,9 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
-from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.nodes.common import (DATA_QOS, INPUT_QOS, ParameterError,
-                                      declare, run, value)
+                                      declare, declare_timing, run, value)
 
 
 def plants_from(values, joints, ts, substeps):
@@ -112,13 +111,7 @@ class PlantSimulatorNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('plant_simulator_node', **kwargs)
-        self.joints = declare(self, 'joints', ['joint1'],
-                              'Joint names, in order.', read_only=True)
-        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
-                          read_only=True, low=1e-6, high=10.0)
-        self.substeps = declare(self, 'substeps', core_loop.SUBSTEPS,
-                                'Fine-grid points per period.',
-                                read_only=True, low=1, high=10000)
+        declare_timing(self, fine=True)
         self.mode = declare(self, 'mode', 'lockstep',
                             "'lockstep' (owns /clock) or 'realtime'.",
                             read_only=True)
@@ -169,10 +162,6 @@ class PlantSimulatorNode(Node):
             if self.mode not in ('lockstep', 'realtime'):
                 raise ValueError("mode must be 'lockstep' or 'realtime', got"
                                  ' %r' % self.mode)
-            self.ts_ns = itf.period_ns(self.ts)
-            self.h_ns = itf.period_ns(self.ts / self.substeps, 'ts/substeps')
-            if self.h_ns * self.substeps != self.ts_ns:
-                raise ValueError('ts must be a multiple of substeps ns')
             values = {n: value(self, n) for n in PARAMS}
             self.plants = plants_from(values, len(self.joints), self.ts,
                                       self.substeps)

@@ -45,7 +45,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      result, run, value)
+                                      declare_timing, result, run, value)
 
 PLAN_PARAMS = ('moves', 'scale', 'start', 'v', 'a', 'j', 'd', 'dwell',
                'start_delay', 'repeat', 'quantize')
@@ -69,13 +69,7 @@ class TrajectoryNode(Node):
     def __init__(self, **kwargs):
         super().__init__('trajectory_node', **kwargs)
         mv = core_loop.PAPER_MOVE
-        self.joints = declare(self, 'joints', ['joint1'],
-                              'Joint names, in order.', read_only=True)
-        self.ts = declare(self, 'ts', core_loop.TS, 'Control period [s].',
-                          read_only=True, low=1e-6, high=10.0)
-        self.substeps = declare(self, 'substeps', core_loop.SUBSTEPS,
-                                'Fine-grid points per period.',
-                                read_only=True, low=1, high=10000)
+        declare_timing(self, fine=True)
         self.preview = declare(
             self, 'preview', 8, 'Samples published ahead of the due sample '
             '(>= the highest mr order, 4 by default).', read_only=True,
@@ -105,15 +99,9 @@ class TrajectoryNode(Node):
         declare(self, 'repeat', 1, 'Runs of the move list.', low=1)
         declare(self, 'quantize', False, 'Round phases up to whole samples.')
         try:
-            self.ts_ns = itf.period_ns(self.ts)
-            self.h_ns = itf.period_ns(self.ts / self.substeps, 'ts/substeps')
-            if self.h_ns * self.substeps != self.ts_ns:
-                raise ValueError('ts must be a multiple of substeps ns')
             if self.sync not in ('timer', 'measurement'):
                 raise ValueError("sync must be 'timer' or 'measurement', "
                                  'got %r' % self.sync)
-            if not self.joints or len(set(self.joints)) != len(self.joints):
-                raise ValueError('joints must be unique, non-empty names')
             self.reference = reference_from(self._plan_values(), len(
                 self.joints), self.ts)
         except ValueError as exc:
