@@ -6,7 +6,7 @@ ENV := set +u; source .venv/bin/activate; source _ws/install/setup.bash; set -u;
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: setup demo demo-processes test bench lock clean
+.PHONY: setup demo demo-processes test bench tune lock clean
 
 setup:
 	bash tools/bootstrap.sh
@@ -21,6 +21,11 @@ demo-processes: setup
 # The whole test suite: unit, numerics, ROS nodes over DDS, linters.
 test: setup
 	$(ENV) python -m pytest $(PYTEST_ARGS)
+
+# Learn theta by ILC over the ROS loop (bd and mr); TUNE_ARGS for options.
+TUNE_ARGS ?=
+tune: setup
+	$(ENV) tools/ros2run ff_snap_ros tuner --out out/tuner $(TUNE_ARGS)
 
 bench: setup
 	$(ENV) python bench/bench_feedforward.py

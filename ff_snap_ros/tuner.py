@@ -174,7 +174,8 @@ def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
     dict
         ``thetas``, ``errors`` (RMS per trial), ``gradient`` (G),
         ``radius`` (spectral radius), ``optimum`` (the least-squares theta
-        of this G), ``lower_bound_rms``.
+        of this G), ``lower_bound_rms`` (free u_ff per sample, on the loop
+        the trials run on).
 
     """
     orders = ffm.check_orders(orders)
@@ -229,7 +230,7 @@ def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
                                       differentiator, orders, on_sample)
         rms = [float(np.sqrt(np.mean(e * e))) for e in errs]
     e0 = ilc.trial_error(loop.run(setup), on_sample)
-    _, e_star = ilc.lower_bound(setup, on_sample)
+    _, e_star = ilc.lower_bound(setup, on_sample, plant='true')
     return dict(thetas=thetas, errors=rms, gradient=g,
                 radius=learner.radius, optimum=learner.optimum(e0),
                 lower_bound_rms=float(np.sqrt(np.mean(e_star ** 2))))
@@ -252,6 +253,8 @@ def _plot(path, results):
         ax.semilogy(range(len(res['errors'])), res['errors'], 'o-',
                     label=name)
         ax.axhline(res['lower_bound_rms'], ls=':', color='k')
+    from matplotlib.ticker import MaxNLocator
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel('trial')
     ax.set_ylabel('RMS e(t) [rad]')
     ax.set_title('Norm-optimal ILC with basis functions (dotted: lower '

@@ -285,7 +285,7 @@ def nominal_setup(setup):
                       samples=setup.samples)
 
 
-def lower_bound(setup, on_sample=False):
+def lower_bound(setup, on_sample=False, plant='nominal'):
     """
     Least error of any feedforward: one free u_ff value per sample.
 
@@ -301,6 +301,9 @@ def lower_bound(setup, on_sample=False):
     on_sample : bool
         Minimise the on-sample error only (the intersample error is then
         still reported by the caller from a run with ``u*``).
+    plant : {'nominal', 'true'}
+        Whose loop: the nominal model's (what a user can compute) or the
+        simulated true plant's (the bound of the loop the trials run on).
 
     Returns
     -------
@@ -310,7 +313,10 @@ def lower_bound(setup, on_sample=False):
 
     """
     from . import loop
-    nominal = nominal_setup(setup)
+    if plant not in ('nominal', 'true'):
+        raise ValueError("plant must be 'nominal' or 'true', got %r"
+                         % (plant,))
+    nominal = nominal_setup(setup) if plant == 'nominal' else setup
     kk, n = setup.samples, setup.substeps
     e0 = loop.run(nominal).e_fine
     imp = np.zeros((setup.joints_n, kk))
