@@ -286,6 +286,9 @@ def main(argv=None):
                    help='true plant resonance / nominal (model mismatch)')
     p.add_argument('--noise-std', type=float, default=0.0)
     p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--seeds', type=int, default=1,
+                   help='with --noise-std: learn once per seed (seed, '
+                   'seed+1, ...) and report the spread of the learned theta')
     p.add_argument('--processes', action='store_true')
     p.add_argument('--offline', action='store_true',
                    help='run the trials on the offline loop, not over ROS')
@@ -313,6 +316,29 @@ def main(argv=None):
             print('tuner: %s' % exc, file=sys.stderr)
             return 2
         results[diff] = res
+        if args.seeds > 1:
+            finals = [res['thetas'][-1]]
+            for extra in range(1, args.seeds):
+                noisy = loop.paper_setup(
+                    mass_scale=(args.mass_scale,),
+                    frequency_scale=(args.frequency_scale,),
+                    options=PlantOptions(noise_std=args.noise_std,
+                                         seed=args.seed + extra))
+                finals.append(learn(
+                    noisy, diff, args.trials, args.gradient, args.we,
+                    args.w_theta, args.w_delta, args.on_sample,
+                    ros=not args.offline, out=os.path.join(out, diff),
+                    processes=args.processes, domain_id=args.domain_id,
+                    progress=None)['thetas'][-1])
+            finals = np.array(finals)
+            res['seed_mean'] = finals.mean(axis=0)
+            res['seed_std'] = finals.std(axis=0, ddof=1)
+            print('theta over %d seeds: mean %s, std %s (%s %% of the mean)'
+                  % (args.seeds, np.array2string(res['seed_mean'],
+                                                 precision=4),
+                     np.array2string(res['seed_std'], precision=2),
+                     np.array2string(100 * res['seed_std'] / np.abs(
+                         res['seed_mean']), precision=2)))
         th = res['thetas'][-1]
         write_theta_yaml(os.path.join(out, 'theta_%s.yaml' % diff), th,
                          setup.joints, ffm.DEFAULT_ORDERS, diff)
@@ -338,7 +364,9 @@ def main(argv=None):
     records.save_json(os.path.join(out, 'ilc.json'), {
         k: {'thetas': [t.tolist() for t in v['thetas']],
             'errors': v['errors'], 'radius': v['radius'],
-            'lower_bound_rms': v['lower_bound_rms']}
+            'lower_bound_rms': v['lower_bound_rms'],
+            'seed_mean': np.asarray(v.get('seed_mean', [])).tolist(),
+            'seed_std': np.asarray(v.get('seed_std', [])).tolist()}
         for k, v in results.items()})
     return 0 if all(math.isfinite(r['errors'][-1]) for r in results.values()
                     ) else 1

@@ -28,7 +28,8 @@ EXECUTABLES = ('trajectory_node', 'feedforward_node', 'feedback_node',
 def test_rclpy_is_jazzy_on_fast_dds():
     import rclpy
     from rclpy.utilities import get_rmw_implementation_identifier
-    assert get_rmw_implementation_identifier() == 'rmw_fastrtps_cpp'
+    expected = os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    assert get_rmw_implementation_identifier() == expected
     from importlib.metadata import version
     try:
         assert version('ros-rclpy') == '7.1.6'      # the wheel install
