@@ -100,3 +100,16 @@ def sub_env(domain_id):
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     return env
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """
+    Run the linters first, before any test has started DDS.
+
+    flake8 checks files in a process pool made by fork; forking a process
+    in which Fast DDS threads are running can deadlock the children (seen:
+    the suite hung in flake8 after the node tests).  Before the first ROS
+    test there are no such threads.
+    """
+    items.sort(key=lambda item: 0 if item.get_closest_marker('linter')
+               else 1)

@@ -271,3 +271,12 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
                 checked += 1
     assert checked >= 200
     assert any(np.abs(v).max() > 0 for v in expect.values())
+    # y[k] is the true output at k Ts exactly (no noise configured).
+    seen = 0
+    for m in ys:
+        k, y = itf.unpack_joint_values(m, JOINTS, TS_NS)
+        if k * TS_NS in expect:
+            np.testing.assert_allclose(y, expect[k * TS_NS], rtol=0,
+                                       atol=1e-15)
+            seen += 1
+    assert seen >= 10

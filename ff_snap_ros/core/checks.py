@@ -21,7 +21,7 @@ so a caller (or a node's log) says which input is wrong and why.
 
 import math
 
-__all__ = ['integer', 'number']
+__all__ = ['integer', 'number', 'per_joint']
 
 
 def number(name, value, positive=False, nonnegative=False):
@@ -66,3 +66,18 @@ def integer(name, value, minimum=1):
         raise ValueError('%s must be an integer >= %d, got %r'
                          % (name, minimum, value))
     return int(value)
+
+
+def per_joint(name, values, joints, default):
+    """
+    Expand a per-joint list: empty means ``default`` for every joint.
+
+    Returns a list of ``joints`` finite floats, or raises naming ``name``.
+    """
+    values = list(values or ())
+    if not values:
+        return [float(default)] * joints
+    if len(values) != joints:
+        raise ValueError('%s must have one entry per joint (%d), got %d'
+                         % (name, joints, len(values)))
+    return [number(name, v) for v in values]

@@ -42,7 +42,7 @@ from . import metrics
 from .control import Controller, ControllerDesign, design
 from .feedforward import (DEFAULT_ORDERS, FeedforwardStream, check_orders,
                           physical_theta)
-from .plant import JointPlants, ModalModel, PlantOptions, PlantSimulator
+from .plant import ModalModel, PlantOptions, joint_plants
 from .trajectory import plan_joints
 
 __all__ = ['LoopResult', 'Setup', 'paper_setup', 'reference_samples',
@@ -103,16 +103,6 @@ class LoopResult:
 # The paper's experiment (section 4): a back-and-forth 4th-order move.
 PAPER_MOVE = dict(moves=(0.05, -0.05), v=0.5, a=20.0, j=2000.0, d=4e5,
                   dwell=0.3, delay=0.05, repeat=1, quantize=False)
-
-
-def _per_joint(name, values, joints, default):
-    values = list(values or ())
-    if not values:
-        return [default] * joints
-    if len(values) != joints:
-        raise ValueError('%s must have one entry per joint (%d), got %d'
-                         % (name, joints, len(values)))
-    return [float(v) for v in values]
 
 
 @dataclass
@@ -181,11 +171,7 @@ class Setup:
             start=list(self.start))
         if not self.samples:
             self.samples = int(math.ceil(self.reference.duration / self.ts))
-        self.true_plants = [
-            self.plant.scaled(mass=ms, frequency=fs) for ms, fs in zip(
-                _per_joint('mass_scale', self.mass_scale, self.joints_n, 1.0),
-                _per_joint('frequency_scale', self.frequency_scale,
-                           self.joints_n, 1.0))]
+        self.true_plants = [s.model for s in self.make_plants().sims]
 
     @property
     def joints_n(self):
@@ -199,14 +185,9 @@ class Setup:
 
     def make_plants(self):
         """Fresh simulators of the true plants, at rest (seed + j)."""
-        opts = self.options
-        sims = []
-        for j, model in enumerate(self.true_plants):
-            x0 = np.zeros(model.order)
-            x0[0] = self.reference.sequences[j].start
-            o = PlantOptions(**{**opts.__dict__, 'seed': opts.seed + j})
-            sims.append(PlantSimulator(model, self.ts, self.substeps, o, x0))
-        return JointPlants(sims)
+        return joint_plants(self.plant, self.joints_n, self.ts,
+                            self.substeps, self.options, self.mass_scale,
+                            self.frequency_scale, self.start)
 
     def make_controller(self):
         """Return a fresh streaming K for all joints."""

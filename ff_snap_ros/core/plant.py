@@ -39,11 +39,11 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from .checks import integer, number
+from .checks import integer, number, per_joint
 
 __all__ = ['JointPlants', 'ModalModel', 'PlantOptions', 'PlantSimulator',
            'discretize', 'frequency_response', 'frequency_response_d',
-           'zoh']
+           'joint_plants', 'zoh']
 
 PAPER = dict(m=4e-4, k=(-1.0,), zeta=(0.01,), omega=(2 * math.pi * 54.0,))
 
@@ -349,9 +349,13 @@ class PlantSimulator:
         """Return the true continuous-time output now [unit]."""
         return float(self._c @ self.x)
 
-    def measure(self):
-        """Measured output y[k]: quantised, plus seeded noise if enabled."""
-        y = self.y
+    def measure(self, y=None):
+        """
+        Measured output: quantised, plus seeded noise if enabled.
+
+        ``y`` is the true output to measure (default: the output now).
+        """
+        y = self.y if y is None else float(y)
         opt = self.options
         if opt.noise_std > 0:
             y += opt.noise_std * self.rng.standard_normal()
@@ -473,3 +477,47 @@ class JointPlants:
         for i, s in enumerate(self.sims):
             s.step(u[i], out=self.fine[i])
         return self.fine
+
+
+def joint_plants(base, joints, ts, substeps, options=None, mass_scale=(),
+                 frequency_scale=(), initial_position=()):
+    """
+    Build the simulators of J joints from one base model.
+
+    The plant node and the offline loop both build their plants here.
+    Joint j simulates ``base.scaled(mass_scale[j], frequency_scale[j])`` at
+    rest at ``initial_position[j]``, with the noise seed ``seed + j``.
+
+    Parameters
+    ----------
+    base : ModalModel
+        The model before the per-joint scales.
+    joints : int
+        Number of joints J.
+    ts : float
+        Control period [s].
+    substeps : int
+        Fine-grid points per period.
+    options : PlantOptions, optional
+        Shared options (the seed is offset per joint).
+    mass_scale, frequency_scale, initial_position : sequence of float
+        Per joint; empty means 1, 1 and 0.
+
+    Returns
+    -------
+    JointPlants
+
+    """
+    joints = integer('joints', joints)
+    opts = options if options is not None else PlantOptions()
+    sims = []
+    for j, (ms, fs, p0) in enumerate(zip(
+            per_joint('mass_scale', mass_scale, joints, 1.0),
+            per_joint('frequency_scale', frequency_scale, joints, 1.0),
+            per_joint('initial_position', initial_position, joints, 0.0))):
+        model = base.scaled(mass=ms, frequency=fs)
+        x0 = np.zeros(model.order)
+        x0[0] = p0
+        joint_opts = PlantOptions(**{**opts.__dict__, 'seed': opts.seed + j})
+        sims.append(PlantSimulator(model, ts, substeps, joint_opts, x0))
+    return JointPlants(sims)

@@ -50,7 +50,7 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from .checks import integer, number
+from .checks import integer, number, per_joint
 
 __all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
            'plan_joints', 'plan_sequence']
@@ -73,6 +73,50 @@ def _nudged(t):
     r''' by ``|delta snap| * 4 ulp``.
     """
     return t + 4 * np.spacing(np.abs(t))
+
+
+def _evaluate(starts, table, t):
+    """
+    Evaluate a piece table: the quartic of each time's piece (Horner).
+
+    ``starts`` (P,) are the piece start times, the first ``-inf``;
+    ``table`` (P, 5) holds each piece's ``[p0, v0, a0, j0, snap]`` at its
+    start.  Returns ``[r, r', r'', r''', r'''']``, shape ``t.shape + (5,)``.
+    """
+    t = np.asarray(t, dtype=float)
+    idx = np.searchsorted(starts, _nudged(t), side='right') - 1
+    idx = np.maximum(idx, 0)
+    c = table[idx]
+    tau = np.where(idx > 0, t - starts[idx], 0.0)
+    out = np.empty(t.shape + (ORDER + 1,))
+    out[..., 4] = c[..., 4]
+    out[..., 3] = c[..., 3] + tau * c[..., 4]
+    out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
+    out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
+        c[..., 3] / 2 + tau * c[..., 4] / 6))
+    out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
+        c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
+    return out
+
+
+def _pieces(start, moves):
+    """
+    Piece table of moves ``(t0, p0, profile)`` from rest at ``start``.
+
+    One piece per segment of every move, plus a hold piece before the first
+    move and after each, so evaluation is one search and one quartic
+    whatever the number of moves.
+    """
+    starts = [-math.inf]
+    coef = [[start, 0.0, 0.0, 0.0, 0.0]]
+    for t0, pos, prof in moves:
+        if prof.duration > 0:
+            for s0, c in zip(prof._starts[:-1], prof._coef):
+                starts.append(t0 + s0)
+                coef.append([pos + c[0], c[1], c[2], c[3], c[4]])
+        starts.append(t0 + prof.duration)
+        coef.append([pos + prof.distance, 0.0, 0.0, 0.0, 0.0])
+    return np.array(starts), np.array(coef)
 
 
 def _distance_per_snap(t1, t2, t3, t4):
@@ -140,6 +184,7 @@ class Profile:
     ts: float = None
     _starts: np.ndarray = field(repr=False, compare=False, default=None)
     _coef: np.ndarray = field(repr=False, compare=False, default=None)
+    _table: tuple = field(repr=False, compare=False, default=None)
 
     @property
     def duration(self):
@@ -197,30 +242,7 @@ class Profile:
         out : ndarray, shape (..., 5)
 
         """
-        t = np.asarray(t, dtype=float)
-        out = np.zeros(t.shape + (ORDER + 1,))
-        if self.duration == 0.0:
-            out[..., 0] = np.where(t >= 0, self.distance, 0.0)
-            return out
-        starts = self._starts
-        seg = np.clip(np.searchsorted(starts, _nudged(t), side='right') - 1,
-                      0, 14)
-        tau = t - starts[seg]
-        c = self._coef[seg]                 # (..., 5): p0, v0, a0, j0, s
-        # Horner forms of the quartic and its derivatives.
-        out[..., 4] = c[..., 4]
-        out[..., 3] = c[..., 3] + tau * c[..., 4]
-        out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
-        out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
-            c[..., 3] / 2 + tau * c[..., 4] / 6))
-        out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
-            c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
-        before = t < 0
-        after = t >= starts[-1]
-        out[before] = 0.0
-        out[after] = 0.0
-        out[after, 0] = self.distance
-        return out
+        return _evaluate(*self._table, t)
 
 
 def _build(distance, bounds, phases, snap, ts):
@@ -239,8 +261,10 @@ def _build(distance, bounds, phases, snap, ts):
             v0 + h * (a0 + h * (j0 / 2 + h * s / 6)),
             a0 + h * (j0 + h * s / 2),
             j0 + h * s])
-    return Profile(distance=float(distance), bounds=bounds, phases=phases,
+    prof = Profile(distance=float(distance), bounds=bounds, phases=phases,
                    snap=float(snap), ts=ts, _starts=starts, _coef=coef)
+    object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
+    return prof
 
 
 def plan(distance, v, a, j, d, ts=None, quantize=False):
@@ -337,7 +361,8 @@ class Sequence:
         self.offsets = np.array(offsets)
         self.duration = t
         self.end = pos
-        self._pieces = self._table()
+        self._pieces = _pieces(self.start, list(zip(
+            self.move_starts, self.offsets, self.profiles)))
 
     def move_intervals(self):
         """(start, end) time of every move [s]."""
@@ -373,26 +398,6 @@ class Sequence:
         return {'acceleration': acc, 'constant_velocity': cvel,
                 'settling': settle}
 
-    def _table(self):
-        """
-        Piece table of the whole sequence: starts (P,), coefficients (P, 5).
-
-        One piece per segment of every move, plus a hold piece before the
-        first move and after each move, so that evaluation is a single
-        search and one quartic whatever the number of moves.
-        """
-        starts = [-math.inf]
-        coef = [[self.start, 0.0, 0.0, 0.0, 0.0]]
-        for t0, pos, prof in zip(self.move_starts, self.offsets,
-                                 self.profiles):
-            if prof.duration > 0:
-                for s0, c in zip(prof._starts[:-1], prof._coef):
-                    starts.append(t0 + s0)
-                    coef.append([pos + c[0], c[1], c[2], c[3], c[4]])
-            starts.append(t0 + prof.duration)
-            coef.append([pos + prof.distance, 0.0, 0.0, 0.0, 0.0])
-        return np.array(starts), np.array(coef)
-
     def evaluate(self, t):
         """
         Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5).
@@ -400,20 +405,7 @@ class Sequence:
         Vectorised: one ``searchsorted`` over the piece table and a Horner
         evaluation of the quartic of each point's piece.
         """
-        t = np.asarray(t, dtype=float)
-        starts, table = self._pieces
-        idx = np.searchsorted(starts, _nudged(t), side='right') - 1
-        c = table[np.maximum(idx, 0)]
-        tau = np.where(idx > 0, t - starts[np.maximum(idx, 0)], 0.0)
-        out = np.empty(t.shape + (ORDER + 1,))
-        out[..., 4] = c[..., 4]
-        out[..., 3] = c[..., 3] + tau * c[..., 4]
-        out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
-        out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
-            c[..., 3] / 2 + tau * c[..., 4] / 6))
-        out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
-            c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
-        return out
+        return _evaluate(*self._pieces, t)
 
 
 def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
@@ -518,16 +510,8 @@ def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
 
     """
     joints = integer('joints', joints)
-    scale = [1.0] * joints if not scale else [float(s) for s in scale]
-    start = [0.0] * joints if not start else [float(s) for s in start]
-    if len(scale) != joints:
-        raise ValueError('scale must have one entry per joint (%d), got %d'
-                         % (joints, len(scale)))
-    if len(start) != joints:
-        raise ValueError('start must have one entry per joint (%d), got %d'
-                         % (joints, len(start)))
-    if not all(math.isfinite(s) for s in scale):
-        raise ValueError('scale must be finite')
+    scale = per_joint('scale', scale, joints, 1.0)
+    start = per_joint('start', start, joints, 0.0)
     moves = [float(m) for m in moves]
     return MultiJointReference([
         plan_sequence([m * sc for m in moves], v, a, j, d, start=st,

@@ -65,15 +65,6 @@ from ff_snap_ros.nodes.common import (DATA_QOS, INPUT_QOS, ParameterError,
 
 def plants_from(values, joints, ts, substeps):
     """Per-joint simulators from a dict of parameter values (or raise)."""
-    def per_joint(name, default):
-        vals = list(values[name])
-        if not vals:
-            return [default] * joints
-        if len(vals) != joints:
-            raise ValueError('%s must have one entry per joint (%d), got %d'
-                             % (name, joints, len(vals)))
-        return [float(v) for v in vals]
-
     base = pl.ModalModel(m=values['model.m'], k=tuple(values['model.k']),
                          zeta=tuple(values['model.zeta']),
                          omega=tuple(values['model.omega']),
@@ -86,17 +77,9 @@ def plants_from(values, joints, ts, substeps):
         quantization=values['options.quantization'],
         noise_std=values['options.noise_std'],
         seed=values['options.seed'], delay=values['options.delay'])
-    sims = []
-    for j, (ms, fs, p0) in enumerate(zip(
-            per_joint('mass_scale', 1.0), per_joint('frequency_scale', 1.0),
-            per_joint('initial_position', 0.0))):
-        model = base.scaled(mass=ms, frequency=fs)
-        x0 = np.zeros(model.order)
-        x0[0] = p0
-        joint_opts = pl.PlantOptions(**{**opts.__dict__,
-                                        'seed': opts.seed + j})
-        sims.append(pl.PlantSimulator(model, ts, substeps, joint_opts, x0))
-    return pl.JointPlants(sims)
+    return pl.joint_plants(base, joints, ts, substeps, opts,
+                           values['mass_scale'], values['frequency_scale'],
+                           values['initial_position'])
 
 
 PARAMS = ('model.m', 'model.k', 'model.zeta', 'model.omega', 'model.viscous',
@@ -323,22 +306,29 @@ class PlantSimulatorNode(Node):
     def _rt_setup(self):
         self._rt_t = None            # ns of the state
         self._rt_t0 = None           # ns where the simulation started
-        self._rt_fine = []
+        self._rt_fine = {}           # grid ns -> true output per joint
         # (arrival ns, input) of every accepted command: for diagnostics
         # and for replaying a real-time run offline.
         self.input_events = collections.deque(maxlen=100000)
         self.create_timer(self.ts, self._rt_tick)
 
     def _rt_propagate(self, t_ns):
-        """Record fine points in [t_state, t_ns) and move the state there."""
+        """
+        Record the fine points in [t_state, t_ns) and move the state there.
+
+        The state's time never goes back: a tick that comes after an input
+        which arrived later than the tick's sample instant changes nothing.
+        """
         if self._rt_t is None:
             self._rt_t = self._rt_t0 = t_ns
+            return
+        if t_ns <= self._rt_t:
             return
         g = -(-self._rt_t // self.h_ns) * self.h_ns
         while g < t_ns:
             dt = (g - self._rt_t) * 1e-9
-            self._rt_fine.append((g, [s.output_after(dt, u) for s, u in
-                                      zip(self.plants.sims, self.u)]))
+            self._rt_fine[g] = [s.output_after(dt, u) for s, u in
+                                zip(self.plants.sims, self.u)]
             g += self.h_ns
         dt = (t_ns - self._rt_t) * 1e-9
         for s, u in zip(self.plants.sims, self.u):
@@ -354,21 +344,29 @@ class PlantSimulatorNode(Node):
     def _rt_tick(self):
         now = self.get_clock().now().nanoseconds
         k = now // self.ts_ns
-        self._rt_propagate(k * self.ts_ns)
-        by_period = {}
-        for g, vals in self._rt_fine:
-            by_period.setdefault(g // self.ts_ns, {})[
-                (g % self.ts_ns) // self.h_ns] = vals
-        self._rt_fine = []
-        for kk, pts in sorted(by_period.items()):
-            if len(pts) == self.substeps:
-                vals = np.array([pts[i] for i in range(self.substeps)])
+        t_k = k * self.ts_ns
+        self._rt_propagate(t_k)
+        # Every period whose points all lie before the state is complete.
+        for kk in sorted({g // self.ts_ns for g in self._rt_fine}):
+            grid = [kk * self.ts_ns + i * self.h_ns
+                    for i in range(self.substeps)]
+            if grid[-1] >= self._rt_t:
+                break
+            if all(g in self._rt_fine for g in grid):
                 self.pub_fine.publish(itf.pack_fine(
-                    self.joints, kk, self.ts_ns, self.h_ns, vals))
+                    self.joints, kk, self.ts_ns, self.h_ns,
+                    np.array([self._rt_fine[g] for g in grid])))
+            for g in grid:
+                self._rt_fine.pop(g, None)
+        # y[k] is the output at k Ts exactly, even if the state is past it.
+        true = self._rt_fine.get(t_k)
+        if true is None:
+            true = self.plants.outputs()
         self.k = k
         self.steps += 1
         self.pub_y.publish(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, self.plants.measure()))
+            self.joints, k, self.ts_ns, [s.measure(y) for s, y in zip(
+                self.plants.sims, true)]))
 
 
 def main(args=None):
