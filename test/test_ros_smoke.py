@@ -30,11 +30,15 @@ def test_rclpy_is_jazzy_on_fast_dds():
     from rclpy.utilities import get_rmw_implementation_identifier
     expected = os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     assert get_rmw_implementation_identifier() == expected
-    from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
     try:
-        assert version('ros-rclpy') == '7.1.6'      # the wheel install
-    except Exception:
-        assert os.environ.get('ROS_DISTRO') == 'jazzy'  # apt install
+        wheel = version('ros-rclpy')
+    except PackageNotFoundError:
+        wheel = None
+    if wheel is None:                       # apt ROS on a robot
+        assert os.environ.get('ROS_DISTRO') == 'jazzy'
+    else:                                   # the pinned wheels
+        assert wheel == '7.1.6', 'rclpy %s is not Jazzy' % wheel
     assert rclpy is not None
 
 
