@@ -41,13 +41,14 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from std_srvs.srv import Trigger
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from ff_snap_ros import records
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core.loop import METHODS
-from ff_snap_ros.nodes.common import DATA_QOS, make_executor, spin_until
+from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
+                                      matched_endpoints, spin_until)
 
 __all__ = ['Bringup', 'NodeConfig', 'executable', 'node_configs',
            'write_params_file']
@@ -394,6 +395,48 @@ class Bringup:
                      for t in expect}
             raise TimeoutError('graph not ready after %.0f s: %s (expected %s)'
                                % (timeout, state, expect))
+        self.wait_for_matches(timeout)
+
+    def wait_for_matches(self, timeout=30.0):
+        """
+        Wait until every writer and reader of the loop has matched its peers.
+
+        The graph shows that endpoints exist; samples only flow once each
+        reader-writer pair has matched, which happens asynchronously and can
+        lag by a second on a loaded machine (a whole lockstep run once went
+        by before the logger matched the plant).  Every node reports its
+        matched counts on ``~/matched``; for each topic every writer must
+        see all the loop's readers of it, and every reader all its writers.
+        """
+        end = time.monotonic() + timeout
+        while True:
+            self.check_processes()
+            reports = {c.name: json.loads(self.call(
+                '/%s/matched' % c.name, timeout=timeout).message)
+                for c in self.configs}
+            reports['(bringup)'] = matched_endpoints(self.watcher)
+            writers, readers = {}, {}
+            for rep in reports.values():
+                for t in rep['pub']:
+                    writers[t] = writers.get(t, 0) + 1
+                for t in rep['sub']:
+                    readers[t] = readers.get(t, 0) + 1
+            missing = []
+            for name, rep in reports.items():
+                for t, n in rep['pub'].items():
+                    if n < readers.get(t, 0):
+                        missing.append('%s writes %s: %d of %d readers'
+                                       % (name, t, n, readers[t]))
+                for t, n in rep['sub'].items():
+                    if n < writers.get(t, 0):
+                        missing.append('%s reads %s: %d of %d writers'
+                                       % (name, t, n, writers[t]))
+            if not missing:
+                return
+            if time.monotonic() > end:
+                raise TimeoutError('loop not matched: %s'
+                                   % '; '.join(missing))
+            self.spin_until(lambda: False, 0.05)
 
     def _expected_graph(self):
         names = {c.name for c in self.configs}
@@ -416,6 +459,7 @@ class Bringup:
         out = ['/plant_simulator_node/start']
         out += ['/%s/reset' % c.name for c in self.configs
                 if c.exe != 'plant_simulator_node']
+        out += ['/%s/matched' % c.name for c in self.configs]
         return out
 
     def _service_ready(self, name):
@@ -439,7 +483,8 @@ class Bringup:
     def reset(self):
         """Reset every node except the plant (the plant resets on start)."""
         for name in self._services()[1:]:
-            self.call(name)
+            if name.endswith('/reset'):
+                self.call(name)
 
     def run(self, samples, timeout=600.0, progress=None):
         """

@@ -27,7 +27,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
 __all__ = ['DATA_QOS', 'INPUT_QOS', 'ParameterError', 'declare',
-           'declare_timing', 'make_executor',
+           'declare_timing', 'make_executor', 'add_matched_service',
+           'matched_endpoints',
            'result', 'run', 'spin_until', 'value']
 
 #: The loop's own topics: reliable, keep-last 200 and transient-local, so
@@ -160,6 +161,41 @@ def declare_timing(node, fine=False):
                 raise ValueError('ts must be a whole number of substeps ns')
     except ValueError as exc:
         raise ParameterError(str(exc)) from None
+
+
+_INFRA_TOPICS = ('/rosout', '/parameter_events', '/clock')
+
+
+def matched_endpoints(node):
+    """
+    Report how many peers each of a node's loop endpoints has matched.
+
+    Returns ``{'pub': {topic: matched readers}, 'sub': {topic: matched
+    writers}}`` for every publisher and subscription except the ROS
+    infrastructure topics (``/rosout``, ``/parameter_events``, ``/clock``).
+    Matching is per reader-writer pair and asynchronous; unlike the graph
+    (``count_subscribers``), these counts say that samples will flow.
+    """
+    return {
+        'pub': {p.topic_name: p.get_subscription_count()
+                for p in node.publishers
+                if p.topic_name not in _INFRA_TOPICS},
+        'sub': {s.topic_name: s.get_publisher_count()
+                for s in node.subscriptions
+                if s.topic_name not in _INFRA_TOPICS},
+    }
+
+
+def add_matched_service(node):
+    """Serve :func:`matched_endpoints` as JSON on ``~/matched`` (Trigger)."""
+    import json
+    from std_srvs.srv import Trigger
+
+    def on_matched(request, response):
+        response.success = True
+        response.message = json.dumps(matched_endpoints(node))
+        return response
+    return node.create_service(Trigger, '~/matched', on_matched)
 
 
 def value(node, name):

@@ -42,8 +42,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
-from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      declare_timing, run)
+from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
+                                      declare_timing, ParameterError, run)
 
 DESIGN_FIELDS = ('bandwidth', 'mass', 'alpha', 'beta', 'lowpass',
                  'lowpass_damping', 'notch', 'notch_zeta_zero',
@@ -87,6 +87,7 @@ class FeedbackNode(Node):
             self.create_subscription(JointState, 'feedforward_stamped',
                                      self._on_feedforward, DATA_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        add_matched_service(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
         self.r = {}

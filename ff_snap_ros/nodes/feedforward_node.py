@@ -52,8 +52,9 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core.plant import ModalModel
-from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      declare_timing, result, run, value)
+from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
+                                      declare_timing, ParameterError, result,
+                                      run, value)
 
 
 class FeedforwardNode(Node):
@@ -115,6 +116,7 @@ class FeedforwardNode(Node):
         self.create_subscription(JointTrajectory, 'reference',
                                  self._on_reference, DATA_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        add_matched_service(self)
         if self.timed:
             self.create_timer(self.ts, self._on_timer)
         self.values = {}             # k -> u_ff[k] (J,), pending for timer

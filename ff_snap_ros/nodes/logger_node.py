@@ -49,7 +49,8 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, records
 from ff_snap_ros.core import metrics
-from ff_snap_ros.nodes.common import DATA_QOS, declare, declare_timing, run
+from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
+                                      declare_timing, run)
 
 
 class LoggerNode(Node):
@@ -85,6 +86,7 @@ class LoggerNode(Node):
             lambda m: self._on_values(m, 'u', 'effort'), qos)
         self.create_service(Trigger, '~/save', self._on_save)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        add_matched_service(self)
         period = self.get_parameter('checkpoint_period').value
         if period > 0:
             self.create_timer(period, self._on_checkpoint,

@@ -59,8 +59,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import plant as pl
-from ff_snap_ros.nodes.common import (DATA_QOS, INPUT_QOS, ParameterError,
-                                      declare, declare_timing, run, value)
+from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
+                                      declare_timing, INPUT_QOS,
+                                      ParameterError, run, value)
 
 
 def plants_from(values, joints, ts, substeps):
@@ -159,6 +160,7 @@ class PlantSimulatorNode(Node):
             DATA_QOS if self.command_latched else INPUT_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        add_matched_service(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
                                     self.substeps)

@@ -44,8 +44,9 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core import trajectory as tr
-from ff_snap_ros.nodes.common import (DATA_QOS, ParameterError, declare,
-                                      declare_timing, result, run, value)
+from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
+                                      declare_timing, ParameterError, result,
+                                      run, value)
 
 PLAN_PARAMS = ('moves', 'scale', 'start', 'v', 'a', 'j', 'd', 'dwell',
                'start_delay', 'repeat', 'quantize')
@@ -113,6 +114,7 @@ class TrajectoryNode(Node):
         self.pub_fine = self.create_publisher(JointTrajectory,
                                               'reference_fine', DATA_QOS)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        add_matched_service(self)
         self.epoch = None            # index of the reference's t = 0
         self.published = None        # last sample index published
         self.last_tick = None
