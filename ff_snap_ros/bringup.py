@@ -133,8 +133,10 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                   'options.noise_std': float(opts.noise_std),
                   'options.seed': int(opts.seed),
                   'options.delay': bool(opts.delay)})
+    # feedback_node gives up on a late input before the plant does, so it
+    # still answers sample k itself (with u_ff = 0) rather than be overtaken.
     fb = dict(common, use_feedforward=method != 'feedback',
-              input_timeout=float(timeout))
+              input_timeout=float(timeout) / 2)
     for name, value in setup.controller.__dict__.items():
         fb['controller.' + name] = float(value)
     logger = dict(common, substeps=setup.substeps, output_dir=output_dir,

@@ -176,3 +176,61 @@ def test_feedback_node_rules(ros, executor):
     # A malformed measurement is rejected; the node stays up.
     y.publish(itf.pack_joint_values(['a'], 2, TS_NS, [0.0]))
     spin(executor, lambda: node.rejected == 1)
+
+
+def test_orders_beyond_the_reference_are_refused_at_start(ros):
+    from ff_snap_ros.nodes.common import ParameterError
+    ctx, _ = ros
+    for diff, orders in (('mr', [1, 2, 6]), ('sampled', [1, 2, 4, 5])):
+        with pytest.raises(ParameterError, match='reference carries 5'):
+            FeedforwardNode(context=ctx, parameter_overrides=[
+                Parameter('differentiator', value=diff),
+                Parameter('orders', value=orders)])
+
+
+def test_changed_overlapping_reference_restarts_the_stream(ros, executor):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor)
+    x = reference(40)
+    for i in range(20):
+        pub.publish(itf.pack_reference(JOINTS, i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: node.stream.received == 20)
+    same = itf.pack_reference(JOINTS, 15, TS_NS, x[15:25])   # overlap, same
+    pub.publish(same)
+    spin(executor, lambda: node.stream.received == 25)
+    assert node.gaps == 0
+    other = itf.pack_reference(JOINTS, 20, TS_NS, 2 * x[20:30])
+    pub.publish(other)                    # overlaps 20..24 with new values
+    spin(executor, lambda: node.gaps == 1)
+    assert node.start == 20 and node.stream.received == 10
+
+
+def test_feedback_drops_an_overtaken_sample(ros, executor):
+    ctx, _ = ros
+    node = FeedbackNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('input_timeout', value=30.0)])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    cmds = probe.listen(JointState, 'effort_command_stamped')
+    ref = probe.publisher(JointTrajectory, 'reference')
+    ff = probe.publisher(JointState, 'feedforward_stamped')
+    y = probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/feedforward_stamped', subscribers=1)
+         and probe.matched('/reference', subscribers=1))
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, reference(10)))
+    # Sample 0 waits for u_ff[0]; y[1] overtakes it (the plant held).
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.pending is not None)
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.dropped == 1)
+    ff.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [1.0, 1.0],
+                                     'effort'))
+    spin(executor, lambda: len(cmds) == 1)
+    k, _ = itf.unpack_joint_values(cmds[0], JOINTS, TS_NS, 'effort')
+    assert k == 1                          # never a late command for 0
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin_for(executor, 0.3)                # a repeated y[1] is ignored
+    assert len(cmds) == 1 and node.pending is None

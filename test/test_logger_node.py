@@ -114,3 +114,25 @@ def test_ctrl_c_flushes_the_run(ros, executor, sub_env, tmp_path):
     leftovers = [f for f in os.listdir(tmp_path / 'runs')
                  if f.endswith('.tmp')]
     assert not leftovers
+
+
+def test_unwritable_folder_is_logged_and_data_kept(ros, executor, tmp_path):
+    ctx, _ = ros
+    blocker = tmp_path / 'not_a_dir'
+    blocker.write_text('a file where the folder should be')
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(blocker / 'runs')),
+        Parameter('samples', value=5),
+        Parameter('checkpoint_period', value=0.0)])
+    executor.add_node(node)
+    probe = setup_probe(ctx, executor)
+    spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
+         and probe.matched('/reference_fine', subscribers=1))
+    for k in range(8):
+        publish_period(probe, k, *signal(k))
+    spin(executor, lambda: node.complete == 8)   # alive after failing at 5
+    assert node.dirty and node.saved == []
+    node.set_parameters([Parameter('output_dir', value=str(tmp_path))])
+    assert node.save()                           # nothing was lost
+    assert records.load_run(tmp_path / 'run.npz')['k'].size == 8

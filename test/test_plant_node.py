@@ -280,3 +280,15 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
                                        atol=1e-15)
             seen += 1
     assert seen >= 10
+
+
+def test_realtime_refuses_lockstep_only_options(sub_env, tmp_path):
+    pfile = bringup.write_params_file(
+        tmp_path / 'p.yaml', 'plant_simulator_node',
+        dict(joints=JOINTS, mode='realtime', **{'options.coulomb': 0.1}))
+    proc = subprocess.run([bringup.executable('plant_simulator_node'),
+                           '--ros-args', '--params-file', str(pfile)],
+                          env=sub_env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2
+    assert 'lockstep options' in proc.stderr

@@ -380,7 +380,8 @@ def xi_mr(x, n, ts):
     Frame ``i`` (samples ``n*i ... n*i+n-1``) uses the states at samples
     ``n*i`` and ``n*(i+1)``.  A frame boundary beyond the last given sample
     uses the rest state ``[r[K-1], 0, ..., 0]`` (the reference holds its end
-    position), exactly what :class:`MrStream` emits when flushed.
+    position), which is what :class:`MrStream` emits when the stream goes
+    on with rest samples after the end.
 
     Parameters
     ----------

@@ -134,7 +134,7 @@ class Setup:
         Control period [s].
     substeps : int
     samples : int
-        Run length K (0: reference duration plus one sample).
+        Run length K (0: ``ceil(duration / ts)`` samples of the reference).
 
     """
 

@@ -66,6 +66,12 @@ def rms(x):
     return float(np.sqrt(np.mean(x * x))) if x.size else math.nan
 
 
+def _max_abs(x):
+    """Largest magnitude (nan for an empty array)."""
+    x = np.asarray(x, dtype=float)
+    return float(np.max(np.abs(x))) if x.size else math.nan
+
+
 def interval_mask(t, intervals):
     """Boolean mask of ``t`` inside any half-open interval [a, b)."""
     t = np.asarray(t, dtype=float)
@@ -95,7 +101,9 @@ def summarize(t_fine, e_fine, substeps, labels=None):
     dict
         Per joint: ``rms``, ``max``, ``rms_on_sample``, ``rms_intersample``,
         ``max_on_sample``, ``max_intersample`` and ``rms_<phase>``; over
-        all joints the same keys under ``'all'``.
+        all joints ``rms``, ``max``, ``rms_on_sample`` and
+        ``rms_intersample`` under ``'all'``.  With one point per period
+        there are no intersample points: their entries are nan.
 
     """
     e = np.atleast_2d(np.asarray(e_fine, dtype=float))
@@ -110,16 +118,16 @@ def summarize(t_fine, e_fine, substeps, labels=None):
         labels = np.broadcast_to(np.atleast_2d(labels), e.shape)
     for j in range(e.shape[0]):
         ej = e[j]
-        row = {'rms': rms(ej), 'max': float(np.max(np.abs(ej))),
+        row = {'rms': rms(ej), 'max': _max_abs(ej),
                'rms_on_sample': rms(ej[on]),
                'rms_intersample': rms(ej[~on]),
-               'max_on_sample': float(np.max(np.abs(ej[on]))),
-               'max_intersample': float(np.max(np.abs(ej[~on])))}
+               'max_on_sample': _max_abs(ej[on]),
+               'max_intersample': _max_abs(ej[~on])}
         if labels is not None:
             for code, name in enumerate(PHASES):
                 row['rms_' + name] = rms(ej[labels[j] == code])
         out['joints'].append(row)
-    flat = {'rms': rms(e), 'max': float(np.max(np.abs(e))),
+    flat = {'rms': rms(e), 'max': _max_abs(e),
             'rms_on_sample': rms(e[:, on]),
             'rms_intersample': rms(e[:, ~on])}
     out['all'] = flat

@@ -29,7 +29,10 @@ not arrived, the node waits up to ``input_timeout`` seconds (wall time;
 lockstep runs use a long timeout so that the result is deterministic, real
 time runs 0).  After that it uses ``u_ff[k] = 0`` (counted in
 ``late_feedforward``); with r[k] missing it repeats its last command
-(counted in ``late_reference``).  Nothing ever raises in a callback.
+(counted in ``late_reference``).  If y[k+1] arrives while sample k still
+waits, the plant has moved on (it held its input): sample k is dropped
+(``dropped``), because a command sent now would be taken for k+1.  A
+repeated or older measurement is ignored.  Nothing raises in a callback.
 """
 
 import numpy as np
@@ -65,8 +68,9 @@ class FeedbackNode(Node):
                               'Add u_ff[k] from feedforward_stamped.',
                               read_only=True)
         self.timeout = declare(self, 'input_timeout', 0.0,
-                               'Wait for a late r[k] or u_ff[k] [s].',
-                               low=0.0, high=3600.0)
+                               'Wait for a late r[k] or u_ff[k] [s]; keep it '
+                               'below the plant\'s input_timeout.',
+                               read_only=True, low=0.0, high=3600.0)
         try:
             self.spec = ct.ControllerDesign(**{
                 n: self.get_parameter('controller.' + n).value
@@ -97,6 +101,7 @@ class FeedbackNode(Node):
         self.last_k = None
         self.late_feedforward = 0
         self.late_reference = 0
+        self.dropped = 0
         self.rejected = 0
         self.get_logger().info('K: %s' % (self.spec,))
 
@@ -145,8 +150,17 @@ class FeedbackNode(Node):
         except itf.InterfaceError as exc:
             self._reject('measurement', exc)
             return
+        if self.last_k is not None and k <= self.last_k:
+            return               # a repeated or old measurement
         if self.pending is not None:
-            self._finish()       # a newer sample overtakes
+            # The plant has moved on without u[pending]: a command sent now
+            # would be taken for the newer sample, so drop it.
+            self.dropped += 1
+            self.get_logger().warn(
+                'sample %d overtaken by %d before its inputs arrived: '
+                'dropped (%d so far)' % (self.pending[0], k, self.dropped),
+                throttle_duration_sec=1.0)
+            self._cancel_wait()
         self.pending = (k, y)
         if not self._try():
             self._arm_wait()

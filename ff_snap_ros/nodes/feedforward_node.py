@@ -106,6 +106,12 @@ class FeedforwardNode(Node):
             self.theta = ffm.check_theta(theta, len(self.joints),
                                          len(self.orders))
             self.stream = self._new_stream()
+            if self.stream.width > itf.STATE_WIDTH:
+                raise ValueError(
+                    'orders %s with %s need %d reference derivatives; the '
+                    'reference carries %d (r ... r\'\'\'\')'
+                    % (list(self.orders), self.differentiator,
+                       self.stream.width, itf.STATE_WIDTH))
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         self.add_on_set_parameters_callback(self._on_set)
@@ -120,6 +126,8 @@ class FeedforwardNode(Node):
         if self.timed:
             self.create_timer(self.ts, self._on_timer)
         self.values = {}             # k -> u_ff[k] (J,), pending for timer
+        self._timed_k = None         # last sample the timer published
+        self._timed_u = None
         self.late = 0
         self.gaps = 0
         self.rejected = 0
@@ -131,6 +139,7 @@ class FeedforwardNode(Node):
 
     def _new_stream(self):
         self.start = None            # absolute index of stream sample 0
+        self._seen = {}              # recent reference states by index
         return ffm.FeedforwardStream(len(self.joints), self.ts, self.theta,
                                      self.orders, self.differentiator,
                                      self.sampled_velocity)
@@ -172,17 +181,31 @@ class FeedforwardNode(Node):
         expected = self.start + self.stream.received
         skip = expected - k0
         if skip < 0:
-            self.gaps += 1
-            self.get_logger().error(
-                'reference skipped samples %d..%d: stream restarted at %d'
-                % (expected, k0 - 1, k0))
-            self.stream = self._new_stream()
-            self.start = k0
+            self._restart(k0, 'reference skipped samples %d..%d'
+                          % (expected, k0 - 1))
+            skip = 0
+        elif skip > 0 and any(
+                not np.array_equal(self._seen.get(k0 + p), states[p])
+                for p in range(min(skip, states.shape[0]))
+                if k0 + p in self._seen):
+            # Samples we already have, but with other values: a new
+            # reference (e.g. trajectory_node was reset alone).
+            self._restart(k0, 'reference changed at sample %d' % k0)
             skip = 0
         for p in range(skip, states.shape[0]):
             first, vals = self.stream.push(states[p])
+            self._seen[k0 + p] = states[p]
             for c in range(vals.shape[1]):
                 self._emit(self.start + first + c, vals[:, c])
+        while len(self._seen) > 64:
+            self._seen.pop(min(self._seen))
+
+    def _restart(self, k0, why):
+        self.gaps += 1
+        self.get_logger().error('%s: stream restarted at %d' % (why, k0))
+        self.stream = self._new_stream()
+        self._seen = {}
+        self.start = k0
 
     def _emit(self, k, u):
         self.computed += 1
@@ -194,9 +217,13 @@ class FeedforwardNode(Node):
 
     def _on_timer(self):
         k = self.get_clock().now().nanoseconds // self.ts_ns
-        u = self.values.pop(k, None)
         for old in [kk for kk in self.values if kk < k]:
             del self.values[old]
+        if k == self._timed_k:       # jitter: a second tick in the interval
+            self.pub.publish(itf.pack_command(self._timed_u))
+            return
+        self._timed_k = k
+        u = self.values.get(k)
         if u is None:
             u = np.zeros(len(self.joints))
             if self.start is not None:
@@ -204,6 +231,7 @@ class FeedforwardNode(Node):
                 self.get_logger().warn(
                     'u_ff[%d] not ready (reference late): sent zeros; %d late'
                     ' so far' % (k, self.late), throttle_duration_sec=1.0)
+        self._timed_u = u
         self.pub.publish(itf.pack_command(u))
 
 

@@ -65,10 +65,10 @@ class LoggerNode(Node):
                 'change names the run that starts at the next ~/reset.')
         self.samples = declare(self, 'samples', 0, 'Write the run when this '
                                'many periods are complete (0: never by '
-                               'count).', low=0)
+                               'count).', read_only=True, low=0)
         declare(self, 'plot', True, 'Write the PNG plot with each save.')
         declare(self, 'checkpoint_period', 5.0, 'Checkpoint while data '
-                'arrives [s, wall] (0: off).', low=0.0)
+                'arrives [s, wall] (0: off).', read_only=True, low=0.0)
         self._j = len(self.joints)
         qos = DATA_QOS
         self.create_subscription(JointTrajectory, 'reference_fine',
@@ -213,7 +213,20 @@ class LoggerNode(Node):
         return s
 
     def save(self):
-        """Write the current run (NPZ, JSON, PNG) atomically; paths or []."""
+        """
+        Write the current run (NPZ, PNG, JSON) atomically; paths or [].
+
+        A failed write (e.g. an unwritable ``output_dir``) is logged and
+        keeps the data in memory, marked unwritten, for the next save.
+        """
+        try:
+            return self._save()
+        except OSError as exc:
+            self.dirty = True
+            self.get_logger().error('could not write the run: %s' % exc)
+            return []
+
+    def _save(self):
         data = self.arrays()
         if data is None:
             return []

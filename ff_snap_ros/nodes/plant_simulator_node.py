@@ -31,7 +31,8 @@ first valid command received after y[k] is u[k]; the plant integrates
 [k Ts, (k+1) Ts) exactly, publishes the fine grid of that period and moves
 on.  If no command arrives within ``input_timeout`` seconds (wall time),
 it holds the last input, counts the event in ``missed_inputs``, warns, and
-moves on: never a hang, never a crash.  A run starts with ``~/start`` (or,
+moves on: never a hang, never a crash (``input_timeout:=0`` waits forever,
+for debugging).  A run starts with ``~/start`` (or,
 with ``autostart``, once ``effort_command`` has a publisher and
 ``joint_states`` a subscriber) and
 lasts ``samples`` samples (0: forever).  ``~/reset`` stops the run and
@@ -41,7 +42,9 @@ the clock never runs backwards.
 Real-time mode.  A wall-clock timer at Ts publishes y[k] and the fine grid
 of the period before; an input is held from the instant it arrives, and the
 state is propagated exactly (matrix exponential) between input changes.
-Only this 5 ms loop rides on a ROS timer; the fine grid does not.
+Only this 5 ms loop rides on a ROS timer; the fine grid does not.  Coulomb
+friction and the one-sample delay are lockstep options and are refused in
+real time.
 """
 
 import collections
@@ -101,10 +104,12 @@ class PlantSimulatorNode(Node):
                             read_only=True)
         self.timeout = declare(self, 'input_timeout', 1.0,
                                'Lockstep: wait for u[k] this long [s, wall]'
-                               ', then hold the last input.', low=0.0,
+                               ', then hold the last input (0: wait '
+                               'forever).', read_only=True, low=0.0,
                                high=3600.0)
         self.samples = declare(self, 'samples', 0,
-                               'Run length [samples] (0: forever).', low=0)
+                               'Run length [samples] (0: forever).',
+                               read_only=True, low=0)
         self.autostart = declare(self, 'autostart', True,
                                  'Start when effort_command has a publisher '
                                  'and joint_states a subscriber.',
@@ -147,6 +152,11 @@ class PlantSimulatorNode(Node):
                 raise ValueError("mode must be 'lockstep' or 'realtime', got"
                                  ' %r' % self.mode)
             values = {n: value(self, n) for n in PARAMS}
+            if self.mode == 'realtime' and (values['options.coulomb'] > 0
+                                            or values['options.delay']):
+                raise ValueError('options.coulomb and options.delay are '
+                                 'lockstep options (real time propagates '
+                                 'the linear model between input changes)')
             self.plants = plants_from(values, len(self.joints), self.ts,
                                       self.substeps)
         except ValueError as exc:
@@ -346,6 +356,8 @@ class PlantSimulatorNode(Node):
     def _rt_tick(self):
         now = self.get_clock().now().nanoseconds
         k = now // self.ts_ns
+        if self._rt_t is not None and k <= self.k:
+            return                   # jitter: this sample is out already
         t_k = k * self.ts_ns
         self._rt_propagate(t_k)
         # Every period whose points all lie before the state is complete.
