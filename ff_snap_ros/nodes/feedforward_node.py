@@ -25,6 +25,10 @@ Topics (relative, remappable)
     ``u_ff[k]``; remap it to ``/effort_controller/commands`` to drive a
     ros2_control effort controller directly (``timed_output``; the lockstep
     bringup turns it off, as its feedback consumes the stamped topic).
+    The timer is not phase-locked to the k Ts grid: u_ff[k] leaves at the
+    first tick inside [k Ts, (k+1) Ts), up to one period late, and a second
+    tick in the same interval (jitter) resends it.  Where sample-accurate
+    timing matters, consume ``feedforward_stamped``.
 
 Computation.  :class:`ff_snap_ros.core.feedforward.FeedforwardStream`: the
 lifted differentiator coefficients are computed once at start-up; a
