@@ -141,12 +141,11 @@ def test_late_reference_gives_zeros_on_the_timer(ros, executor):
     assert all(list(m.data) == [0.0, 0.0] for m in timed)
 
 
-def test_feedback_node_rules(ros, executor):
-    """Check u = K e + u_ff; a missing u_ff uses 0 (counted), no raise."""
-    ctx, _ = ros
+def feedback_loop(ctx, executor, timeout):
+    """Start feedback_node and a probe that feeds it and records commands."""
     node = FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
-        Parameter('input_timeout', value=0.0)])
+        Parameter('input_timeout', value=timeout)])
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
@@ -157,6 +156,13 @@ def test_feedback_node_rules(ros, executor):
     spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
          and probe.matched('/feedforward_stamped', subscribers=1)
          and probe.matched('/reference', subscribers=1))
+    return node, cmds, ref, ff, y
+
+
+def test_feedback_node_rules(ros, executor):
+    """Check u = K e + u_ff; a missing u_ff uses 0 (counted), no raise."""
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
     x = reference(10)
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
     ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
@@ -207,19 +213,7 @@ def test_changed_overlapping_reference_restarts_the_stream(ros, executor):
 
 def test_feedback_drops_an_overtaken_sample(ros, executor):
     ctx, _ = ros
-    node = FeedbackNode(context=ctx, parameter_overrides=[
-        Parameter('joints', value=JOINTS),
-        Parameter('input_timeout', value=30.0)])
-    probe = Probe(ctx)
-    executor.add_node(node)
-    executor.add_node(probe)
-    cmds = probe.listen(JointState, 'effort_command_stamped')
-    ref = probe.publisher(JointTrajectory, 'reference')
-    ff = probe.publisher(JointState, 'feedforward_stamped')
-    y = probe.publisher(JointState, 'joint_states')
-    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
-         and probe.matched('/feedforward_stamped', subscribers=1)
-         and probe.matched('/reference', subscribers=1))
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 30.0)
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, reference(10)))
     # Sample 0 waits for u_ff[0]; y[1] overtakes it (the plant held).
     y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0]))

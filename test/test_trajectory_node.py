@@ -58,6 +58,16 @@ def drive(executor, probe, got, first, count, topic='joint_states'):
         spin(executor, lambda: received_samples(got).get(k + 6) is not None)
 
 
+def bring_up(ctx, executor, params):
+    """Start a trajectory_node with the given parameters, and a probe."""
+    node = TrajectoryNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    probe = Probe(ctx)
+    for n in (node, probe):
+        executor.add_node(n)
+    return node, probe
+
+
 def check_against_planner(samples, epoch, ref):
     ks = sorted(samples)
     x = np.stack([samples[k] for k in ks])            # (K, J, 5)
@@ -70,11 +80,7 @@ def check_against_planner(samples, epoch, ref):
 
 def test_in_process_samples_match_planner(ros, executor):
     ctx, _ = ros
-    node = TrajectoryNode(context=ctx, parameter_overrides=[
-        Parameter(k, value=v) for k, v in PARAMS.items()])
-    probe = Probe(ctx)
-    for n in (node, probe):
-        executor.add_node(n)
+    node, probe = bring_up(ctx, executor, PARAMS)
     got = probe.listen(JointTrajectory, 'reference')
     fine = probe.listen(JointTrajectory, 'reference_fine')
     probe.publisher(JointState, 'joint_states')
@@ -95,12 +101,8 @@ def test_in_process_samples_match_planner(ros, executor):
 def test_timer_mode_on_sim_time(ros, executor):
     """sync=timer follows /clock with use_sim_time."""
     ctx, _ = ros
-    params = dict(PARAMS, sync='timer', use_sim_time=True)
-    node = TrajectoryNode(context=ctx, parameter_overrides=[
-        Parameter(k, value=v) for k, v in params.items()])
-    probe = Probe(ctx)
-    for n in (node, probe):
-        executor.add_node(n)
+    node, probe = bring_up(ctx, executor, dict(PARAMS, sync='timer',
+                                               use_sim_time=True))
     got = probe.listen(JointTrajectory, 'reference')
     clock = probe.publisher(Clock, '/clock')
     spin(executor, lambda: probe.matched('/clock', subscribers=1))
@@ -115,11 +117,7 @@ def test_timer_mode_on_sim_time(ros, executor):
 
 def test_runtime_rejection_keeps_running(ros, executor):
     ctx, _ = ros
-    node = TrajectoryNode(context=ctx, parameter_overrides=[
-        Parameter(k, value=v) for k, v in PARAMS.items()])
-    probe = Probe(ctx)
-    for n in (node, probe):
-        executor.add_node(n)
+    node, probe = bring_up(ctx, executor, PARAMS)
     got = probe.listen(JointTrajectory, 'reference')
     probe.publisher(JointState, 'joint_states')
     spin(executor, lambda: probe.matched('/joint_states', subscribers=1))
