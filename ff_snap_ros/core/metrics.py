@@ -23,8 +23,7 @@ import math
 
 import numpy as np
 
-__all__ = ['PHASES', 'classify_phases', 'interval_mask', 'rms',
-           'summarize']
+__all__ = ['PHASES', 'classify_phases', 'rms', 'summarize']
 
 PHASES = ('acceleration', 'constant_velocity', 'settling')
 
@@ -70,15 +69,6 @@ def _max_abs(x):
     """Largest magnitude (nan for an empty array)."""
     x = np.asarray(x, dtype=float)
     return float(np.max(np.abs(x))) if x.size else math.nan
-
-
-def interval_mask(t, intervals):
-    """Boolean mask of ``t`` inside any half-open interval [a, b)."""
-    t = np.asarray(t, dtype=float)
-    mask = np.zeros(t.shape, dtype=bool)
-    for a, b in intervals:
-        mask |= (t >= a) & (t < b)
-    return mask
 
 
 def summarize(t_fine, e_fine, substeps, labels=None):

@@ -192,12 +192,6 @@ class Profile:
         t1, t2, t3, t4 = self.phases
         return 8 * t1 + 4 * t2 + 2 * t3 + t4
 
-    @property
-    def accel_time(self):
-        """Length of the acceleration (and of the deceleration) phase [s]."""
-        t1, t2, t3, _ = self.phases
-        return 4 * t1 + 2 * t2 + t3
-
     def segments(self):
         """Segment start times (16, the last is the end) and snap (15)."""
         return self._starts.copy(), _SIGNS * self.snap
@@ -369,35 +363,6 @@ class Sequence:
         return [(s, s + p.duration)
                 for s, p in zip(self.move_starts, self.profiles)]
 
-    def phase_intervals(self):
-        """
-        Time intervals of each kind of phase, for phase-wise metrics.
-
-        Returns
-        -------
-        dict
-            ``'acceleration'``: acceleration and deceleration phases;
-            ``'constant_velocity'``: the t4 phases; ``'settling'``: the
-            rest, i.e. before the first move, the dwells and after the last
-            move.  Each is a list of (start, end) [s].
-
-        """
-        acc, cvel, moving = [], [], []
-        for s, p in zip(self.move_starts, self.profiles):
-            ta, end = p.accel_time, s + p.duration
-            acc += [(s, s + ta), (end - ta, end)]
-            if p.phases[3] > 0:
-                cvel.append((s + ta, end - ta))
-            moving.append((s, end))
-        settle, t = [], 0.0
-        for s, e in moving:
-            if s > t:
-                settle.append((t, s))
-            t = e
-        settle.append((t, math.inf))
-        return {'acceleration': acc, 'constant_velocity': cvel,
-                'settling': settle}
-
     def evaluate(self, t):
         """
         Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5).
@@ -474,10 +439,6 @@ class MultiJointReference:
     def evaluate(self, t):
         """Exact states of every joint, shape (J, ..., 5)."""
         return np.stack([s.evaluate(t) for s in self.sequences])
-
-    def phase_intervals(self):
-        """Per joint, see :meth:`Sequence.phase_intervals`."""
-        return [s.phase_intervals() for s in self.sequences]
 
     def move_intervals(self):
         """Union over joints of the (start, end) intervals of every move."""
