@@ -28,7 +28,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 
 __all__ = ['DATA_QOS', 'INPUT_QOS', 'ParameterError', 'declare',
            'declare_timing', 'make_executor', 'add_matched_service',
-           'matched_endpoints',
+           'matched_endpoints', 'reject',
            'result', 'run', 'spin_until', 'value']
 
 #: The loop's own topics: reliable, keep-last 200 and transient-local, so
@@ -210,6 +210,18 @@ def value(node, name):
     if isinstance(v, (list, tuple)) or hasattr(v, 'tolist'):
         return list(v)
     return v
+
+
+def reject(node, what, reason):
+    """
+    Refuse one bad message: count it in ``node.rejected`` and say why.
+
+    The warning is throttled to once a second, so a stream of bad messages
+    cannot flood the log; the node keeps running on its last valid data.
+    """
+    node.rejected += 1
+    node.get_logger().warn('%s rejected: %s' % (what, reason),
+                           throttle_duration_sec=1.0)
 
 
 def result(ok, reason=''):

@@ -46,7 +46,8 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
 from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, ParameterError, run)
+                                      declare_timing, ParameterError, reject,
+                                      run)
 
 DESIGN_FIELDS = ('bandwidth', 'mass', 'alpha', 'beta', 'lowpass',
                  'lowpass_damping', 'notch', 'notch_zeta_zero',
@@ -105,11 +106,6 @@ class FeedbackNode(Node):
         self.rejected = 0
         self.get_logger().info('K: %s' % (self.spec,))
 
-    def _reject(self, what, exc):
-        self.rejected += 1
-        self.get_logger().warn('%s rejected: %s' % (what, exc),
-                               throttle_duration_sec=1.0)
-
     def _on_reset(self, request, response):
         self.controller.reset()
         self.r.clear()
@@ -126,7 +122,7 @@ class FeedbackNode(Node):
         try:
             k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            self._reject('reference', exc)
+            reject(self, 'reference', exc)
             return
         for p in range(states.shape[0]):
             self.r[k0 + p] = states[p, :, 0].copy()
@@ -138,7 +134,7 @@ class FeedbackNode(Node):
             k, u = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
                                            'effort')
         except itf.InterfaceError as exc:
-            self._reject('feedforward', exc)
+            reject(self, 'feedforward', exc)
             return
         self.u_ff[k] = u
         self._trim(self.u_ff)
@@ -148,7 +144,7 @@ class FeedbackNode(Node):
         try:
             k, y = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            self._reject('measurement', exc)
+            reject(self, 'measurement', exc)
             return
         if self.last_k is not None and k <= self.last_k:
             return               # a repeated or old measurement

@@ -57,8 +57,8 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core.plant import ModalModel
 from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, ParameterError, result,
-                                      run, value)
+                                      declare_timing, ParameterError, reject,
+                                      result, run, value)
 
 
 class FeedforwardNode(Node):
@@ -176,9 +176,7 @@ class FeedforwardNode(Node):
         try:
             k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            self.rejected += 1
-            self.get_logger().warn('reference rejected: %s' % exc,
-                                   throttle_duration_sec=1.0)
+            reject(self, 'reference', exc)
             return
         if self.start is None:
             self.start = k0

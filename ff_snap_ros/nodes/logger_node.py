@@ -50,7 +50,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, records
 from ff_snap_ros.core import metrics
 from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, run)
+                                      declare_timing, reject, run)
 
 
 class LoggerNode(Node):
@@ -107,17 +107,12 @@ class LoggerNode(Node):
         self.dirty = False
         self.written_complete = False
 
-    def _reject(self, what, exc):
-        self.rejected += 1
-        self.get_logger().warn('%s rejected: %s' % (what, exc),
-                               throttle_duration_sec=1.0)
-
     def _on_ref_fine(self, msg):
         try:
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
                                       self.h_ns)
         except itf.InterfaceError as exc:
-            self._reject('reference_fine', exc)
+            reject(self, 'reference_fine', exc)
             return
         perm = itf.name_permutation(msg.joint_names, self.joints)
         pts = msg.points
@@ -127,8 +122,8 @@ class LoggerNode(Node):
             if extra.shape != (len(pts), 2, self._j):
                 raise ValueError
         except ValueError:
-            self._reject('reference_fine', 'velocities and accelerations '
-                         'must have one value per joint')
+            reject(self, 'reference_fine', 'velocities and accelerations '
+                   'must have one value per joint')
             return
         if perm is not None:
             extra = extra[:, :, perm]
@@ -140,7 +135,7 @@ class LoggerNode(Node):
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
                                       self.h_ns)
         except itf.InterfaceError as exc:
-            self._reject('output_fine', exc)
+            reject(self, 'output_fine', exc)
             return
         self.out[k] = vals
         self._arrived(k)
@@ -150,7 +145,7 @@ class LoggerNode(Node):
             k, v = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
                                            field)
         except itf.InterfaceError as exc:
-            self._reject(key, exc)
+            reject(self, key, exc)
             return
         self.vals[key][k] = v
         self.dirty = True

@@ -64,7 +64,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
                                       declare_timing, INPUT_QOS,
-                                      ParameterError, run, value)
+                                      ParameterError, reject, run, value)
 
 
 def plants_from(values, joints, ts, substeps):
@@ -300,10 +300,7 @@ class PlantSimulatorNode(Node):
         try:
             u = itf.unpack_command(msg, len(self.joints))
         except itf.InterfaceError as exc:
-            self.rejected += 1
-            self.get_logger().warn('command rejected (%s); keeping the last '
-                                   'valid input' % exc,
-                                   throttle_duration_sec=1.0)
+            reject(self, 'command', '%s; keeping the last valid input' % exc)
             return
         if self.mode == 'realtime':
             self._rt_input(u)

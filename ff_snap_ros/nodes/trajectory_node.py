@@ -45,8 +45,8 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import loop as core_loop
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, ParameterError, result,
-                                      run, value)
+                                      declare_timing, ParameterError, reject,
+                                      result, run, value)
 
 PLAN_PARAMS = ('moves', 'scale', 'start', 'v', 'a', 'j', 'd', 'dwell',
                'start_delay', 'repeat', 'quantize')
@@ -214,9 +214,7 @@ class TrajectoryNode(Node):
         try:
             k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            self.rejected += 1
-            self.get_logger().warn('measurement rejected: %s' % exc,
-                                   throttle_duration_sec=1.0)
+            reject(self, 'measurement', exc)
             return
         self.tick(k)
 
