@@ -31,7 +31,7 @@ import time
 sys.path.insert(0, os.path.dirname(__file__))
 from common import machine  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
-from ff_snap_ros.core import loop  # noqa: E402
+from ff_snap_ros.core import experiment  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.publisher import Publisher  # noqa: E402
 
@@ -90,7 +90,7 @@ def run(setup, processes, domain_id, executor='events'):
 
 def main():
     """Print the loop benchmark (markdown)."""
-    setup = loop.paper_setup(move=dict(repeat=5))
+    setup = experiment.paper_setup(move=dict(repeat=5))
     print('Lockstep closed loop (5 nodes, mr, %d samples = %.2f s '
           'simulated)  \n%s\n' % (setup.samples, setup.samples * setup.ts,
                                   machine()))

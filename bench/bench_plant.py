@@ -19,6 +19,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import best_of, machine  # noqa: E402
+from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import loop  # noqa: E402
 from ff_snap_ros.core import plant as pl  # noqa: E402
 
@@ -42,7 +43,7 @@ def main():
                 sim.step(0.01)
         med, _ = best_of(run)
         print('| %s | %.0f |' % (name, STEPS * 5e-3 / med))
-    setup = loop.paper_setup(move=dict(repeat=5))
+    setup = experiment.paper_setup(move=dict(repeat=5))
     for method in ('bd', 'mr'):
         med, _ = best_of(lambda: loop.run_method(setup, method), 3)
         print('| offline closed loop (%s, plant + K + feedforward + e(t)) | '

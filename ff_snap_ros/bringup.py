@@ -15,7 +15,7 @@
 """
 Launch-free bringup of the closed loop: in one process or as processes.
 
-:func:`node_configs` turns a :class:`ff_snap_ros.core.loop.Setup` into the
+:func:`node_configs` turns a :class:`ff_snap_ros.core.experiment.Setup` into the
 parameters and remaps of each node, so the ROS loop is configured from the
 same object as the offline loop.  :class:`Bringup` then starts the nodes
 
@@ -46,7 +46,9 @@ from std_srvs.srv import Trigger
 
 from ff_snap_ros import records
 from ff_snap_ros.core import feedforward as ffm
-from ff_snap_ros.core.loop import METHODS
+from ff_snap_ros.core import methods as mth
+from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core import paper
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
                                       matched_endpoints, spin_until)
 
@@ -74,14 +76,15 @@ def _model_params(model, prefix='model.'):
 
 
 def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
-                 output_dir='ff_snap_ros_runs', run_name=None, preview=8,
+                 output_dir='ff_snap_ros_runs', run_name=None,
+                 preview=paper.PREVIEW,
                  timeout=10.0, injection=False):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
     Parameters
     ----------
-    setup : ff_snap_ros.core.loop.Setup
+    setup : ff_snap_ros.core.experiment.Setup
         The experiment.
     method : {'feedback', 'sampled', 'sampled_half', 'bd', 'mr'}
         Which feedforward runs.
@@ -105,9 +108,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     list of NodeConfig
 
     """
-    if method not in METHODS:
-        raise ValueError('method must be one of %s, got %r'
-                         % (METHODS, method))
+    m = mth.method(method)
     orders = ffm.check_orders(orders)
     common = dict(joints=list(setup.joints), ts=setup.ts)
     mv = setup.move
@@ -135,7 +136,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                   'options.delay': bool(opts.delay)})
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
-    fb = dict(common, use_feedforward=method != 'feedback',
+    fb = dict(common, use_feedforward=m.feedforward,
               input_timeout=float(timeout) / 2)
     for name, value in setup.controller.__dict__.items():
         fb['controller.' + name] = float(value)
@@ -147,19 +148,19 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                         plant),
              NodeConfig('feedback_node', 'feedback_node', fb),
              NodeConfig('logger_node', 'logger_node', logger)]
-    if injection and method == 'feedback':
-        raise ValueError('an injection trial needs a feedforward method')
-    if method != 'feedback':
+    if injection and not m.feedforward:
+        raise ConfigurationError('an injection trial needs a feedforward method')
+    if m.feedforward:
         th = setup.theta(orders) if theta is None else np.asarray(theta)
         th = ffm.check_theta(th, len(setup.joints), len(orders))
-        diff = 'sampled' if method.startswith('sampled') else method
-        ff = dict(common, differentiator=diff, orders=list(orders),
+        ff = dict(common, differentiator=m.differentiator,
+                  orders=list(orders),
                   theta=th.reshape(-1).tolist(), timed_output=False)
         remaps = {}
-        if method == 'sampled_half' or injection:
+        if m.shift or injection:
             ff_traj = dict(traj)
-            if method == 'sampled_half':
-                ff_traj['time_shift'] = setup.ts / 2
+            if m.shift:
+                ff_traj['time_shift'] = m.shift * setup.ts
             nodes.append(NodeConfig(
                 'trajectory_node', 'trajectory_ff', ff_traj,
                 {'reference': 'reference_ff',

@@ -25,24 +25,19 @@ import numpy as np
 from ff_snap_ros import plots, records
 from ff_snap_ros.core import differentiators as dif
 from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import experiment
 from ff_snap_ros.core import loop
+from ff_snap_ros.core import methods
 from ff_snap_ros.core import metrics
 
 __all__ = ['basis_table_main', 'bode_main', 'compare', 'demo_main']
 
-LABELS = {
-    'feedback': 'feedback only',
-    'sampled': 'sampled r(k Ts) derivatives',
-    'sampled_half': 'sampled half a sample later',
-    'bd': 'backward differentiator (bd)',
-    'mr': 'multirate ZOH (mr)',
-}
 KEYS = ('rms', 'max', 'rms_on_sample', 'rms_intersample',
         'rms_acceleration', 'rms_constant_velocity', 'rms_settling')
 
 
 def _summary_all_joints(data_or_result):
-    """Joint-0 metrics dict from a run record or an offline result."""
+    """Metrics of every joint from a run record or an offline result."""
     if isinstance(data_or_result, dict):
         s = metrics.summarize(data_or_result['t_fine'],
                               data_or_result['e_fine'],
@@ -53,7 +48,7 @@ def _summary_all_joints(data_or_result):
     return s
 
 
-def compare(setup, methods=loop.METHODS, processes=False, out='.',
+def compare(setup, methods=methods.NAMES, processes=False, out='.',
             domain_id=None, executor='events', progress=True,
             theta=None, remaps=None):
     """
@@ -114,7 +109,7 @@ def _table(summaries, ref='mr'):
         for key in KEYS[4:]:
             vals.append(j[key] if j else math.sqrt(np.mean(
                 [r[key] ** 2 for r in s['joints']])))
-        rows.append([LABELS.get(method, method)] + ['%.3e' % v for v in vals]
+        rows.append([methods.method(method).label] + ['%.3e' % v for v in vals]
                     + ['%.1f' % (allj['rms'] / base)])
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = ['  '.join(c.ljust(w) if i == 0 else c.rjust(w)
@@ -147,14 +142,14 @@ def demo_main(argv=None):
     p.add_argument('--processes', action='store_true',
                    help='run each node as its own process (ros2 run '
                    'resolution) instead of all in this process')
-    p.add_argument('--methods', nargs='+', default=list(loop.METHODS),
-                   choices=loop.METHODS)
+    p.add_argument('--methods', nargs='+', default=list(methods.NAMES),
+                   choices=methods.NAMES)
     p.add_argument('--joints', type=int, default=1)
     p.add_argument('--domain-id', type=int, default=None)
     p.add_argument('--executor', default='events',
                    choices=('events', 'single'))
     args = p.parse_args(argv)
-    setup = loop.paper_setup(joints=args.joints)
+    setup = experiment.paper_setup(n_joints=args.joints)
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
     print('ff_snap_ros demo: m=%g, k=%g, zeta=%g, w=2pi*%g rad/s; Ts=%g ms,'
@@ -177,13 +172,13 @@ def demo_main(argv=None):
         print('mr beats bd on continuous-time RMS error by %.1fx' % ratio)
     first = next(iter(recs.values()))
     plots.errors(os.path.join(out, 'fig8_error.png'), first['t_fine'],
-                 {LABELS[m]: recs[m]['e_fine'][0] for m in ('bd', 'mr')
-                  if m in recs}, first['phase'][0],
+                 {methods.method(m).label: recs[m]['e_fine'][0]
+                  for m in ('bd', 'mr') if m in recs}, first['phase'][0],
                  title='Tracking error e(t): bd vs mr (Fig. 8)')
     plots.errors(os.path.join(out, 'all_methods_error.png'),
                  first['t_fine'],
-                 {LABELS[m]: recs[m]['e_fine'][0] for m in recs
-                  if m != 'feedback'}, first['phase'][0],
+                 {methods.method(m).label: recs[m]['e_fine'][0] for m in recs
+                  if methods.method(m).feedforward}, first['phase'][0],
                  title='Tracking error e(t), every feedforward')
     plots.bode(os.path.join(out, 'fig6_bode.png'), setup.plant, setup.ts)
     records.save_json(os.path.join(out, 'comparison.json'), {
@@ -203,11 +198,10 @@ def basis_table_main(argv=None):
         'Offline basis functions of the paper\'s setup, as a table.'))
     p.add_argument('--samples', type=int, default=40)
     args = p.parse_args(argv)
-    setup = loop.paper_setup()
+    setup = experiment.paper_setup()
     k = np.arange(setup.samples + 8)
     x = setup.reference.evaluate(k * setup.ts)[0]
-    cols = {'bd': ffm.basis(x, setup.ts, (2, 4), 'bd'),
-            'mr': ffm.basis(x, setup.ts, (2, 4), 'mr')}
+    cols = {d: ffm.basis(x, setup.ts, (2, 4), d) for d in ('bd', 'mr')}
     print('k   t[ms]    r\'\'(kTs)     acc bd       acc mr      '
           'r\'\'\'\'(kTs)    snap bd      snap mr')
     for i in range(min(args.samples, setup.samples)):
@@ -226,7 +220,7 @@ def bode_main(argv=None):
     p = argparse.ArgumentParser(prog='bode_plot')
     p.add_argument('--out', default='fig6_bode.png')
     args = p.parse_args(argv)
-    setup = loop.paper_setup()
+    setup = experiment.paper_setup()
     print(plots.bode(args.out, setup.plant, setup.ts))
     return 0
 

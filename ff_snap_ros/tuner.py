@@ -34,7 +34,7 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from ff_snap_ros import bringup, records
 from ff_snap_ros.core import feedforward as ffm
-from ff_snap_ros.core import ilc, loop
+from ff_snap_ros.core import experiment, ilc, loop, methods
 from ff_snap_ros.core.plant import PlantOptions
 
 __all__ = ['RosTrials', 'learn', 'main', 'offline_trials', 'write_theta_yaml']
@@ -53,7 +53,7 @@ def offline_trials(setup, learner, theta0, trials, differentiator,
         e_j of every trial j = 0 ... trials-1.
 
     """
-    jj, bb = setup.joints_n, len(orders)
+    jj, bb = setup.n_joints, len(orders)
     thetas, errors = [np.asarray(theta0, dtype=float).reshape(-1)], []
     for _ in range(trials):
         res = loop.run_method(setup, differentiator,
@@ -70,8 +70,9 @@ class RosTrials:
 
     Parameters
     ----------
-    setup : ff_snap_ros.core.loop.Setup
-    differentiator : {'mr', 'bd', 'sampled'}
+    setup : ff_snap_ros.core.experiment.Setup
+    differentiator : str
+        A feedforward method (:data:`ff_snap_ros.core.methods.METHODS`).
     orders : sequence of int
     out : str
         Folder of the logger's run files.
@@ -87,7 +88,7 @@ class RosTrials:
                  injection=False):
         self.setup, self.orders, self.out = setup, tuple(orders), out
         self.trial = 0
-        th = np.zeros((setup.joints_n, len(self.orders)))
+        th = np.zeros((setup.n_joints, len(self.orders)))
         cfgs = bringup.node_configs(setup, differentiator, theta=th,
                                     orders=self.orders, output_dir=out,
                                     run_name='trial', injection=injection)
@@ -149,9 +150,10 @@ def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
 
     Parameters
     ----------
-    setup : ff_snap_ros.core.loop.Setup
+    setup : ff_snap_ros.core.experiment.Setup
         True plant (may be mismatched), nominal model, noise options.
-    differentiator : {'mr', 'bd', 'sampled'}
+    differentiator : str
+        A feedforward method (:data:`ff_snap_ros.core.methods.METHODS`).
         Which differentiator makes the basis functions.
     trials : int
         Trial budget (after the gradient trials, if data-driven).
@@ -179,7 +181,7 @@ def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
 
     """
     orders = ffm.check_orders(orders)
-    jj, bb = setup.joints_n, len(orders)
+    jj, bb = setup.n_joints, len(orders)
     say = progress or (lambda *_: None)
 
     def injection_offline(nominal, b):
@@ -272,7 +274,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(prog='tuner', description=__doc__.split(
         '\n')[1])
     p.add_argument('--differentiators', nargs='+', default=['bd', 'mr'],
-                   choices=('bd', 'mr', 'sampled'))
+                   choices=[m.name for m in methods.METHODS.values()
+                            if m.feedforward])
     p.add_argument('--trials', type=int, default=3)
     p.add_argument('--gradient', choices=('model', 'data'), default='model')
     p.add_argument('--on-sample', action='store_true',
@@ -295,10 +298,10 @@ def main(argv=None):
     p.add_argument('--out', default='out/tuner')
     p.add_argument('--domain-id', type=int, default=None)
     args = p.parse_args(argv)
-    setup = loop.paper_setup(mass_scale=(args.mass_scale,),
-                             frequency_scale=(args.frequency_scale,),
-                             options=PlantOptions(noise_std=args.noise_std,
-                                                  seed=args.seed))
+    setup = experiment.paper_setup(mass_scale=(args.mass_scale,),
+                                   frequency_scale=(args.frequency_scale,),
+                                   options=PlantOptions(noise_std=args.noise_std,
+                                                        seed=args.seed))
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
     results = {}
@@ -319,11 +322,11 @@ def main(argv=None):
         if args.seeds > 1:
             finals = [res['thetas'][-1]]
             for extra in range(1, args.seeds):
-                noisy = loop.paper_setup(
-                    mass_scale=(args.mass_scale,),
-                    frequency_scale=(args.frequency_scale,),
-                    options=PlantOptions(noise_std=args.noise_std,
-                                         seed=args.seed + extra))
+                noisy = experiment.paper_setup(
+                          mass_scale=(args.mass_scale,),
+                          frequency_scale=(args.frequency_scale,),
+                          options=PlantOptions(noise_std=args.noise_std,
+                                               seed=args.seed + extra))
                 finals.append(learn(
                     noisy, diff, args.trials, args.gradient, args.we,
                     args.w_theta, args.w_delta, args.on_sample,

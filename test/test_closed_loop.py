@@ -22,7 +22,8 @@ that each have their own theta and their own (mismatched) plant.
 """
 
 from ff_snap_ros import cli
-from ff_snap_ros.core import loop
+from ff_snap_ros.core import experiment
+from ff_snap_ros.core import methods
 import numpy as np
 import pytest
 
@@ -32,8 +33,8 @@ REMAPS = {'effort_command': '/effort_controller/commands'}
 
 
 def two_joints():
-    setup = loop.paper_setup(joints=2, scale=(1.0, -1.5),
-                             mass_scale=(1.0, 1.1))
+    setup = experiment.paper_setup(n_joints=2, scale=(1.0, -1.5),
+                                   mass_scale=(1.0, 1.1))
     theta = np.array([[0.0, 4e-4, 3.4e-9], [0.0, 4.4e-4, 3.9e-9]])
     return setup, theta
 
@@ -51,8 +52,8 @@ def check(ros, offline, ratio_min):
 
 def test_paper_setup_in_process(domain_id, tmp_path):
     """The README's figure: mr beats bd by about 104x in RMS e(t)."""
-    setup = loop.paper_setup()
-    ros, offline, recs, _ = cli.compare(setup, loop.METHODS, out=str(
+    setup = experiment.paper_setup()
+    ros, offline, recs, _ = cli.compare(setup, methods.NAMES, out=str(
         tmp_path), domain_id=domain_id, progress=False)
     ratio = check(ros, offline, 100.0)
     assert ratio == pytest.approx(104.4, rel=0.01)

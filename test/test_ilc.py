@@ -15,7 +15,7 @@
 """Norm-optimal ILC with basis functions: offline, and over ROS."""
 
 from ff_snap_ros import tuner
-from ff_snap_ros.core import ilc, loop
+from ff_snap_ros.core import experiment, ilc, loop
 from ff_snap_ros.core.plant import PlantOptions
 import numpy as np
 import pytest
@@ -29,12 +29,12 @@ def rms(e):
 
 @pytest.fixture(scope='module')
 def paper():
-    return loop.paper_setup()
+    return experiment.paper_setup()
 
 
 @pytest.fixture(scope='module')
 def mismatched():
-    return loop.paper_setup(mass_scale=(1.2,), frequency_scale=(0.9,))
+    return experiment.paper_setup(mass_scale=(1.2,), frequency_scale=(0.9,))
 
 
 @pytest.mark.parametrize('diff', ['bd', 'mr'])
@@ -101,8 +101,8 @@ def test_data_driven_converges_to_true_optimum(mismatched):
 def test_noise_spread_over_seeds(paper):
     thetas = []
     for seed in range(4):
-        noisy = loop.paper_setup(options=PlantOptions(noise_std=1e-6,
-                                                      seed=seed))
+        noisy = experiment.paper_setup(options=PlantOptions(noise_std=1e-6,
+                                                            seed=seed))
         res = tuner.learn(noisy, 'mr', trials=3, ros=False, progress=None)
         thetas.append(res['thetas'][-1])
     thetas = np.array(thetas)
@@ -165,9 +165,9 @@ def test_mr_basis_is_periodic_so_shift_invariance_is_wrong():
     the acceleration column shows the effect, by 0.26 %.)
     """
     mv = dict(d=3e5)
-    base = loop.paper_setup(move=mv)
-    late = loop.paper_setup(move=dict(mv, delay=base.move['delay']
-                                      + base.ts), samples=base.samples)
+    base = experiment.paper_setup(move=mv)
+    late = experiment.paper_setup(move=dict(mv, delay=base.move['delay']
+                                            + base.ts), samples=base.samples)
     n = base.substeps
     rel = {}
     for diff in ('bd', 'mr'):

@@ -15,11 +15,15 @@
 """
 Argument checks shared by the core modules.
 
-Each raises ``ValueError`` whose message starts with the argument's name,
-so a caller (or a node's log) says which input is wrong and why.
+Each raises :class:`.errors.ConfigurationError` (a ``ValueError``) whose
+message starts with the argument's name, so a caller (or a node's log)
+says which input is wrong and why; a value of the wrong type raises
+``TypeError``.
 """
 
 import math
+
+from .errors import ConfigurationError
 
 __all__ = ['integer', 'number', 'per_joint']
 
@@ -41,30 +45,35 @@ def number(name, value, positive=False, nonnegative=False):
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise ValueError('%s must be a number, got %r' % (name, value)) \
-            from None
+        raise TypeError('%s must be a number, got %r'
+                        % (name, value)) from None
     if not math.isfinite(value):
-        raise ValueError('%s must be finite, got %r' % (name, value))
+        raise ConfigurationError('%s must be finite, got %r' % (name, value))
     if positive and value <= 0:
-        raise ValueError('%s must be finite and > 0, got %r' % (name, value))
+        raise ConfigurationError(
+            '%s must be finite and > 0, got %r' %
+            (name, value))
     if nonnegative and value < 0:
-        raise ValueError('%s must be finite and >= 0, got %r'
-                         % (name, value))
+        raise ConfigurationError(
+            '%s must be finite and >= 0, got %r'
+            % (name, value))
     return value
 
 
 def integer(name, value, minimum=1):
     """Return ``value`` as an int >= ``minimum``, or raise naming ``name``."""
     if isinstance(value, bool):
-        raise ValueError('%s must be an integer >= %d, got %r'
-                         % (name, minimum, value))
+        raise ConfigurationError(
+            '%s must be an integer >= %d, got %r'
+            % (name, minimum, value))
     try:
         ok = int(value) == value and value >= minimum
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ValueError('%s must be an integer >= %d, got %r'
-                         % (name, minimum, value))
+        raise ConfigurationError(
+            '%s must be an integer >= %d, got %r'
+            % (name, minimum, value))
     return int(value)
 
 
@@ -78,6 +87,7 @@ def per_joint(name, values, joints, default):
     if not values:
         return [float(default)] * joints
     if len(values) != joints:
-        raise ValueError('%s must have one entry per joint (%d), got %d'
-                         % (name, joints, len(values)))
+        raise ConfigurationError(
+            '%s must have one entry per joint (%d), got %d' %
+            (name, joints, len(values)))
     return [number(name, v) for v in values]

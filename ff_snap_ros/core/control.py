@@ -38,6 +38,8 @@ import math
 import numpy as np
 from scipy import signal
 
+from . import paper
+from .errors import ConfigurationError
 from .plant import discretize
 
 __all__ = ['Controller', 'ControllerDesign', 'Margins', 'design',
@@ -75,10 +77,10 @@ class ControllerDesign:
 
     """
 
-    bandwidth: float = 8.0
-    mass: float = 4e-4
-    alpha: float = 3.0
-    beta: float = 5.0
+    bandwidth: float = paper.CONTROLLER['bandwidth']
+    mass: float = paper.MODAL['m']
+    alpha: float = paper.CONTROLLER['alpha']
+    beta: float = paper.CONTROLLER['beta']
     lowpass: float = math.inf
     lowpass_damping: float = 0.7
     notch: float = 0.0
@@ -92,15 +94,16 @@ class ControllerDesign:
                      'notch_zeta_pole'):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0) or math.isnan(v):
-                raise ValueError('%s must be > 0, got %r' % (name, v))
+                raise ConfigurationError('%s must be > 0, got %r' % (name, v))
         for name in ('bandwidth', 'mass'):
             if not math.isfinite(getattr(self, name)):
-                raise ValueError('%s must be finite' % name)
+                raise ConfigurationError('%s must be finite' % name)
         if self.alpha < 1:
-            raise ValueError('alpha must be >= 1, got %r' % self.alpha)
+            raise ConfigurationError('alpha must be >= 1, got %r' % self.alpha)
         if not (self.notch >= 0 and math.isfinite(self.notch)):
-            raise ValueError('notch must be finite and >= 0 (0: off), got %r'
-                             % (self.notch,))
+            raise ConfigurationError(
+                'notch must be finite and >= 0 (0: off), got %r' %
+                (self.notch,))
 
     def continuous(self):
         """``(num, den)`` of K(s), highest power first."""
@@ -145,10 +148,12 @@ def design(spec, ts):
 
     """
     if not (ts > 0 and math.isfinite(ts)):
-        raise ValueError('ts must be finite and > 0, got %r' % (ts,))
+        raise ConfigurationError('ts must be finite and > 0, got %r' % (ts,))
     if spec.bandwidth >= 0.5 / ts:
-        raise ValueError('bandwidth must be below the Nyquist frequency '
-                         '%.1f Hz, got %r' % (0.5 / ts, spec.bandwidth))
+        raise ConfigurationError(
+            'bandwidth must be below the Nyquist frequency '
+            '%.1f Hz, got %r' %
+            (0.5 / ts, spec.bandwidth))
     num, den = spec.continuous()
     wc = 2 * math.pi * spec.bandwidth
     bz, az = signal.bilinear(num, den, fs=wc / (2 * math.tan(wc * ts / 2)))

@@ -51,10 +51,13 @@ import math
 import numpy as np
 
 from .checks import integer, number
+from .errors import ConfigurationError
 
 __all__ = [
-    'BdStream', 'MrCoefficients', 'MrStream', 'bd_taps', 'lift',
-    'mr_coefficients', 'xi_bd', 'xi_mr', 'zoh_integrator',
+    'BackwardDifference', 'BdStream', 'DIFFERENTIATORS', 'Differentiator',
+    'MrCoefficients', 'MrStream', 'MultirateZOH', 'Sampled', 'SampledStream',
+    'bd_taps', 'differentiator', 'lift', 'mr_coefficients', 'xi_bd', 'xi_mr',
+    'zoh_integrator',
 ]
 
 
@@ -69,7 +72,7 @@ def _check_ts(ts):
 def _check_finite(name, a):
     a = np.asarray(a, dtype=float)
     if not np.all(np.isfinite(a)):
-        raise ValueError('%s contains non-finite values' % name)
+        raise ConfigurationError('%s contains non-finite values' % name)
     return a
 
 
@@ -355,7 +358,7 @@ def xi_bd(r, n, ts):
     offsets, weights = bd_taps(n, ts)
     r = _check_finite('r', r)
     if r.ndim < 1 or r.shape[-1] < 1:
-        raise ValueError('r must have shape (..., K) with K >= 1')
+        raise ConfigurationError('r must have shape (..., K) with K >= 1')
     k = r.shape[-1]
     lead = int(offsets[0])
     lag = int(-offsets[-1])
@@ -402,8 +405,10 @@ def xi_mr(x, n, ts):
     co = mr_coefficients(n, ts)
     x = _check_finite('x', x)
     if x.ndim < 2 or x.shape[-1] < n or x.shape[-2] < 1:
-        raise ValueError('x must have shape (..., K, m) with K >= 1 and '
-                         'm >= n = %d, got %s' % (n, x.shape))
+        raise ConfigurationError(
+            'x must have shape (..., K, m) with K >= 1 and '
+            'm >= n = %d, got %s' %
+            (n, x.shape))
     k = x.shape[-2]
     frames = -(-k // n)
     bounds = x[..., 0:frames * n + 1:n, :n]
@@ -433,11 +438,13 @@ class _Stream:
         if x.ndim == 1:
             x = x.reshape(self.joints, -1) if self.joints > 1 else x[None]
         if x.shape[0] != self.joints or x.shape[-1] < width:
-            raise ValueError('sample must have shape (%d, >=%d), got %s'
-                             % (self.joints, width, x.shape))
+            raise ConfigurationError(
+                'sample must have shape (%d, >=%d), got %s' %
+                (self.joints, width, x.shape))
         if not np.all(np.isfinite(x[:, :width])):
-            raise ValueError('sample %d contains non-finite values'
-                             % self.received)
+            raise ConfigurationError(
+                'sample %d contains non-finite values'
+                % self.received)
         return x
 
 
@@ -486,10 +493,10 @@ class BdStream(_Stream):
             The newly defined output ``psi[emitted - 1]``, if any.
 
         """
-        return self._consume(self._sample(x, 1))
+        return self.consume(self._sample(x, 1))
 
-    def _consume(self, x):
-        """Push a validated sample (J, >=1); see :meth:`push`."""
+    def consume(self, x):
+        """Push a sample already validated, shape (J, >=1); see :meth:`push`."""
         r = x[:, 0]
         if self.received == 0:
             self._hist[:] = r[:, None]
@@ -553,10 +560,10 @@ class MrStream(_Stream):
             The outputs of the frame that has just become defined.
 
         """
-        return self._consume(self._sample(x, self.n))
+        return self.consume(self._sample(x, self.n))
 
-    def _consume(self, x):
-        """Push a validated state (J, >=n); see :meth:`push`."""
+    def consume(self, x):
+        """Push a state already validated, shape (J, >=n); see :meth:`push`."""
         k = self.received
         self.received += 1
         if k % self.n:
@@ -572,3 +579,203 @@ class MrStream(_Stream):
         self._prev[:] = xn
         self.emitted += self.n
         return self._out
+
+
+class SampledStream(_Stream):
+    """
+    The analytic derivative sampled at ``k Ts``: ``psi[k] = x[k, n]``.
+
+    No preview: each pushed state releases its own output.  The naive
+    baseline (and the paper's velocity basis).
+
+    Parameters
+    ----------
+    n : int
+        Derivative order, >= 1.
+    ts : float
+        Sampling time [s] (unused, for the common signature).
+    joints : int
+        Number of independent joints J.
+
+    """
+
+    def __init__(self, n, ts, joints=1):
+        super().__init__(n, ts, joints)
+        self.lead = 0
+        self._out = np.zeros((self.joints, 1))
+
+    def push(self, x):
+        """Consume state ``k = received`` (J, > n); return ``psi[k]`` (J, 1)."""
+        return self.consume(self._sample(x, self.n + 1))
+
+    def consume(self, x):
+        """Push a state already validated, shape (J, >n); see :meth:`push`."""
+        self._out[:, 0] = x[:, self.n]
+        self.received += 1
+        self.emitted += 1
+        return self._out
+
+
+# ---------------------------------------------------------------------------
+# The differentiator interface and its registry.
+# ---------------------------------------------------------------------------
+
+class Differentiator:
+    """
+    How a sampled-data differentiator realises ``xi^n``: the interface.
+
+    A differentiator says, for an order ``n``, how many reference samples
+    beyond ``k`` it needs before ``psi[k]`` is defined (:meth:`preview`),
+    the frame width at whose boundaries theta may change (:meth:`frame`),
+    how many reference derivatives ``[r, r', ...]`` it reads
+    (:meth:`width`), and gives its batch form and its streaming form.  To
+    add one: subclass this, implement the five methods, and add an
+    instance to :data:`DIFFERENTIATORS`.  Nothing else in the package
+    names a differentiator.
+
+    Attributes
+    ----------
+    name : str
+        Registry key (the ``differentiator`` parameter's value).
+    label : str
+        Human-readable name for tables and plots.
+
+    """
+
+    name = None
+    label = None
+
+    def preview(self, n):
+        """Return the samples beyond ``k`` needed before ``psi[k]`` is defined."""
+        raise NotImplementedError
+
+    def frame(self, n):
+        """Frame width [samples]: theta changes only at its multiples."""
+        return 1
+
+    def width(self, n):
+        """Return how many derivatives it reads: columns ``0 .. width-1`` of x."""
+        raise NotImplementedError
+
+    def batch(self, x, n, ts):
+        """``psi`` over a whole reference: x (..., K, m) -> (..., K)."""
+        raise NotImplementedError
+
+    def stream(self, n, ts, joints):
+        """
+        Return a streaming form for J joints.
+
+        It has ``push(x)`` (validates) and ``consume(x)`` (x already
+        validated, shape (J, >= width)), each returning the newly defined
+        outputs (J, c), and counts ``emitted``: the outputs so far.
+        """
+        raise NotImplementedError
+
+    def __repr__(self):
+        """Return the registry name."""
+        return '<differentiator %s>' % self.name
+
+
+class MultirateZOH(Differentiator):
+    """``xi_mr^n`` (eq. 31): lifted ZOH inversion, frames of n samples."""
+
+    name = 'mr'
+    label = 'multirate ZOH (mr)'
+
+    def preview(self, n):
+        """Return one frame: ``n`` samples."""
+        return n
+
+    def frame(self, n):
+        """Return the lifted frame: ``n`` samples."""
+        return n
+
+    def width(self, n):
+        """Return ``n``: it reads the state ``[r, ..., r^(n-1)]``."""
+        return n
+
+    def batch(self, x, n, ts):
+        """See :func:`xi_mr`."""
+        return xi_mr(x, n, ts)
+
+    def stream(self, n, ts, joints):
+        """See :class:`MrStream`."""
+        return MrStream(n, ts, joints)
+
+
+class BackwardDifference(Differentiator):
+    """``xi_bd^n`` (eq. 12): the phase-compensated backward difference."""
+
+    name = 'bd'
+    label = 'backward differentiator (bd)'
+
+    def preview(self, n):
+        """Return the half-sample advance: ``ceil(n/2)`` samples."""
+        return (n + 1) // 2
+
+    def width(self, n):
+        """Return 1: positions only."""
+        return 1
+
+    def batch(self, x, n, ts):
+        """See :func:`xi_bd` (on column 0 of x)."""
+        return xi_bd(np.asarray(x, dtype=float)[..., 0], n, ts)
+
+    def stream(self, n, ts, joints):
+        """See :class:`BdStream`."""
+        return BdStream(n, ts, joints)
+
+
+class Sampled(Differentiator):
+    """The analytic n-th derivative sampled at ``k Ts`` (naive baseline)."""
+
+    name = 'sampled'
+    label = 'sampled derivative'
+
+    def preview(self, n):
+        """Return 0: no preview needed."""
+        return 0
+
+    def width(self, n):
+        """Return ``n + 1``: it reads column ``n``."""
+        return n + 1
+
+    def batch(self, x, n, ts):
+        """Column ``n`` of x, which must be finite."""
+        x = np.asarray(x, dtype=float)
+        if x.shape[-1] <= n or not np.all(np.isfinite(x[..., n])):
+            raise ConfigurationError(
+                'x must carry a finite column for derivative order %d' % n)
+        return x[..., n]
+
+    def stream(self, n, ts, joints):
+        """See :class:`SampledStream`."""
+        return SampledStream(n, ts, joints)
+
+
+#: The registry: name -> differentiator.  One line per differentiator.
+DIFFERENTIATORS = {d.name: d for d in (
+    MultirateZOH(),
+    BackwardDifference(),
+    Sampled(),
+)}
+
+
+def differentiator(name):
+    """
+    Return the registered differentiator called ``name``.
+
+    Raises
+    ------
+    ConfigurationError
+        ``name`` is not registered; the message lists the names.
+
+    """
+    if isinstance(name, Differentiator):
+        return name
+    try:
+        return DIFFERENTIATORS[name]
+    except (KeyError, TypeError):
+        raise ConfigurationError(
+            'differentiator must be one of %s, got %r'
+            % (sorted(DIFFERENTIATORS), name)) from None

@@ -37,7 +37,9 @@ import math
 
 import numpy as np
 
-from .differentiators import BdStream, MrStream, xi_bd, xi_mr
+from .differentiators import differentiator as _lookup, DIFFERENTIATORS
+from .errors import ConfigurationError
+from .plant import snap_coefficient
 
 __all__ = [
     'DEFAULT_ORDERS', 'DIFFERENTIATORS', 'FeedforwardStream', 'basis',
@@ -46,7 +48,6 @@ __all__ = [
 ]
 
 DEFAULT_ORDERS = (1, 2, 4)
-DIFFERENTIATORS = ('mr', 'bd', 'sampled')
 
 
 def check_orders(orders):
@@ -54,20 +55,36 @@ def check_orders(orders):
     try:
         orders = tuple(int(o) for o in orders)
     except (TypeError, ValueError):
-        raise ValueError('orders must be a sequence of integers, got %r'
-                         % (orders,)) from None
+        raise ConfigurationError(
+            'orders must be a sequence of integers, got %r' %
+            (orders,)) from None
     if not orders or any(o < 1 for o in orders) or any(
             b <= a for a, b in zip(orders, orders[1:])):
-        raise ValueError('orders must be strictly increasing integers >= 1, '
-                         'got %r' % (orders,))
+        raise ConfigurationError(
+            'orders must be strictly increasing integers >= 1, '
+            'got %r' %
+            (orders,))
     return orders
 
 
-def _check_differentiator(differentiator):
-    if differentiator not in DIFFERENTIATORS:
-        raise ValueError('differentiator must be one of %s, got %r'
-                         % (DIFFERENTIATORS, differentiator))
-    return differentiator
+def per_order(orders, differentiator, sampled_velocity=True):
+    """
+    Return the differentiator that realises each basis order.
+
+    Order 1 is the sampled ``r'(k Ts)`` when ``sampled_velocity`` (the
+    paper's choice); every other order uses ``differentiator`` (a
+    registered name, see :data:`.differentiators.DIFFERENTIATORS`).
+
+    Returns
+    -------
+    list of Differentiator, one per order
+
+    """
+    orders = check_orders(orders)
+    diff = _lookup(differentiator)
+    sampled = DIFFERENTIATORS['sampled']
+    return [sampled if (o == 1 and sampled_velocity) else diff
+            for o in orders]
 
 
 def check_theta(theta, joints, n_basis):
@@ -81,57 +98,25 @@ def check_theta(theta, joints, n_basis):
     if theta.ndim <= 1 and theta.size == joints * n_basis:
         theta = theta.reshape(joints, n_basis)
     if theta.shape != (joints, n_basis):
-        raise ValueError('theta must have %d x %d = %d entries (joints x '
-                         'basis orders), got shape %s'
-                         % (joints, n_basis, joints * n_basis, theta.shape))
+        raise ConfigurationError(
+            'theta must have %d x %d = %d entries (joints x '
+            'basis orders), got shape %s' %
+            (joints, n_basis, joints * n_basis, theta.shape))
     if not np.all(np.isfinite(theta)):
-        raise ValueError('theta contains non-finite values')
+        raise ConfigurationError('theta contains non-finite values')
     return theta.copy()
-
-
-def snap_coefficient(m, k, omega):
-    """
-    Low-frequency snap coefficient ``D`` of eq. (8) [kg s^2].
-
-    ``D = -m sum_i k_i prod_{j != i} w_j^2 / prod_i w_i^2 = -m sum_i k_i/w_i^2``.
-
-    Parameters
-    ----------
-    m : float
-        Total mass [kg], > 0.
-    k : array_like, shape (n_fl,)
-        Mode gains (normally +-1).
-    omega : array_like, shape (n_fl,)
-        Resonance frequencies [rad/s], > 0.
-
-    """
-    k = np.atleast_1d(np.asarray(k, dtype=float))
-    omega = np.atleast_1d(np.asarray(omega, dtype=float))
-    if not (math.isfinite(m) and m > 0):
-        raise ValueError('m must be finite and > 0, got %r' % (m,))
-    if k.shape != omega.shape:
-        raise ValueError('k and omega must have the same length')
-    if not (np.all(np.isfinite(omega)) and np.all(omega > 0)):
-        raise ValueError('omega must be finite and > 0')
-    if not np.all(np.isfinite(k)):
-        raise ValueError('k must be finite')
-    # The product form of eq. (8), evaluated as written.
-    num = sum(k[i] * np.prod(np.delete(omega, i) ** 2) for i in range(k.size))
-    return float(-m * num / np.prod(omega ** 2))
 
 
 def physical_theta(model, orders=DEFAULT_ORDERS):
     """
-    Physical theta for a modal model, one value per basis order.
-
-    Order 1 gets the viscous friction ``c``, order 2 the mass ``m``, order 4
-    the snap coefficient ``D`` (eq. 8); any other order gets 0.
+    Physical theta of a plant model, one value per basis order.
 
     Parameters
     ----------
-    model : object
-        With attributes ``m``, ``k``, ``omega`` and optionally ``viscous``
-        (e.g. :class:`ff_snap_ros.core.plant.ModalModel`).
+    model : ff_snap_ros.core.plant.PlantModel
+        For the modal model: viscous friction ``c`` (order 1), mass ``m``
+        (order 2) and the snap coefficient ``D`` of eq. (8) (order 4); for
+        any model, see ``PlantModel.physical_theta``.
     orders : sequence of int
         Basis derivative orders.
 
@@ -140,27 +125,20 @@ def physical_theta(model, orders=DEFAULT_ORDERS):
     theta : ndarray, shape (B,)
 
     """
-    orders = check_orders(orders)
-    values = {1: float(getattr(model, 'viscous', 0.0)),
-              2: float(model.m),
-              4: snap_coefficient(model.m, model.k, model.omega)}
-    return np.array([values.get(o, 0.0) for o in orders])
+    return np.asarray(model.physical_theta(check_orders(orders)), dtype=float)
 
 
-def preview_samples(orders, differentiator):
+def preview_samples(orders, differentiator, sampled_velocity=True):
     """
     Return the reference preview [samples] the streaming form needs.
 
-    ``max(n)`` for mr (one frame of the highest order), ``max(ceil(n/2))``
-    for bd; 0 for a sampled velocity alone.
+    The largest preview of any order's differentiator: ``max(n)`` for mr
+    (one frame of the highest order), ``max(ceil(n/2))`` for bd, 0 for
+    sampled derivatives.
     """
     orders = check_orders(orders)
-    _check_differentiator(differentiator)
-    if differentiator == 'mr':
-        return max(orders)
-    if differentiator == 'sampled':
-        return 0
-    return max((o + 1) // 2 for o in orders)
+    return max(d.preview(o) for o, d in zip(
+        orders, per_order(orders, differentiator, sampled_velocity)))
 
 
 def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
@@ -177,8 +155,9 @@ def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
         Sampling time [s].
     orders : sequence of int
         Basis derivative orders.
-    differentiator : {'mr', 'bd', 'sampled'}
-        Which sampled-data differentiator realises ``xi^n``.
+    differentiator : str or Differentiator
+        Which sampled-data differentiator realises ``xi^n`` (a name in
+        :data:`.differentiators.DIFFERENTIATORS`: 'mr', 'bd', 'sampled').
     sampled_velocity : bool
         Order 1 is the sampled ``r'(k Ts)`` (the paper's choice).
 
@@ -188,19 +167,9 @@ def basis(x, ts, orders=DEFAULT_ORDERS, differentiator='mr',
 
     """
     orders = check_orders(orders)
-    _check_differentiator(differentiator)
     x = np.asarray(x, dtype=float)
-    cols = []
-    for o in orders:
-        if (o == 1 and sampled_velocity) or differentiator == 'sampled':
-            if x.shape[-1] <= o or not np.all(np.isfinite(x[..., o])):
-                raise ValueError('x must carry a finite column for '
-                                 'derivative order %d' % o)
-            cols.append(x[..., o])
-        elif differentiator == 'mr':
-            cols.append(xi_mr(x, o, ts))
-        else:
-            cols.append(xi_bd(x[..., 0], o, ts))
+    cols = [d.batch(x, o, ts) for o, d in zip(
+        orders, per_order(orders, differentiator, sampled_velocity))]
     return np.stack(cols, axis=-1)
 
 
@@ -256,7 +225,8 @@ class FeedforwardStream:
         Sampling time [s].
     theta : array_like, shape (J, B)
     orders : sequence of int
-    differentiator : {'mr', 'bd'}
+    differentiator : str or Differentiator
+        A registered name (see :func:`basis`).
     sampled_velocity : bool
 
     """
@@ -264,29 +234,20 @@ class FeedforwardStream:
     def __init__(self, joints, ts, theta, orders=DEFAULT_ORDERS,
                  differentiator='mr', sampled_velocity=True):
         self.orders = check_orders(orders)
-        self.differentiator = _check_differentiator(differentiator)
+        diffs = per_order(self.orders, differentiator, sampled_velocity)
+        self.differentiator = _lookup(differentiator).name
         self.joints = int(joints)
         self.ts = float(ts)
         self.theta = check_theta(theta, self.joints, len(self.orders))
         self._theta_t = self.theta.T.copy()      # (B, J), for the products
         self._pending = None
         self.sampled_velocity = bool(sampled_velocity)
-        self.preview = preview_samples(self.orders, differentiator)
-        self.width = max(max(self.orders), 2)
-        if differentiator == 'sampled':
-            self.width = max(self.orders) + 1
-        streams = []
-        for o in self.orders:
-            if (o == 1 and sampled_velocity) or differentiator == 'sampled':
-                streams.append(o)
-            elif differentiator == 'mr':
-                streams.append(MrStream(o, ts, self.joints))
-            else:
-                streams.append(BdStream(o, ts, self.joints))
-        self._streams = streams
-        frames = [s.n for s in streams
-                  if isinstance(s, MrStream)] or [1]
-        self.superframe = math.lcm(*frames)
+        self.preview = max(d.preview(o) for o, d in zip(self.orders, diffs))
+        self.width = max(d.width(o) for o, d in zip(self.orders, diffs))
+        self._streams = [d.stream(o, ts, self.joints)
+                         for o, d in zip(self.orders, diffs)]
+        self.superframe = math.lcm(*(d.frame(o) for o, d in zip(
+            self.orders, diffs)))
         # Ring of basis values: ring[b, j, k % size].
         self._size = 2 * (self.preview + self.superframe) + 2
         self._ring = np.zeros((len(self.orders), self.joints, self._size))
@@ -327,22 +288,20 @@ class FeedforwardStream:
             x = x[None]
         if x.shape[0] != self.joints or x.ndim != 2 \
                 or x.shape[1] < self.width:
-            raise ValueError('reference sample must have shape (%d, >=%d), '
-                             'got %s' % (self.joints, self.width, x.shape))
+            raise ConfigurationError(
+                'reference sample must have shape (%d, >=%d), '
+                'got %s' %
+                (self.joints, self.width, x.shape))
         if not np.all(np.isfinite(x[:, :self.width])):
-            raise ValueError('reference sample %d contains non-finite values'
-                             % self.received)
-        k = self.received
+            raise ConfigurationError(
+                'reference sample %d contains non-finite values' %
+                self.received)
         size = self._size
         for b, stream in enumerate(self._streams):
-            if isinstance(stream, int):       # a sampled derivative
-                self._ring[b, :, k % size] = x[:, stream]
-                self._defined[b] = k + 1
-                continue
-            out = stream._consume(x)          # x is validated above
-            for c in range(out.shape[1]):
-                self._ring[b, :, (stream.emitted - out.shape[1] + c) % size] \
-                    = out[:, c]
+            out = stream.consume(x)           # x is validated above
+            c = out.shape[1]
+            for i in range(c):
+                self._ring[b, :, (stream.emitted - c + i) % size] = out[:, i]
             self._defined[b] = stream.emitted
         self.received += 1
         ready = int(self._defined.min())

@@ -52,9 +52,12 @@ feedforward value per sample, the least error any feedforward through this
 ZOH loop can reach.
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
+
+from .errors import ConfigurationError
 
 __all__ = ['Learner', 'divergence_check', 'lower_bound', 'model_gradient',
            'trial_error']
@@ -92,8 +95,10 @@ def _weights(we, size):
     if we.ndim == 0:
         we = np.full(size, float(we))
     if we.shape != (size,) or not np.all(np.isfinite(we)) or np.any(we < 0):
-        raise ValueError('We must be a scalar or %d non-negative finite '
-                         'weights' % size)
+        raise ConfigurationError(
+            'We must be a scalar or %d non-negative finite '
+            'weights' %
+            size)
     return we
 
 
@@ -128,19 +133,22 @@ class Learner:
         """Build Q and L (in column-scaled form) and check convergence."""
         g = np.asarray(self.gradient, dtype=float)
         if g.ndim != 2 or not np.all(np.isfinite(g)):
-            raise ValueError('gradient must be a finite (M, B) matrix')
+            raise ConfigurationError('gradient must be a finite (M, B) matrix')
         self.gradient = g
         we = _weights(self.we, g.shape[0])
         for name in ('w_theta', 'w_delta'):
             v = getattr(self, name)
             if not np.isfinite(v):
-                raise ValueError('%s must be finite, got %r' % (name, v))
+                raise ConfigurationError(
+                    '%s must be finite, got %r' %
+                    (name, v))
         gw = g * we[:, None]
         gtg = g.T @ gw
         energy = np.diag(gtg).copy()
         if np.any(energy <= 0):
-            raise ValueError('a basis function does not affect the weighted '
-                             'error (zero column of G)')
+            raise ConfigurationError(
+                'a basis function does not affect the weighted '
+                'error (zero column of G)')
         # Scale theta by 1/sqrt(energy): every column of G has unit energy.
         s = 1.0 / np.sqrt(energy)
         gtg_s = gtg * s[:, None] * s[None, :]
@@ -149,9 +157,11 @@ class Learner:
         r = gtg_s + wt + wd
         eig = np.linalg.eigvalsh((r + r.T) / 2)
         if eig.min() <= 1e-12 * eig.max():
-            raise ValueError('weights make R = G\'WeG + Wt + Wd singular or '
-                             'indefinite (smallest eigenvalue %.3g): choose '
-                             'w_theta, w_delta >= 0' % eig.min())
+            raise ConfigurationError(
+                'weights make R = G\'WeG + Wt + Wd singular or '
+                'indefinite (smallest eigenvalue %.3g): choose '
+                'w_theta, w_delta >= 0' %
+                eig.min())
         rinv = np.linalg.inv(r)
         self._scale = s
         self._q = rinv @ (gtg_s + wd)                      # scaled
@@ -189,13 +199,15 @@ class Learner:
         theta = np.asarray(theta, dtype=float)
         error = np.asarray(error, dtype=float)
         if theta.shape != (self.gradient.shape[1],):
-            raise ValueError('theta must have %d entries'
-                             % self.gradient.shape[1])
+            raise ConfigurationError(
+                'theta must have %d entries'
+                % self.gradient.shape[1])
         if error.shape != (self.gradient.shape[0],):
-            raise ValueError('error must have %d entries, got %s'
-                             % (self.gradient.shape[0], error.shape))
+            raise ConfigurationError(
+                'error must have %d entries, got %s'
+                % (self.gradient.shape[0], error.shape))
         if not np.all(np.isfinite(error)):
-            raise ValueError('error contains non-finite values')
+            raise ConfigurationError('error contains non-finite values')
         s = self._scale
         return s * (self._q @ (theta / s) + self._l @ error)
 
@@ -213,8 +225,10 @@ def divergence_check(iteration):
     """Return the spectral radius of the iteration matrix, or raise if >= 1."""
     rho = float(np.max(np.abs(np.linalg.eigvals(iteration))))
     if not rho < 1.0:
-        raise ValueError('these weights make the ILC iteration diverge: '
-                         'spectral radius %.4f >= 1' % rho)
+        raise ConfigurationError(
+            'these weights make the ILC iteration diverge: '
+            'spectral radius %.4f >= 1' %
+            rho)
     return rho
 
 
@@ -229,13 +243,14 @@ def model_gradient(setup, orders, differentiator, on_sample=False,
 
     Parameters
     ----------
-    setup : ff_snap_ros.core.loop.Setup
+    setup : ff_snap_ros.core.experiment.Setup
         The experiment; its *nominal* model is simulated (no mismatch, no
         noise).
     orders : sequence of int
         Basis derivative orders.
-    differentiator : {'mr', 'bd', 'sampled'}
-        Which differentiator makes the basis functions.
+    differentiator : str
+        The comparison method (:data:`.methods.METHODS`) whose
+        differentiator makes the basis functions.
     on_sample : bool
         Only the on-sample error.
     injection_run : callable, optional
@@ -252,7 +267,7 @@ def model_gradient(setup, orders, differentiator, on_sample=False,
     from . import loop
     nominal = nominal_setup(setup)
     b_count = len(orders)
-    jj = setup.joints_n
+    jj = setup.n_joints
     cols = []
     for b in range(b_count):
         if injection_run is None:
@@ -274,15 +289,15 @@ def model_gradient(setup, orders, differentiator, on_sample=False,
 
 
 def nominal_setup(setup):
-    """Return a copy of the setup whose true plant is its nominal model."""
-    from . import loop
+    """
+    Return a copy of the setup whose true plant is its nominal model.
+
+    No per-joint mismatch, no measurement effects; every other field (and
+    any field added later) is kept.
+    """
     from .plant import PlantOptions
-    return loop.Setup(joints=setup.joints, move=setup.move,
-                      scale=setup.scale, start=setup.start,
-                      plant=setup.nominal, nominal=setup.nominal,
-                      controller=setup.controller, options=PlantOptions(),
-                      ts=setup.ts, substeps=setup.substeps,
-                      samples=setup.samples)
+    return dataclasses.replace(setup, plant=setup.nominal, mass_scale=(),
+                               frequency_scale=(), options=PlantOptions())
 
 
 def lower_bound(setup, on_sample=False, plant='nominal'):
@@ -296,7 +311,7 @@ def lower_bound(setup, on_sample=False, plant='nominal'):
 
     Parameters
     ----------
-    setup : ff_snap_ros.core.loop.Setup
+    setup : ff_snap_ros.core.experiment.Setup
         The experiment (its nominal model is used).
     on_sample : bool
         Minimise the on-sample error only (the intersample error is then
@@ -314,12 +329,13 @@ def lower_bound(setup, on_sample=False, plant='nominal'):
     """
     from . import loop
     if plant not in ('nominal', 'true'):
-        raise ValueError("plant must be 'nominal' or 'true', got %r"
-                         % (plant,))
+        raise ConfigurationError(
+            "plant must be 'nominal' or 'true', got %r"
+            % (plant,))
     nominal = nominal_setup(setup) if plant == 'nominal' else setup
     kk, n = setup.samples, setup.substeps
     e0 = loop.run(nominal).e_fine
-    imp = np.zeros((setup.joints_n, kk))
+    imp = np.zeros((setup.n_joints, kk))
     imp[:, 0] = 1.0
     h = -loop.run(nominal, loop.ArrayFeedforward(imp),
                   injection=True).e_fine              # (J, K N)
@@ -327,9 +343,9 @@ def lower_bound(setup, on_sample=False, plant='nominal'):
     if on_sample:
         e0, h = e0[:, ::n], h[:, ::n]
     m = e0.shape[1]
-    u_star = np.zeros((setup.joints_n, kk))
+    u_star = np.zeros((setup.n_joints, kk))
     e_star = np.zeros_like(e0)
-    for j in range(setup.joints_n):
+    for j in range(setup.n_joints):
         jm = np.zeros((m, kk))
         for k in range(kk):
             jm[k * step:, k] = h[j, :m - k * step]

@@ -33,23 +33,16 @@ Because both pipelines call the same objects in the same order, the ROS
 loop reproduces these numbers (``test_closed_loop.py``).
 """
 
-from dataclasses import dataclass, field
-import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from . import metrics
-from .control import Controller, ControllerDesign, design
-from .feedforward import (DEFAULT_ORDERS, FeedforwardStream, check_orders,
-                          physical_theta)
-from .plant import ModalModel, PlantOptions, joint_plants
-from .trajectory import plan_joints
+from .feedforward import DEFAULT_ORDERS, FeedforwardStream, check_orders
+from .methods import method as _method
 
-__all__ = ['LoopResult', 'Setup', 'paper_setup', 'reference_samples',
-           'run', 'run_method']
-
-TS = 5e-3
-SUBSTEPS = 20
+__all__ = ['ArrayFeedforward', 'LoopResult', 'reference_samples', 'run',
+           'run_method']
 
 
 @dataclass
@@ -100,117 +93,6 @@ class LoopResult:
                                  self.labels())
 
 
-# The paper's experiment (section 4): a back-and-forth 4th-order move.
-PAPER_MOVE = dict(moves=(0.05, -0.05), v=0.5, a=20.0, j=2000.0, d=4e5,
-                  dwell=0.3, delay=0.05, repeat=1, quantize=False)
-
-
-@dataclass
-class Setup:
-    """
-    A complete experiment: reference, plant, controller and timing.
-
-    Every field maps one to one onto a node parameter (see
-    ``ff_snap_ros.bringup``), so the offline loop and the ROS loop are
-    configured from the same object.
-
-    Attributes
-    ----------
-    joints : tuple of str
-        Joint names.
-    move : dict
-        Move list and bounds (keys of :data:`PAPER_MOVE`).
-    scale, start : tuple of float
-        Per-joint factor on the distances and start position (empty: 1, 0).
-    plant : ModalModel
-        True plant (before the per-joint scales).
-    mass_scale, frequency_scale : tuple of float
-        Per-joint mismatch of the true plant (empty: 1).
-    nominal : ModalModel
-        The model K and physical theta come from (default: ``plant``).
-    controller : ControllerDesign
-    options : PlantOptions
-    ts : float
-        Control period [s].
-    substeps : int
-    samples : int
-        Run length K (0: ``ceil(duration / ts)`` samples of the reference).
-
-    """
-
-    joints: tuple = ('joint1',)
-    move: dict = field(default_factory=lambda: dict(PAPER_MOVE))
-    scale: tuple = ()
-    start: tuple = ()
-    plant: ModalModel = field(default_factory=ModalModel)
-    mass_scale: tuple = ()
-    frequency_scale: tuple = ()
-    nominal: ModalModel = None
-    controller: ControllerDesign = None
-    options: PlantOptions = field(default_factory=PlantOptions)
-    ts: float = TS
-    substeps: int = SUBSTEPS
-    samples: int = 0
-
-    def __post_init__(self):
-        """Fill the defaults that depend on other fields; plan."""
-        self.joints = tuple(self.joints)
-        self.move = dict(PAPER_MOVE, **self.move)
-        if self.nominal is None:
-            self.nominal = self.plant
-        if self.controller is None:
-            self.controller = ControllerDesign(mass=self.nominal.m)
-        mv = self.move
-        self.reference = plan_joints(
-            len(self.joints), mv['moves'], mv['v'], mv['a'], mv['j'],
-            mv['d'], scale=list(self.scale), start=list(self.start),
-            dwell=mv['dwell'], delay=mv['delay'], repeat=mv['repeat'],
-            ts=self.ts, quantize=mv['quantize'])
-        self.rest_reference = plan_joints(
-            len(self.joints), [0.0], mv['v'], mv['a'], mv['j'], mv['d'],
-            start=list(self.start))
-        if not self.samples:
-            self.samples = int(math.ceil(self.reference.duration / self.ts))
-        self.true_plants = [s.model for s in self.make_plants().sims]
-
-    @property
-    def joints_n(self):
-        """Return the number of joints J."""
-        return len(self.joints)
-
-    def theta(self, orders=DEFAULT_ORDERS):
-        """Physical theta of the nominal model for every joint, (J, B)."""
-        return np.tile(physical_theta(self.nominal, orders),
-                       (self.joints_n, 1))
-
-    def make_plants(self):
-        """Fresh simulators of the true plants, at rest (seed + j)."""
-        return joint_plants(self.plant, self.joints_n, self.ts,
-                            self.substeps, self.options, self.mass_scale,
-                            self.frequency_scale, self.start)
-
-    def make_controller(self):
-        """Return a fresh streaming K for all joints."""
-        b, a = design(self.controller, self.ts)
-        return Controller(b, a, self.joints_n)
-
-
-def paper_setup(joints=1, **kwargs):
-    """
-    Return the paper's setup: two-inertia stage, 5 ms, 250 us grid.
-
-    Parameters
-    ----------
-    joints : int
-        Number of joints (named joint1 ... jointJ).
-    **kwargs
-        Any other :class:`Setup` field.
-
-    """
-    names = tuple('joint%d' % (i + 1) for i in range(joints))
-    return Setup(joints=names, **kwargs)
-
-
 def reference_samples(reference, ts, samples, shift=0.0):
     """Evaluate the reference at ``k Ts + shift``: shape (J, samples, 5)."""
     return reference.evaluate(np.arange(samples) * ts + shift)
@@ -223,7 +105,7 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
 
     Parameters
     ----------
-    setup : Setup
+    setup : ff_snap_ros.core.experiment.Setup
         The experiment.
     feedforward : FeedforwardStream or None
         None: feedback only.
@@ -244,7 +126,7 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
 
     """
     ts, n, kk = setup.ts, setup.substeps, setup.samples
-    jj = setup.joints_n
+    jj = setup.n_joints
     plants = plants or setup.make_plants()
     ctrl = setup.make_controller()
     preview = feedforward.preview if feedforward is not None else 0
@@ -308,21 +190,18 @@ class ArrayFeedforward:
         return k, self.u_ff[:, k:k + 1]
 
 
-METHODS = ('feedback', 'sampled', 'sampled_half', 'bd', 'mr')
-
-
 def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
                injection=False):
     """
-    Run one of the comparison's methods.
+    Run one of the comparison's methods (:data:`.methods.METHODS`).
 
     Parameters
     ----------
-    setup : Setup
+    setup : ff_snap_ros.core.experiment.Setup
         The experiment.
-    method : {'feedback', 'sampled', 'sampled_half', 'bd', 'mr'}
-        Feedback only; analytic derivatives sampled at k Ts; the same half
-        a sample later; backward differentiator; multirate ZOH.
+    method : str or Method
+        A name in :data:`.methods.METHODS` ('feedback', 'sampled',
+        'sampled_half', 'bd', 'mr').
     theta : array_like, shape (J, B), optional
         Default: physical theta of the nominal models.
     orders : sequence of int
@@ -335,14 +214,11 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
     LoopResult
 
     """
-    if method not in METHODS:
-        raise ValueError('method must be one of %s, got %r'
-                         % (METHODS, method))
+    m = _method(method)
     orders = check_orders(orders)
-    if method == 'feedback':
+    if not m.feedforward:
         return run(setup, None, injection=injection)
     theta = setup.theta(orders) if theta is None else theta
-    diff = 'sampled' if method.startswith('sampled') else method
-    ff = FeedforwardStream(setup.joints_n, setup.ts, theta, orders, diff)
-    shift = setup.ts / 2 if method == 'sampled_half' else 0.0
-    return run(setup, ff, ff_shift=shift, injection=injection)
+    ff = FeedforwardStream(setup.n_joints, setup.ts, theta, orders,
+                           m.differentiator)
+    return run(setup, ff, ff_shift=m.shift * setup.ts, injection=injection)

@@ -23,6 +23,8 @@ import math
 
 import numpy as np
 
+from .errors import ConfigurationError
+
 __all__ = ['PHASES', 'classify_phases', 'rms', 'summarize']
 
 PHASES = ('acceleration', 'constant_velocity', 'settling')
@@ -99,8 +101,9 @@ def summarize(t_fine, e_fine, substeps, labels=None):
     e = np.atleast_2d(np.asarray(e_fine, dtype=float))
     t = np.asarray(t_fine, dtype=float)
     if e.shape[-1] != t.size or t.size % substeps:
-        raise ValueError('e_fine must have shape (J, M) with M = len(t_fine),'
-                         ' a multiple of substeps')
+        raise ConfigurationError(
+            'e_fine must have shape (J, M) with M = len(t_fine),'
+            ' a multiple of substeps')
     on = np.zeros(t.size, dtype=bool)
     on[::substeps] = True
     out = {'joints': []}

@@ -39,17 +39,169 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from . import paper
 from .checks import integer, number, per_joint
+from .errors import ConfigurationError
 
-__all__ = ['JointPlants', 'ModalModel', 'PlantOptions', 'PlantSimulator',
-           'discretize', 'frequency_response', 'frequency_response_d',
-           'joint_plants', 'zoh']
+__all__ = ['JointPlants', 'ModalModel', 'PLANT_MODELS', 'PlantModel',
+           'PlantOptions', 'PlantSimulator', 'StateSpaceModel', 'discretize',
+           'frequency_response', 'frequency_response_d', 'inverse_series',
+           'joint_plants', 'plant_model', 'snap_coefficient', 'zoh']
 
-PAPER = dict(m=4e-4, k=(-1.0,), zeta=(0.01,), omega=(2 * math.pi * 54.0,))
+
+class PlantModel:
+    """
+    What a plant model provides: the interface the package relies on.
+
+    The simulator, the physical theta of the feedforward, the controller's
+    nominal mass, the frequency responses and the nodes use only these
+    members, so a new model (a subclass registered in
+    :data:`PLANT_MODELS`) plugs in without changing any of them.  A model
+    is a frozen dataclass whose fields are its parameters (their
+    ``metadata['doc']`` describes them; the nodes' parameter tables are
+    generated from the fields).
+
+    Subclasses implement :meth:`state_space` and :meth:`scaled`; the rest
+    has generic defaults derived from the state space, which a subclass
+    may replace by closed forms.
+    """
+
+    #: Registry key: the ``model.type`` parameter's value.
+    kind = None
+
+    def state_space(self):
+        """Continuous-time ``(A, B, C)``, shapes (n, n), (n,), (n,)."""
+        raise NotImplementedError
+
+    def scaled(self, mass=1.0, frequency=1.0):
+        """Return a copy with inertia x ``mass`` and modes x ``frequency``."""
+        raise NotImplementedError
+
+    @property
+    def order(self):
+        """Return the state dimension n."""
+        return self.state_space()[0].shape[0]
+
+    @property
+    def mass(self):
+        """Return the rigid-body mass [kg]: the s^2 term of 1/G(s)."""
+        return float(self.inverse_series(3)[2])
+
+    def frequency_response(self, w):
+        """``G_c(j w)`` for ``w`` [rad/s] of any shape."""
+        a, b, c = self.state_space()
+        w = np.asarray(w, dtype=float)
+        eye = np.eye(a.shape[0])
+        out = np.array([c @ np.linalg.solve(1j * wi * eye - a, b)
+                        for wi in w.reshape(-1)])
+        return out.reshape(w.shape)
+
+    def inverse_series(self, count):
+        """``c_0 .. c_{count-1}`` of ``1/G(s) = sum c_n s^n`` near s = 0."""
+        return inverse_series(*self.state_space(), count)
+
+    def physical_theta(self, orders):
+        """
+        Return the physical feedforward parameters, one per order.
+
+        Order n gets the s^n coefficient of ``1/G(s)``: the feedforward
+        ``sum_n theta_n s^n r`` then inverts G up to that order.
+        """
+        series = self.inverse_series(max(orders) + 1)
+        return np.array([series[o] for o in orders])
+
+    def friction_input(self):
+        """Return the input vector (n,) of friction: where the actuator acts."""
+        return np.asarray(self.state_space()[1], dtype=float).copy()
+
+    def velocity_row(self):
+        """Return the row (n,) of the velocity Coulomb friction opposes."""
+        a, b, c = self.state_space()
+        return c @ a
+
+    def rest_state(self, position):
+        """
+        Return the state at rest at ``position``: ``A x = 0``, ``C x = p``.
+
+        The rigid-body direction, the null space of A.
+        """
+        a, b, c = self.state_space()
+        _, sv, vt = np.linalg.svd(a)
+        v = vt[-1]
+        if sv[-1] > 1e-9 * max(sv[0], 1.0) or abs(c @ v) < 1e-12:
+            raise ConfigurationError(
+                'the model has no rigid-body mode to rest at a position')
+        return float(position) * v / (c @ v)
+
+
+def inverse_series(a, b, c, count):
+    """
+    Taylor coefficients of ``1/G(s)`` at s = 0, ``G = C (sI - A)^-1 B``.
+
+    From the transfer function ``num/den``: ``1/G = den/num``, expanded in
+    ascending powers by the recursion ``c_k n_0 = d_k - sum n_i c_{k-i}``
+    (``num(0) != 0``: no zero at the origin).
+
+    Returns
+    -------
+    ndarray, shape (count,)
+
+    """
+    from scipy import signal
+    num, den = signal.ss2tf(np.asarray(a, float),
+                            np.asarray(b, float).reshape(-1, 1),
+                            np.asarray(c, float).reshape(1, -1), 0.0)
+    num = np.trim_zeros(np.atleast_2d(num)[0], 'f')[::-1]   # ascending
+    den = np.asarray(den, float)[::-1]
+    if num.size == 0 or num[0] == 0:
+        raise ConfigurationError('G(s) has a zero at s = 0')
+    out = np.zeros(count)
+    for k in range(count):
+        acc = den[k] if k < den.size else 0.0
+        for i in range(1, min(k, num.size - 1) + 1):
+            acc -= num[i] * out[k - i]
+        out[k] = acc / num[0]
+    return out
+
+
+def snap_coefficient(m, k, omega):
+    """
+    Low-frequency snap coefficient ``D`` of eq. (8) [kg s^2].
+
+    ``D = -m sum_i k_i prod_{j != i} w_j^2 / prod_i w_i^2 = -m sum_i k_i/w_i^2``.
+
+    Parameters
+    ----------
+    m : float
+        Total mass [kg], > 0.
+    k : array_like, shape (n_fl,)
+        Mode gains (normally +-1).
+    omega : array_like, shape (n_fl,)
+        Resonance frequencies [rad/s], > 0.
+
+    """
+    k = np.atleast_1d(np.asarray(k, dtype=float))
+    omega = np.atleast_1d(np.asarray(omega, dtype=float))
+    if not (math.isfinite(m) and m > 0):
+        raise ConfigurationError('m must be finite and > 0, got %r' % (m,))
+    if k.shape != omega.shape:
+        raise ConfigurationError('k and omega must have the same length')
+    if not (np.all(np.isfinite(omega)) and np.all(omega > 0)):
+        raise ConfigurationError('omega must be finite and > 0')
+    if not np.all(np.isfinite(k)):
+        raise ConfigurationError('k must be finite')
+    # The product form of eq. (8), evaluated as written.
+    num = sum(k[i] * np.prod(np.delete(omega, i) ** 2) for i in range(k.size))
+    return float(-m * num / np.prod(omega ** 2))
+
+
+def _doc(text, **limits):
+    """Field metadata: a description (with units) and optional limits."""
+    return dict(doc=text, **limits)
 
 
 @dataclass(frozen=True)
-class ModalModel:
+class ModalModel(PlantModel):
     """
     Rigid body plus flexible modes, eq. (3).
 
@@ -71,12 +223,20 @@ class ModalModel:
 
     """
 
-    m: float = PAPER['m']
-    k: tuple = PAPER['k']
-    zeta: tuple = PAPER['zeta']
-    omega: tuple = PAPER['omega']
-    viscous: float = 0.0
-    allow_any_gain: bool = False
+    kind = 'modal'
+
+    m: float = field(default=paper.MODAL['m'],
+                     metadata=_doc('Total mass [kg].', low=0.0))
+    k: tuple = field(default=paper.MODAL['k'], metadata=_doc(
+        'Mode gains (+-1 unless allow_any_gain).'))
+    zeta: tuple = field(default=paper.MODAL['zeta'],
+                        metadata=_doc('Mode damping ratios [-].'))
+    omega: tuple = field(default=paper.MODAL['omega'],
+                         metadata=_doc('Mode frequencies [rad/s].'))
+    viscous: float = field(default=0.0, metadata=_doc(
+        'Viscous friction on the rigid mode [N s/m].', low=0.0))
+    allow_any_gain: bool = field(default=False, metadata=_doc(
+        'Accept mode gains other than +-1 (e.g. identified).'))
 
     def __post_init__(self):
         """Validate and normalise the parameters."""
@@ -87,26 +247,32 @@ class ModalModel:
         for name in ('k', 'zeta', 'omega'):
             vals = np.atleast_1d(np.asarray(getattr(self, name), dtype=float))
             if vals.ndim != 1:
-                raise ValueError('%s must be a flat sequence' % name)
+                raise ConfigurationError('%s must be a flat sequence' % name)
             lists[name] = vals
         sizes = {len(v) for v in lists.values()}
         if len(sizes) != 1:
-            raise ValueError('k, zeta and omega must have the same length, '
-                             'got %s' % {n: len(v) for n, v in lists.items()})
+            raise ConfigurationError(
+                'k, zeta and omega must have the same length, '
+                'got %s' % {n: len(v) for n, v in lists.items()})
         for name, vals in lists.items():
             if not np.all(np.isfinite(vals)):
-                raise ValueError('%s must be finite, got %s'
-                                 % (name, vals.tolist()))
+                raise ConfigurationError(
+                    '%s must be finite, got %s'
+                    % (name, vals.tolist()))
         if np.any(lists['zeta'] < 0):
-            raise ValueError('zeta must be >= 0, got %s'
-                             % lists['zeta'].tolist())
+            raise ConfigurationError(
+                'zeta must be >= 0, got %s'
+                % lists['zeta'].tolist())
         if np.any(lists['omega'] <= 0):
-            raise ValueError('omega must be > 0, got %s'
-                             % lists['omega'].tolist())
+            raise ConfigurationError(
+                'omega must be > 0, got %s'
+                % lists['omega'].tolist())
         if not self.allow_any_gain and not np.all(
                 np.isin(lists['k'], (-1.0, 1.0))):
-            raise ValueError('k must be -1 or +1 (set allow_any_gain for '
-                             'other values), got %s' % lists['k'].tolist())
+            raise ConfigurationError(
+                'k must be -1 or +1 (set allow_any_gain for '
+                'other values), got %s' %
+                lists['k'].tolist())
         for name, vals in lists.items():
             object.__setattr__(self, name, tuple(float(v) for v in vals))
 
@@ -119,6 +285,50 @@ class ModalModel:
     def order(self):
         """State dimension ``2 + 2 * modes``."""
         return 2 + 2 * self.modes
+
+    @property
+    def mass(self):
+        """Return the total mass m [kg]."""
+        return self.m
+
+    def frequency_response(self, w):
+        """``G_c(j w)`` in closed form, for ``w`` [rad/s] of any shape."""
+        w = np.asarray(w, dtype=float)
+        s = 1j * w
+        g = 1.0 / (self.m * s * s + self.viscous * s)
+        for k, z, om in zip(self.k, self.zeta, self.omega):
+            g = g + k / (self.m * (s * s + 2 * z * om * s + om * om))
+        return g
+
+    def physical_theta(self, orders):
+        """
+        Return the paper's physical theta: viscous c, mass m and D.
+
+        Order 1 gets ``c``, order 2 ``m``, order 4 ``D`` of eq. (8) in its
+        product form; any other order 0 (the damping-dependent odd terms
+        of ``1/G`` are not parameters of the paper's basis).
+        """
+        values = {1: float(self.viscous), 2: float(self.m),
+                  4: snap_coefficient(self.m, self.k, self.omega)}
+        return np.array([values.get(o, 0.0) for o in orders])
+
+    def friction_input(self):
+        """Return ``e_1 / m``: friction acts on the rigid mode."""
+        bf = np.zeros(self.order)
+        bf[1] = 1.0 / self.m
+        return bf
+
+    def velocity_row(self):
+        """Return the row of the rigid-body velocity, state 1."""
+        row = np.zeros(self.order)
+        row[1] = 1.0
+        return row
+
+    def rest_state(self, position):
+        """Return the rest state: ``y_rb = position``, all else 0."""
+        x0 = np.zeros(self.order)
+        x0[0] = position
+        return x0
 
     def scaled(self, mass=1.0, frequency=1.0):
         """Return a mismatched copy: m times ``mass``, w_i times ``frequency``."""
@@ -166,14 +376,94 @@ class ModalModel:
         return num, den
 
 
+@dataclass(frozen=True)
+class StateSpaceModel(PlantModel):
+    """
+    Any single-input plant with a rigid-body mode, as ``(A, B, C)``.
+
+    For models that are not in modal form, e.g. a chain of masses and
+    springs in physical coordinates.  It must have a rigid-body mode (a
+    double pole at s = 0, so that it can rest at any position) and no zero
+    at s = 0.  Physical theta, the mass and the rest state come from the
+    generic :class:`PlantModel` members.
+
+    Parameters
+    ----------
+    a : tuple of float
+        A, row-major, n*n values.
+    b, c : tuple of float
+        B and C, n values each.
+
+    """
+
+    kind = 'state_space'
+
+    a: tuple = field(default=(0.0, 1.0, 0.0, 0.0), metadata=_doc(
+        'State matrix A, row-major (n*n values).'))
+    b: tuple = field(default=(0.0, 1.0 / paper.MODAL['m']), metadata=_doc(
+        'Input vector B (n values).'))
+    c: tuple = field(default=(1.0, 0.0), metadata=_doc(
+        'Output row C (n values).'))
+
+    def __post_init__(self):
+        """Validate the shapes, finiteness and the rigid-body mode."""
+        b = np.asarray(self.b, dtype=float).reshape(-1)
+        n = b.size
+        a = np.asarray(self.a, dtype=float).reshape(-1)
+        c = np.asarray(self.c, dtype=float).reshape(-1)
+        if n == 0 or a.size != n * n or c.size != n:
+            raise ConfigurationError(
+                'a must have n*n values and b, c n values each, got %d, %d, '
+                '%d' % (a.size, b.size, c.size))
+        for name, v in (('a', a), ('b', b), ('c', c)):
+            if not np.all(np.isfinite(v)):
+                raise ConfigurationError('%s must be finite' % name)
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+        self.rest_state(1.0)
+        if not self.mass > 0:
+            raise ConfigurationError(
+                'the rigid-body mass (s^2 term of 1/G) must be > 0, got %r'
+                % self.mass)
+
+    def state_space(self):
+        """Continuous-time ``(A, B, C)``."""
+        n = len(self.b)
+        return (np.array(self.a).reshape(n, n), np.array(self.b),
+                np.array(self.c))
+
+    def scaled(self, mass=1.0, frequency=1.0):
+        """
+        Inertia times ``mass``; time scaled so every mode is ``frequency`` x.
+
+        ``G'(s) = G(s/f) / (f^2 mass)``: ``A -> f A``, ``B -> B/(f mass)``.
+        The rigid body keeps ``1/(m mass s^2)``, every mode frequency is
+        multiplied by f with its damping ratio kept (viscous damping is
+        multiplied by f as well).
+        """
+        mass = number('mass', mass, positive=True)
+        f = number('frequency', frequency, positive=True)
+        a, b, c = self.state_space()
+        return StateSpaceModel(a=tuple((f * a).reshape(-1)),
+                               b=tuple(b / (f * mass)), c=tuple(c))
+
+
+#: The plant models a node can be configured with (``model.type``).
+PLANT_MODELS = {cls.kind: cls for cls in (ModalModel, StateSpaceModel)}
+
+
+def plant_model(kind, **fields):
+    """Build the registered model ``kind`` from its fields (or raise)."""
+    try:
+        cls = PLANT_MODELS[kind]
+    except (KeyError, TypeError):
+        raise ConfigurationError('model type must be one of %s, got %r'
+                                 % (sorted(PLANT_MODELS), kind)) from None
+    return cls(**fields)
+
+
 def frequency_response(model, w):
-    """``G_c(j w)`` of the model, for ``w`` [rad/s] of any shape."""
-    w = np.asarray(w, dtype=float)
-    s = 1j * w
-    g = 1.0 / (model.m * s * s + model.viscous * s)
-    for k, z, om in zip(model.k, model.zeta, model.omega):
-        g = g + k / (model.m * (s * s + 2 * z * om * s + om * om))
-    return g
+    """``G_c(j w)`` of any :class:`PlantModel`, for ``w`` [rad/s]."""
+    return model.frequency_response(w)
 
 
 @functools.lru_cache(maxsize=256)
@@ -257,12 +547,15 @@ class PlantOptions:
         """Validate the options."""
         number('coulomb', self.coulomb, nonnegative=True)
         if not (self.saturation > 0):
-            raise ValueError('saturation must be > 0, got %r'
-                             % (self.saturation,))
+            raise ConfigurationError(
+                'saturation must be > 0, got %r'
+                % (self.saturation,))
         number('quantization', self.quantization, nonnegative=True)
         number('noise_std', self.noise_std, nonnegative=True)
         if isinstance(self.seed, bool) or int(self.seed) != self.seed:
-            raise ValueError('seed must be an integer, got %r' % (self.seed,))
+            raise ConfigurationError(
+                'seed must be an integer, got %r' %
+                (self.seed,))
 
 
 @dataclass
@@ -282,7 +575,7 @@ class PlantSimulator:
 
     Parameters
     ----------
-    model : ModalModel
+    model : PlantModel
         The simulated (true) plant.  Model mismatch: give it a model that
         differs from the one the controller was designed with.
     ts : float
@@ -311,8 +604,8 @@ class PlantSimulator:
             p_i, g_i = zoh(a, b, i * self.h)
             out_x[i] = c @ p_i
             out_u[i] = c @ g_i
-        bf = np.zeros(a.shape[0])
-        bf[1] = 1.0 / self.model.m            # friction acts on the rigid mode
+        bf = self.model.friction_input()
+        self._velocity = self.model.velocity_row()
         phi_h, gam_h = zoh(a, np.stack([b, bf], axis=1), self.h)
         self._maps = _Maps(phi, gam, out_x, out_u, phi_h, gam_h, c)
         self._x0 = self._check_state(x0)
@@ -324,8 +617,9 @@ class PlantSimulator:
             return np.zeros(n)
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (n,) or not np.all(np.isfinite(x0)):
-            raise ValueError('x0 must be %d finite values, got %r'
-                             % (n, x0.tolist()))
+            raise ConfigurationError(
+                'x0 must be %d finite values, got %r'
+                % (n, x0.tolist()))
         return x0.copy()
 
     def reset(self, x0=None, seed=None):
@@ -390,7 +684,7 @@ class PlantSimulator:
 
         """
         if not math.isfinite(u):
-            raise ValueError('u must be finite, got %r' % (u,))
+            raise ConfigurationError('u must be finite, got %r' % (u,))
         u = self.applied_input(u)
         if self.options.delay:
             u, self._held = self._held, u
@@ -402,7 +696,7 @@ class PlantSimulator:
             x = self.x
             for i in range(self.substeps):
                 out[i] = mp.c @ x
-                f = -fc * np.sign(x[1])
+                f = -fc * np.sign(self._velocity @ x)
                 x = mp.phi_h @ x + mp.gam_h[:, 0] * u + mp.gam_h[:, 1] * f
             self.x = x
         else:
@@ -436,11 +730,11 @@ class JointPlants:
     def __init__(self, simulators):
         self.sims = list(simulators)
         if not self.sims:
-            raise ValueError('at least one joint is required')
+            raise ConfigurationError('at least one joint is required')
         ts = {s.ts for s in self.sims}
         sub = {s.substeps for s in self.sims}
         if len(ts) != 1 or len(sub) != 1:
-            raise ValueError('all joints must share ts and substeps')
+            raise ConfigurationError('all joints must share ts and substeps')
         self.ts = ts.pop()
         self.substeps = sub.pop()
         self.fine = np.zeros((len(self.sims), self.substeps))
@@ -472,8 +766,9 @@ class JointPlants:
         """Step every joint with its command; fine outputs, shape (J, N)."""
         u = np.asarray(u, dtype=float).reshape(-1)
         if u.size != len(self.sims):
-            raise ValueError('u must have %d entries, got %d'
-                             % (len(self.sims), u.size))
+            raise ConfigurationError(
+                'u must have %d entries, got %d'
+                % (len(self.sims), u.size))
         for i, s in enumerate(self.sims):
             s.step(u[i], out=self.fine[i])
         return self.fine
@@ -490,7 +785,7 @@ def joint_plants(base, joints, ts, substeps, options=None, mass_scale=(),
 
     Parameters
     ----------
-    base : ModalModel
+    base : PlantModel
         The model before the per-joint scales.
     joints : int
         Number of joints J.
@@ -516,8 +811,7 @@ def joint_plants(base, joints, ts, substeps, options=None, mass_scale=(),
             per_joint('frequency_scale', frequency_scale, joints, 1.0),
             per_joint('initial_position', initial_position, joints, 0.0))):
         model = base.scaled(mass=ms, frequency=fs)
-        x0 = np.zeros(model.order)
-        x0[0] = p0
+        x0 = model.rest_state(p0)
         joint_opts = PlantOptions(**{**opts.__dict__, 'seed': opts.seed + j})
         sims.append(PlantSimulator(model, ts, substeps, joint_opts, x0))
     return JointPlants(sims)

@@ -141,13 +141,13 @@ def declare_timing(node, fine=False):
 
     """
     from ff_snap_ros import interfaces as itf
-    from ff_snap_ros.core import loop
+    from ff_snap_ros.core import paper
     node.joints = declare(node, 'joints', ['joint1'], 'Joint names, in '
                           'order.', read_only=True)
-    node.ts = declare(node, 'ts', loop.TS, 'Control period [s].',
+    node.ts = declare(node, 'ts', paper.TS, 'Control period [s].',
                       read_only=True, low=1e-6, high=10.0)
     if fine:
-        node.substeps = declare(node, 'substeps', loop.SUBSTEPS,
+        node.substeps = declare(node, 'substeps', paper.SUBSTEPS,
                                 'Fine-grid points per period.',
                                 read_only=True, low=1, high=10000)
     try:

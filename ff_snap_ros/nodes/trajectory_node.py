@@ -42,7 +42,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
-from ff_snap_ros.core import loop as core_loop
+from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
                                       declare_timing, ParameterError, reject,
@@ -69,10 +69,10 @@ class TrajectoryNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('trajectory_node', **kwargs)
-        mv = core_loop.PAPER_MOVE
+        mv = paper.MOVE
         declare_timing(self, fine=True)
         self.preview = declare(
-            self, 'preview', 8, 'Samples published ahead of the due sample '
+            self, 'preview', paper.PREVIEW, 'Samples published ahead of the due sample '
             '(>= the highest mr order, 4 by default).', read_only=True,
             low=0, high=1000)
         self.time_shift = declare(
