@@ -162,7 +162,7 @@ class ModalPropagator:
                                       where=self._a > 0)
         # The series is evaluated for every t (then discarded where the
         # closed form is used); t is clipped so that its powers stay finite.
-        self._clip = float(max(self._series_t.max(), np.where(
+        self._clip = float(max(self._series_t.max(initial=0.0), np.where(
             self._a > 0, self._rb_series_t, 0.0).max()))
         self._mode_coef_t = self._mode_coef.reshape(-1, _TERMS).T  # (N, JM)
         self._rb_coef_t = self._rb_coef.T                           # (N, J)
@@ -543,7 +543,7 @@ class RealtimePlant:
         h, n, r = self.h_ns, self.substeps, self.capacity
         p0 = -(-self.t_ns // h)             # first fine index >= state time
         p1 = -(-t_ns // h)                  # first fine index >= t_ns
-        keep = (p1 // n - r + 1) * n        # older points cannot be kept
+        keep = ((p1 - 1) // n - r + 1) * n  # older points cannot be kept
         if p0 < keep:
             self._jump(keep * h, p0)
             p0 = keep
