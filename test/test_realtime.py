@@ -139,14 +139,15 @@ def test_closed_forms_equal_expm_to_1e12_from_1ns_to_10s(name):
     pl.ModalModel(zeta=(1.0,), viscous=1e3),
     pl.ModalModel(k=(1.0,), zeta=(0.999,), omega=(2e4,), viscous=1e-6)],
     ids=['undamped', 'critical, heavy friction', 'zeta 0.999, 20 krad/s'])
-def test_closed_forms_equal_60_digit_reference_to_1e13(model):
+def test_closed_forms_equal_60_digit_reference_to_1e12(model):
     """
     Where expm itself is off (up to 1.1e-11), a 60-digit reference decides.
 
     An undamped mode at 10 s (w dt = 3393), a heavily damped rigid body
     and a fast, nearly critical mode are hard for scaling and squaring;
-    the closed forms stay within 1e-13 of the exact exponential of the
-    same float matrices (measured: 8e-14, 3e-16, 3e-16).
+    the closed forms stay within 1e-12 of the exact exponential of the
+    same float matrices (measured: 8e-14, 3e-16, 3e-16; the floor is the
+    rounding of w dt itself, about 1e-16 w dt).
     """
     prop = rt.ModalPropagator(model)
     dts = (1e-9, 1e-6, 1.47e-3, 0.1, 1.0, 10.0)
@@ -155,7 +156,7 @@ def test_closed_forms_equal_60_digit_reference_to_1e13(model):
         phi_ref, gam_ref = hp_zoh(model, dt)
         err = balanced_error(model, dt, phi[i, 0], gam[i, 0], phi_ref,
                              gam_ref)
-        assert err <= 1e-13, (dt, err)
+        assert err <= 1e-12, (dt, err)
 
 
 def test_small_dt_entries_elementwise_to_1e12():

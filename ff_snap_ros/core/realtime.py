@@ -82,9 +82,16 @@ def _rigid_series(a):
     return (-a[:, None]) ** n / fact
 
 
-def _powers(t, out=None):
-    """Vandermonde rows ``t^n``, n = 0 ... N-1, for ``t`` (D,): (D, N)."""
-    return np.power(t[:, None], np.arange(_TERMS), out=out)
+def _powers(t):
+    """Rows ``t^n``, n = 0 ... N-1, for ``t`` (D,): (D, N), by doubling."""
+    pw = np.empty((t.shape[0], _TERMS))
+    pw[:, 0] = 1.0
+    pw[:, 1] = t
+    n, tn = 2, t * t
+    while n < _TERMS:                   # each power is <= 4 products
+        np.multiply(pw[:, :n], tn[:, None], out=pw[:, n:2 * n])
+        n, tn = 2 * n, tn * tn
+    return pw
 
 
 class ModalPropagator:
@@ -166,6 +173,18 @@ class ModalPropagator:
             self._a > 0, self._rb_series_t, 0.0).max()))
         self._mode_coef_t = self._mode_coef.reshape(-1, _TERMS).T  # (N, JM)
         self._rb_coef_t = self._rb_coef.T                           # (N, J)
+        # Flat (J M,) copies for the closed forms.
+        self._no_friction = self._a == 0
+        self._all_friction = not np.any(self._no_friction)
+        self._inv_a = np.divide(1.0, self._a, out=np.zeros(self.joints),
+                                where=self._a > 0)
+        self._neg_inv_a = -self._inv_a
+        self._neg_sigma = -self._sigma.ravel()
+        self._sigma_f = self._sigma.ravel()
+        self._wd = self._wd.ravel()
+        self._inv_wd = self._inv_wd.ravel()
+        self._inv_w2 = 1.0 / self._w2.ravel()
+        self._series_t = self._series_t.ravel()
         self.c = np.zeros(self.order)
         self.c[0::2] = 1.0
 
@@ -186,26 +205,34 @@ class ModalPropagator:
         if self._friction:
             x = self._a * t                                # (D, J)
             e = np.exp(-x)
-            a_safe = np.where(self._a > 0, self._a, 1.0)
-            p1 = np.where(x > 0, -np.expm1(-x) / a_safe, t)
-            p2 = np.where(t > self._rb_series_t, (t - p1) / a_safe,
-                          pw @ self._rb_coef_t)
+            p1 = np.expm1(-x)
+            p1 *= self._neg_inv_a
+            p2 = t - p1
+            p2 *= self._inv_a
+            if not self._all_friction:
+                np.copyto(p1, t, where=self._no_friction)
+            np.copyto(p2, pw @ self._rb_coef_t, where=t <= self._rb_series_t)
         else:
             p1 = np.broadcast_to(t, (dt.size, self.joints))
             e = np.ones_like(p1)
             p2 = 0.5 * p1 * p1
-        t3 = dt[:, None, None]                             # (D, 1, 1)
-        decay = np.exp(-self._sigma * t3)                  # (D, J, M)
-        th = self._wd * t3
-        co = decay * np.cos(th)
-        sn = decay * np.sin(th) * self._inv_wd
+        decay = np.exp(self._neg_sigma * t)                # (D, JM)
+        th = self._wd * t
+        co = np.cos(th)
+        co *= decay
+        sn = np.sin(th)
+        sn *= decay
+        sn *= self._inv_wd
         if self._critical:
-            sn = np.where(self._wd > 0, sn, decay * t3)
-        ss = self._sigma * sn
-        closed = (1.0 - co - ss) / self._w2
-        ser = (pw @ self._mode_coef_t).reshape(closed.shape)
-        wq = np.where(t3 > self._series_t, closed, ser)
-        return p1, e, p2, co, sn, ss, wq
+            np.copyto(sn, decay * t, where=self._wd == 0)
+        ss = self._sigma_f * sn
+        wq = 1.0 - co
+        wq -= ss
+        wq *= self._inv_w2
+        np.copyto(wq, pw @ self._mode_coef_t, where=t <= self._series_t)
+        shape = (dt.size, self.joints, self.modes)
+        return (p1, e, p2, co.reshape(shape), sn.reshape(shape),
+                ss.reshape(shape), wq.reshape(shape))
 
     def propagate(self, x, dt, u):
         """
