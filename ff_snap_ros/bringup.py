@@ -30,6 +30,7 @@ waits for discovery, runs the lockstep experiment through the plant's
 """
 
 from dataclasses import dataclass, field
+import importlib
 import json
 import os
 import signal
@@ -47,15 +48,61 @@ from std_srvs.srv import Trigger
 from ff_snap_ros import records
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
-from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core import paper
+from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
                                       matched_endpoints, spin_until)
 
-__all__ = ['Bringup', 'NodeConfig', 'executable', 'node_configs',
-           'write_params_file']
+__all__ = ['Bringup', 'NODES', 'NodeConfig', 'NodeKind', 'executable',
+           'node_configs', 'write_params_file']
 
 PACKAGE = 'ff_snap_ros'
+
+
+@dataclass(frozen=True)
+class NodeKind:
+    """
+    One executable of the loop: the one row bringup knows it by.
+
+    Attributes
+    ----------
+    exe : str
+        Executable name (``ros2 run ff_snap_ros <exe>``).
+    cls : str
+        ``module:Class`` of its :class:`ff_snap_ros.nodes.base.LoopNode`.
+    reset_before_run : bool
+        :meth:`Bringup.reset` calls its ``~/reset`` (the plant resets
+        itself on ``~/start``).
+    services : tuple of str
+        Its own services besides ``~/reset`` and ``~/matched``.
+
+    """
+
+    exe: str
+    cls: str
+    reset_before_run: bool = True
+    services: tuple = ()
+
+    def node_class(self):
+        """Import and return the node class."""
+        module, name = self.cls.split(':')
+        return getattr(importlib.import_module(module), name)
+
+
+#: The loop's nodes.  A node that joins the loop is one row here (and its
+#: console script in setup.py).
+NODES = {k.exe: k for k in (
+    NodeKind('trajectory_node',
+             'ff_snap_ros.nodes.trajectory_node:TrajectoryNode'),
+    NodeKind('feedforward_node',
+             'ff_snap_ros.nodes.feedforward_node:FeedforwardNode'),
+    NodeKind('feedback_node', 'ff_snap_ros.nodes.feedback_node:FeedbackNode'),
+    NodeKind('plant_simulator_node',
+             'ff_snap_ros.nodes.plant_simulator_node:PlantSimulatorNode',
+             reset_before_run=False, services=('start',)),
+    NodeKind('logger_node', 'ff_snap_ros.nodes.logger_node:LoggerNode',
+             services=('save',)),
+)}
 
 
 @dataclass
@@ -67,27 +114,42 @@ class NodeConfig:
     params: dict
     remaps: dict = field(default_factory=dict)
 
+    def __post_init__(self):
+        """Check the parameters against the node's table (no drift)."""
+        table = NODES[self.exe].node_class().PARAMETERS
+        self.params = table.check(self.params)
 
-def _model_params(model, prefix='model.'):
-    return {prefix + 'm': model.m, prefix + 'k': list(model.k),
-            prefix + 'zeta': list(model.zeta),
-            prefix + 'omega': list(model.omega),
-            prefix + 'viscous': model.viscous}
+    @property
+    def kind(self):
+        """Return the :class:`NodeKind` of this node."""
+        return NODES[self.exe]
+
+    def all_params(self):
+        """Return every parameter: the defaults, overridden by ours."""
+        table = self.kind.node_class().PARAMETERS
+        values = {}
+        for p in table:
+            values[p.name] = self.params[p.name] if p.name in self.params \
+                else p.default_for(values)
+        return values
 
 
 def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None,
-                 preview=paper.PREVIEW,
-                 timeout=10.0, injection=False):
+                 preview=paper.PREVIEW, timeout=10.0, injection=False):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
+
+    Every parameter is checked against the node's table
+    (:meth:`NodeConfig.__post_init__`): a name the node does not declare is
+    an error here, not a silently ignored value there.
 
     Parameters
     ----------
     setup : ff_snap_ros.core.experiment.Setup
         The experiment.
-    method : {'feedback', 'sampled', 'sampled_half', 'bd', 'mr'}
-        Which feedforward runs.
+    method : str
+        A name in :data:`ff_snap_ros.core.methods.METHODS`.
     theta : array_like, shape (J, B), optional
         Default: physical theta of the nominal model.
     orders : sequence of int
@@ -108,69 +170,67 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     list of NodeConfig
 
     """
+    from ff_snap_ros.nodes import feedback_node, plant_simulator_node
     m = mth.method(method)
     orders = ffm.check_orders(orders)
+    if injection and not m.feedforward:
+        raise ConfigurationError('an injection trial needs a feedforward '
+                                 'method')
     common = dict(joints=list(setup.joints), ts=setup.ts)
-    mv = setup.move
     traj = dict(common, substeps=setup.substeps, sync='measurement',
-                preview=int(preview), moves=[float(m) for m in mv['moves']],
-                scale=[float(s) for s in setup.scale],
-                start=[float(s) for s in setup.start], v=mv['v'],
-                a=mv['a'], j=mv['j'], d=mv['d'], dwell=mv['dwell'],
-                start_delay=mv['delay'], repeat=int(mv['repeat']),
-                quantize=bool(mv['quantize']))
-    opts = setup.options
+                preview=int(preview), scale=list(setup.scale),
+                start=list(setup.start), **setup.move)
+    _per_joint(traj, ('scale', 'start'))
     plant = dict(common, substeps=setup.substeps, mode='lockstep',
                  input_timeout=float(timeout), samples=int(setup.samples),
                  autostart=False, command_transient_local=True,
-                 mass_scale=[float(v) for v in setup.mass_scale],
-                 frequency_scale=[float(v) for v in setup.frequency_scale],
-                 initial_position=[float(s) for s in setup.start],
-                 **_model_params(setup.plant))
-    plant.update({'options.coulomb': float(opts.coulomb),
-                  'options.saturation': (0.0 if opts.saturation == float(
-                      'inf') else float(opts.saturation)),
-                  'options.quantization': float(opts.quantization),
-                  'options.noise_std': float(opts.noise_std),
-                  'options.seed': int(opts.seed),
-                  'options.delay': bool(opts.delay)})
+                 mass_scale=list(setup.mass_scale),
+                 frequency_scale=list(setup.frequency_scale),
+                 initial_position=list(setup.start),
+                 **plant_simulator_node.MODEL.values_of(setup.plant),
+                 **plant_simulator_node.OPTIONS.values_of(setup.options))
+    _per_joint(plant, ('mass_scale', 'frequency_scale', 'initial_position'))
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
     fb = dict(common, use_feedforward=m.feedforward,
-              input_timeout=float(timeout) / 2)
-    for name, value in setup.controller.__dict__.items():
-        fb['controller.' + name] = float(value)
+              input_timeout=float(timeout) / 2,
+              **feedback_node.CONTROLLER.values_of(setup.controller))
     logger = dict(common, substeps=setup.substeps, output_dir=output_dir,
-                  run_name=run_name or method, samples=int(setup.samples),
+                  run_name=run_name or m.name, samples=int(setup.samples),
                   checkpoint_period=0.0)
-    nodes = [NodeConfig('trajectory_node', 'trajectory_node', traj),
+    if injection:
+        traj_fb = dict(traj, moves=[0.0])
+    else:
+        traj_fb = traj
+    nodes = [NodeConfig('trajectory_node', 'trajectory_node', traj_fb),
              NodeConfig('plant_simulator_node', 'plant_simulator_node',
                         plant),
              NodeConfig('feedback_node', 'feedback_node', fb),
              NodeConfig('logger_node', 'logger_node', logger)]
-    if injection and not m.feedforward:
-        raise ConfigurationError('an injection trial needs a feedforward method')
     if m.feedforward:
         th = setup.theta(orders) if theta is None else np.asarray(theta)
         th = ffm.check_theta(th, len(setup.joints), len(orders))
         ff = dict(common, differentiator=m.differentiator,
-                  orders=list(orders),
-                  theta=th.reshape(-1).tolist(), timed_output=False)
+                  orders=list(orders), theta=th.reshape(-1).tolist(),
+                  timed_output=False)
         remaps = {}
         if m.shift or injection:
-            ff_traj = dict(traj)
-            if m.shift:
-                ff_traj['time_shift'] = m.shift * setup.ts
             nodes.append(NodeConfig(
-                'trajectory_node', 'trajectory_ff', ff_traj,
+                'trajectory_node', 'trajectory_ff',
+                dict(traj, time_shift=m.shift * setup.ts),
                 {'reference': 'reference_ff',
                  'reference_fine': 'reference_ff_fine'}))
             remaps = {'reference': 'reference_ff'}
-        if injection:
-            traj['moves'] = [0.0]
         nodes.append(NodeConfig('feedforward_node', 'feedforward_node', ff,
                                 remaps))
     return nodes
+
+
+def _per_joint(params, names):
+    """Drop the empty per-joint lists: the node's default fills them."""
+    for name in names:
+        if not params[name]:
+            del params[name]
 
 
 def executable(exe):
@@ -183,41 +243,20 @@ def executable(exe):
     return path
 
 
-def _yaml_value(v):
-    if isinstance(v, bool):
-        return 'true' if v else 'false'
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return '[' + ', '.join(_yaml_value(x) for x in v) + ']'
-    raise TypeError('cannot write %r as a parameter' % (v,))
+def write_params_file(path, exe, params, node='/**'):
+    """
+    Write a ROS 2 ``--params-file`` for one node of kind ``exe``.
 
-
-def write_params_file(path, name, params):
-    """Write a ROS 2 ``--params-file`` for one node (arrays typed)."""
-    lines = ['%s:' % name, '  ros__parameters:']
-    for key, value in sorted(params.items()):
-        if isinstance(value, (list, tuple)) and not value:
-            continue            # the node's typed default is the empty list
-        lines.append('    %s: %s' % (key, _yaml_value(value)))
-    text = '\n'.join(lines) + '\n'
+    Under the ``/**`` wildcard by default, so the node reads it whatever
+    its name or namespace; values are checked against the node's table.
+    """
+    text = NODES[exe].node_class().PARAMETERS.yaml(params, node=node)
     records.atomic_write(path, lambda f: f.write(text.encode()))
     return path
 
 
 def _parameters(params):
-    out = []
-    for key, value in params.items():
-        if isinstance(value, (list, tuple)) and not value:
-            continue
-        if isinstance(value, list) and value and isinstance(value[0], float):
-            value = [float(v) for v in value]
-        out.append(Parameter(key, value=value))
-    return out
+    return [Parameter(key, value=value) for key, value in params.items()]
 
 
 class _Watcher(Node):
@@ -304,21 +343,11 @@ class Bringup:
             self._start_in_process()
 
     def _start_in_process(self):
-        from ff_snap_ros.nodes.feedback_node import FeedbackNode
-        from ff_snap_ros.nodes.feedforward_node import FeedforwardNode
-        from ff_snap_ros.nodes.logger_node import LoggerNode
-        from ff_snap_ros.nodes.plant_simulator_node import PlantSimulatorNode
-        from ff_snap_ros.nodes.trajectory_node import TrajectoryNode
-        classes = {'trajectory_node': TrajectoryNode,
-                   'feedforward_node': FeedforwardNode,
-                   'feedback_node': FeedbackNode,
-                   'plant_simulator_node': PlantSimulatorNode,
-                   'logger_node': LoggerNode}
         for cfg in self.configs:
             args = ['--ros-args', '-r', '__node:=%s' % cfg.name]
             for a, b in cfg.remaps.items():
                 args += ['-r', '%s:=%s' % (a, b)]
-            node = classes[cfg.exe](
+            node = cfg.kind.node_class()(
                 context=self.context, cli_args=args,
                 parameter_overrides=_parameters(cfg.params))
             self.nodes[cfg.name] = node
@@ -331,7 +360,7 @@ class Bringup:
         env['FF_SNAP_EXECUTOR'] = self.executor_kind
         for cfg in self.configs:
             pfile = write_params_file(
-                os.path.join(self.workdir, cfg.name + '.yaml'), cfg.name,
+                os.path.join(self.workdir, cfg.name + '.yaml'), cfg.exe,
                 cfg.params)
             cmd = [executable(cfg.exe), '--ros-args', '-r',
                    '__node:=%s' % cfg.name, '--params-file', pfile]
@@ -441,28 +470,30 @@ class Bringup:
                                    % '; '.join(missing))
             self.spin_until(lambda: False, 0.05)
 
-    def _expected_graph(self):
-        names = {c.name for c in self.configs}
-        ff = 'feedforward_node' in names
-        graph = {'/joint_states': (1, 4), '/effort_command': (1, 1),
-                 '/output_fine': (1, 1), '/reference_fine': (1, 1),
-                 '/reference': (1, 2 if ff else 1)}
-        if ff:
-            graph['/feedforward_stamped'] = (1, 2)
-        if 'trajectory_ff' in names:
-            graph['/reference'] = (1, 1)
-            graph['/reference_ff'] = (1, 1)
+    def _resolved(self, topic, remaps):
+        target = remaps.get(topic, topic)
+        return target if target.startswith('/') else '/' + target
 
-        def resolved(topic):
-            target = self.remaps.get(topic[1:], topic[1:])
-            return target if target.startswith('/') else '/' + target
-        return {resolved(t): v for t, v in graph.items()}
+    def _expected_graph(self):
+        """Writers and readers per topic, from every node's endpoints."""
+        graph = {}
+        for cfg in self.configs:
+            pubs, subs = cfg.kind.node_class().endpoints(cfg.all_params())
+            for topics, side in ((pubs, 0), (subs, 1)):
+                for t in topics:
+                    count = graph.setdefault(
+                        self._resolved(t, cfg.remaps), [0, 0])
+                    count[side] += 1
+        # The bringup's own watcher reads the measurement.
+        graph.setdefault(self._resolved('joint_states', self.remaps),
+                         [0, 0])[1] += 1
+        return {t: tuple(v) for t, v in graph.items()}
 
     def _services(self):
-        out = ['/plant_simulator_node/start']
-        out += ['/%s/reset' % c.name for c in self.configs
-                if c.exe != 'plant_simulator_node']
-        out += ['/%s/matched' % c.name for c in self.configs]
+        out = []
+        for cfg in self.configs:
+            for srv in ('reset', 'matched') + cfg.kind.services:
+                out.append('/%s/%s' % (cfg.name, srv))
         return out
 
     def _service_ready(self, name):
@@ -484,10 +515,10 @@ class Bringup:
         return fut.result()
 
     def reset(self):
-        """Reset every node except the plant (the plant resets on start)."""
-        for name in self._services()[1:]:
-            if name.endswith('/reset'):
-                self.call(name)
+        """Reset every node that wants it (the plant resets on start)."""
+        for cfg in self.configs:
+            if cfg.kind.reset_before_run:
+                self.call('/%s/reset' % cfg.name)
 
     def run(self, samples, timeout=600.0, progress=None):
         """

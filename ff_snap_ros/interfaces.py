@@ -57,6 +57,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from ff_snap_ros.core.errors import InterfaceError
+
 __all__ = [
     'FinePacker', 'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
     'pack_command',
@@ -66,10 +68,6 @@ __all__ = [
 ]
 
 STATE_WIDTH = 5  # r, r', r'', r''', r''''
-
-
-class InterfaceError(ValueError):
-    """A message does not follow its documented layout."""
 
 
 def period_ns(seconds, name='ts'):
@@ -259,11 +257,10 @@ class FinePacker:
     The returned message is reused: publish it before the next call.
     """
 
-    def __init__(self, names, ts_ns, h_ns, substeps, derivatives=1):
+    def __init__(self, names, ts_ns, h_ns, substeps):
         self.ts_ns = int(ts_ns)
         self.msg = pack_fine(names, 0, ts_ns, h_ns,
                              np.zeros((substeps, len(names))))
-        self.derivatives = derivatives
 
     def pack(self, index, values):
         """
@@ -288,27 +285,52 @@ class FinePacker:
         return msg
 
 
-def unpack_fine(msg, names, ts_ns, h_ns):
-    """Validate a fine-grid message: ``(k, values (N, J))``."""
+def unpack_fine(msg, names, ts_ns, h_ns, derivatives=1):
+    """
+    Validate a fine-grid message.
+
+    Parameters
+    ----------
+    msg : JointTrajectory
+        The message.
+    names : sequence of str
+        Configured joint names, J.
+    ts_ns, h_ns : int
+        Control period and fine step [ns].
+    derivatives : {1, 2, 3}
+        How many of positions, velocities, accelerations each point must
+        carry (``reference_fine`` carries r, r', r'').
+
+    Returns
+    -------
+    k : int
+    values : ndarray, shape (N, J) for ``derivatives=1``, else (N, J, d)
+        In the order of ``names``.
+
+    """
     perm = name_permutation(msg.joint_names, names)
     k = index_of(stamp_ns(msg.header.stamp), ts_ns)
     n = len(msg.points)
+    j = len(names)
     if n * h_ns != ts_ns:
         raise InterfaceError('fine message must have %d points, got %d'
                              % (ts_ns // h_ns, n))
-    vals = np.empty((n, len(names)))
+    fields = ('positions', 'velocities', 'accelerations')[:derivatives]
+    vals = np.empty((n, j, derivatives))
     for i, pt in enumerate(msg.points):
         if duration_ns(pt.time_from_start) != i * h_ns:
             raise InterfaceError('point %d: time_from_start must be %d ns'
                                  % (i, i * h_ns))
-        if len(pt.positions) != len(names):
-            raise InterfaceError('point %d: expected %d positions, got %d'
-                                 % (i, len(names), len(pt.positions)))
-        vals[i] = pt.positions
+        for d, name in enumerate(fields):
+            got = getattr(pt, name)
+            if len(got) != j:
+                raise InterfaceError('point %d: expected %d %s, got %d'
+                                     % (i, j, name, len(got)))
+            vals[i, :, d] = got
     _finite(vals, 'fine-grid values')
     if perm is not None:
         vals = vals[:, perm]
-    return k, vals
+    return k, (vals[:, :, 0] if derivatives == 1 else vals)
 
 
 # -- stamped per-joint values (measurement, stamped efforts) -------------------

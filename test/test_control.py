@@ -50,7 +50,7 @@ def test_controller_stream_matches_lfilter():
     b, a = ct.design(ct.ControllerDesign(notch=54.0), TS)
     rng = np.random.default_rng(0)
     e = rng.normal(size=(2, 200))
-    k = ct.Controller(b, a, joints=2)
+    k = ct.Controller(b, a, n_joints=2)
     got = np.stack([k.step(e[:, i]).copy() for i in range(200)], axis=1)
     np.testing.assert_allclose(got, signal.lfilter(b, a, e, axis=1),
                                rtol=1e-12, atol=1e-12)

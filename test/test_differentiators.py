@@ -209,10 +209,10 @@ def test_streaming_equals_batch(n, kind):
     xs = np.concatenate([x, rest], axis=1)
     if kind == 'mr':
         batch = dif.xi_mr(x, n, TS)
-        stream = dif.MrStream(n, TS, joints=2)
+        stream = dif.MrStream(n, TS, n_joints=2)
     else:
         batch = dif.xi_bd(x[..., 0], n, TS)
-        stream = dif.BdStream(n, TS, joints=2)
+        stream = dif.BdStream(n, TS, n_joints=2)
     outs = []
     for kk in range(xs.shape[1]):
         outs.append(stream.push(xs[:, kk]).copy())
@@ -261,7 +261,7 @@ def test_bad_samples():
         dif.xi_bd([0.0, np.inf], 2, TS)
     with pytest.raises(ValueError, match='m >= n'):
         dif.xi_mr(np.zeros((10, 2)), 4, TS)
-    s = dif.MrStream(2, TS, joints=2)
+    s = dif.MrStream(2, TS, n_joints=2)
     with pytest.raises(ValueError, match='shape'):
         s.push(np.zeros((3, 2)))
     with pytest.raises(ValueError, match='non-finite'):

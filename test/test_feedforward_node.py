@@ -185,10 +185,10 @@ def test_feedback_node_rules(ros, executor):
 
 
 def test_orders_beyond_the_reference_are_refused_at_start(ros):
-    from ff_snap_ros.nodes.common import ParameterError
+    from ff_snap_ros.core.errors import ConfigurationError
     ctx, _ = ros
     for diff, orders in (('mr', [1, 2, 6]), ('sampled', [1, 2, 4, 5])):
-        with pytest.raises(ParameterError, match='reference carries 5'):
+        with pytest.raises(ConfigurationError, match='reference carries 5'):
             FeedforwardNode(context=ctx, parameter_overrides=[
                 Parameter('differentiator', value=diff),
                 Parameter('orders', value=orders)])
@@ -208,7 +208,7 @@ def test_changed_overlapping_reference_restarts_the_stream(ros, executor):
     other = itf.pack_reference(JOINTS, 20, TS_NS, 2 * x[20:30])
     pub.publish(other)                    # overlaps 20..24 with new values
     spin(executor, lambda: node.gaps == 1)
-    assert node.start == 20 and node.stream.received == 10
+    assert node.ff.start == 20 and node.stream.received == 10
 
 
 def test_feedback_drops_an_overtaken_sample(ros, executor):

@@ -166,8 +166,9 @@ def test_mr_basis_is_periodic_so_shift_invariance_is_wrong():
     """
     mv = dict(d=3e5)
     base = experiment.paper_setup(move=mv)
-    late = experiment.paper_setup(move=dict(mv, delay=base.move['delay']
-                                            + base.ts), samples=base.samples)
+    late = experiment.paper_setup(
+        move=dict(mv, start_delay=base.move['start_delay'] + base.ts),
+        samples=base.samples)
     n = base.substeps
     rel = {}
     for diff in ('bd', 'mr'):

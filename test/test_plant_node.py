@@ -109,7 +109,7 @@ def test_lockstep_matches_offline_model(ros, executor):
     start(executor, probe)
     spin(executor, lambda: len(fine) >= 120, 60)
     spin_for(executor, 0.2)
-    assert len(fine) == 120 and not node.running     # the run ended
+    assert len(fine) == 120 and not node.engine.running     # the run ended
     ys, expect = offline(120)
     got_y = np.array([drv.y[k] for k in sorted(drv.y)])
     np.testing.assert_allclose(got_y, ys, rtol=0, atol=1e-12 * np.abs(
@@ -131,7 +131,7 @@ def test_bad_commands_are_rejected_and_loop_goes_on(ros, executor):
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
     start(executor, probe)
     spin(executor, lambda: len(fine) >= 30, 60)
-    assert node.rejected == 60 and node.missed_inputs == 0
+    assert node.rejected == 60 and node.engine.missed_inputs == 0
     _, expect = offline(30)
     np.testing.assert_allclose(fine_values(fine), expect, rtol=0,
                                atol=1e-12 * np.abs(expect).max())
@@ -147,7 +147,7 @@ def test_missing_input_holds_last_after_timeout(ros, executor):
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
     start(executor, probe)
     spin(executor, lambda: len(fine) >= 12, 30)
-    assert node.missed_inputs == 2
+    assert node.engine.missed_inputs == 2
     # Offline: samples 5 and 6 hold u[4]; then the script goes on.
     sims = [pl.PlantSimulator(pl.ModalModel().scaled(mass=ms, frequency=fs),
                               5e-3, 20, x0=[p0, 0, 0, 0])
@@ -209,7 +209,7 @@ def test_subprocess_matches_offline(ros, executor, sub_env, tmp_path):
 
 
 @pytest.mark.parametrize('bad,reason', [
-    (dict(**{'model.m': -1.0}), 'm must be finite and > 0'),
+    (dict(**{'model.m': 0.0}), 'm must be finite and > 0'),
     (dict(**{'model.k': [0.5]}), 'k must be -1 or +1'),
     (dict(mass_scale=[1.0]), 'mass_scale must have one entry per joint'),
     (dict(mode='warp'), 'mode must be'),
@@ -224,6 +224,18 @@ def test_bad_parameters_exit_nonzero(bad, reason, sub_env, tmp_path):
                           timeout=60)
     assert proc.returncode == 2, proc.stderr
     assert reason in proc.stderr
+
+
+@pytest.mark.parametrize('arg', ['model.m:=-1.0', 'ts:=0.0',
+                                 'substeps:=0', 'input_timeout:=-1.0'])
+def test_out_of_range_parameters_exit_2_without_traceback(arg, sub_env):
+    """A value outside its declared range: exit 2, the reason, no trace."""
+    proc = subprocess.run([bringup.executable('plant_simulator_node'),
+                           '--ros-args', '-p', arg], env=sub_env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert arg.split(':=')[0] in proc.stderr
+    assert 'Traceback' not in proc.stderr
 
 
 def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
@@ -242,14 +254,14 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
         spin(executor, lambda n=n: len(fine) >= n + 4)
     pub.publish(itf.pack_command([np.nan, 0.0]))       # rejected
     spin(executor, lambda: node.rejected == 1)
-    assert len(node.input_events) == 3
+    assert len(node.engine.input_events) == 3
     # Replay offline from the recorded arrival instants.
     sims = [pl.PlantSimulator(pl.ModalModel(), 5e-3, 20) for _ in JOINTS]
-    t, u = node._rt_t0, np.zeros(2)
-    events = list(node.input_events) + [(None, None)]
+    t, u = node.engine.plant.t0_ns, np.zeros(2)
+    events = list(node.engine.input_events) + [(None, None)]
     expect = {}
     for te, ue in events:
-        end = te if te is not None else node._rt_t
+        end = te if te is not None else node.engine.plant.t_ns
         g = -(-t // H_NS) * H_NS
         while g < end:
             expect[g] = [s.output_after((g - t) * 1e-9, ui)

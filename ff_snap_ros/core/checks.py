@@ -83,7 +83,7 @@ def per_joint(name, values, joints, default):
 
     Returns a list of ``joints`` finite floats, or raises naming ``name``.
     """
-    values = list(values or ())
+    values = [] if values is None else list(values)
     if not values:
         return [float(default)] * joints
     if len(values) != joints:

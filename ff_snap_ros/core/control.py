@@ -32,7 +32,7 @@ gain margin, phase margin and modulus margin ``min |1 + L|``.  Stability is
 decided from the closed-loop poles, not from the margins.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -41,6 +41,12 @@ from scipy import signal
 from . import paper
 from .errors import ConfigurationError
 from .plant import discretize
+
+
+def _doc(text, low, high):
+    """Field metadata: description (units) and parameter range."""
+    return dict(doc=text, low=low, high=high)
+
 
 __all__ = ['Controller', 'ControllerDesign', 'Margins', 'design',
            'loop_frequency_response', 'margins']
@@ -77,15 +83,25 @@ class ControllerDesign:
 
     """
 
-    bandwidth: float = paper.CONTROLLER['bandwidth']
-    mass: float = paper.MODAL['m']
-    alpha: float = paper.CONTROLLER['alpha']
-    beta: float = paper.CONTROLLER['beta']
-    lowpass: float = math.inf
-    lowpass_damping: float = 0.7
-    notch: float = 0.0
-    notch_zeta_zero: float = 0.02
-    notch_zeta_pole: float = 0.5
+    bandwidth: float = field(default=paper.CONTROLLER['bandwidth'],
+                             metadata=_doc('Rigid-body crossover [Hz].',
+                                           0.0, 1e6))
+    mass: float = field(default=paper.MODAL['m'], metadata=_doc(
+        'Nominal mass for the gain [kg].', 0.0, 1e9))
+    alpha: float = field(default=paper.CONTROLLER['alpha'], metadata=_doc(
+        'Lead ratio (zero at wc/alpha, pole at wc*alpha).', 1.0, 1e6))
+    beta: float = field(default=paper.CONTROLLER['beta'], metadata=_doc(
+        'Integrator zero at wc/beta (inf: no integrator).', 0.0, math.inf))
+    lowpass: float = field(default=math.inf, metadata=_doc(
+        'Second-order low-pass corner [Hz] (inf: none).', 0.0, math.inf))
+    lowpass_damping: float = field(default=0.7, metadata=_doc(
+        'Damping of the low-pass.', 0.0, 100.0))
+    notch: float = field(default=0.0, metadata=_doc(
+        'Notch frequency [Hz] (0: none).', 0.0, 1e6))
+    notch_zeta_zero: float = field(default=0.02, metadata=_doc(
+        'Damping of the notch zeros.', 0.0, 100.0))
+    notch_zeta_pole: float = field(default=0.5, metadata=_doc(
+        'Damping of the notch poles.', 0.0, 100.0))
 
     def __post_init__(self):
         """Validate the design parameters."""
@@ -170,19 +186,19 @@ class Controller:
     ----------
     b, a : array_like
         ``K(z) = b(z)/a(z)`` with ``a[0] = 1`` (from :func:`design`).
-    joints : int
+    n_joints : int
 
     """
 
-    def __init__(self, b, a, joints=1):
+    def __init__(self, b, a, n_joints=1):
         b = np.asarray(b, dtype=float)
         a = np.asarray(a, dtype=float)
         n = max(b.size, a.size)
         self.b = np.pad(b, (0, n - b.size)) / a[0]
         self.a = np.pad(a, (0, n - a.size)) / a[0]
-        self.joints = int(joints)
-        self._z = np.zeros((self.joints, n - 1))
-        self._u = np.zeros(self.joints)
+        self.n_joints = int(n_joints)
+        self._z = np.zeros((self.n_joints, n - 1))
+        self._u = np.zeros(self.n_joints)
 
     def reset(self):
         """Zero the controller state."""
@@ -190,7 +206,7 @@ class Controller:
 
     def step(self, e):
         """One sample: error e[k] (J,) in, command u_fb[k] (J,) out."""
-        e = np.asarray(e, dtype=float).reshape(self.joints)
+        e = np.asarray(e, dtype=float).reshape(self.n_joints)
         z, b, a = self._z, self.b, self.a
         u = self._u
         np.multiply(b[0], e, out=u)

@@ -426,21 +426,21 @@ def xi_mr(x, n, ts):
 class _Stream:
     """Common book-keeping of the streaming differentiators."""
 
-    def __init__(self, n, ts, joints):
+    def __init__(self, n, ts, n_joints):
         self.n = _check_order(n)
         self.ts = _check_ts(ts)
-        self.joints = integer('joints', joints)
+        self.n_joints = integer('n_joints', n_joints)
         self.received = 0      # samples pushed so far
         self.emitted = 0       # index of the next output to be emitted
 
     def _sample(self, x, width):
         x = np.asarray(x, dtype=float)
         if x.ndim == 1:
-            x = x.reshape(self.joints, -1) if self.joints > 1 else x[None]
-        if x.shape[0] != self.joints or x.shape[-1] < width:
+            x = x.reshape(self.n_joints, -1) if self.n_joints > 1 else x[None]
+        if x.shape[0] != self.n_joints or x.shape[-1] < width:
             raise ConfigurationError(
                 'sample must have shape (%d, >=%d), got %s' %
-                (self.joints, width, x.shape))
+                (self.n_joints, width, x.shape))
         if not np.all(np.isfinite(x[:, :width])):
             raise ConfigurationError(
                 'sample %d contains non-finite values'
@@ -463,20 +463,20 @@ class BdStream(_Stream):
         Order, >= 1.
     ts : float
         Sampling time [s].
-    joints : int
+    n_joints : int
         Number of independent joints J.
 
     """
 
-    def __init__(self, n, ts, joints=1):
-        super().__init__(n, ts, joints)
+    def __init__(self, n, ts, n_joints=1):
+        super().__init__(n, ts, n_joints)
         offsets, weights = bd_taps(self.n, self.ts)
         self.lead = int(offsets[0])
         # history[:, 0] is the newest sample, matching weights[0].
         self._weights = weights
-        self._hist = np.zeros((self.joints, weights.size))
-        self._out = np.zeros((self.joints, 1))
-        self._empty = np.zeros((self.joints, 0))
+        self._hist = np.zeros((self.n_joints, weights.size))
+        self._out = np.zeros((self.n_joints, 1))
+        self._empty = np.zeros((self.n_joints, 0))
 
     def push(self, x):
         """
@@ -526,13 +526,13 @@ class MrStream(_Stream):
         Order, >= 1.
     ts : float
         Sampling time [s].
-    joints : int
+    n_joints : int
         Number of independent joints J.
 
     """
 
-    def __init__(self, n, ts, joints=1):
-        super().__init__(n, ts, joints)
+    def __init__(self, n, ts, n_joints=1):
+        super().__init__(n, ts, n_joints)
         self.coefficients = mr_coefficients(self.n, self.ts)
         self.lead = self.n
         co = self.coefficients
@@ -540,10 +540,10 @@ class MrStream(_Stream):
         # Ts^-n B~^-1 (ditto), so a frame is two small products.
         self._prev_gain = (co.a_n * co.scale).T
         self._binv_gain = (co.binv_scaled * co.gain).T
-        self._prev = np.zeros((self.joints, self.n))
-        self._out = np.zeros((self.joints, self.n))
-        self._tmp = np.zeros((self.joints, self.n))
-        self._empty = np.zeros((self.joints, 0))
+        self._prev = np.zeros((self.n_joints, self.n))
+        self._out = np.zeros((self.n_joints, self.n))
+        self._tmp = np.zeros((self.n_joints, self.n))
+        self._empty = np.zeros((self.n_joints, 0))
 
     def push(self, x):
         """
@@ -594,15 +594,15 @@ class SampledStream(_Stream):
         Derivative order, >= 1.
     ts : float
         Sampling time [s] (unused, for the common signature).
-    joints : int
+    n_joints : int
         Number of independent joints J.
 
     """
 
-    def __init__(self, n, ts, joints=1):
-        super().__init__(n, ts, joints)
+    def __init__(self, n, ts, n_joints=1):
+        super().__init__(n, ts, n_joints)
         self.lead = 0
-        self._out = np.zeros((self.joints, 1))
+        self._out = np.zeros((self.n_joints, 1))
 
     def push(self, x):
         """Consume state ``k = received`` (J, > n); return ``psi[k]`` (J, 1)."""
@@ -661,7 +661,7 @@ class Differentiator:
         """``psi`` over a whole reference: x (..., K, m) -> (..., K)."""
         raise NotImplementedError
 
-    def stream(self, n, ts, joints):
+    def stream(self, n, ts, n_joints):
         """
         Return a streaming form for J joints.
 
@@ -698,9 +698,9 @@ class MultirateZOH(Differentiator):
         """See :func:`xi_mr`."""
         return xi_mr(x, n, ts)
 
-    def stream(self, n, ts, joints):
+    def stream(self, n, ts, n_joints):
         """See :class:`MrStream`."""
-        return MrStream(n, ts, joints)
+        return MrStream(n, ts, n_joints)
 
 
 class BackwardDifference(Differentiator):
@@ -721,9 +721,9 @@ class BackwardDifference(Differentiator):
         """See :func:`xi_bd` (on column 0 of x)."""
         return xi_bd(np.asarray(x, dtype=float)[..., 0], n, ts)
 
-    def stream(self, n, ts, joints):
+    def stream(self, n, ts, n_joints):
         """See :class:`BdStream`."""
-        return BdStream(n, ts, joints)
+        return BdStream(n, ts, n_joints)
 
 
 class Sampled(Differentiator):
@@ -748,9 +748,9 @@ class Sampled(Differentiator):
                 'x must carry a finite column for derivative order %d' % n)
         return x[..., n]
 
-    def stream(self, n, ts, joints):
+    def stream(self, n, ts, n_joints):
         """See :class:`SampledStream`."""
-        return SampledStream(n, ts, joints)
+        return SampledStream(n, ts, n_joints)
 
 
 #: The registry: name -> differentiator.  One line per differentiator.

@@ -112,7 +112,7 @@ class Setup:
         return plan_joints(
             self.n_joints, moves, mv['v'], mv['a'], mv['j'], mv['d'],
             scale=list(self.scale), start=list(start), dwell=mv['dwell'],
-            delay=mv['delay'], repeat=mv['repeat'], ts=self.ts,
+            delay=mv['start_delay'], repeat=mv['repeat'], ts=self.ts,
             quantize=mv['quantize'])
 
     @functools.cached_property

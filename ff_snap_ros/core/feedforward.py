@@ -42,7 +42,8 @@ from .errors import ConfigurationError
 from .plant import snap_coefficient
 
 __all__ = [
-    'DEFAULT_ORDERS', 'DIFFERENTIATORS', 'FeedforwardStream', 'basis',
+    'DEFAULT_ORDERS', 'DIFFERENTIATORS', 'FeedforwardStream',
+    'IndexedFeedforward', 'basis',
     'check_orders', 'check_theta', 'feedforward', 'physical_theta',
     'preview_samples', 'snap_coefficient',
 ]
@@ -87,7 +88,7 @@ def per_order(orders, differentiator, sampled_velocity=True):
             for o in orders]
 
 
-def check_theta(theta, joints, n_basis):
+def check_theta(theta, n_joints, n_basis):
     """
     Return theta as a finite float array of shape (J, B), or raise.
 
@@ -95,13 +96,13 @@ def check_theta(theta, joints, n_basis):
     of length J*B (joint-major) for J joints.
     """
     theta = np.asarray(theta, dtype=float)
-    if theta.ndim <= 1 and theta.size == joints * n_basis:
-        theta = theta.reshape(joints, n_basis)
-    if theta.shape != (joints, n_basis):
+    if theta.ndim <= 1 and theta.size == n_joints * n_basis:
+        theta = theta.reshape(n_joints, n_basis)
+    if theta.shape != (n_joints, n_basis):
         raise ConfigurationError(
             'theta must have %d x %d = %d entries (joints x '
             'basis orders), got shape %s' %
-            (joints, n_basis, joints * n_basis, theta.shape))
+            (n_joints, n_basis, n_joints * n_basis, theta.shape))
     if not np.all(np.isfinite(theta)):
         raise ConfigurationError('theta contains non-finite values')
     return theta.copy()
@@ -220,7 +221,7 @@ class FeedforwardStream:
 
     Parameters
     ----------
-    joints : int
+    n_joints : int
     ts : float
         Sampling time [s].
     theta : array_like, shape (J, B)
@@ -231,30 +232,30 @@ class FeedforwardStream:
 
     """
 
-    def __init__(self, joints, ts, theta, orders=DEFAULT_ORDERS,
+    def __init__(self, n_joints, ts, theta, orders=DEFAULT_ORDERS,
                  differentiator='mr', sampled_velocity=True):
         self.orders = check_orders(orders)
         diffs = per_order(self.orders, differentiator, sampled_velocity)
         self.differentiator = _lookup(differentiator).name
-        self.joints = int(joints)
+        self.n_joints = int(n_joints)
         self.ts = float(ts)
-        self.theta = check_theta(theta, self.joints, len(self.orders))
+        self.theta = check_theta(theta, self.n_joints, len(self.orders))
         self._theta_t = self.theta.T.copy()      # (B, J), for the products
         self._pending = None
         self.sampled_velocity = bool(sampled_velocity)
         self.preview = max(d.preview(o) for o, d in zip(self.orders, diffs))
         self.width = max(d.width(o) for o, d in zip(self.orders, diffs))
-        self._streams = [d.stream(o, ts, self.joints)
+        self._streams = [d.stream(o, ts, self.n_joints)
                          for o, d in zip(self.orders, diffs)]
         self.superframe = math.lcm(*(d.frame(o) for o, d in zip(
             self.orders, diffs)))
         # Ring of basis values: ring[b, j, k % size].
         self._size = 2 * (self.preview + self.superframe) + 2
-        self._ring = np.zeros((len(self.orders), self.joints, self._size))
+        self._ring = np.zeros((len(self.orders), self.n_joints, self._size))
         self._defined = np.zeros(len(self.orders), dtype=np.int64)
         self.received = 0
         self.emitted = 0
-        self._out = np.zeros((self.joints, self._size))
+        self._out = np.zeros((self.n_joints, self._size))
 
     def set_theta(self, theta):
         """
@@ -263,7 +264,7 @@ class FeedforwardStream:
         Raises ``ValueError`` (and changes nothing) on a wrong shape or a
         non-finite value.
         """
-        self._pending = check_theta(theta, self.joints, len(self.orders))
+        self._pending = check_theta(theta, self.n_joints, len(self.orders))
 
     def push(self, x):
         """
@@ -284,14 +285,14 @@ class FeedforwardStream:
 
         """
         x = np.asarray(x, dtype=float)
-        if x.ndim == 1 and self.joints == 1:
+        if x.ndim == 1 and self.n_joints == 1:
             x = x[None]
-        if x.shape[0] != self.joints or x.ndim != 2 \
+        if x.shape[0] != self.n_joints or x.ndim != 2 \
                 or x.shape[1] < self.width:
             raise ConfigurationError(
                 'reference sample must have shape (%d, >=%d), '
                 'got %s' %
-                (self.joints, self.width, x.shape))
+                (self.n_joints, self.width, x.shape))
         if not np.all(np.isfinite(x[:, :self.width])):
             raise ConfigurationError(
                 'reference sample %d contains non-finite values' %
@@ -319,3 +320,108 @@ class FeedforwardStream:
                    out=self._out[:, i])
         self.emitted = ready
         return first, self._out[:, :count]
+
+
+class IndexedFeedforward:
+    """
+    Feedforward over reference samples that carry absolute indices.
+
+    What feedforward_node does with its input stream, as a core object:
+    reference messages arrive as ``(k0, states)`` batches that may
+    overlap the samples already pushed (preview windows), skip ahead, or
+    repeat samples with new values.  The policy:
+
+    * samples already pushed with the same values are skipped;
+    * a batch that skips samples restarts the stream at its first sample
+      (``'gap'``);
+    * a batch that repeats a pushed sample with other values is a new
+      reference: the stream restarts there (``'changed'``).
+
+    Parameters
+    ----------
+    n_joints, ts, theta, orders, differentiator, sampled_velocity
+        As :class:`FeedforwardStream`.
+    history : int
+        Recent reference samples kept to detect a changed reference.
+
+    """
+
+    def __init__(self, n_joints, ts, theta, orders=DEFAULT_ORDERS,
+                 differentiator='mr', sampled_velocity=True, history=64):
+        self._args = (int(n_joints), float(ts))
+        self._kw = dict(orders=orders, differentiator=differentiator,
+                        sampled_velocity=sampled_velocity)
+        self.history = int(history)
+        self.theta = check_theta(theta, int(n_joints),
+                                 len(check_orders(orders)))
+        self.restarts = 0
+        self.reset()
+
+    def reset(self):
+        """Forget the stream; the next batch starts it at its own index."""
+        self.stream = FeedforwardStream(*self._args, self.theta, **self._kw)
+        self.start = None            # absolute index of stream sample 0
+        self._seen = {}              # recent reference states by index
+
+    @property
+    def preview(self):
+        """Return the preview the stream needs [samples]."""
+        return self.stream.preview
+
+    @property
+    def width(self):
+        """Return the reference derivatives the stream reads."""
+        return self.stream.width
+
+    def set_theta(self, theta):
+        """Schedule theta for the next super-frame boundary (or raise)."""
+        theta = check_theta(theta, self._args[0], len(self.stream.orders))
+        self.stream.set_theta(theta)
+        self.theta = theta
+
+    def push(self, k0, states):
+        """
+        Consume a batch of reference samples ``k0 .. k0 + P - 1``.
+
+        Parameters
+        ----------
+        k0 : int
+            Absolute index of the first sample.
+        states : ndarray, shape (P, J, m)
+            Validated reference states.
+
+        Returns
+        -------
+        emitted : list of (int, ndarray (J,))
+            The newly defined ``(k, u_ff[k])``, in order (copies).
+        restart : str or None
+            Why the stream restarted at ``k0`` ('gap' or 'changed'), if it
+            did.
+
+        """
+        restart = None
+        if self.start is None:
+            self.start = k0
+        expected = self.start + self.stream.received
+        skip = expected - k0
+        if skip < 0:
+            restart = 'gap'
+        elif skip > 0 and any(
+                not np.array_equal(self._seen.get(k0 + p), states[p])
+                for p in range(min(skip, states.shape[0]))
+                if k0 + p in self._seen):
+            restart = 'changed'
+        if restart is not None:
+            self.restarts += 1
+            self.reset()
+            self.start = k0
+            skip = 0
+        emitted = []
+        for p in range(skip, states.shape[0]):
+            first, vals = self.stream.push(states[p])
+            self._seen[k0 + p] = states[p]
+            for c in range(vals.shape[1]):
+                emitted.append((self.start + first + c, vals[:, c].copy()))
+        while len(self._seen) > self.history:
+            self._seen.pop(min(self._seen))
+        return emitted, restart

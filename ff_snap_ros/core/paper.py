@@ -40,7 +40,7 @@ MODAL = dict(m=4e-4, k=(-1.0,), zeta=(0.01,), omega=(2 * math.pi * 54.0,))
 #: The back-and-forth move: distances [rad], bounds on |v|, |a|, |jerk|,
 #: |snap|, dwell after each move [s], rest before the first [s].
 MOVE = dict(moves=(0.05, -0.05), v=0.5, a=20.0, j=2000.0, d=4e5,
-            dwell=0.3, delay=0.05, repeat=1, quantize=False)
+            dwell=0.3, start_delay=0.05, repeat=1, quantize=False)
 
 #: The feedback K (core.control.ControllerDesign): rigid-body crossover
 #: [Hz], lead ratio, integrator zero at wc/beta.

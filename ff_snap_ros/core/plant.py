@@ -226,15 +226,17 @@ class ModalModel(PlantModel):
     kind = 'modal'
 
     m: float = field(default=paper.MODAL['m'],
-                     metadata=_doc('Total mass [kg].', low=0.0))
+                     metadata=_doc('Total mass [kg].', low=0.0, high=1e9))
     k: tuple = field(default=paper.MODAL['k'], metadata=_doc(
-        'Mode gains (+-1 unless allow_any_gain).'))
+        'Mode gains (+-1 unless allow_any_gain).', low=-1e6, high=1e6))
     zeta: tuple = field(default=paper.MODAL['zeta'],
-                        metadata=_doc('Mode damping ratios [-].'))
+                        metadata=_doc('Mode damping ratios [-].', low=0.0,
+                                      high=100.0))
     omega: tuple = field(default=paper.MODAL['omega'],
-                         metadata=_doc('Mode frequencies [rad/s].'))
+                         metadata=_doc('Mode frequencies [rad/s].',
+                                       low=0.0, high=1e9))
     viscous: float = field(default=0.0, metadata=_doc(
-        'Viscous friction on the rigid mode [N s/m].', low=0.0))
+        'Viscous friction on the rigid mode [N s/m].', low=0.0, high=1e9))
     allow_any_gain: bool = field(default=False, metadata=_doc(
         'Accept mode gains other than +-1 (e.g. identified).'))
 
@@ -399,11 +401,11 @@ class StateSpaceModel(PlantModel):
     kind = 'state_space'
 
     a: tuple = field(default=(0.0, 1.0, 0.0, 0.0), metadata=_doc(
-        'State matrix A, row-major (n*n values).'))
+        'State-space A, row-major (n*n values).', low=-1e15, high=1e15))
     b: tuple = field(default=(0.0, 1.0 / paper.MODAL['m']), metadata=_doc(
-        'Input vector B (n values).'))
+        'State-space B (n values).', low=-1e15, high=1e15))
     c: tuple = field(default=(1.0, 0.0), metadata=_doc(
-        'Output row C (n values).'))
+        'State-space C (n values).', low=-1e15, high=1e15))
 
     def __post_init__(self):
         """Validate the shapes, finiteness and the rigid-body mode."""
@@ -536,12 +538,20 @@ class PlantOptions:
 
     """
 
-    coulomb: float = 0.0
-    saturation: float = math.inf
-    quantization: float = 0.0
-    noise_std: float = 0.0
-    seed: int = 0
-    delay: bool = False
+    coulomb: float = field(default=0.0, metadata=_doc(
+        'Coulomb friction force on the rigid mode [N].', low=0.0, high=1e9))
+    saturation: float = field(default=math.inf, metadata=_doc(
+        'Input limit |u| <= saturation [N] (inf: none).', low=0.0,
+        high=math.inf))
+    quantization: float = field(default=0.0, metadata=_doc(
+        'Encoder resolution of the measured output [unit] (0: none).',
+        low=0.0, high=1e3))
+    noise_std: float = field(default=0.0, metadata=_doc(
+        'Measurement noise standard deviation [unit].', low=0.0, high=1e3))
+    seed: int = field(default=0, metadata=_doc(
+        'Noise seed (joint j uses seed + j).', low=0, high=2 ** 31 - 1))
+    delay: bool = field(default=False, metadata=_doc(
+        'One-sample computational delay (lockstep only).'))
 
     def __post_init__(self):
         """Validate the options."""
@@ -740,7 +750,7 @@ class JointPlants:
         self.fine = np.zeros((len(self.sims), self.substeps))
 
     @property
-    def joints(self):
+    def n_joints(self):
         """Return the number of joints J."""
         return len(self.sims)
 
@@ -774,7 +784,7 @@ class JointPlants:
         return self.fine
 
 
-def joint_plants(base, joints, ts, substeps, options=None, mass_scale=(),
+def joint_plants(base, n_joints, ts, substeps, options=None, mass_scale=(),
                  frequency_scale=(), initial_position=()):
     """
     Build the simulators of J joints from one base model.
@@ -787,7 +797,7 @@ def joint_plants(base, joints, ts, substeps, options=None, mass_scale=(),
     ----------
     base : PlantModel
         The model before the per-joint scales.
-    joints : int
+    n_joints : int
         Number of joints J.
     ts : float
         Control period [s].
@@ -803,13 +813,14 @@ def joint_plants(base, joints, ts, substeps, options=None, mass_scale=(),
     JointPlants
 
     """
-    joints = integer('joints', joints)
+    n_joints = integer('n_joints', n_joints)
     opts = options if options is not None else PlantOptions()
     sims = []
     for j, (ms, fs, p0) in enumerate(zip(
-            per_joint('mass_scale', mass_scale, joints, 1.0),
-            per_joint('frequency_scale', frequency_scale, joints, 1.0),
-            per_joint('initial_position', initial_position, joints, 0.0))):
+            per_joint('mass_scale', mass_scale, n_joints, 1.0),
+            per_joint('frequency_scale', frequency_scale, n_joints, 1.0),
+            per_joint('initial_position', initial_position, n_joints,
+                      0.0))):
         model = base.scaled(mass=ms, frequency=fs)
         x0 = model.rest_state(p0)
         joint_opts = PlantOptions(**{**opts.__dict__, 'seed': opts.seed + j})

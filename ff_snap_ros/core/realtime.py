@@ -110,7 +110,7 @@ class ModalPropagator:
 
     Attributes
     ----------
-    joints : int
+    n_joints : int
         J.
     order : int
         State dimension n = 2 + 2 M per joint.
@@ -129,7 +129,7 @@ class ModalPropagator:
         if len(modes) != 1:
             raise ValueError('models must all have the same number of modes,'
                              ' got %s' % sorted(modes))
-        self.joints = len(models)
+        self.n_joints = len(models)
         self.modes = modes.pop()
         self.order = 2 + 2 * self.modes
         m = np.array([float(md.m) for md in models])
@@ -139,7 +139,7 @@ class ModalPropagator:
         if not np.all(np.isfinite(c) & (c >= 0)):
             raise ValueError('viscous must be finite and >= 0, got %s'
                              % c.tolist())
-        shape = (self.joints, self.modes)
+        shape = (self.n_joints, self.modes)
         k = np.array([md.k for md in models], dtype=float).reshape(shape)
         z = np.array([md.zeta for md in models], dtype=float).reshape(shape)
         w = np.array([md.omega for md in models], dtype=float).reshape(shape)
@@ -165,7 +165,7 @@ class ModalPropagator:
         self._mode_coef = _mode_series(self._sigma, self._w2)  # (J, M, N)
         self._series_t = _SERIES_BELOW / w          # (J, M) [s]
         self._rb_series_t = np.divide(_SERIES_BELOW, self._a,
-                                      out=np.full(self.joints, np.inf),
+                                      out=np.full(self.n_joints, np.inf),
                                       where=self._a > 0)
         # The series is evaluated for every t (then discarded where the
         # closed form is used); t is clipped so that its powers stay finite.
@@ -176,7 +176,7 @@ class ModalPropagator:
         # Flat (J M,) copies for the closed forms.
         self._no_friction = self._a == 0
         self._all_friction = not np.any(self._no_friction)
-        self._inv_a = np.divide(1.0, self._a, out=np.zeros(self.joints),
+        self._inv_a = np.divide(1.0, self._a, out=np.zeros(self.n_joints),
                                 where=self._a > 0)
         self._neg_inv_a = -self._inv_a
         self._neg_sigma = -self._sigma.ravel()
@@ -213,7 +213,7 @@ class ModalPropagator:
                 np.copyto(p1, t, where=self._no_friction)
             np.copyto(p2, pw @ self._rb_coef_t, where=t <= self._rb_series_t)
         else:
-            p1 = np.broadcast_to(t, (dt.size, self.joints))
+            p1 = np.broadcast_to(t, (dt.size, self.n_joints))
             e = np.ones_like(p1)
             p2 = 0.5 * p1 * p1
         decay = np.exp(self._neg_sigma * t)                # (D, JM)
@@ -230,7 +230,7 @@ class ModalPropagator:
         wq -= ss
         wq *= self._inv_w2
         np.copyto(wq, pw @ self._mode_coef_t, where=t <= self._series_t)
-        shape = (dt.size, self.joints, self.modes)
+        shape = (dt.size, self.n_joints, self.modes)
         return (p1, e, p2, co.reshape(shape), sn.reshape(shape),
                 ss.reshape(shape), wq.reshape(shape))
 
@@ -255,12 +255,12 @@ class ModalPropagator:
         dt = self._check_dt(dt)
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
-        if x.shape != (self.joints, self.order):
+        if x.shape != (self.n_joints, self.order):
             raise ValueError('x must have shape %s, got %s'
-                             % ((self.joints, self.order), x.shape))
-        if u.shape != (self.joints,):
+                             % ((self.n_joints, self.order), x.shape))
+        if u.shape != (self.n_joints,):
             raise ValueError('u must have shape (%d,), got %s'
-                             % (self.joints, u.shape))
+                             % (self.n_joints, u.shape))
         out = self._propagate(x, dt.reshape(-1), u)
         return out[0] if dt.ndim == 0 else out
 
@@ -268,7 +268,7 @@ class ModalPropagator:
         """:meth:`propagate` for checked x (J, n), dt (D,), u (J,)."""
         p1, e, p2, co, sn, ss, wq = self._pieces(dt)
         um = u / self._m
-        out = np.empty((dt.shape[0], self.joints, self.order))
+        out = np.empty((dt.shape[0], self.n_joints, self.order))
         v = x[:, 1]
         out[:, :, 0] = x[:, 0] + p1 * v + p2 * um
         out[:, :, 1] = e * v + p1 * um
@@ -298,8 +298,8 @@ class ModalPropagator:
         dt = self._check_dt(dt)
         p1, e, p2, co, sn, ss, wq = self._pieces(dt.reshape(-1))
         d = p1.shape[0]
-        phi = np.zeros((d, self.joints, self.order, self.order))
-        gam = np.zeros((d, self.joints, self.order))
+        phi = np.zeros((d, self.n_joints, self.order, self.order))
+        gam = np.zeros((d, self.n_joints, self.order))
         phi[:, :, 0, 0] = 1.0
         phi[:, :, 0, 1] = p1
         phi[:, :, 1, 1] = e
@@ -438,7 +438,7 @@ class RealtimePlant:
                                  '(the one-sample delay is a lockstep '
                                  'option)')
         self.propagator = ModalPropagator([s.model for s in sims])
-        self.joints = len(sims)
+        self.n_joints = len(sims)
         self.substeps = int(plants.substeps)
         ts_ns = round(plants.ts * 1e9)
         if ts_ns < 1 or abs(ts_ns - plants.ts * 1e9) > 1e-3:
@@ -453,15 +453,15 @@ class RealtimePlant:
         n, r = self.substeps, self.capacity
         # Preallocated: the ring of fine values, the interval scratch, the
         # state and the held input.
-        self._values = np.zeros((r, n, self.joints))
+        self._values = np.zeros((r, n, self.n_joints))
         self._period = np.full(r, -1, dtype=np.int64)
         self._fill = np.zeros(r, dtype=np.int64)
         self._got_input = np.zeros(r, dtype=bool)
         self._steps_ns = np.arange(r * n + 1, dtype=np.int64) * self.h_ns
         self._dt = np.empty(r * n + 1)
         self._dt_ns = np.empty(r * n + 1, dtype=np.int64)
-        self.x = np.zeros((self.joints, self.propagator.order))
-        self.u = np.zeros(self.joints)
+        self.x = np.zeros((self.n_joints, self.propagator.order))
+        self.u = np.zeros(self.n_joints)
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -524,9 +524,9 @@ class RealtimePlant:
         """
         t_ns = _ns('t_ns', t_ns)
         u = np.asarray(u, dtype=float).reshape(-1)
-        if u.size != self.joints or not np.all(np.isfinite(u)):
+        if u.size != self.n_joints or not np.all(np.isfinite(u)):
             raise ValueError('u must be %d finite values, got %r'
-                             % (self.joints, u.tolist()))
+                             % (self.n_joints, u.tolist()))
         c = self.counters
         if not self.started:
             self.start(t_ns)

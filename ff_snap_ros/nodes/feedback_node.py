@@ -37,48 +37,40 @@ repeated or older measurement is ignored.  Nothing raises in a callback.
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
-from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, ParameterError, reject,
-                                      run)
+from ff_snap_ros.nodes.base import LoopNode, TIMING
+from ff_snap_ros.nodes.common import DATA_QOS
+from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
+                                          ParameterTable)
 
-DESIGN_FIELDS = ('bandwidth', 'mass', 'alpha', 'beta', 'lowpass',
-                 'lowpass_damping', 'notch', 'notch_zeta_zero',
-                 'notch_zeta_pole')
+CONTROLLER = dataclass_group('controller.', ct.ControllerDesign)
+
+PARAMETERS = ParameterTable(
+    TIMING,
+    CONTROLLER,
+    Param('use_feedforward', True, 'Add u_ff[k] from feedforward_stamped.'),
+    Param('input_timeout', 0.0, "Wait for a late r[k] or u_ff[k] [s]; keep "
+          "it below the plant's input_timeout.", low=0.0, high=3600.0),
+)
 
 
-class FeedbackNode(Node):
+class FeedbackNode(LoopNode):
     """Discrete-time feedback plus feedforward; see the module docstring."""
 
+    NAME = 'feedback_node'
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('feedback_node', **kwargs)
-        declare_timing(self)
-        spec = ct.ControllerDesign()
-        for name in DESIGN_FIELDS:
-            declare(self, 'controller.' + name, float(getattr(spec, name)),
-                    'ControllerDesign.%s (see ff_snap_ros.core.control).'
-                    % name, read_only=True)
-        self.use_ff = declare(self, 'use_feedforward', True,
-                              'Add u_ff[k] from feedforward_stamped.',
-                              read_only=True)
-        self.timeout = declare(self, 'input_timeout', 0.0,
-                               'Wait for a late r[k] or u_ff[k] [s]; keep it '
-                               'below the plant\'s input_timeout.',
-                               read_only=True, low=0.0, high=3600.0)
-        try:
-            self.spec = ct.ControllerDesign(**{
-                n: self.get_parameter('controller.' + n).value
-                for n in DESIGN_FIELDS})
-            b, a = ct.design(self.spec, self.ts)
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from None
+        super().__init__(**kwargs)
+        self.use_ff = self.params['use_feedforward']
+        self.timeout = self.params['input_timeout']
+        self.spec = CONTROLLER.build(self.params)
+        b, a = ct.design(self.spec, self.ts)
         self.controller = ct.Controller(b, a, len(self.joints))
         self.pub = self.create_publisher(Float64MultiArray, 'effort_command',
                                          DATA_QOS)
@@ -91,8 +83,6 @@ class FeedbackNode(Node):
         if self.use_ff:
             self.create_subscription(JointState, 'feedforward_stamped',
                                      self._on_feedforward, DATA_QOS)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        add_matched_service(self)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
         self.r = {}
@@ -103,10 +93,18 @@ class FeedbackNode(Node):
         self.late_feedforward = 0
         self.late_reference = 0
         self.dropped = 0
-        self.rejected = 0
         self.get_logger().info('K: %s' % (self.spec,))
 
-    def _on_reset(self, request, response):
+    @classmethod
+    def endpoints(cls, params):
+        """Publish the command; read y, r and (optionally) u_ff."""
+        subs = ('joint_states', 'reference')
+        if params['use_feedforward']:
+            subs += ('feedforward_stamped',)
+        return ('effort_command', 'effort_command_stamped'), subs
+
+    def on_reset(self):
+        """Clear the controller state and the buffered inputs."""
         self.controller.reset()
         self.r.clear()
         self.u_ff.clear()
@@ -114,15 +112,13 @@ class FeedbackNode(Node):
         self.last_k = None
         self.last_u[:] = 0.0
         self._cancel_wait()
-        response.success = True
-        response.message = 'controller state cleared'
-        return response
+        return 'controller state cleared'
 
     def _on_reference(self, msg):
         try:
             k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            reject(self, 'reference', exc)
+            self.reject('reference', exc)
             return
         for p in range(states.shape[0]):
             self.r[k0 + p] = states[p, :, 0].copy()
@@ -134,7 +130,7 @@ class FeedbackNode(Node):
             k, u = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
                                            'effort')
         except itf.InterfaceError as exc:
-            reject(self, 'feedforward', exc)
+            self.reject('feedforward', exc)
             return
         self.u_ff[k] = u
         self._trim(self.u_ff)
@@ -144,7 +140,7 @@ class FeedbackNode(Node):
         try:
             k, y = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            reject(self, 'measurement', exc)
+            self.reject('measurement', exc)
             return
         if self.last_k is not None and k <= self.last_k:
             return               # a repeated or old measurement
@@ -232,7 +228,7 @@ class FeedbackNode(Node):
 
 def main(args=None):
     """Run feedback_node."""
-    return run(FeedbackNode, args)
+    return FeedbackNode.main(args)
 
 
 if __name__ == '__main__':

@@ -41,7 +41,6 @@ import os
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -49,51 +48,63 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, records
 from ff_snap_ros.core import metrics
-from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, reject, run)
+from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
+from ff_snap_ros.nodes.common import DATA_QOS
+from ff_snap_ros.nodes.parameters import Param, ParameterTable
+
+PARAMETERS = ParameterTable(
+    TIMING, FINE,
+    Param('output_dir', 'ff_snap_ros_runs', 'Folder of the run files.',
+          read_only=False),
+    Param('run_name', 'run', 'Base name of the run files; a change names '
+          'the run that starts at the next ~/reset.', read_only=False),
+    Param('samples', 0, 'Write the run when this many periods are complete'
+          ' (0: never by count).', low=0, high=2 ** 31 - 1),
+    Param('plot', True, 'Write the PNG plot with each save.',
+          read_only=False),
+    Param('checkpoint_period', 5.0, 'Checkpoint while data arrives [s, '
+          'wall] (0: off).', low=0.0, high=86400.0),
+)
+
+#: The stamped per-sample inputs: record key, topic, JointState field.
+VALUES = (('y', 'joint_states', 'position'),
+          ('u_ff', 'feedforward_stamped', 'effort'),
+          ('u', 'effort_command_stamped', 'effort'))
 
 
-class LoggerNode(Node):
+class LoggerNode(LoopNode):
     """Continuous-time error logger; see the module docstring."""
 
+    NAME = 'logger_node'
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('logger_node', **kwargs)
-        declare_timing(self, fine=True)
-        declare(self, 'output_dir', 'ff_snap_ros_runs',
-                'Folder of the run files.')
-        declare(self, 'run_name', 'run', 'Base name of the run files; a '
-                'change names the run that starts at the next ~/reset.')
-        self.samples = declare(self, 'samples', 0, 'Write the run when this '
-                               'many periods are complete (0: never by '
-                               'count).', read_only=True, low=0)
-        declare(self, 'plot', True, 'Write the PNG plot with each save.')
-        declare(self, 'checkpoint_period', 5.0, 'Checkpoint while data '
-                'arrives [s, wall] (0: off).', read_only=True, low=0.0)
+        super().__init__(**kwargs)
+        self.samples = self.params['samples']
         self._j = len(self.joints)
         qos = DATA_QOS
         self.create_subscription(JointTrajectory, 'reference_fine',
                                  self._on_ref_fine, qos)
         self.create_subscription(JointTrajectory, 'output_fine',
                                  self._on_out_fine, qos)
-        self.create_subscription(
-            JointState, 'joint_states',
-            lambda m: self._on_values(m, 'y', 'position'), qos)
-        self.create_subscription(
-            JointState, 'feedforward_stamped',
-            lambda m: self._on_values(m, 'u_ff', 'effort'), qos)
-        self.create_subscription(
-            JointState, 'effort_command_stamped',
-            lambda m: self._on_values(m, 'u', 'effort'), qos)
+        for key, topic, fld in VALUES:
+            self.create_subscription(
+                JointState, topic,
+                lambda m, key=key, fld=fld: self._on_values(m, key, fld),
+                qos)
         self.create_service(Trigger, '~/save', self._on_save)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        add_matched_service(self)
-        period = self.get_parameter('checkpoint_period').value
+        period = self.params['checkpoint_period']
         if period > 0:
             self.create_timer(period, self._on_checkpoint,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.rejected = 0
         self.saved = []
         self._clear()
+
+    @classmethod
+    def endpoints(cls, params):
+        """Publish nothing; read the fine grids and the stamped values."""
+        return (), ('reference_fine', 'output_fine') + tuple(
+            topic for _, topic, _ in VALUES)
 
     def _clear(self):
         # A run's file name is bound when the run starts: a later change of
@@ -101,7 +112,7 @@ class LoggerNode(Node):
         self.run_name = self.get_parameter('run_name').value
         self.ref = {}          # k -> (N, J, 3)
         self.out = {}          # k -> (N, J)
-        self.vals = {'y': {}, 'u': {}, 'u_ff': {}}
+        self.vals = {key: {} for key, _, _ in VALUES}
         self.first = None
         self.complete = 0
         self.dirty = False
@@ -110,24 +121,11 @@ class LoggerNode(Node):
     def _on_ref_fine(self, msg):
         try:
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
-                                      self.h_ns)
+                                      self.h_ns, derivatives=3)
         except itf.InterfaceError as exc:
-            reject(self, 'reference_fine', exc)
+            self.reject('reference_fine', exc)
             return
-        perm = itf.name_permutation(msg.joint_names, self.joints)
-        pts = msg.points
-        try:
-            extra = np.array([[p.velocities, p.accelerations] for p in pts],
-                             dtype=float)          # (N, 2, J)
-            if extra.shape != (len(pts), 2, self._j):
-                raise ValueError
-        except ValueError:
-            reject(self, 'reference_fine', 'velocities and accelerations '
-                   'must have one value per joint')
-            return
-        if perm is not None:
-            extra = extra[:, :, perm]
-        self.ref[k] = np.concatenate([vals[:, None, :], extra], axis=1)
+        self.ref[k] = np.transpose(vals, (0, 2, 1))      # (N, 3, J)
         self._arrived(k)
 
     def _on_out_fine(self, msg):
@@ -135,7 +133,7 @@ class LoggerNode(Node):
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
                                       self.h_ns)
         except itf.InterfaceError as exc:
-            reject(self, 'output_fine', exc)
+            self.reject('output_fine', exc)
             return
         self.out[k] = vals
         self._arrived(k)
@@ -145,7 +143,7 @@ class LoggerNode(Node):
             k, v = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
                                            field)
         except itf.InterfaceError as exc:
-            reject(self, key, exc)
+            self.reject(key, exc)
             return
         self.vals[key][k] = v
         self.dirty = True
@@ -256,13 +254,11 @@ class LoggerNode(Node):
         response.message = ' '.join(paths) if paths else 'nothing recorded'
         return response
 
-    def _on_reset(self, request, response):
+    def on_reset(self):
+        """Save what is unwritten and start a new, empty run."""
         paths = self.save() if self.dirty else []
         self._clear()
-        response.success = True
-        response.message = ('saved %s; new run' % ' '.join(paths)
-                            if paths else 'new run')
-        return response
+        return 'saved %s; new run' % ' '.join(paths) if paths else 'new run'
 
     def shutdown(self):
         """Flush the recorded run when the node stops."""
@@ -272,7 +268,7 @@ class LoggerNode(Node):
 
 def main(args=None):
     """Run logger_node."""
-    return run(LoggerNode, args)
+    return LoggerNode.main(args)
 
 
 if __name__ == '__main__':

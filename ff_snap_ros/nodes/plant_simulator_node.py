@@ -12,6 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+
 """
 plant_simulator_node: the multi-modal stage, simulated exactly.
 
@@ -25,35 +26,34 @@ Topics (relative, remappable)
     of each period, for the logger.
     ``/clock`` (out, rosgraph_msgs/Clock): in lockstep mode only.
 
-Lockstep mode (default).  The simulator owns time.  For each sample k it
-publishes ``/clock = k Ts`` and y[k], then waits for the command.  The
-first valid command received after y[k] is u[k]; the plant integrates
-[k Ts, (k+1) Ts) exactly, publishes the fine grid of that period and moves
-on.  If no command arrives within ``input_timeout`` seconds (wall time),
-it holds the last input, counts the event in ``missed_inputs``, warns, and
-moves on: never a hang, never a crash (``input_timeout:=0`` waits forever,
-for debugging).  A run starts with ``~/start`` (or,
-with ``autostart``, once ``effort_command`` has a publisher and
-``joint_states`` a subscriber) and
-lasts ``samples`` samples (0: forever).  ``~/reset`` stops the run and
-returns the plant to its initial state; sample indices keep counting, so
-the clock never runs backwards.
+Lockstep mode (default, :class:`LockstepEngine`).  The simulator owns
+time.  For each sample k it publishes ``/clock = k Ts`` and y[k], then
+waits for the command.  The first valid command received after y[k] is
+u[k]; the plant integrates [k Ts, (k+1) Ts) exactly, publishes the fine
+grid of that period and moves on.  If no command arrives within
+``input_timeout`` seconds (wall time), it holds the last input, counts the
+event in ``missed_inputs``, warns, and moves on: never a hang, never a
+crash (``input_timeout:=0`` waits forever, for debugging).  A run starts
+with ``~/start`` (or, with ``autostart``, once ``effort_command`` has a
+publisher and ``joint_states`` a subscriber) and lasts ``samples`` samples
+(0: forever).  ``~/reset`` stops the run and returns the plant to its
+initial state; sample indices keep counting, so the clock never runs
+backwards.
 
-Real-time mode.  A wall-clock timer at Ts publishes y[k] and the fine grid
-of the period before; an input is held from the instant it arrives, and the
-state is propagated exactly (matrix exponential) between input changes.
-Only this 5 ms loop rides on a ROS timer; the fine grid does not.  Coulomb
-friction and the one-sample delay are lockstep options and are refused in
-real time.
+Real-time mode (:class:`RealtimeEngine`).  A timer at Ts on the ROS clock
+publishes y[k] and every fine-grid period completed before it; an input is
+held from the instant it arrives, and the state is propagated exactly
+between input changes by the closed forms of
+:class:`ff_snap_ros.core.realtime.RealtimePlant` (no matrix exponential
+per point).  Coulomb friction and the one-sample delay are lockstep options
+and are refused in real time.
 """
 
 import collections
 import math
 import time
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -62,180 +62,162 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import plant as pl
-from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, INPUT_QOS,
-                                      ParameterError, reject, run, value)
+from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.realtime import RealtimePlant
+from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
+from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
+from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
+                                          ParameterTable, per_joint_list,
+                                          plant_model_group)
+
+MODEL = plant_model_group('model.', 'the simulated (true) plant')
+OPTIONS = dataclass_group('options.', pl.PlantOptions)
+
+PARAMETERS = ParameterTable(
+    TIMING, FINE,
+    Param('mode', 'lockstep', "'lockstep' (owns /clock) or 'realtime'."),
+    Param('input_timeout', 1.0, 'Lockstep: wait for u[k] this long [s, '
+          'wall], then hold the last input (0: wait forever).', low=0.0,
+          high=3600.0),
+    Param('samples', 0, 'Run length [samples] (0: forever).', low=0,
+          high=2 ** 31 - 1),
+    Param('autostart', True, 'Start when effort_command has a publisher '
+          'and joint_states a subscriber.'),
+    Param('command_transient_local', False, 'Subscribe to effort_command '
+          'with transient-local durability (lockstep with feedback_node: no'
+          ' command lost at start; needs a transient-local publisher).'),
+    MODEL,
+    per_joint_list('mass_scale', 1.0, 'Per-joint mass factor (mismatch).',
+                   1e-6, 1e6),
+    per_joint_list('frequency_scale', 1.0, 'Per-joint factor on every mode '
+                   'frequency (mismatch).', 1e-6, 1e6),
+    per_joint_list('initial_position', 0.0, 'Per-joint initial position '
+                   '(at rest) [unit].', -1e9, 1e9),
+    OPTIONS,
+)
 
 
-def plants_from(values, joints, ts, substeps):
-    """Per-joint simulators from a dict of parameter values (or raise)."""
-    base = pl.ModalModel(m=values['model.m'], k=tuple(values['model.k']),
-                         zeta=tuple(values['model.zeta']),
-                         omega=tuple(values['model.omega']),
-                         viscous=values['model.viscous'],
-                         allow_any_gain=values['model.allow_any_gain'])
-    opts = pl.PlantOptions(
-        coulomb=values['options.coulomb'],
-        saturation=(values['options.saturation']
-                    if values['options.saturation'] > 0 else math.inf),
-        quantization=values['options.quantization'],
-        noise_std=values['options.noise_std'],
-        seed=values['options.seed'], delay=values['options.delay'])
-    return pl.joint_plants(base, joints, ts, substeps, opts,
-                           values['mass_scale'], values['frequency_scale'],
-                           values['initial_position'])
+def plants_from(values):
+    """Per-joint simulators from the node's parameter values (or raise)."""
+    return pl.joint_plants(
+        MODEL.build(values), len(values['joints']), values['ts'],
+        values['substeps'], OPTIONS.build(values), values['mass_scale'],
+        values['frequency_scale'], values['initial_position'])
 
 
-PARAMS = ('model.m', 'model.k', 'model.zeta', 'model.omega', 'model.viscous',
-          'model.allow_any_gain', 'mass_scale', 'frequency_scale',
-          'initial_position', 'options.coulomb', 'options.saturation',
-          'options.quantization', 'options.noise_std', 'options.seed',
-          'options.delay')
-
-
-class PlantSimulatorNode(Node):
+class PlantSimulatorNode(LoopNode):
     """Plant simulator; see the module docstring."""
 
+    NAME = 'plant_simulator_node'
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('plant_simulator_node', **kwargs)
-        declare_timing(self, fine=True)
-        self.mode = declare(self, 'mode', 'lockstep',
-                            "'lockstep' (owns /clock) or 'realtime'.",
-                            read_only=True)
-        self.timeout = declare(self, 'input_timeout', 1.0,
-                               'Lockstep: wait for u[k] this long [s, wall]'
-                               ', then hold the last input (0: wait '
-                               'forever).', read_only=True, low=0.0,
-                               high=3600.0)
-        self.samples = declare(self, 'samples', 0,
-                               'Run length [samples] (0: forever).',
-                               read_only=True, low=0)
-        self.autostart = declare(self, 'autostart', True,
-                                 'Start when effort_command has a publisher '
-                                 'and joint_states a subscriber.',
-                                 read_only=True)
-        self.command_latched = declare(
-            self, 'command_transient_local', False, 'Subscribe to '
-            'effort_command with transient-local durability (lockstep with '
-            'feedback_node: no command lost at start; needs a transient-local'
-            ' publisher).', read_only=True)
-        m = pl.ModalModel()
-        ro = dict(read_only=True)
-        declare(self, 'model.m', m.m, 'Mass [kg].', **ro)
-        declare(self, 'model.k', list(m.k), 'Mode gains (+-1).', **ro)
-        declare(self, 'model.zeta', list(m.zeta), 'Mode damping [-].', **ro)
-        declare(self, 'model.omega', list(m.omega), 'Mode frequencies '
-                '[rad/s].', **ro)
-        declare(self, 'model.viscous', 0.0, 'Viscous friction [N s/m].',
-                **ro)
-        declare(self, 'model.allow_any_gain', False, 'Accept mode gains '
-                'other than +-1.', **ro)
-        declare(self, 'mass_scale', [], 'Per-joint mass factor (mismatch; '
-                'empty: 1).', array_type=float, **ro)
-        declare(self, 'frequency_scale', [], 'Per-joint factor on every '
-                'mode frequency (empty: 1).', array_type=float, **ro)
-        declare(self, 'initial_position', [], 'Per-joint initial position '
-                '(at rest; empty: 0).', array_type=float, **ro)
-        declare(self, 'options.coulomb', 0.0, 'Coulomb friction [N].', **ro)
-        declare(self, 'options.saturation', 0.0, 'Input limit [N] (0: '
-                'none).', **ro)
-        declare(self, 'options.quantization', 0.0, 'Encoder resolution '
-                '[unit] (0: none).', **ro)
-        declare(self, 'options.noise_std', 0.0, 'Measurement noise std '
-                '[unit].', **ro)
-        declare(self, 'options.seed', 0, 'Noise seed (joint j: seed + j).',
-                **ro)
-        declare(self, 'options.delay', False, 'One-sample computational '
-                'delay.', **ro)
-        try:
-            if self.mode not in ('lockstep', 'realtime'):
-                raise ValueError("mode must be 'lockstep' or 'realtime', got"
-                                 ' %r' % self.mode)
-            values = {n: value(self, n) for n in PARAMS}
-            if self.mode == 'realtime' and (values['options.coulomb'] > 0
-                                            or values['options.delay']):
-                raise ValueError('options.coulomb and options.delay are '
-                                 'lockstep options (real time propagates '
-                                 'the linear model between input changes)')
-            self.plants = plants_from(values, len(self.joints), self.ts,
-                                      self.substeps)
-        except ValueError as exc:
-            raise ParameterError(str(exc)) from None
+        super().__init__(**kwargs)
+        p = self.params
+        self.mode = p['mode']
+        if self.mode not in ENGINES:
+            raise ConfigurationError('mode must be one of %s, got %r'
+                                     % (sorted(ENGINES), self.mode))
+        self.plants = plants_from(p)
         self.pub_y = self.create_publisher(JointState, 'joint_states',
                                            DATA_QOS)
         self.pub_fine = self.create_publisher(JointTrajectory, 'output_fine',
                                               DATA_QOS)
         self.create_subscription(
             Float64MultiArray, 'effort_command', self._on_command,
-            DATA_QOS if self.command_latched else INPUT_QOS)
+            DATA_QOS if p['command_transient_local'] else INPUT_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        add_matched_service(self)
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                                    self.substeps)
-        self.u = np.zeros(len(self.joints))   # last valid input
+        self.fine_packer = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
+                                          self.substeps)
+        self.steps = 0
+        self.engine = ENGINES[self.mode](self)
+        self.get_logger().info('plant: %d joints, %s, %s'
+                               % (len(self.joints), self.mode,
+                                  self.plants.sims[0].model))
+
+    @classmethod
+    def endpoints(cls, params):
+        """Publish the measurement and the fine grid; read the command."""
+        return ('joint_states', 'output_fine'), ('effort_command',)
+
+    def publish_y(self, k, y):
+        """Publish the measurement of sample k."""
+        self.pub_y.publish(itf.pack_joint_values(self.joints, k, self.ts_ns,
+                                                 y))
+
+    def publish_fine(self, k, values):
+        """Publish the true output on the fine grid of period k, (N, J)."""
+        self.pub_fine.publish(self.fine_packer.pack(k, values))
+
+    def _on_start(self, request, response):
+        response.success, response.message = self.engine.start()
+        return response
+
+    def on_reset(self):
+        """Stop any run and return the plant to its initial state."""
+        return self.engine.reset()
+
+    def _on_command(self, msg):
+        try:
+            u = itf.unpack_command(msg, len(self.joints))
+        except itf.InterfaceError as exc:
+            self.reject('command', '%s; keeping the last valid input' % exc)
+            return
+        self.engine.command(u)
+
+
+class LockstepEngine:
+    """The plant owns /clock and waits for u[k] after publishing y[k]."""
+
+    def __init__(self, node):
+        self.node = node
+        self.timeout = node.params['input_timeout']
+        self.samples = node.params['samples']
+        self.pub_clock = node.create_publisher(ClockMsg, '/clock', 10)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.u = [0.0] * len(node.joints)     # last valid input
         self.k = 0                   # next sample index
         self.run_start = None
         self.running = False
         self.waiting = False
         self.missed_inputs = 0
-        self.rejected = 0
-        self.steps = 0
         self._timeout_timer = None
-        # Lockstep round trip y[k] published -> u[k] received [s], for the
-        # log and the benchmarks.
+        # y[k] published -> u[k] received [s], for the log and benchmarks.
         self.latencies = collections.deque(maxlen=100000)
         self._t_y = None
-        if self.mode == 'lockstep':
-            self.pub_clock = self.create_publisher(ClockMsg, '/clock', 10)
-            if self.autostart:
-                self._auto = self.create_timer(0.1, self._on_autostart,
-                                               clock=self._steady)
-        else:
-            self._rt_setup()
-        self.get_logger().info('plant: %d joints, %s, %s'
-                               % (len(self.joints), self.mode,
-                                  self.plants.sims[0].model))
-
-    # -- services ------------------------------------------------------------
+        if node.params['autostart']:
+            self._auto = node.create_timer(0.1, self._on_autostart,
+                                           clock=self.steady)
 
     def _on_autostart(self):
-        if self.running or self.steps:
-            self.destroy_timer(self._auto)
+        node = self.node
+        if self.running or node.steps:
+            node.destroy_timer(self._auto)
             return
-        if self.count_publishers(self.resolve_topic_name(
-                'effort_command')) > 0 and self.pub_y.get_subscription_count(
-                ) > 0:
-            self.destroy_timer(self._auto)
+        if node.count_publishers(node.resolve_topic_name(
+                'effort_command')) > 0 and \
+                node.pub_y.get_subscription_count() > 0:
+            node.destroy_timer(self._auto)
             self.begin()
 
-    def _on_start(self, request, response):
-        if self.mode != 'lockstep':
-            response.success = False
-            response.message = 'start is for lockstep mode'
-            return response
+    def start(self):
+        """Serve ``~/start``: begin a run; return (success, message)."""
         self.begin()
-        response.success = True
-        response.message = 'run started at sample %d' % self.k
-        return response
+        return True, 'run started at sample %d' % self.k
 
-    def _on_reset(self, request, response):
+    def reset(self):
+        """Serve ``~/reset``."""
         self.stop()
-        self.plants.reset()
-        self.u[:] = 0.0
-        response.success = True
-        response.message = 'plant at rest; next sample %d' % self.k
-        return response
-
-    # -- lockstep ------------------------------------------------------------
+        self.node.plants.reset()
+        self.u = [0.0] * len(self.node.joints)
+        return 'plant at rest; next sample %d' % self.k
 
     def begin(self):
         """Reset to the initial state and start a lockstep run."""
         self.stop()
         self.latencies.clear()
-        self.plants.reset()
-        self.u[:] = 0.0
+        self.node.plants.reset()
+        self.u = [0.0] * len(self.node.joints)
         self.run_start = self.k
         self.running = True
         self._publish_sample()
@@ -248,18 +230,17 @@ class PlantSimulatorNode(Node):
 
     def _publish_sample(self):
         clock = ClockMsg()
-        clock.clock = itf.to_time(self.k * self.ts_ns)
+        clock.clock = itf.to_time(self.k * self.node.ts_ns)
         self.pub_clock.publish(clock)
-        self.pub_y.publish(itf.pack_joint_values(
-            self.joints, self.k, self.ts_ns, self.plants.measure()))
+        self.node.publish_y(self.k, self.node.plants.measure())
         self._t_y = time.perf_counter()
         self.waiting = True
         if self.timeout > 0:
             # One timer for the whole run, re-armed per sample (cheaper
             # than creating one per sample on the hot path).
             if self._timeout_timer is None:
-                self._timeout_timer = self.create_timer(
-                    self.timeout, self._on_timeout, clock=self._steady)
+                self._timeout_timer = self.node.create_timer(
+                    self.timeout, self._on_timeout, clock=self.steady)
             else:
                 self._timeout_timer.reset()
 
@@ -272,117 +253,93 @@ class PlantSimulatorNode(Node):
         if not (self.running and self.waiting):
             return
         self.missed_inputs += 1
-        self.get_logger().warn('no command for sample %d within %.3f s: held'
-                               ' the last input (%d missed)'
-                               % (self.k, self.timeout, self.missed_inputs),
-                               throttle_duration_sec=1.0)
+        self.node.get_logger().warn(
+            'no command for sample %d within %.3f s: held the last input (%d'
+            ' missed)' % (self.k, self.timeout, self.missed_inputs),
+            throttle_duration_sec=1.0)
         self._advance()
 
     def _advance(self):
         self.waiting = False
         self._cancel_timeout()
-        fine = self.plants.step(self.u)
-        self.pub_fine.publish(self._fine.pack(self.k, fine.T))
+        node = self.node
+        fine = node.plants.step(self.u)
+        node.publish_fine(self.k, fine.T)
         self.k += 1
-        self.steps += 1
+        node.steps += 1
         if self.samples and self.k - self.run_start >= self.samples:
             self.stop()
             lat = sorted(self.latencies)
             med = lat[len(lat) // 2] * 1e6 if lat else math.nan
-            self.get_logger().info(
+            node.get_logger().info(
                 'run complete: %d samples, %d missed inputs, median y -> u '
                 'round trip %.0f us' % (self.samples, self.missed_inputs,
                                         med))
             return
         self._publish_sample()
 
-    def _on_command(self, msg):
-        try:
-            u = itf.unpack_command(msg, len(self.joints))
-        except itf.InterfaceError as exc:
-            reject(self, 'command', '%s; keeping the last valid input' % exc)
-            return
-        if self.mode == 'realtime':
-            self._rt_input(u)
-            return
+    def command(self, u):
+        """Take a valid command: it is u[k] if the plant waits for one."""
         self.u = u
         if self.running and self.waiting:
             self.latencies.append(time.perf_counter() - self._t_y)
             self._advance()
 
-    # -- real time -----------------------------------------------------------
 
-    def _rt_setup(self):
-        self._rt_t = None            # ns of the state
-        self._rt_t0 = None           # ns where the simulation started
-        self._rt_fine = {}           # grid ns -> true output per joint
-        # (arrival ns, input) of every accepted command: for diagnostics
-        # and for replaying a real-time run offline.
-        self.input_events = collections.deque(maxlen=100000)
-        self.create_timer(self.ts, self._rt_tick)
+class RealtimeEngine:
+    """A timer at Ts; inputs held from their arrival, exact propagation."""
 
-    def _rt_propagate(self, t_ns):
-        """
-        Record the fine points in [t_state, t_ns) and move the state there.
+    def __init__(self, node):
+        opts = node.plants.sims[0].options
+        if opts.coulomb > 0 or opts.delay:
+            raise ConfigurationError(
+                'options.coulomb and options.delay are lockstep options (real'
+                ' time propagates the linear model between input changes)')
+        self.node = node
+        self.plant = RealtimePlant(node.plants)
+        # (arrival ns, input) of the recent accepted commands: for
+        # diagnostics and for replaying a real-time run offline.
+        self.input_events = collections.deque(maxlen=10000)
+        node.create_timer(node.ts, self._tick)
 
-        The state's time never goes back: a tick that comes after an input
-        which arrived later than the tick's sample instant changes nothing.
-        """
-        if self._rt_t is None:
-            self._rt_t = self._rt_t0 = t_ns
-            return
-        if t_ns <= self._rt_t:
-            return
-        g = -(-self._rt_t // self.h_ns) * self.h_ns
-        while g < t_ns:
-            dt = (g - self._rt_t) * 1e-9
-            self._rt_fine[g] = [s.output_after(dt, u) for s, u in
-                                zip(self.plants.sims, self.u)]
-            g += self.h_ns
-        dt = (t_ns - self._rt_t) * 1e-9
-        for s, u in zip(self.plants.sims, self.u):
-            s.propagate(dt, u)
-        self._rt_t = t_ns
+    @property
+    def missed_inputs(self):
+        """Return the inputs that arrived after the state had moved on."""
+        return self.plant.counters.late_inputs
 
-    def _rt_input(self, u):
-        now = self.get_clock().now().nanoseconds
-        self._rt_propagate(now)
-        self.u = u
+    def start(self):
+        """Serve ``~/start``: not in real time."""
+        return False, 'start is for lockstep mode'
+
+    def reset(self):
+        """Serve ``~/reset``: back to the initial state, now."""
+        self.plant.reset()
+        return 'plant at rest'
+
+    def command(self, u):
+        """Hold ``u`` from its arrival instant."""
+        now = self.node.get_clock().now().nanoseconds
+        self.plant.input(now, u)
         self.input_events.append((now, u.copy()))
 
-    def _rt_tick(self):
-        now = self.get_clock().now().nanoseconds
-        k = now // self.ts_ns
-        if self._rt_t is not None and k <= self.k:
+    def _tick(self):
+        node = self.node
+        got = self.plant.tick(node.get_clock().now().nanoseconds)
+        if got is None:
             return                   # jitter: this sample is out already
-        t_k = k * self.ts_ns
-        self._rt_propagate(t_k)
-        # Every period whose points all lie before the state is complete.
-        for kk in sorted({g // self.ts_ns for g in self._rt_fine}):
-            grid = [kk * self.ts_ns + i * self.h_ns
-                    for i in range(self.substeps)]
-            if grid[-1] >= self._rt_t:
-                break
-            if all(g in self._rt_fine for g in grid):
-                self.pub_fine.publish(itf.pack_fine(
-                    self.joints, kk, self.ts_ns, self.h_ns,
-                    np.array([self._rt_fine[g] for g in grid])))
-            for g in grid:
-                self._rt_fine.pop(g, None)
-        # y[k] is the output at k Ts exactly, even if the state is past it.
-        true = self._rt_fine.get(t_k)
-        if true is None:
-            true = self.plants.outputs()
-        self.k = k
-        self.steps += 1
-        self.pub_y.publish(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, [s.measure(y) for s, y in zip(
-                self.plants.sims, true)]))
+        for kk, values in self.plant.completed():
+            node.publish_fine(kk, values)
+        k, y = got
+        node.steps += 1
+        node.publish_y(k, y)
+
+
+ENGINES = {'lockstep': LockstepEngine, 'realtime': RealtimeEngine}
 
 
 def main(args=None):
     """Run plant_simulator_node."""
-    return run(PlantSimulatorNode, args)
+    return PlantSimulatorNode.main(args)
 
 
 if __name__ == '__main__':

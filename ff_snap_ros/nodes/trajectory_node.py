@@ -36,89 +36,102 @@ accepted change takes effect at the next ``~/reset``.
 """
 
 import numpy as np
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
-from ff_snap_ros.nodes.common import (add_matched_service, DATA_QOS, declare,
-                                      declare_timing, ParameterError, reject,
-                                      result, run, value)
+from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
+from ff_snap_ros.nodes.common import DATA_QOS, result
+from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
+                                          per_joint_list)
 
-PLAN_PARAMS = ('moves', 'scale', 'start', 'v', 'a', 'j', 'd', 'dwell',
-               'start_delay', 'repeat', 'quantize')
+mv = paper.MOVE
+_BOUND = dict(low=0.0, high=1e15, read_only=False)
+
+#: The parameters that plan the reference (changeable; next ~/reset).
+PLAN = (
+    Param('moves', list(mv['moves']), 'Signed move distances [rad or m], '
+          'run in order.', low=-1e6, high=1e6, read_only=False),
+    per_joint_list('scale', 1.0, 'Per-joint factor on the distances.',
+                   -1e6, 1e6, read_only=False),
+    per_joint_list('start', 0.0, 'Per-joint start position [unit].', -1e9,
+                   1e9, read_only=False),
+    Param('v', mv['v'], 'Velocity bound [unit/s].', **_BOUND),
+    Param('a', mv['a'], 'Acceleration bound [unit/s^2].', **_BOUND),
+    Param('j', mv['j'], 'Jerk bound [unit/s^3].', **_BOUND),
+    Param('d', mv['d'], 'Snap bound [unit/s^4].', **_BOUND),
+    Param('dwell', mv['dwell'], 'Dwell after each move [s].', low=0.0,
+          high=3600.0, read_only=False),
+    Param('start_delay', mv['start_delay'], 'Rest before the first move '
+          '[s].', low=0.0, high=3600.0, read_only=False),
+    Param('repeat', mv['repeat'], 'Runs of the move list.', low=1,
+          high=10000, read_only=False),
+    Param('quantize', mv['quantize'], 'Round phases up to whole samples.',
+          read_only=False),
+)
+PLAN_PARAMS = tuple(p.name for p in PLAN)
+
+PARAMETERS = ParameterTable(
+    TIMING, FINE,
+    Param('preview', paper.PREVIEW, 'Samples published ahead of the due '
+          'sample (>= the highest mr order, 4 by default).', low=0,
+          high=1000),
+    Param('time_shift', 0.0, 'Reference evaluated at k Ts + shift [s] '
+          '(Ts/2: the half-sample baseline).', low=-1.0, high=1.0),
+    Param('sync', 'timer', "'timer' (ROS clock) or 'measurement' (lockstep"
+          ' handshake on joint_states).'),
+    PLAN,
+)
+
+SYNCS = ('timer', 'measurement')
 
 
-def reference_from(values, joints, ts):
-    """Plan the reference from a dict of parameter values (or raise)."""
+def reference_from(values, ts):
+    """Plan the reference from the node's parameter values (or raise)."""
     moves = list(values['moves'])
     if not moves:
-        raise ValueError('moves must not be empty')
+        raise ConfigurationError('moves must not be empty')
     return tr.plan_joints(
-        joints, moves, values['v'], values['a'], values['j'], values['d'],
-        scale=list(values['scale']), start=list(values['start']),
-        dwell=values['dwell'], delay=values['start_delay'],
-        repeat=values['repeat'], ts=ts, quantize=values['quantize'])
+        len(values['joints']), moves, values['v'], values['a'],
+        values['j'], values['d'], scale=list(values['scale']),
+        start=list(values['start']), dwell=values['dwell'],
+        delay=values['start_delay'], repeat=values['repeat'], ts=ts,
+        quantize=values['quantize'])
 
 
-class TrajectoryNode(Node):
+class TrajectoryNode(LoopNode):
     """Reference publisher; see the module docstring."""
 
+    NAME = 'trajectory_node'
+    PARAMETERS = PARAMETERS
+
     def __init__(self, **kwargs):
-        super().__init__('trajectory_node', **kwargs)
-        mv = paper.MOVE
-        declare_timing(self, fine=True)
-        self.preview = declare(
-            self, 'preview', paper.PREVIEW, 'Samples published ahead of the due sample '
-            '(>= the highest mr order, 4 by default).', read_only=True,
-            low=0, high=1000)
-        self.time_shift = declare(
-            self, 'time_shift', 0.0, 'Reference evaluated at k Ts + shift '
-            '[s] (Ts/2: the half-sample baseline).', read_only=True,
-            low=-1.0, high=1.0)
-        self.sync = declare(self, 'sync', 'timer',
-                            "'timer' (ROS clock) or 'measurement' (lockstep "
-                            'handshake on joint_states).', read_only=True)
-        declare(self, 'moves', list(mv['moves']),
-                'Signed move distances [rad or m], run in order.')
-        declare(self, 'scale', [], 'Per-joint factor on the distances '
-                '(empty: 1).', array_type=float)
-        declare(self, 'start', [], 'Per-joint start position (empty: 0).',
-                array_type=float)
-        declare(self, 'v', mv['v'], 'Velocity bound [unit/s].', low=0.0)
-        declare(self, 'a', mv['a'], 'Acceleration bound [unit/s^2].',
-                low=0.0)
-        declare(self, 'j', mv['j'], 'Jerk bound [unit/s^3].', low=0.0)
-        declare(self, 'd', mv['d'], 'Snap bound [unit/s^4].', low=0.0)
-        declare(self, 'dwell', mv['dwell'], 'Dwell after each move [s].',
-                low=0.0)
-        declare(self, 'start_delay', mv['delay'], 'Rest before the first '
-                'move [s].', low=0.0)
-        declare(self, 'repeat', 1, 'Runs of the move list.', low=1)
-        declare(self, 'quantize', False, 'Round phases up to whole samples.')
+        super().__init__(**kwargs)
+        p = self.params
+        self.preview = p['preview']
+        self.time_shift = p['time_shift']
+        self.sync = p['sync']
+        if self.sync not in SYNCS:
+            raise ConfigurationError('sync must be one of %s, got %r'
+                                     % (SYNCS, self.sync))
         try:
-            if self.sync not in ('timer', 'measurement'):
-                raise ValueError("sync must be 'timer' or 'measurement', "
-                                 'got %r' % self.sync)
-            self.reference = reference_from(self._plan_values(), len(
-                self.joints), self.ts)
+            self.reference = reference_from(p, self.ts)
         except ValueError as exc:
-            raise ParameterError(str(exc)) from None
+            # The planner's argument checks (core/trajectory.py) raise
+            # ValueError; they are configuration errors here.
+            raise ConfigurationError(str(exc)) from None
         self._next_reference = None
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
                                          DATA_QOS)
         self.pub_fine = self.create_publisher(JointTrajectory,
                                               'reference_fine', DATA_QOS)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        add_matched_service(self)
         self.epoch = None            # index of the reference's t = 0
         self.published = None        # last sample index published
         self.last_tick = None
-        self.rejected = 0
         self._fine_offsets = np.arange(self.substeps) * (self.ts
                                                          / self.substeps)
         self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
@@ -133,8 +146,15 @@ class TrajectoryNode(Node):
             % (len(self.joints), self.reference.duration, self.preview,
                self.sync))
 
+    @classmethod
+    def endpoints(cls, params):
+        """Publish r with preview and on the fine grid; read y if synced."""
+        subs = ('joint_states',) if params['sync'] == 'measurement' else ()
+        return ('reference', 'reference_fine'), subs
+
     def _plan_values(self, overrides=None):
-        values = {n: value(self, n) for n in PLAN_PARAMS}
+        values = {n: self.get_parameter(n).value for n in PLAN_PARAMS}
+        values['joints'] = self.joints
         for p in overrides or ():
             values[p.name] = p.value
         return values
@@ -143,8 +163,7 @@ class TrajectoryNode(Node):
         if not any(p.name in PLAN_PARAMS for p in params):
             return result(True)
         try:
-            ref = reference_from(self._plan_values(params), len(self.joints),
-                                 self.ts)
+            ref = reference_from(self._plan_values(params), self.ts)
         except (ValueError, TypeError) as exc:
             self.get_logger().warn('parameter change rejected: %s' % exc)
             return result(False, str(exc))
@@ -153,16 +172,15 @@ class TrajectoryNode(Node):
                                'at the next ~/reset' % ref.duration)
         return result(True)
 
-    def _on_reset(self, request, response):
+    def on_reset(self):
+        """Restart the reference (the accepted new one, if any)."""
         if self._next_reference is not None:
             self.reference = self._next_reference
             self._next_reference = None
         self.epoch = None
         self.published = None
         self.last_tick = None
-        response.success = True
-        response.message = 'reference restarts at the next sample'
-        return response
+        return 'reference restarts at the next sample'
 
     # -- publishing ----------------------------------------------------------
 
@@ -214,14 +232,14 @@ class TrajectoryNode(Node):
         try:
             k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
-            reject(self, 'measurement', exc)
+            self.reject('measurement', exc)
             return
         self.tick(k)
 
 
 def main(args=None):
     """Run trajectory_node."""
-    return run(TrajectoryNode, args)
+    return TrajectoryNode.main(args)
 
 
 if __name__ == '__main__':
