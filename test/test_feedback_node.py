@@ -1,0 +1,99 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""feedback_node over real DDS: u = K (r - y) + u_ff and its input rules."""
+
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import control as ct
+from ff_snap_ros.core import trajectory as tr
+from ff_snap_ros.nodes.feedback_node import FeedbackNode
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rosutil import Probe, spin, spin_for
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+pytestmark = pytest.mark.ros
+TS_NS = 5_000_000
+JOINTS = ['a', 'b']
+
+
+def reference(k):
+    ref = tr.plan_joints(2, [0.05, -0.05], 0.5, 20.0, 2000.0, 4e5,
+                         scale=[1.0, 2.0], dwell=0.05, delay=0.01)
+    return np.transpose(ref.evaluate(np.arange(k) * 0.005), (1, 0, 2))
+
+
+def feedback_loop(ctx, executor, timeout):
+    """Start feedback_node and a probe that feeds it and records commands."""
+    node = FeedbackNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('input_timeout', value=timeout)])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    cmds = probe.listen(JointState, 'effort_command_stamped')
+    ref = probe.publisher(JointTrajectory, 'reference')
+    ff = probe.publisher(JointState, 'feedforward_stamped')
+    y = probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/feedforward_stamped', subscribers=1)
+         and probe.matched('/reference', subscribers=1))
+    return node, cmds, ref, ff, y
+
+
+def test_feedback_node_rules(ros, executor):
+    """Check u = K e + u_ff; a missing u_ff uses 0 (counted), no raise."""
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    x = reference(10)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
+    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
+    spin_for(executor, 0.2)
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.001, -0.002]))
+    spin(executor, lambda: len(cmds) == 1)
+    b, a = ct.design(ct.ControllerDesign(), 0.005)
+    k = ct.Controller(b, a, 2)
+    expect = k.step(x[0, :, 0] - np.array([0.001, -0.002])) + [1.0, 2.0]
+    np.testing.assert_allclose(cmds[0].effort, expect, rtol=1e-15)
+    # Sample 1 without u_ff: feedback only, counted.
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 2)
+    assert node.late_feedforward == 1
+    np.testing.assert_allclose(cmds[1].effort, k.step(x[1, :, 0]),
+                               rtol=1e-15)
+    # A malformed measurement is rejected; the node stays up.
+    y.publish(itf.pack_joint_values(['a'], 2, TS_NS, [0.0]))
+    spin(executor, lambda: node.rejected == 1)
+
+
+def test_feedback_drops_an_overtaken_sample(ros, executor):
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 30.0)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, reference(10)))
+    # Sample 0 waits for u_ff[0]; y[1] overtakes it (the plant held).
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.pending is not None)
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.dropped == 1)
+    ff.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [1.0, 1.0],
+                                     'effort'))
+    spin(executor, lambda: len(cmds) == 1)
+    k, _ = itf.unpack_joint_values(cmds[0], JOINTS, TS_NS, 'effort')
+    assert k == 1                          # never a late command for 0
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin_for(executor, 0.3)                # a repeated y[1] is ignored
+    assert len(cmds) == 1 and node.pending is None

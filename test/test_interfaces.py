@@ -1,0 +1,146 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""Message layouts without DDS: pack, unpack and validation."""
+
+from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core.errors import InterfaceError
+import numpy as np
+import pytest
+
+TS_NS = 5_000_000
+H_NS = 250_000
+NAMES = ['a', 'b']
+
+
+def states(p=3, j=2):
+    rng = np.random.default_rng(1)
+    return rng.standard_normal((p, j, itf.STATE_WIDTH))
+
+
+def test_period_ns_exact_and_refused():
+    assert itf.period_ns(5e-3) == TS_NS
+    assert itf.period_ns(0.00025) == H_NS
+    for bad in (0.0, -1.0, float('nan'), float('inf'), 1e-10 / 3, 'x'):
+        with pytest.raises(ValueError):
+            itf.period_ns(bad)
+
+
+def test_index_of_and_stamps():
+    assert itf.index_of(7 * TS_NS, TS_NS) == 7
+    with pytest.raises(InterfaceError, match='not on the'):
+        itf.index_of(7 * TS_NS + 1, TS_NS)
+    t = itf.to_time(3_123_456_789)
+    assert (t.sec, t.nanosec) == (3, 123_456_789)
+    assert itf.stamp_ns(t) == 3_123_456_789
+
+
+def test_name_permutation():
+    assert itf.name_permutation(['a', 'b'], NAMES) is None
+    np.testing.assert_array_equal(itf.name_permutation(['b', 'a'], NAMES),
+                                  [1, 0])
+    for bad in (['a'], ['a', 'c'], ['a', 'a'], ['a', 'b', 'c']):
+        with pytest.raises(InterfaceError, match='do not match'):
+            itf.name_permutation(bad, NAMES)
+
+
+def test_reference_round_trip_and_reordered_names():
+    x = states()
+    msg = itf.pack_reference(NAMES, 11, TS_NS, x)
+    k0, got = itf.unpack_reference(msg, NAMES, TS_NS)
+    assert k0 == 11
+    np.testing.assert_array_equal(got, x)
+    # The same samples with the joints in the other order.
+    k0, got = itf.unpack_reference(msg, ['b', 'a'], TS_NS)
+    np.testing.assert_array_equal(got, x[:, ::-1])
+
+
+@pytest.mark.parametrize('damage,reason', [
+    (lambda m: setattr(m, 'points', []), 'no points'),
+    (lambda m: m.points[1].positions.pop(), 'expected 2 positions'),
+    (lambda m: setattr(m.points[0], 'effort', [0.0] * 3), 'effort'),
+    (lambda m: setattr(m.points[2].time_from_start, 'nanosec', 1),
+     'time_from_start'),
+    (lambda m: setattr(m.header.stamp, 'nanosec', 17), 'not on the'),
+    (lambda m: m.points[0].velocities.__setitem__(1, float('nan')),
+     'non-finite'),
+    (lambda m: setattr(m, 'joint_names', ['a', 'x']), 'do not match'),
+])
+def test_reference_validation(damage, reason):
+    msg = itf.pack_reference(NAMES, 0, TS_NS, states())
+    damage(msg)
+    with pytest.raises(InterfaceError, match=reason):
+        itf.unpack_reference(msg, NAMES, TS_NS)
+
+
+def test_fine_round_trip_packer_and_derivatives():
+    vals = np.arange(20 * 2 * 3, dtype=float).reshape(20, 2, 3)
+    msg = itf.pack_fine(NAMES, 4, TS_NS, H_NS, vals[:, :, 0])
+    k, got = itf.unpack_fine(msg, NAMES, TS_NS, H_NS)
+    assert k == 4
+    np.testing.assert_array_equal(got, vals[:, :, 0])
+    packer = itf.FinePacker(NAMES, TS_NS, H_NS, 20)
+    msg = packer.pack(9, vals)
+    k, got = itf.unpack_fine(msg, ['b', 'a'], TS_NS, H_NS, derivatives=3)
+    assert k == 9
+    np.testing.assert_array_equal(got, vals[:, ::-1, :])
+    # Positions alone do not satisfy a three-derivative reader.
+    msg = itf.pack_fine(NAMES, 4, TS_NS, H_NS, vals[:, :, 0])
+    with pytest.raises(InterfaceError, match='velocities'):
+        itf.unpack_fine(msg, NAMES, TS_NS, H_NS, derivatives=3)
+
+
+@pytest.mark.parametrize('damage,reason', [
+    (lambda m: m.points.pop(), 'must have 20 points'),
+    (lambda m: setattr(m.points[3].time_from_start, 'nanosec', 1),
+     'time_from_start'),
+    (lambda m: m.points[5].positions.append(0.0), 'expected 2 positions'),
+    (lambda m: m.points[5].positions.__setitem__(0, float('inf')),
+     'non-finite'),
+])
+def test_fine_validation(damage, reason):
+    msg = itf.pack_fine(NAMES, 0, TS_NS, H_NS, np.zeros((20, 2)))
+    damage(msg)
+    with pytest.raises(InterfaceError, match=reason):
+        itf.unpack_fine(msg, NAMES, TS_NS, H_NS)
+
+
+def test_joint_values_round_trip_and_validation():
+    msg = itf.pack_joint_values(NAMES, 3, TS_NS, [1.5, -2.5], 'effort')
+    assert list(msg.position) == []
+    k, v = itf.unpack_joint_values(msg, ['b', 'a'], TS_NS, 'effort')
+    assert k == 3
+    np.testing.assert_array_equal(v, [-2.5, 1.5])
+    with pytest.raises(InterfaceError, match='expected 2 position'):
+        itf.unpack_joint_values(msg, NAMES, TS_NS, 'position')
+    msg.effort[0] = float('nan')
+    with pytest.raises(InterfaceError, match='non-finite'):
+        itf.unpack_joint_values(msg, NAMES, TS_NS, 'effort')
+
+
+def test_command_round_trip_and_validation():
+    msg = itf.pack_command([0.25, -1.0])
+    assert list(msg.layout.dim) == []
+    np.testing.assert_array_equal(itf.unpack_command(msg, 2), [0.25, -1.0])
+    with pytest.raises(InterfaceError, match='3 values'):
+        itf.unpack_command(msg, 3)
+    msg.data = [0.0, float('nan')]
+    with pytest.raises(InterfaceError, match='non-finite'):
+        itf.unpack_command(msg, 2)
+
+
+def test_interface_errors_are_value_errors_of_their_own_type():
+    assert issubclass(InterfaceError, ValueError)
+    assert itf.InterfaceError is InterfaceError

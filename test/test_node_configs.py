@@ -1,0 +1,135 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+bringup.node_configs: every Setup field reaches the objects a node builds.
+
+A Setup with every field away from its default is turned into node
+configurations; each node is constructed from them (real rclpy, no
+traffic needed) and the objects it builds -- reference, plants, K, theta
+-- are compared with the ones the offline loop builds from the Setup.
+"""
+
+import dataclasses
+
+from ff_snap_ros import bringup
+from ff_snap_ros.core import control as ct
+from ff_snap_ros.core import experiment
+from ff_snap_ros.core import plant as pl
+from ff_snap_ros.core.errors import ConfigurationError
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+
+
+def every_field():
+    """Return a Setup with every field set away from its default."""
+    values = dict(
+        joints=('x1', 'x2'),
+        move=dict(moves=(0.02, -0.03), v=0.4, a=15.0, j=1500.0, d=3e5,
+                  dwell=0.2, start_delay=0.03, repeat=2, quantize=True),
+        scale=(1.0, -0.5), start=(0.1, -0.2),
+        plant=pl.ModalModel(m=4.2e-4, k=(0.5,), zeta=(0.02,),
+                            omega=(300.0,), viscous=1e-4,
+                            allow_any_gain=True),
+        mass_scale=(1.1, 0.9), frequency_scale=(0.95, 1.05),
+        nominal=pl.ModalModel(m=3.9e-4, k=(-1.0,), zeta=(0.02,),
+                              omega=(320.0,)),
+        controller=ct.ControllerDesign(bandwidth=7.0, mass=3.9e-4,
+                                       lowpass=200.0, notch=54.0),
+        options=pl.PlantOptions(saturation=2.0, quantization=1e-7,
+                                noise_std=1e-8, seed=5),
+        ts=4e-3, substeps=16, samples=123)
+    names = {f.name for f in dataclasses.fields(experiment.Setup)}
+    assert set(values) == names, 'a new Setup field needs a case here'
+    return experiment.Setup(**values)
+
+
+def build(ctx, cfg):
+    cls = cfg.kind.node_class()
+    return cls(context=ctx, cli_args=['--ros-args', '-r',
+                                      '__node:=%s' % cfg.name],
+               parameter_overrides=[Parameter(k, value=v)
+                                    for k, v in cfg.params.items()])
+
+
+@pytest.mark.ros
+def test_every_setup_field_reaches_the_nodes(ros):
+    ctx, _ = ros
+    setup = every_field()
+    cfgs = {c.name: c for c in bringup.node_configs(setup, 'mr')}
+    nodes = {name: build(ctx, c) for name, c in cfgs.items()}
+    try:
+        for node in nodes.values():
+            assert node.joints == list(setup.joints)
+            assert node.ts == setup.ts
+        t = np.linspace(-0.01, setup.reference.duration + 0.05, 2001)
+        for name in ('trajectory_node',):
+            np.testing.assert_array_equal(
+                nodes[name].reference.evaluate(t),
+                setup.reference.evaluate(t))
+        plant = nodes['plant_simulator_node']
+        want = setup.make_plants()
+        assert plant.substeps == setup.substeps
+        assert plant.engine.samples == setup.samples
+        for got, exp in zip(plant.plants.sims, want.sims):
+            assert got.model == exp.model
+            assert got.options == exp.options
+            np.testing.assert_array_equal(got.x, exp.x)
+        assert nodes['feedback_node'].spec == setup.controller
+        np.testing.assert_array_equal(nodes['feedforward_node'].theta,
+                                      setup.theta())
+        logger = nodes['logger_node']
+        assert (logger.samples, logger.substeps) == (setup.samples,
+                                                     setup.substeps)
+    finally:
+        for node in nodes.values():
+            node.destroy_node()
+
+
+def test_configs_are_checked_against_the_node_tables():
+    with pytest.raises(ConfigurationError, match='unknown parameter'):
+        bringup.NodeConfig('plant_simulator_node', 'p', {'model.mass': 1.0})
+    with pytest.raises(TypeError, match='double'):
+        bringup.NodeConfig('plant_simulator_node', 'p', {'ts': 'fast'})
+    with pytest.raises(ConfigurationError, match='must lie in'):
+        bringup.NodeConfig('plant_simulator_node', 'p', {'ts': -1.0})
+
+
+def test_injection_and_half_sample_configs():
+    setup = experiment.paper_setup()
+    names = [c.name for c in bringup.node_configs(setup, 'sampled_half')]
+    assert 'trajectory_ff' in names
+    cfgs = {c.name: c for c in bringup.node_configs(setup, 'sampled_half')}
+    assert cfgs['trajectory_ff'].params['time_shift'] == setup.ts / 2
+    cfgs = {c.name: c for c in bringup.node_configs(setup, 'mr',
+                                                    injection=True)}
+    assert cfgs['trajectory_node'].params['moves'] == [0.0]
+    assert cfgs['trajectory_ff'].params['moves'] == list(
+        setup.move['moves'])
+    with pytest.raises(ConfigurationError, match='injection'):
+        bringup.node_configs(setup, 'feedback', injection=True)
+
+
+def test_expected_graph_from_the_node_endpoints():
+    setup = experiment.paper_setup()
+    b = bringup.Bringup(bringup.node_configs(setup, 'mr'),
+                        remaps={'effort_command': '/cmd'})
+    graph = b._expected_graph()
+    assert graph['/joint_states'] == (1, 4)   # feedback, traj, logger, us
+    assert graph['/cmd'] == (1, 1)
+    assert graph['/reference'] == (1, 2)
+    assert graph['/feedforward_stamped'] == (1, 2)
+    assert '/effort_command' not in graph

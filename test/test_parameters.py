@@ -1,0 +1,80 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""The parameter tables: complete, described, ranged, documented."""
+
+import math
+import os
+import sys
+
+from ff_snap_ros import bringup
+from ff_snap_ros.nodes.parameters import Param, ParameterTable
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.mark.parametrize('exe', sorted(bringup.NODES))
+def test_every_parameter_is_described_and_ranged(exe):
+    table = bringup.NODES[exe].node_class().PARAMETERS
+    defaults = table.defaults()
+    for p in table:
+        assert p.description.strip(), p.name
+        desc = p.descriptor()
+        assert desc.description == p.description
+        if p.numeric:
+            assert p.low is not None and p.high is not None, p.name
+            assert p.low <= p.high
+            assert p.in_range(defaults[p.name]), (p.name, defaults[p.name])
+            if not p.array:
+                assert desc.floating_point_range or desc.integer_range
+        # No default is empty or unset.
+        value = defaults[p.name]
+        assert value is not None
+        assert not (p.array and len(value) == 0), p.name
+
+
+def test_docs_are_generated_from_the_tables():
+    sys.path.insert(0, os.path.join(REPO, 'tools'))
+    import parameter_docs
+    with open(os.path.join(REPO, 'docs', 'parameters.md')) as f:
+        assert f.read() == parameter_docs.text(), \
+            'docs/parameters.md is stale: run python3 tools/parameter_docs.py'
+
+
+def test_param_rows_refuse_what_ros_cannot_hold():
+    with pytest.raises(ValueError, match='range'):
+        Param('x', 1.0, 'no range')
+    with pytest.raises(ValueError, match='empty list'):
+        Param('x', [], 'untyped empty list')
+    with pytest.raises(ValueError, match='twice'):
+        ParameterTable(Param('x', True, 'a'), Param('x', False, 'b'))
+
+
+def test_coercion_and_ranges():
+    p = Param('x', 1.0, 'x', low=0.0, high=2.0)
+    assert p.coerce(1) == 1.0 and type(p.coerce(1)) is float
+    with pytest.raises(TypeError):
+        p.coerce(True)
+    with pytest.raises(TypeError):
+        p.coerce('1.0')
+    assert not p.in_range(math.nan) and not p.in_range(3.0)
+    table = ParameterTable(p, Param('n', [1, 2], 'n', low=0, high=5))
+    assert table.check({'x': 2, 'n': (3, 4)}) == {'x': 2.0, 'n': [3, 4]}
+    with pytest.raises(ValueError, match='must lie in'):
+        table.check({'n': [9]})
+    text = table.yaml({'x': 0.5})
+    assert text.startswith('/**:\n  ros__parameters:\n')
+    assert '    x: 0.5\n' in text
