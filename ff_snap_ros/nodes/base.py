@@ -27,22 +27,36 @@ The base of the loop's nodes: what every node of the loop shares.
   ``~/matched`` service (matched peers per endpoint, JSON);
 * the topics it reads and writes (:meth:`LoopNode.endpoints`), from which
   bringup derives the expected graph;
+* deadline accounting (``deadlines``, a
+  :class:`ff_snap_ros.core.deadlines.DeadlineMonitor`) and its report on
+  ``/diagnostics`` (``diagnostic_msgs/DiagnosticArray``) once a second,
+  with the node's counters; a one-line summary at shutdown;
+* periodic work phase-locked to the ``k Ts`` grid of the ROS clock
+  (:class:`PhaseLockedTimer`);
 * ``main()``: the Jazzy idiom (:func:`.common.run`).
 """
 
 import collections
 import json
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import paper
+from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.common import matched_endpoints, run
 from ff_snap_ros.nodes.parameters import Param
 
-__all__ = ['FINE', 'LoopNode', 'TIMING']
+__all__ = ['DIAGNOSTICS_PERIOD', 'FINE', 'LoopNode', 'PhaseLockedTimer',
+           'TIMING']
+
+#: Period of the /diagnostics report [s, steady clock].
+DIAGNOSTICS_PERIOD = 1.0
 
 #: Parameters every node of the loop has.
 TIMING = (
@@ -90,8 +104,16 @@ class LoopNode(Node):
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()
+        self.deadlines = DeadlineMonitor(self.ts)
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self.create_service(Trigger, '~/matched', self._on_matched_service)
+        self._pub_diag = self.create_publisher(DiagnosticArray,
+                                               '/diagnostics',
+                                               QoSProfile(depth=10))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
+                          clock=self._steady)
+        self._shut = False
 
     # -- the shared contract ---------------------------------------------------
 
@@ -125,6 +147,55 @@ class LoopNode(Node):
         """Return to the initial state; return a message for the reply."""
         return 'reset'
 
+    def diagnostic_values(self):
+        """Return the node's own figures for /diagnostics (name: number)."""
+        return {}
+
+    def diagnostic_status(self):
+        """Return the node's DiagnosticStatus: deadlines and counters."""
+        level, message, stats = self.deadlines.report()
+        values = dict(stats)
+        values.update(('rejected.%s' % k, v)
+                      for k, v in sorted(self.counters.items()))
+        values['rejected'] = self.rejected
+        values.update(self.diagnostic_values())
+        status = DiagnosticStatus()
+        status.level = bytes([level])
+        status.name = '%s: deadlines' % self.get_fully_qualified_name()
+        status.message = message
+        status.hardware_id = self.get_fully_qualified_name()
+        status.values = [KeyValue(key=k, value=_fmt(v))
+                         for k, v in values.items()]
+        return status
+
+    def publish_diagnostics(self):
+        """Publish the report on /diagnostics."""
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.diagnostic_status()]
+        self._pub_diag.publish(msg)
+
+    def shutdown_summary(self):
+        """Return the one-line shutdown summary."""
+        extra = self.diagnostic_values()
+        parts = [self.deadlines.summary(),
+                 'rejected %d %s' % (self.rejected, dict(self.counters))]
+        if extra:
+            parts.append(', '.join('%s %s' % (k, _fmt(v))
+                                   for k, v in extra.items()))
+        return '%s: %s' % (self.get_name(), '; '.join(parts))
+
+    def on_shutdown(self):
+        """Flush what the node holds (override; called once at stop)."""
+
+    def shutdown(self):
+        """Stop cleanly: flush, then print the summary (idempotent)."""
+        if self._shut:
+            return
+        self._shut = True
+        self.on_shutdown()
+        self.get_logger().info(self.shutdown_summary())
+
     def _on_reset_service(self, request, response):
         response.message = self.on_reset()
         response.success = True
@@ -139,3 +210,92 @@ class LoopNode(Node):
     def main(cls, args=None):
         """Run the node with the Jazzy idiom; return the exit code."""
         return run(cls, args)
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return '%.6g' % v
+    return str(v)
+
+
+class PhaseLockedTimer:
+    """
+    Call ``callback(k, lateness, skipped)`` at every sample ``k Ts``.
+
+    An rclpy timer keeps the phase of the instant it was created, which is
+    arbitrary: sample k would then go out anywhere in ``[k Ts, (k+1) Ts)``.
+    This timer is created at a grid instant (a one-shot timer waits for the
+    next ``k Ts`` first), so each tick comes just after its sample instant;
+    when the ticks drift late (20 in a row later than ``realign`` of a
+    period), it aligns again.  Each tick computes k from the clock, so a
+    late tick serves the right sample; a tick for a sample already served
+    (jitter) is ignored and counted; samples with no tick are passed as
+    ``skipped``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    period_ns : int
+        The grid [ns].
+    callback : callable
+        ``callback(k, lateness_s, skipped)``.
+    realign : float
+        Fraction of a period beyond which a tick counts as drifted.
+
+    """
+
+    def __init__(self, node, period_ns, callback, realign=0.2):
+        self.node = node
+        self.period_ns = int(period_ns)
+        self.callback = callback
+        self.realign = float(realign)
+        self.last_k = None
+        self.jitter = 0
+        self.alignments = 0
+        self._late_run = 0
+        self._timer = None
+        self._oneshot = None
+        self._align()
+
+    def _now(self):
+        return self.node.get_clock().now().nanoseconds
+
+    def _align(self):
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)
+            self._timer = None
+        wait = self.period_ns - self._now() % self.period_ns
+        self._oneshot = self.node.create_timer(wait * 1e-9, self._first)
+
+    def _first(self):
+        self.node.destroy_timer(self._oneshot)
+        self._oneshot = None
+        self.alignments += 1
+        self._timer = self.node.create_timer(self.period_ns * 1e-9,
+                                             self._tick)
+        self._tick()
+
+    def cancel(self):
+        """Stop ticking."""
+        for t in (self._timer, self._oneshot):
+            if t is not None:
+                self.node.destroy_timer(t)
+        self._timer = self._oneshot = None
+
+    def _tick(self):
+        now = self._now()
+        k = now // self.period_ns
+        lateness_ns = now - k * self.period_ns
+        if self.last_k is not None and k <= self.last_k:
+            self.jitter += 1
+            return
+        skipped = 0 if self.last_k is None else k - self.last_k - 1
+        self.last_k = k
+        self.callback(k, lateness_ns * 1e-9, skipped)
+        if lateness_ns > self.realign * self.period_ns:
+            self._late_run += 1
+            if self._late_run >= 20:
+                self._late_run = 0
+                self._align()
+        else:
+            self._late_run = 0

@@ -43,7 +43,7 @@ INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 
-_INFRA_TOPICS = ('/rosout', '/parameter_events', '/clock')
+_INFRA_TOPICS = ('/rosout', '/parameter_events', '/clock', '/diagnostics')
 
 
 def matched_endpoints(node):
@@ -113,19 +113,34 @@ def run(node_factory, args=None):
     A :class:`ff_snap_ros.core.errors.ConfigurationError` at start-up
     (invalid parameters) is printed with its reason and exits 2; any other
     exception is a bug and propagates with its traceback.
-    Ctrl-C and external shutdown end cleanly, and the node's
-    ``shutdown()`` hook (if any) runs before it is destroyed so that logged
-    data is flushed.
+
+    Stopping.  SIGINT (Ctrl-C) and SIGTERM only set a flag; the spin loop
+    (0.1 s spins) then leaves, the node's ``shutdown()`` flushes its data
+    and prints its summary while the context is still valid, the node is
+    destroyed and rclpy shut down: exit code 0, no callback ever runs on a
+    context that is going away.  (rclpy's own signal handler shuts the
+    context down under the executor, which made callbacks fail with FATAL
+    lines and tracebacks.)  A second signal during the stop is ignored.
     """
+    import signal
+    import threading
+    from rclpy.signals import SignalHandlerOptions
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        stop.set()
+    previous = {sig: signal.signal(sig, on_signal)
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
+    executor = None
     code = 0
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = node_factory()
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))
         executor.add_node(node)
-        while rclpy.ok():
+        while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -135,10 +150,18 @@ def run(node_factory, args=None):
               file=sys.stderr)
         code = 2
     finally:
+        for sig in previous:
+            signal.signal(sig, signal.SIG_IGN)
         if node is not None:
             hook = getattr(node, 'shutdown', None)
             if hook is not None:
                 hook()
+            if executor is not None:
+                executor.remove_node(node)
             node.destroy_node()
+        if executor is not None:
+            executor.shutdown()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code

@@ -35,6 +35,8 @@ waits, the plant has moved on (it held its input): sample k is dropped
 repeated or older measurement is ignored.  Nothing raises in a callback.
 """
 
+import time
+
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
@@ -93,6 +95,8 @@ class FeedbackNode(LoopNode):
         self.late_feedforward = 0
         self.late_reference = 0
         self.dropped = 0
+        self.measurement_gaps = 0
+        self._t_y = None
         self.get_logger().info('K: %s' % (self.spec,))
 
     @classmethod
@@ -144,10 +148,17 @@ class FeedbackNode(LoopNode):
             return
         if self.last_k is not None and k <= self.last_k:
             return               # a repeated or old measurement
+        if self.last_k is not None and k > self.last_k + 1 \
+                and self.pending is None:
+            # Samples whose measurement never came: nothing was sent.
+            self.measurement_gaps += k - self.last_k - 1
+            self.deadlines.miss(k - self.last_k - 1)
+        self._t_y = time.perf_counter()
         if self.pending is not None:
             # The plant has moved on without u[pending]: a command sent now
             # would be taken for the newer sample, so drop it.
             self.dropped += 1
+            self.deadlines.miss()
             self.get_logger().warn(
                 'sample %d overtaken by %d before its inputs arrived: '
                 'dropped (%d so far)' % (self.pending[0], k, self.dropped),
@@ -224,6 +235,15 @@ class FeedbackNode(LoopNode):
         self.pub.publish(itf.pack_command(self.last_u))
         self.pub_stamped.publish(itf.pack_joint_values(
             self.joints, k, self.ts_ns, self.last_u, field='effort'))
+        # The response time from y[k]'s arrival to u[k] sent.
+        self.deadlines.record(time.perf_counter() - self._t_y)
+
+    def diagnostic_values(self):
+        """Return the late inputs, dropped samples and measurement gaps."""
+        return dict(late_feedforward=self.late_feedforward,
+                    late_reference=self.late_reference,
+                    dropped=self.dropped,
+                    measurement_gaps=self.measurement_gaps)
 
 
 def main(args=None):

@@ -26,10 +26,11 @@ Topics (relative, remappable)
     ``u_ff[k]``; remap it to ``/effort_controller/commands`` to drive a
     ros2_control effort controller directly (``timed_output``; the lockstep
     bringup turns it off, as its feedback consumes the stamped topic).
-    The timer is not phase-locked to the k Ts grid: u_ff[k] leaves at the
-    first tick inside [k Ts, (k+1) Ts), up to one period late, and a second
-    tick in the same interval (jitter) resends it.  Where sample-accurate
-    timing matters, consume ``feedforward_stamped``.
+    The timer is phase-locked to the k Ts grid of the ROS clock
+    (:class:`ff_snap_ros.nodes.base.PhaseLockedTimer`): u_ff[k] leaves just
+    after k Ts; a late tick sends the sample that is due, never a stale
+    one, and a second tick for the same sample (jitter) sends nothing.
+    Lateness and missed samples are on ``/diagnostics``.
 
 Computation.  :class:`ff_snap_ros.core.feedforward.IndexedFeedforward`: the
 lifted differentiator coefficients are computed once at start-up; a
@@ -50,6 +51,8 @@ not arrived), the node publishes zeros for that sample (feedback only),
 counts it in ``late``, and warns at most once a second.
 """
 
+import time
+
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -59,7 +62,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import differentiators as dif
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.nodes.base import LoopNode, TIMING
+from ff_snap_ros.nodes.base import LoopNode, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           plant_model_group)
@@ -128,10 +131,8 @@ class FeedforwardNode(LoopNode):
         self.create_subscription(JointTrajectory, 'reference',
                                  self._on_reference, DATA_QOS)
         if self.timed:
-            self.create_timer(self.ts, self._on_timer)
+            self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.values = {}             # k -> u_ff[k] (J,), pending for timer
-        self._timed_k = None         # last sample the timer published
-        self._timed_u = None
         self.late = 0
         self.computed = 0
         self.get_logger().info(
@@ -193,6 +194,7 @@ class FeedforwardNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
+        t0 = time.perf_counter()
         emitted, restart = self.ff.push(k0, states)
         if restart is not None:
             self.get_logger().error(
@@ -200,6 +202,9 @@ class FeedforwardNode(LoopNode):
                 % ('skipped samples' if restart == 'gap' else 'changed', k0))
         for k, u in emitted:
             self._emit(k, u)
+        if not self.timed:
+            # Without the timed output: the response time per reference.
+            self.deadlines.record(time.perf_counter() - t0)
 
     def _emit(self, k, u):
         self.computed += 1
@@ -209,24 +214,27 @@ class FeedforwardNode(LoopNode):
         self.pub_stamped.publish(itf.pack_joint_values(
             self.joints, k, self.ts_ns, u, field='effort'))
 
-    def _on_timer(self):
-        k = self.get_clock().now().nanoseconds // self.ts_ns
+    def _on_tick(self, k, lateness, skipped):
+        """Publish u_ff[k] just after k Ts (the timed, phase-locked output)."""
+        self.deadlines.record(lateness)
+        self.deadlines.miss(skipped)
         for old in [kk for kk in self.values if kk < k]:
             del self.values[old]
-        if k == self._timed_k:       # jitter: a second tick in the interval
-            self.pub.publish(itf.pack_command(self._timed_u))
-            return
-        self._timed_k = k
         u = self.values.get(k)
         if u is None:
             u = np.zeros(len(self.joints))
             if self.ff.start is not None:
                 self.late += 1
+                self.deadlines.miss()
                 self.get_logger().warn(
                     'u_ff[%d] not ready (reference late): sent zeros; %d late'
                     ' so far' % (k, self.late), throttle_duration_sec=1.0)
-        self._timed_u = u
         self.pub.publish(itf.pack_command(u))
+
+    def diagnostic_values(self):
+        """Return the restarts, late timed samples and computed samples."""
+        return dict(restarts=self.ff.restarts, late=self.late,
+                    computed=self.computed)
 
 
 def main(args=None):

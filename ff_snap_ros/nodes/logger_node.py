@@ -260,7 +260,7 @@ class LoggerNode(LoopNode):
         self._clear()
         return 'saved %s; new run' % ' '.join(paths) if paths else 'new run'
 
-    def shutdown(self):
+    def on_shutdown(self):
         """Flush the recorded run when the node stops."""
         if self.dirty:
             self.save()

@@ -64,7 +64,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.realtime import RealtimePlant
-from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
+from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable, per_joint_list,
@@ -156,6 +156,10 @@ class PlantSimulatorNode(LoopNode):
     def on_reset(self):
         """Stop any run and return the plant to its initial state."""
         return self.engine.reset()
+
+    def diagnostic_values(self):
+        """Return the engine's counters."""
+        return self.engine.diagnostic_values()
 
     def _on_command(self, msg):
         try:
@@ -253,6 +257,7 @@ class LockstepEngine:
         if not (self.running and self.waiting):
             return
         self.missed_inputs += 1
+        self.node.deadlines.miss()
         self.node.get_logger().warn(
             'no command for sample %d within %.3f s: held the last input (%d'
             ' missed)' % (self.k, self.timeout, self.missed_inputs),
@@ -282,8 +287,16 @@ class LockstepEngine:
         """Take a valid command: it is u[k] if the plant waits for one."""
         self.u = u
         if self.running and self.waiting:
-            self.latencies.append(time.perf_counter() - self._t_y)
+            rtt = time.perf_counter() - self._t_y
+            self.latencies.append(rtt)
+            # Lockstep: the round trip y[k] published -> u[k] received.
+            self.node.deadlines.record(rtt)
             self._advance()
+
+    def diagnostic_values(self):
+        """Return the missed inputs and the run's progress."""
+        return dict(missed_inputs=self.missed_inputs, running=self.running,
+                    next_sample=self.k)
 
 
 class RealtimeEngine:
@@ -300,7 +313,7 @@ class RealtimeEngine:
         # (arrival ns, input) of the recent accepted commands: for
         # diagnostics and for replaying a real-time run offline.
         self.input_events = collections.deque(maxlen=10000)
-        node.create_timer(node.ts, self._tick)
+        self.timer = PhaseLockedTimer(node, node.ts_ns, self._tick)
 
     @property
     def missed_inputs(self):
@@ -322,9 +335,12 @@ class RealtimeEngine:
         self.plant.input(now, u)
         self.input_events.append((now, u.copy()))
 
-    def _tick(self):
+    def _tick(self, k, lateness, skipped):
         node = self.node
-        got = self.plant.tick(node.get_clock().now().nanoseconds)
+        now = node.get_clock().now().nanoseconds
+        got = self.plant.tick(now)
+        node.deadlines.record(lateness)
+        node.deadlines.miss(skipped)
         if got is None:
             return                   # jitter: this sample is out already
         for kk, values in self.plant.completed():
@@ -332,6 +348,10 @@ class RealtimeEngine:
         k, y = got
         node.steps += 1
         node.publish_y(k, y)
+
+    def diagnostic_values(self):
+        """Return the real-time plant's counters (late inputs, ...)."""
+        return self.plant.counters.as_dict()
 
 
 ENGINES = {'lockstep': LockstepEngine, 'realtime': RealtimeEngine}

@@ -35,6 +35,8 @@ change is rejected with the reason; the node keeps its reference).  An
 accepted change takes effect at the next ``~/reset``.
 """
 
+import time
+
 import numpy as np
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -43,7 +45,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
+from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           per_joint_list)
@@ -140,7 +142,7 @@ class TrajectoryNode(LoopNode):
             self.create_subscription(JointState, 'joint_states',
                                      self._on_measurement, DATA_QOS)
         else:
-            self.create_timer(self.ts, self._on_timer)
+            self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.get_logger().info(
             'reference: %d joints, %.3f s, preview %d, sync %s'
             % (len(self.joints), self.reference.duration, self.preview,
@@ -224,9 +226,11 @@ class TrajectoryNode(LoopNode):
             self.pub_fine.publish(self._fine.pack(
                 kk, x[i * n:(i + 1) * n, :, :3]))
 
-    def _on_timer(self):
-        now = self.get_clock().now().nanoseconds
-        self.tick(now // self.ts_ns)
+    def _on_tick(self, k, lateness, skipped):
+        """Timer mode: sample k is due; its lateness is on the ROS clock."""
+        self.deadlines.record(lateness)
+        self.deadlines.miss(skipped)
+        self.tick(k)
 
     def _on_measurement(self, msg):
         try:
@@ -234,7 +238,10 @@ class TrajectoryNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
+        t0 = time.perf_counter()
         self.tick(k)
+        # Measurement mode: the response time from y[k] to r published.
+        self.deadlines.record(time.perf_counter() - t0)
 
 
 def main(args=None):
