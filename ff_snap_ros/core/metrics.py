@@ -23,7 +23,8 @@ import math
 
 import numpy as np
 
-__all__ = ['PHASES', 'classify_phases', 'rms', 'summarize']
+__all__ = ['PHASES', 'RunningSummary', 'classify_phases', 'rms',
+           'summarize']
 
 PHASES = ('acceleration', 'constant_velocity', 'settling')
 
@@ -122,3 +123,235 @@ def summarize(t_fine, e_fine, substeps, labels=None):
             'rms_intersample': rms(e[:, ~on])}
     out['all'] = flat
     return out
+
+
+# -- incremental summary -------------------------------------------------------
+
+# Columns of the running sums: all points, on-sample, intersample, then one
+# per phase (in the order of PHASES).
+_ALL, _ON, _INTER, _PHASE0 = 0, 1, 2, 3
+
+
+class RunningSummary:
+    """
+    The :func:`summarize` dict of a run, fed one control period at a time.
+
+    Memory and cost per period are O(J N) for the period itself and O(J)
+    for the state, whatever the run's length: per joint it keeps the sums
+    of e^2 over all points, on-sample (``i = 0``), intersample and per
+    reference phase, their counts, and the largest ``|e|`` of each group.
+    :meth:`result` returns exactly the dict that :func:`summarize` returns
+    for the concatenated periods (same keys, same order, nan for empty
+    groups; the values agree to rounding, ~1e-15 relative).
+
+    Accuracy over long runs: each period's sums are taken by numpy
+    (pairwise) and added to the running sums with Neumaier's compensated
+    summation, so the running sums carry an error of about one rounding
+    of the total, independent of the number of periods (plain ``+=`` would
+    lose ~``eps * periods`` relative, 1e-10 after an hour at 200 Hz).
+
+    Non-finite input (nan, inf) is refused with ``ValueError`` and leaves
+    the state untouched, so one bad period can never poison a run.
+
+    Phases.  Give each period's ``labels`` (from :func:`classify_phases`),
+    or ``velocity`` and ``acceleration`` to classify here.  "Zero" is
+    relative (``rel_tol``) to a scale: pass ``scales=(v, a)`` -- e.g. the
+    planner's velocity and acceleration limits, or the run's largest
+    ``|r'|`` and ``|r''|`` -- and the labels equal those of
+    :func:`classify_phases` over the whole run whenever ``scales`` equals
+    the run's largest magnitudes.  Without ``scales`` the largest
+    magnitudes seen so far are used, which can differ from the whole-run
+    classification only at points whose ``|r'|`` or ``|r''|`` is below
+    ``rel_tol`` times the run's maximum but above it times the maximum so
+    far (e.g. rounding noise before the first motion is settling either
+    way, but a tiny real velocity before the first large one is not).
+    A summary gets phase entries only if every period had phases.
+
+    Parameters
+    ----------
+    substeps : int
+        Fine points per control period N (every update has a multiple of
+        N points, period-aligned: point 0 of each period is on-sample).
+    scales : (float, float), optional
+        Reference velocity and acceleration magnitudes for the phase
+        thresholds.
+    rel_tol : float
+        As in :func:`classify_phases`.
+
+    """
+
+    def __init__(self, substeps, scales=None, rel_tol=1e-9):
+        substeps = int(substeps)
+        if substeps < 1:
+            raise ValueError('substeps must be >= 1')
+        self.substeps = substeps
+        self.rel_tol = float(rel_tol)
+        if scales is not None:
+            scales = tuple(float(x) for x in scales)
+            if len(scales) != 2 or not all(math.isfinite(x) and x >= 0
+                                           for x in scales):
+                raise ValueError('scales must be two finite values >= 0')
+        self._fixed_scales = scales is not None
+        self._scales = list(scales) if scales is not None else [0.0, 0.0]
+        self.periods = 0
+        self._j = None
+        self._phases = None        # None until the first update
+
+    def _start(self, j):
+        self._j = j
+        cols = _PHASE0 + len(PHASES)
+        self._sum = np.zeros((j, cols))
+        self._comp = np.zeros((j, cols))     # Neumaier compensation
+        self._phase_count = np.zeros((j, len(PHASES)), dtype=np.int64)
+        self._max = np.full((j, 3), -np.inf)   # all, on, inter
+
+    def _labels(self, shape, labels, velocity, acceleration):
+        if labels is not None:
+            lab = np.broadcast_to(np.atleast_2d(np.asarray(labels)), shape)
+            if not np.all((lab >= 0) & (lab < len(PHASES))):
+                raise ValueError('labels must be in 0 ... %d'
+                                 % (len(PHASES) - 1))
+            return lab
+        if velocity is None and acceleration is None:
+            return None
+        if velocity is None or acceleration is None:
+            raise ValueError('give both velocity and acceleration')
+        v = np.abs(np.atleast_2d(np.asarray(velocity, dtype=float)))
+        a = np.abs(np.atleast_2d(np.asarray(acceleration, dtype=float)))
+        if v.shape != shape or a.shape != shape:
+            raise ValueError('velocity and acceleration must have the shape'
+                             ' of e, %s' % (shape,))
+        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
+            raise ValueError('velocity and acceleration must be finite')
+        vs, as_ = self._scales
+        if not self._fixed_scales:
+            vs = max(vs, float(v.max(initial=0.0)))
+            as_ = max(as_, float(a.max(initial=0.0)))
+        vtol = self.rel_tol * max(vs, 1e-300)
+        atol = self.rel_tol * max(as_, 1e-300)
+        lab = np.full(shape, 2, dtype=np.int8)
+        lab[v > vtol] = 1
+        lab[a > atol] = 0
+        # Commit the running scales only once the period is accepted.
+        self._pending_scales = [vs, as_]
+        return lab
+
+    def update(self, e, labels=None, velocity=None, acceleration=None):
+        """
+        Add one period (or several consecutive whole periods).
+
+        Parameters
+        ----------
+        e : ndarray, shape (J, N m) or (N m,)
+            e(t) on the fine grid of m >= 1 whole periods.
+        labels : ndarray, shape (J, N m), optional
+            Phase of every point.
+        velocity, acceleration : ndarray, shape (J, N m), optional
+            ``r'`` and ``r''`` to classify (instead of ``labels``).
+
+        Raises
+        ------
+        ValueError
+            Wrong shape, non-finite values, bad labels, a joint count
+            different from earlier periods, or phases given for some
+            periods but not others.  The state is then unchanged.
+
+        """
+        e = np.atleast_2d(np.asarray(e, dtype=float))
+        if e.ndim != 2 or e.shape[1] == 0 or e.shape[1] % self.substeps:
+            raise ValueError('e must have shape (J, N m) with N = %d'
+                             % self.substeps)
+        if self._j is not None and e.shape[0] != self._j:
+            raise ValueError('e has %d joints, earlier periods %d'
+                             % (e.shape[0], self._j))
+        if not np.all(np.isfinite(e)):
+            raise ValueError('e contains non-finite values')
+        self._pending_scales = None
+        lab = self._labels(e.shape, labels, velocity, acceleration)
+        has = lab is not None
+        if self._phases is not None and has != self._phases:
+            raise ValueError('phases must be given for every period or none')
+        # -- accepted: from here on nothing raises ----------------------------
+        if self._j is None:
+            self._start(e.shape[0])
+        self._phases = has
+        if self._pending_scales is not None:
+            self._scales = self._pending_scales
+        n = self.substeps
+        m = e.shape[1] // n
+        e2 = e * e
+        parts = np.empty((e.shape[0], self._sum.shape[1]))
+        grid = e2.reshape(e.shape[0], m, n)
+        parts[:, _ON] = grid[:, :, 0].sum(axis=1)
+        parts[:, _INTER] = grid[:, :, 1:].sum(axis=(1, 2))
+        parts[:, _ALL] = e2.sum(axis=1)
+        if has:
+            for code in range(len(PHASES)):
+                mask = lab == code
+                parts[:, _PHASE0 + code] = np.where(mask, e2, 0.0).sum(axis=1)
+                self._phase_count[:, code] += mask.sum(axis=1)
+        else:
+            parts[:, _PHASE0:] = 0.0
+        # Neumaier: the low-order part lost by each addition is kept in
+        # _comp and added back in result().
+        s = self._sum
+        t = s + parts
+        self._comp += np.where(np.abs(s) >= np.abs(parts),
+                               (s - t) + parts, (parts - t) + s)
+        self._sum = t
+        ae = np.abs(e).reshape(e.shape[0], m, n)
+        mx = self._max
+        np.maximum(mx[:, 0], ae.max(axis=(1, 2)), out=mx[:, 0])
+        np.maximum(mx[:, 1], ae[:, :, 0].max(axis=1), out=mx[:, 1])
+        if n > 1:
+            np.maximum(mx[:, 2], ae[:, :, 1:].max(axis=(1, 2)),
+                       out=mx[:, 2])
+        self.periods += m
+
+    def result(self):
+        """
+        Return the :func:`summarize` dict of everything added so far.
+
+        Before the first update there are no joints: ``'joints'`` is empty
+        and every entry of ``'all'`` is nan.
+        """
+        nan = math.nan
+        if self._j is None:
+            return {'joints': [], 'all': {'rms': nan, 'max': nan,
+                                          'rms_on_sample': nan,
+                                          'rms_intersample': nan}}
+        n, k, j = self.substeps, self.periods, self._j
+        total = self._sum + self._comp
+        counts = (k * n, k, k * (n - 1))
+
+        def root_mean(s, c):
+            return float(np.sqrt(s / c)) if c else nan
+
+        out = {'joints': []}
+        for jj in range(j):
+            mx = self._max[jj]
+            row = {'rms': root_mean(total[jj, _ALL], counts[0]),
+                   'max': float(mx[0]),
+                   'rms_on_sample': root_mean(total[jj, _ON], counts[1]),
+                   'rms_intersample': root_mean(total[jj, _INTER],
+                                                counts[2]),
+                   'max_on_sample': float(mx[1]),
+                   'max_intersample': float(mx[2]) if n > 1 else nan}
+            if self._phases:
+                for code, name in enumerate(PHASES):
+                    row['rms_' + name] = root_mean(
+                        total[jj, _PHASE0 + code],
+                        int(self._phase_count[jj, code]))
+            out['joints'].append(row)
+        out['all'] = {
+            'rms': root_mean(_fsum(total[:, _ALL]), j * counts[0]),
+            'max': float(self._max[:, 0].max()),
+            'rms_on_sample': root_mean(_fsum(total[:, _ON]), j * counts[1]),
+            'rms_intersample': root_mean(_fsum(total[:, _INTER]),
+                                         j * counts[2])}
+        return out
+
+
+def _fsum(x):
+    """Exactly rounded sum of a 1-D array (math.fsum)."""
+    return math.fsum(float(v) for v in x)
