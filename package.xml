@@ -17,6 +17,7 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>trajectory_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -25,6 +26,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <!-- PNG plots (Bode, error plots, ILC convergence). -->
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- Run recorder (rosbag2 MCAP bags): the rosdep key (pip) that installs
+       mcap-ros2-support and with it mcap, lz4 and zstandard. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>
