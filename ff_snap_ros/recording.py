@@ -1,0 +1,1086 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Streaming run recorder: rosbag2 bags (MCAP storage) written as a run goes.
+
+A bag is a folder ``<run>/`` with ``<run>_0.mcap`` and ``metadata.yaml``,
+the layout and formats of rosbag2 in ROS 2 Jazzy (metadata version 9), so
+``ros2 bag info``, ``ros2 bag play`` and MCAP tools read it:
+
+* MCAP profile ``ros2``; one schema per message type, named like
+  ``sensor_msgs/msg/JointState``, encoding ``ros2msg``, holding the full
+  concatenated ``.msg`` text as rosbag2 builds it (the type's own file,
+  then each dependency after a line of 80 ``=`` and ``MSG: pkg/Type``);
+  one channel per topic, message encoding ``cdr``, with the
+  ``offered_qos_profiles`` (YAML, version 9 form) and ``topic_type_hash``
+  metadata of rosbag2's MCAP plugin; a ``rosbag2`` metadata record with
+  the serialized bag metadata, written at open (so that a truncated file
+  still carries it) and again at close.
+* Messages are serialized by rclpy (CDR, in C) and written into chunks
+  (zstd by default).  A chunk is closed when it holds ``chunk_bytes`` or
+  spans ``chunk_span_ns`` of log time (1 s: at most 1 s of a 200 Hz
+  loop), and on :meth:`BagWriter.flush`; memory is one chunk, whatever
+  the run's length (plus ~0.1 kB of index per chunk for the summary).
+* :meth:`BagWriter.close` writes the summary section (schemas, channels,
+  statistics, chunk indexes), fsyncs, then writes ``metadata.yaml``
+  atomically (message counts per topic, start, duration).  A crash loses
+  at most the chunk in progress: every closed chunk stays readable from
+  the truncated file by :func:`read_messages` (and :func:`recover` writes
+  a complete bag from it).
+
+:class:`BackgroundWriter` keeps all file I/O off the caller's thread: a
+callback only serializes and enqueues (O(1)); a thread writes, flushes at
+least every ``flush_period`` s and counts every message it had to drop.
+
+:func:`bag_to_npz` (console script ``bag_to_npz``) converts a recorded run
+back into the NPZ schema of :mod:`ff_snap_ros.records`, in bounded memory.
+
+Order of a run's files (:func:`close_run`): the bag is closed first
+(summary, fsync, ``metadata.yaml``), then the JSON summary is written
+atomically, so the JSON's presence means the bag is complete on disk.
+"""
+
+import argparse
+import importlib
+import json
+import os
+import re
+import shutil
+import sys
+import tempfile
+import threading
+import time
+import zipfile
+from collections import deque
+
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.stream_reader import breakup_chunk, StreamReader
+from mcap.writer import CompressionType, Writer
+import numpy as np
+import yaml
+
+__all__ = [
+    'BackgroundWriter', 'BagWriter', 'LOOP_TOPICS', 'bag_to_npz',
+    'close_run', 'loop_custom_data', 'main', 'message_class',
+    'message_definition', 'qos_to_dicts', 'read_bag_info',
+    'read_messages', 'recover', 'type_hash', 'type_name',
+]
+
+#: rosbag2 metadata version of ROS 2 Jazzy.
+METADATA_VERSION = 9
+#: Separator of the definitions in a ``ros2msg`` schema (rosbag2's).
+DEFINITION_SEPARATOR = '=' * 80 + '\n'
+
+#: The loop's topics as the logger records them (relative names; pass the
+#: resolved names to :meth:`BagWriter.add_topic`).  ``error_fine`` is the
+#: logger's e(t) = r(t) - y(t) in the fine-grid layout; the unstamped
+#: ``Float64MultiArray`` commands may be recorded too, but the NPZ schema
+#: takes u and u_ff from their stamped twins.
+LOOP_TOPICS = {
+    'reference_fine': 'trajectory_msgs/msg/JointTrajectory',
+    'output_fine': 'trajectory_msgs/msg/JointTrajectory',
+    'error_fine': 'trajectory_msgs/msg/JointTrajectory',
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'feedforward_stamped': 'sensor_msgs/msg/JointState',
+    'effort_command_stamped': 'sensor_msgs/msg/JointState',
+    'feedforward': 'std_msgs/msg/Float64MultiArray',
+    'effort_command': 'std_msgs/msg/Float64MultiArray',
+}
+
+_PRIMITIVES = frozenset((
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
+    'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'))
+# rosbag2_cpp's LocalMessageDefinitionSource field-type pattern.
+_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$')
+
+
+# -- message types and definitions --------------------------------------------
+
+def type_name(msg_type):
+    """``'pkg/msg/Type'`` of a message class, instance or type name."""
+    if isinstance(msg_type, str):
+        m = _TYPE_NAME.match(msg_type)
+        if not m:
+            raise ValueError('not a message type name: %r' % msg_type)
+        return '%s/msg/%s' % m.groups()
+    cls = msg_type if isinstance(msg_type, type) else type(msg_type)
+    return '%s/msg/%s' % (cls.__module__.split('.')[0], cls.__name__)
+
+
+def message_class(name):
+    """Return the installed Python class of a message type name."""
+    pkg, _, cls = type_name(name).split('/')
+    return getattr(importlib.import_module(pkg + '.msg'), cls)
+
+
+def _share_dir(pkg):
+    """``share/<pkg>`` from the ament index, else beside the Python code."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return get_package_share_directory(pkg)
+    except (ImportError, LookupError, OSError, ValueError):
+        pass
+    # A pip (wheel) or merged install without AMENT_PREFIX_PATH: the
+    # prefix holds lib/pythonX.Y/site-packages/<pkg> and share/<pkg>.
+    mod = importlib.import_module(pkg)
+    here = os.path.dirname(os.path.abspath(mod.__file__))
+    for _ in range(6):
+        here = os.path.dirname(here)
+        cand = os.path.join(here, 'share', pkg)
+        if os.path.isdir(os.path.join(cand, 'msg')):
+            return cand
+    raise LookupError('no share directory found for package %r' % pkg)
+
+
+def _msg_text(name):
+    pkg, _, cls = type_name(name).split('/')
+    path = os.path.join(_share_dir(pkg), 'msg', cls + '.msg')
+    with open(path, encoding='utf-8') as f:
+        return f.read()
+
+
+def _dependencies(text, pkg):
+    deps = set()
+    for m in _FIELD_TYPE.finditer(text):
+        t = m.group(1)
+        if t in _PRIMITIVES:
+            continue
+        deps.add(t if '/' in t else pkg + '/' + t)
+    return sorted(deps)
+
+
+def message_definition(msg_type):
+    """
+    Return the ``ros2msg`` schema text of a type, as rosbag2 writes it.
+
+    The type's ``.msg`` file, then, depth first in sorted order, each
+    dependency not yet included, preceded by a newline, 80 ``=`` and
+    ``MSG: pkg/Type`` (rosbag2_cpp's LocalMessageDefinitionSource).  The
+    files are read from ``share/<pkg>/msg`` of the installed packages.
+    """
+    seen = set()
+
+    def append(name, depth):
+        if depth <= 0:
+            raise RuntimeError('message definition too deep: %s' % name)
+        text = _msg_text(name)
+        pkg = type_name(name).split('/')[0]
+        out = text
+        for dep in _dependencies(text, pkg):
+            if dep in seen:
+                continue
+            seen.add(dep)
+            out += '\n' + DEFINITION_SEPARATOR + 'MSG: ' + dep + '\n'
+            out += append(dep, depth - 1)
+        return out
+
+    return append(type_name(msg_type), 50)
+
+
+def type_hash(msg_type):
+    """RIHS01 type hash of a type from its installed ``.json``, or ''."""
+    name = type_name(msg_type)
+    pkg, _, cls = name.split('/')
+    try:
+        path = os.path.join(_share_dir(pkg), 'msg', cls + '.json')
+        with open(path, encoding='utf-8') as f:
+            hashes = json.load(f).get('type_hashes', [])
+    except (OSError, LookupError, ValueError, ImportError):
+        return ''
+    for h in hashes:
+        if h.get('type_name') == name:
+            return str(h.get('hash_string', ''))
+    return ''
+
+
+def _duration_dict(d):
+    ns = getattr(d, 'nanoseconds', d)
+    ns = int(ns or 0)
+    return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+
+
+def qos_to_dicts(qos):
+    """
+    rosbag2 (version 9) ``offered_qos_profiles`` of one rclpy QoSProfile.
+
+    ``None`` gives ``[]`` (rosbag2 then offers its default on playback).
+    """
+    if qos is None:
+        return []
+
+    def policy(p):
+        return getattr(p, 'name', str(p)).lower()
+
+    return [{
+        'history': policy(qos.history),
+        'depth': int(qos.depth),
+        'reliability': policy(qos.reliability),
+        'durability': policy(qos.durability),
+        'deadline': _duration_dict(qos.deadline),
+        'lifespan': _duration_dict(qos.lifespan),
+        'liveliness': policy(qos.liveliness),
+        'liveliness_lease_duration': _duration_dict(
+            qos.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(
+            qos.avoid_ros_namespace_conventions),
+    }]
+
+
+def _dump(obj):
+    return yaml.safe_dump(obj, sort_keys=False, default_flow_style=False,
+                          width=1 << 30)
+
+
+def loop_custom_data(joints, ts_ns, substeps):
+    """rosbag2 ``custom_data`` that lets :func:`bag_to_npz` rebuild a run."""
+    return {'ff_snap_ros.joints': json.dumps(list(joints)),
+            'ff_snap_ros.ts_ns': str(int(ts_ns)),
+            'ff_snap_ros.substeps': str(int(substeps))}
+
+
+# -- writing ------------------------------------------------------------------
+
+class BagWriter:
+    """
+    One rosbag2 bag (MCAP storage), written as the run goes.
+
+    Not thread-safe: use it from one thread (:class:`BackgroundWriter`
+    owns it once it is handed over).
+
+    Parameters
+    ----------
+    path : str
+        The bag folder ``<run>``; it must not exist or be empty.  The data
+        file is ``<run>/<run>_0.mcap``.
+    chunk_bytes : int
+        Close a chunk once it holds this many bytes of messages.
+    chunk_span_ns : int
+        Close a chunk before a message whose log time is this much after
+        the chunk's first (1 s: a chunk covers at most 1 s of the loop).
+    compression : {'zstd', 'lz4', 'none'}
+        Chunk compression (transparent to every MCAP reader).
+    custom_data : dict of str, optional
+        rosbag2 ``custom_data`` (e.g. :func:`loop_custom_data`).
+    ros_distro : str
+        ``ros_distro`` of the metadata.
+
+    """
+
+    def __init__(self, path, chunk_bytes=1 << 20, chunk_span_ns=10**9,
+                 compression='zstd', custom_data=None, ros_distro='jazzy'):
+        path = os.path.abspath(os.fspath(path))
+        if os.path.isdir(path) and os.listdir(path):
+            raise FileExistsError('bag folder %s exists and is not empty'
+                                  % path)
+        os.makedirs(path, exist_ok=True)
+        self.path = path
+        self.name = os.path.basename(path)
+        self.file_name = self.name + '_0.mcap'
+        self.chunk_bytes = int(chunk_bytes)
+        self.chunk_span_ns = int(chunk_span_ns)
+        self.custom_data = {str(k): str(v)
+                            for k, v in (custom_data or {}).items()}
+        self.ros_distro = ros_distro
+        comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+                'none': CompressionType.NONE}[compression]
+        self._file = open(os.path.join(path, self.file_name), 'wb')
+        # Chunks are closed here (flush), never by the library's own size
+        # rule, so what is buffered is known exactly.
+        self._writer = Writer(self._file, chunk_size=1 << 62,
+                              compression=comp)
+        self._writer.start(profile='ros2', library='ff_snap_ros recording')
+        self.topics = {}            # name -> dict(type, qos, count, id)
+        self._schemas = {}          # type -> schema id
+        self.message_count = 0
+        self.start_ns = None
+        self.end_ns = None
+        self.chunks = 0
+        self._pending = 0           # message bytes in the open chunk
+        self._chunk_start = None    # log time of the open chunk's first
+        self.closed = False
+        self._writer.add_metadata('rosbag2', {
+            'serialized_metadata': _dump(self._metadata_body())})
+
+    # -- set-up --
+
+    def add_topic(self, name, msg_type, qos=None, definition=None):
+        """
+        Register a topic (before its first message).
+
+        Parameters
+        ----------
+        name : str
+            Topic name, as rosbag2 records it: fully qualified (e.g. a
+            subscription's ``topic_name``).
+        msg_type : type, message or str
+            Message type (class, instance or ``'pkg/msg/Type'``).
+        qos : rclpy.qos.QoSProfile, optional
+            The publisher's offered QoS, recorded for ``ros2 bag play``.
+        definition : str, optional
+            Schema text; default :func:`message_definition`.
+
+        """
+        if name in self.topics:
+            raise ValueError('topic %s already registered' % name)
+        tname = type_name(msg_type)
+        if tname not in self._schemas:
+            text = definition if definition is not None \
+                else message_definition(tname)
+            self._schemas[tname] = self._writer.register_schema(
+                tname, 'ros2msg', text.encode())
+        qos_list = qos if isinstance(qos, list) else qos_to_dicts(qos)
+        thash = type_hash(tname)
+        cid = self._writer.register_channel(
+            name, 'cdr', self._schemas[tname],
+            {'offered_qos_profiles': _dump(qos_list) if qos_list else '',
+             'topic_type_hash': thash})
+        self.topics[name] = {'type': tname, 'qos': qos_list,
+                             'hash': thash, 'count': 0, 'id': cid}
+        return cid
+
+    # -- data --
+
+    @property
+    def buffered_bytes(self):
+        """Message bytes held in memory (the open chunk)."""
+        return self._pending
+
+    @property
+    def file_bytes(self):
+        """Bytes handed to the data file so far (its size once closed)."""
+        return self._size if self.closed else self._file.tell()
+
+    def write(self, topic, data, log_time_ns, publish_time_ns=None):
+        """
+        Append one message.
+
+        Parameters
+        ----------
+        topic : str
+            A registered topic.
+        data : bytes or message
+            The CDR-serialized message (``serialize_message``) or the
+            message itself (serialized here).
+        log_time_ns : int
+            Receive time [ns] (rosbag2's log time; e.g. the node clock's
+            ``now()`` in the callback).
+        publish_time_ns : int, optional
+            Send time [ns]; default ``log_time_ns``.
+
+        """
+        if self.closed:
+            raise ValueError('bag is closed')
+        info = self.topics[topic]
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            from rclpy.serialization import serialize_message
+            data = serialize_message(data)
+        log_time_ns = int(log_time_ns)
+        if self._chunk_start is not None and (
+                self._pending >= self.chunk_bytes
+                or log_time_ns - self._chunk_start >= self.chunk_span_ns):
+            self.flush()
+        self._writer.add_message(
+            info['id'], log_time_ns, bytes(data),
+            log_time_ns if publish_time_ns is None else int(publish_time_ns))
+        if self._chunk_start is None:
+            self._chunk_start = log_time_ns
+        self._pending += len(data)
+        info['count'] += 1
+        self.message_count += 1
+        self.start_ns = log_time_ns if self.start_ns is None \
+            else min(self.start_ns, log_time_ns)
+        self.end_ns = log_time_ns if self.end_ns is None \
+            else max(self.end_ns, log_time_ns)
+
+    def flush(self, fsync=False):
+        """Close the open chunk and hand everything to the OS."""
+        if self.closed:
+            return
+        if self._chunk_start is not None:
+            self.chunks += 1
+        self._writer.flush()
+        self._pending = 0
+        self._chunk_start = None
+        if fsync:
+            os.fsync(self._file.fileno())
+
+    # -- closing --
+
+    def _metadata_body(self):
+        start = self.start_ns or 0
+        duration = (self.end_ns - self.start_ns) if self.start_ns is not None \
+            else 0
+        topics = [{'topic_metadata': {
+            'name': name, 'type': t['type'], 'serialization_format': 'cdr',
+            'offered_qos_profiles': t['qos'],
+            'type_description_hash': t['hash']},
+            'message_count': t['count']}
+            for name, t in self.topics.items()]
+        return {
+            'version': METADATA_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': self.message_count,
+            'topics_with_message_count': topics,
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [self.file_name],
+            'files': [{'path': self.file_name,
+                       'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration},
+                       'message_count': self.message_count}],
+            'custom_data': dict(self.custom_data) or None,
+            'ros_distro': self.ros_distro,
+        }
+
+    def metadata(self):
+        """Return the content of ``metadata.yaml`` as it stands now."""
+        return {'rosbag2_bagfile_information': self._metadata_body()}
+
+    def close(self):
+        """
+        Finish the bag; return the path of ``metadata.yaml``.
+
+        The last chunk, the ``rosbag2`` metadata record and the summary
+        section are written and fsync'ed, then ``metadata.yaml`` is
+        written atomically.  Idempotent.
+        """
+        meta = os.path.join(self.path, 'metadata.yaml')
+        if self.closed:
+            return meta
+        self.flush()
+        body = self._metadata_body()
+        self._writer.add_metadata('rosbag2',
+                                  {'serialized_metadata': _dump(body)})
+        self._writer.finish()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._size = self._file.tell()
+        self._file.close()
+        self.closed = True
+        from ff_snap_ros.records import atomic_write
+        text = _dump({'rosbag2_bagfile_information': body}).encode()
+        atomic_write(meta, lambda f: f.write(text))
+        return meta
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class BackgroundWriter:
+    """
+    A :class:`BagWriter` fed through a bounded queue by any thread.
+
+    :meth:`submit` only serializes (if given a message) and appends to a
+    queue: O(1), no file I/O, never blocks on the disk.  A daemon thread
+    writes the queued messages, flushes (closes the chunk) at least every
+    ``flush_period`` seconds while data arrives, and on :meth:`close`
+    writes everything still queued and closes the bag.  When the queue
+    holds ``max_queue`` messages or ``max_queue_bytes`` bytes, a further
+    message is dropped and counted (``stats()['dropped']``), never lost
+    silently.  A write error (e.g. a full disk) is kept in ``error``; from
+    then on messages are counted as dropped.
+
+    Parameters
+    ----------
+    bag : BagWriter
+        With its topics registered; owned by this object from now on.
+    max_queue : int
+        Messages the queue may hold.
+    max_queue_bytes : int
+        Bytes the queue may hold.
+    flush_period : float
+        Longest time [s] between flushes while data arrives.
+
+    """
+
+    def __init__(self, bag, max_queue=100_000, max_queue_bytes=256 << 20,
+                 flush_period=1.0):
+        self.bag = bag
+        self.max_queue = int(max_queue)
+        self.max_queue_bytes = int(max_queue_bytes)
+        self.flush_period = float(flush_period)
+        self._queue = deque()
+        self._queued_bytes = 0
+        self._cond = threading.Condition()
+        self._stop = False
+        self._flush_requests = 0
+        self._flushes_done = 0
+        self.submitted = 0
+        self.written = 0
+        self.dropped = 0
+        self.flushes = 0
+        self.error = None
+        self._file_bytes = bag.file_bytes
+        self._buffered = 0
+        self._thread = threading.Thread(target=self._run, daemon=True,
+                                        name='bag-writer')
+        self._thread.start()
+
+    def submit(self, topic, data, log_time_ns, publish_time_ns=None):
+        """
+        Queue one message; False if it was dropped (and counted).
+
+        ``data`` is the serialized message or the message, which is then
+        serialized here (so a reused message may be changed right after).
+        ``topic`` must be registered on the bag (else ``KeyError``).
+        """
+        if topic not in self.bag.topics:
+            raise KeyError('topic %s is not registered on the bag' % topic)
+        if not isinstance(data, (bytes, bytearray)):
+            from rclpy.serialization import serialize_message
+            data = serialize_message(data)
+        n = len(data)
+        with self._cond:
+            self.submitted += 1
+            if (self._stop or self.error is not None
+                    or len(self._queue) >= self.max_queue
+                    or self._queued_bytes + n > self.max_queue_bytes):
+                self.dropped += 1
+                return False
+            self._queue.append((topic, data, log_time_ns, publish_time_ns))
+            self._queued_bytes += n
+            if len(self._queue) == 1:
+                self._cond.notify()
+        return True
+
+    def stats(self):
+        """Counters: queued, queued_bytes, written, dropped, bytes, ..."""
+        with self._cond:
+            return {'submitted': self.submitted,
+                    'queued': len(self._queue),
+                    'queued_bytes': self._queued_bytes,
+                    'written': self.written,
+                    'dropped': self.dropped,
+                    'bytes': self._file_bytes,
+                    'buffered_bytes': self._buffered,
+                    'flushes': self.flushes,
+                    'error': None if self.error is None
+                    else repr(self.error)}
+
+    def flush(self, timeout=None):
+        """Write and flush everything queued so far; wait for it."""
+        with self._cond:
+            self._flush_requests += 1
+            target = self._flush_requests
+            self._cond.notify()
+            return self._cond.wait_for(
+                lambda: self._flushes_done >= target
+                or not self._thread.is_alive(), timeout)
+
+    def close(self, timeout=None):
+        """Write everything queued, close the bag; path of metadata.yaml."""
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self._thread.join(timeout)
+        if self.error is not None:
+            raise self.error
+        return os.path.join(self.bag.path, 'metadata.yaml')
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _run(self):
+        bag = self.bag
+        last_flush = time.monotonic()
+        dirty = False
+        while True:
+            with self._cond:
+                while not (self._queue or self._stop
+                           or self._flush_requests > self._flushes_done):
+                    wait = None
+                    if dirty:
+                        wait = last_flush + self.flush_period \
+                            - time.monotonic()
+                        if wait <= 0:
+                            break
+                    self._cond.wait(wait)
+                batch = list(self._queue)
+                self._queue.clear()
+                self._queued_bytes = 0
+                stop = self._stop
+                flush_to = self._flush_requests
+            done = flushed = 0
+            try:
+                if self.error is None:
+                    for item in batch:
+                        bag.write(*item)
+                        done += 1
+                    dirty = dirty or done > 0
+                    now = time.monotonic()
+                    if dirty and (stop or flush_to > self._flushes_done
+                                  or now - last_flush >= self.flush_period):
+                        bag.flush()
+                        last_flush, dirty, flushed = now, False, 1
+                    if stop:
+                        bag.close()
+            except Exception as exc:  # kept for stats() and close()
+                self.error = exc
+            with self._cond:
+                self.written += done
+                self.dropped += len(batch) - done
+                self.flushes += flushed
+                self._file_bytes = bag.file_bytes
+                self._buffered = bag.buffered_bytes
+                self._flushes_done = flush_to
+                self._cond.notify_all()
+            if stop:
+                return
+
+
+def close_run(writer, json_path, summary):
+    """
+    Close a run's bag, then write its JSON summary; the JSON's path.
+
+    The order is the contract: the bag is closed first (last chunk,
+    summary section, fsync, ``metadata.yaml``), then ``summary`` -- with
+    the writer's counters added under ``'recording'`` -- is written
+    atomically by :func:`ff_snap_ros.records.save_json`.  A JSON file
+    therefore always describes a complete bag.  ``writer`` is a
+    :class:`BackgroundWriter` or a :class:`BagWriter`.
+    """
+    from ff_snap_ros.records import save_json
+    if isinstance(writer, BackgroundWriter):
+        writer.close()
+        stats = writer.stats()
+        bag = writer.bag
+    else:
+        writer.close()
+        bag, stats = writer, {'written': writer.message_count,
+                              'dropped': 0, 'bytes': writer.file_bytes}
+    summary = dict(summary)
+    summary['recording'] = {
+        'bag': bag.path, 'messages': {n: t['count']
+                                      for n, t in bag.topics.items()},
+        'written': stats['written'], 'dropped': stats['dropped'],
+        'bytes': stats['bytes']}
+    return save_json(json_path, summary)
+
+
+# -- reading ------------------------------------------------------------------
+
+def _mcap_path(path):
+    path = os.fspath(path)
+    if os.path.isdir(path):
+        meta = os.path.join(path, 'metadata.yaml')
+        if os.path.exists(meta):
+            with open(meta, encoding='utf-8') as f:
+                info = yaml.safe_load(f)['rosbag2_bagfile_information']
+            return os.path.join(path, info['relative_file_paths'][0])
+        files = sorted(f for f in os.listdir(path) if f.endswith('.mcap'))
+        if not files:
+            raise FileNotFoundError('no .mcap file in %s' % path)
+        return os.path.join(path, files[0])
+    return path
+
+
+class _Scan:
+    """Records of an MCAP file in order; stops cleanly at a truncation."""
+
+    def __init__(self, path):
+        self.path = _mcap_path(path)
+        self.schemas = {}
+        self.channels = {}
+        self.metadata = []
+        self.truncated = False
+        self.error = None
+        self.complete = False
+
+    def __iter__(self):
+        with open(self.path, 'rb') as f:
+            records = StreamReader(f, emit_chunks=True).records
+            while True:
+                try:
+                    rec = next(records)
+                    if isinstance(rec, Chunk):
+                        # The CRC check refuses a chunk cut short.
+                        inner = breakup_chunk(rec, validate_crc=True)
+                    else:
+                        inner = [rec]
+                except StopIteration:
+                    self.complete = True
+                    return
+                except Exception as exc:   # a truncated or damaged tail
+                    self.truncated, self.error = True, exc
+                    return
+                for r in inner:
+                    if isinstance(r, Schema):
+                        self.schemas[r.id] = r
+                    elif isinstance(r, Channel):
+                        self.channels[r.id] = r
+                    elif isinstance(r, Metadata):
+                        self.metadata.append(r)
+                    elif isinstance(r, Message):
+                        yield r
+
+
+def _decoder(schema, cache):
+    """Message decoder of a schema: rclpy if the type is installed."""
+    if schema.id in cache:
+        return cache[schema.id]
+    try:
+        from rclpy.serialization import deserialize_message
+        cls = message_class(schema.name)
+
+        def dec(data, cls=cls):
+            return deserialize_message(data, cls)
+    except (ImportError, AttributeError, ValueError):
+        from mcap_ros2.decoder import DecoderFactory
+        dec = DecoderFactory().decoder_for('cdr', schema)
+    cache[schema.id] = dec
+    return dec
+
+
+def read_messages(path, topics=None, raw=False, scan=None):
+    """
+    Yield ``(topic, message, log_time_ns)`` of a bag, in file order.
+
+    Streams chunk by chunk (memory: one chunk) and reads a file without
+    a summary -- a recording cut off by a crash -- up to its last
+    complete chunk.  Messages are decoded with rclpy when their type is
+    installed, otherwise by mcap-ros2-support from the bag's schema;
+    ``raw=True`` yields the CDR bytes instead.
+
+    Parameters
+    ----------
+    path : str
+        Bag folder or ``.mcap`` file.
+    topics : iterable of str, optional
+        Only these topics.
+    raw : bool
+        Yield bytes, not decoded messages.
+    scan : optional
+        Internal: the scanner whose ``truncated`` flag the caller reads.
+
+    """
+    scan = scan if scan is not None else _Scan(path)
+    wanted = None if topics is None else set(topics)
+    cache = {}
+    for m in scan:
+        ch = scan.channels[m.channel_id]
+        if wanted is not None and ch.topic not in wanted:
+            continue
+        if raw:
+            yield ch.topic, m.data, m.log_time
+        else:
+            dec = _decoder(scan.schemas[ch.schema_id], cache)
+            yield ch.topic, dec(m.data), m.log_time
+
+
+def read_bag_info(path):
+    """
+    Describe what a bag holds, from its data (not ``metadata.yaml``).
+
+    Returns a dict: ``topics`` (name -> type, message count, channel
+    metadata), ``message_count``, ``start_ns``, ``end_ns``,
+    ``custom_data``, ``truncated`` (the file has no complete end) and
+    ``error`` (what stopped the read of a truncated file).
+    """
+    scan = _Scan(path)
+    counts = {}
+    start = end = None
+    for m in scan:
+        counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
+        start = m.log_time if start is None else min(start, m.log_time)
+        end = m.log_time if end is None else max(end, m.log_time)
+    custom = {}
+    for md in scan.metadata:
+        if md.name == 'rosbag2':
+            body = yaml.safe_load(md.metadata.get('serialized_metadata',
+                                                  '')) or {}
+            custom = body.get('custom_data') or {}
+    topics = {}
+    for cid, ch in scan.channels.items():
+        schema = scan.schemas[ch.schema_id]
+        topics[ch.topic] = {'type': schema.name,
+                            'count': counts.get(cid, 0),
+                            'metadata': dict(ch.metadata),
+                            'definition': schema.data.decode()}
+    return {'topics': topics, 'message_count': sum(counts.values()),
+            'start_ns': start, 'end_ns': end, 'custom_data': custom,
+            'truncated': scan.truncated,
+            'error': None if scan.error is None else repr(scan.error)}
+
+
+def recover(path):
+    """
+    Make a complete bag of a recording cut off by a crash.
+
+    Every complete chunk of ``<run>_0.mcap`` is copied into a new file
+    with a summary, which replaces the old one; then ``metadata.yaml`` is
+    written.  Returns the number of messages kept.
+    """
+    path = os.path.abspath(os.fspath(path))
+    src = _mcap_path(path)
+    info = read_bag_info(path)
+    tmp = tempfile.mkdtemp(prefix='.recover-', dir=path)
+    inner = os.path.join(tmp, os.path.basename(path))
+    try:
+        bag = BagWriter(inner, custom_data=info['custom_data'])
+        for name, t in info['topics'].items():
+            qos = t['metadata'].get('offered_qos_profiles') or ''
+            bag.add_topic(name, t['type'],
+                          qos=(yaml.safe_load(qos) or []) if qos else [],
+                          definition=t['definition'])
+        for topic, data, log_time in read_messages(path, raw=True):
+            bag.write(topic, data, log_time)
+        bag.close()
+        os.replace(os.path.join(inner, bag.file_name), src)
+        os.replace(os.path.join(inner, 'metadata.yaml'),
+                   os.path.join(path, 'metadata.yaml'))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return bag.message_count
+
+
+# -- bag -> NPZ ---------------------------------------------------------------
+
+class _Rows:
+    """Fixed-size rows appended to a temp file; the k of each in memory."""
+
+    def __init__(self, folder, name, shape):
+        self.shape = tuple(shape)
+        self.path = os.path.join(folder, name + '.bin')
+        self._f = open(self.path, 'wb')
+        self.ks = []
+
+    def append(self, k, row):
+        self._f.write(np.ascontiguousarray(row, dtype=float).tobytes())
+        self.ks.append(k)
+
+    def finish(self):
+        """Memory map of the rows and the row of each k (the last wins)."""
+        self._f.close()
+        n = len(self.ks)
+        data = np.memmap(self.path, dtype=float, mode='r',
+                         shape=(n,) + self.shape) if n else \
+            np.zeros((0,) + self.shape)
+        where = {k: i for i, k in enumerate(self.ks)}
+        return data, where
+
+
+def _role(topic):
+    return topic.rstrip('/').rsplit('/', 1)[-1]
+
+
+def _write_member(zf, name, shape, dtype, blocks):
+    """One .npy member of an NPZ, written block by block."""
+    with zf.open(name + '.npy', 'w', force_zip64=True) as f:
+        np.lib.format.write_array_header_1_0(f, {
+            'descr': np.lib.format.dtype_to_descr(np.dtype(dtype)),
+            'fortran_order': False, 'shape': tuple(shape)})
+        for b in blocks:
+            f.write(np.ascontiguousarray(b, dtype=dtype).tobytes())
+
+
+def bag_to_npz(bag, npz_path=None, block=4096):
+    """
+    Convert a recorded run into the NPZ schema of :mod:`ff_snap_ros.records`.
+
+    The arrays are those :meth:`LoggerNode.arrays` builds from the same
+    messages: periods with both ``reference_fine`` and ``output_fine``,
+    relative to the first; ``y``, ``u``, ``u_ff`` from ``joint_states``,
+    ``feedforward_stamped`` and ``effort_command_stamped`` (nan where
+    missing); ``e_fine = r_fine - y_fine``; ``phase`` classified over the
+    whole run.  Topics are matched by their last name component.  Joints,
+    Ts and N come from the bag's ``custom_data``
+    (:func:`loop_custom_data`), else from the first fine-grid message.
+
+    Memory stays bounded: rows are spooled to temporary files and the NPZ
+    members are written block by block.  A truncated bag is converted up
+    to its last complete chunk.  Returns the NPZ path (default
+    ``<bag>.npz`` beside the bag folder).
+    """
+    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.records import atomic_write
+    bag = os.path.abspath(os.fspath(bag))
+    if npz_path is None:
+        npz_path = bag.rstrip(os.sep) + '.npz'
+    info = read_bag_info(bag)
+    custom = info['custom_data']
+    joints = json.loads(custom['ff_snap_ros.joints']) \
+        if 'ff_snap_ros.joints' in custom else None
+    ts_ns = int(custom.get('ff_snap_ros.ts_ns', 0)) or None
+    n = int(custom.get('ff_snap_ros.substeps', 0)) or None
+    roles = ('reference_fine', 'output_fine', 'joint_states',
+             'feedforward_stamped', 'effort_command_stamped')
+    topics = [t for t in info['topics'] if _role(t) in roles]
+    fields = {'joint_states': ('y', 'position'),
+              'feedforward_stamped': ('u_ff', 'effort'),
+              'effort_command_stamped': ('u', 'effort')}
+    with tempfile.TemporaryDirectory(prefix='bag_to_npz-') as tmp:
+        rows = {}
+        rejected = 0
+        for topic, msg, _ in read_messages(bag, topics):
+            role = _role(topic)
+            if joints is None or ts_ns is None or n is None:
+                if role not in ('reference_fine', 'output_fine'):
+                    continue       # the grid is not known yet
+                joints = joints or list(msg.joint_names)
+                n = n or len(msg.points)
+                if ts_ns is None:
+                    if n < 2:
+                        raise ValueError('one point per period: Ts must be'
+                                         ' in the custom_data')
+                    ts_ns = n * itf.duration_ns(msg.points[1].time_from_start)
+            j = len(joints)
+            h_ns = ts_ns // n
+            try:
+                if role in fields:
+                    key, field = fields[role]
+                    k, v = itf.unpack_joint_values(msg, joints, ts_ns, field)
+                    shape = (j,)
+                else:
+                    k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns)
+                    key, shape = role, (n, j)
+                    if role == 'reference_fine':
+                        extra = np.array([[p.velocities, p.accelerations]
+                                          for p in msg.points], dtype=float)
+                        if extra.shape != (n, 2, j):
+                            raise itf.InterfaceError('velocities')
+                        perm = itf.name_permutation(msg.joint_names, joints)
+                        if perm is not None:
+                            extra = extra[:, :, perm]
+                        v = np.concatenate([v[:, None, :], extra], axis=1)
+                        shape = (n, 3, j)
+            except (itf.InterfaceError, ValueError):
+                rejected += 1
+                continue
+            if key not in rows:
+                rows[key] = _Rows(tmp, key, shape)
+            rows[key].append(k, v)
+        if 'reference_fine' not in rows or 'output_fine' not in rows:
+            raise ValueError('%s has no period with both reference_fine and '
+                             'output_fine' % bag)
+        ref, ref_at = rows['reference_fine'].finish()
+        out, out_at = rows['output_fine'].finish()
+        ks = np.array(sorted(k for k in ref_at if k in out_at), dtype=int)
+        if not ks.size:
+            raise ValueError('%s has no period with both reference_fine and '
+                             'output_fine' % bag)
+        k0 = int(ks[0])
+        rel = ks - k0
+        ts = ts_ns / 1e9
+        ri = np.array([ref_at[k] for k in ks])
+        oi = np.array([out_at[k] for k in ks])
+        per_k = {}
+        for key in ('y', 'u', 'u_ff'):
+            a = np.full((j, ks.size), np.nan)
+            if key in rows:
+                data, at = rows[key].finish()
+                for i, k in enumerate(ks):
+                    if k in at:
+                        a[:, i] = data[at[k]]
+            per_k[key] = a
+        m = ks.size * n
+
+        def fine(src, idx, c=None):
+            # Row jj of (J, K N): period after period, block by block.
+            def gen():
+                for jj in range(j):
+                    for b0 in range(0, idx.size, block):
+                        sel = src[idx[b0:b0 + block]]
+                        sel = sel[:, :, c, jj] if c is not None \
+                            else sel[:, :, jj]
+                        yield sel.reshape(-1)
+            return gen()
+
+        def diff_blocks():
+            for jj in range(j):
+                for b0 in range(0, ks.size, block):
+                    r = ref[ri[b0:b0 + block]][:, :, 0, jj]
+                    y = out[oi[b0:b0 + block]][:, :, jj]
+                    yield (r - y).reshape(-1)
+
+        vmax = amax = 0.0
+        for b0 in range(0, ks.size, block):
+            blk = np.abs(ref[ri[b0:b0 + block]])
+            vmax = max(vmax, float(blk[:, :, 1].max(initial=0.0)))
+            amax = max(amax, float(blk[:, :, 2].max(initial=0.0)))
+
+        def phase_blocks():
+            vtol = 1e-9 * max(vmax, 1e-300)
+            atol = 1e-9 * max(amax, 1e-300)
+            for jj in range(j):
+                for b0 in range(0, ks.size, block):
+                    blk = np.abs(ref[ri[b0:b0 + block]])
+                    lab = np.full(blk.shape[:2], 2, dtype=np.int8)
+                    lab[blk[:, :, 1, jj] > vtol] = 1
+                    lab[blk[:, :, 2, jj] > atol] = 0
+                    yield lab.reshape(-1)
+
+        def t_fine_blocks():
+            for b0 in range(0, ks.size, block):
+                r = rel[b0:b0 + block]
+                yield (r[:, None] * ts + np.arange(n)[None, :]
+                       * (ts / n)).reshape(-1)
+
+        def write(f):
+            with zipfile.ZipFile(f, 'w', zipfile.ZIP_STORED,
+                                 allowZip64=True) as zf:
+                small = dict(joints=np.array(joints), ts=np.float64(ts),
+                             substeps=np.int64(n), first_index=np.int64(k0),
+                             k=rel, t=rel * ts)
+                for key, val in small.items():
+                    with zf.open(key + '.npy', 'w', force_zip64=True) as mf:
+                        np.lib.format.write_array(mf, np.asanyarray(val),
+                                                  allow_pickle=False)
+                _write_member(zf, 't_fine', (m,), float, t_fine_blocks())
+                for key, src, idx, c in (('r_fine', ref, ri, 0),
+                                         ('v_fine', ref, ri, 1),
+                                         ('a_fine', ref, ri, 2),
+                                         ('y_fine', out, oi, None)):
+                    _write_member(zf, key, (j, m), float, fine(src, idx, c))
+                _write_member(zf, 'e_fine', (j, m), float, diff_blocks())
+                _write_member(zf, 'phase', (j, m), np.int8, phase_blocks())
+                for key, val in per_k.items():
+                    with zf.open(key + '.npy', 'w', force_zip64=True) as mf:
+                        np.lib.format.write_array(mf, val, allow_pickle=False)
+
+        atomic_write(npz_path, write)
+    if rejected:
+        print('bag_to_npz: %d messages did not follow their layout and were'
+              ' skipped' % rejected, file=sys.stderr)
+    return npz_path
+
+
+def main(argv=None):
+    """Console script ``bag_to_npz``: convert recorded bags to NPZ."""
+    parser = argparse.ArgumentParser(
+        prog='bag_to_npz', description='Convert an ff_snap_ros run bag '
+        '(rosbag2, MCAP) into the NPZ schema of ff_snap_ros.records.')
+    parser.add_argument('bag', help='bag folder (or .mcap file)')
+    parser.add_argument('-o', '--output', help='NPZ path (default: '
+                        '<bag>.npz)')
+    parser.add_argument('--recover', action='store_true', help='first '
+                        'make a truncated bag complete (rewrites it)')
+    args = parser.parse_args(argv)
+    if args.recover:
+        print('recovered %d messages' % recover(args.bag))
+    print(bag_to_npz(args.bag, args.output))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
