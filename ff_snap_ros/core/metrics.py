@@ -145,10 +145,11 @@ class RunningSummary:
     groups; the values agree to rounding, ~1e-15 relative).
 
     Accuracy over long runs: each period's sums are taken by numpy
-    (pairwise) and added to the running sums with Neumaier's compensated
-    summation, so the running sums carry an error of about one rounding
-    of the total, independent of the number of periods (plain ``+=`` would
-    lose ~``eps * periods`` relative, 1e-10 after an hour at 200 Hz).
+    (pairwise; per phase by ``bincount``) and added to the running sums
+    with compensated summation (Knuth's TwoSum), so the running sums carry
+    an error of about one rounding of the total, independent of the number
+    of periods (plain ``+=`` can lose ~``eps * periods`` relative, 1e-10
+    after an hour at 200 Hz).
 
     Non-finite input (nan, inf) is refused with ``ValueError`` and leaves
     the state untouched, so one bad period can never poison a run.
@@ -201,40 +202,45 @@ class RunningSummary:
         self._j = j
         cols = _PHASE0 + len(PHASES)
         self._sum = np.zeros((j, cols))
-        self._comp = np.zeros((j, cols))     # Neumaier compensation
+        self._comp = np.zeros((j, cols))     # compensation (TwoSum errors)
+        self._parts = np.zeros((j, cols))
         self._phase_count = np.zeros((j, len(PHASES)), dtype=np.int64)
-        self._max = np.full((j, 3), -np.inf)   # all, on, inter
+        self._max = np.zeros((3, j))         # all, on, inter (|e| >= 0)
+        self._offsets = (len(PHASES) * np.arange(j))[:, None]
 
     def _labels(self, shape, labels, velocity, acceleration):
+        """Phase codes of the points, the scales to commit, or raise."""
         if labels is not None:
-            lab = np.broadcast_to(np.atleast_2d(np.asarray(labels)), shape)
-            if not np.all((lab >= 0) & (lab < len(PHASES))):
+            lab = np.asarray(labels)
+            if lab.shape != shape:
+                lab = np.broadcast_to(np.atleast_2d(lab), shape)
+            if lab.size and (lab.min() < 0 or lab.max() >= len(PHASES)):
                 raise ValueError('labels must be in 0 ... %d'
                                  % (len(PHASES) - 1))
-            return lab
+            return lab, None
         if velocity is None and acceleration is None:
-            return None
+            return None, None
         if velocity is None or acceleration is None:
             raise ValueError('give both velocity and acceleration')
-        v = np.abs(np.atleast_2d(np.asarray(velocity, dtype=float)))
-        a = np.abs(np.atleast_2d(np.asarray(acceleration, dtype=float)))
+        v = np.abs(np.asarray(velocity, dtype=float))
+        a = np.abs(np.asarray(acceleration, dtype=float))
+        if v.ndim == 1:
+            v, a = v.reshape(1, -1), a.reshape(1, -1)
         if v.shape != shape or a.shape != shape:
             raise ValueError('velocity and acceleration must have the shape'
                              ' of e, %s' % (shape,))
-        if not (np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
+        vm, am = float(v.max()), float(a.max())     # nan propagates
+        if not (math.isfinite(vm) and math.isfinite(am)):
             raise ValueError('velocity and acceleration must be finite')
         vs, as_ = self._scales
         if not self._fixed_scales:
-            vs = max(vs, float(v.max(initial=0.0)))
-            as_ = max(as_, float(a.max(initial=0.0)))
+            vs, as_ = max(vs, vm), max(as_, am)
         vtol = self.rel_tol * max(vs, 1e-300)
         atol = self.rel_tol * max(as_, 1e-300)
-        lab = np.full(shape, 2, dtype=np.int8)
-        lab[v > vtol] = 1
-        lab[a > atol] = 0
-        # Commit the running scales only once the period is accepted.
-        self._pending_scales = [vs, as_]
-        return lab
+        # As classify_phases: 0 where |r''| > atol, else 1 where
+        # |r'| > vtol, else 2.
+        lab = np.where(a > atol, 0, 2 - (v > vtol))
+        return lab, [vs, as_]
 
     def update(self, e, labels=None, velocity=None, acceleration=None):
         """
@@ -257,55 +263,62 @@ class RunningSummary:
             periods but not others.  The state is then unchanged.
 
         """
-        e = np.atleast_2d(np.asarray(e, dtype=float))
-        if e.ndim != 2 or e.shape[1] == 0 or e.shape[1] % self.substeps:
-            raise ValueError('e must have shape (J, N m) with N = %d'
-                             % self.substeps)
-        if self._j is not None and e.shape[0] != self._j:
+        e = np.asarray(e, dtype=float)
+        if e.ndim == 1:
+            e = e.reshape(1, -1)
+        n = self.substeps
+        if e.ndim != 2 or e.shape[1] == 0 or e.shape[1] % n:
+            raise ValueError('e must have shape (J, N m) with N = %d' % n)
+        j = e.shape[0]
+        if self._j is not None and j != self._j:
             raise ValueError('e has %d joints, earlier periods %d'
-                             % (e.shape[0], self._j))
-        if not np.all(np.isfinite(e)):
+                             % (j, self._j))
+        e2 = e * e
+        s_all = e2.sum(axis=1)
+        # nan and inf reach the sum; a finite e whose square overflows is
+        # kept, as summarize() keeps it.
+        if not np.isfinite(s_all).all() and not np.isfinite(e).all():
             raise ValueError('e contains non-finite values')
-        self._pending_scales = None
-        lab = self._labels(e.shape, labels, velocity, acceleration)
+        lab, scales = self._labels(e.shape, labels, velocity, acceleration)
         has = lab is not None
         if self._phases is not None and has != self._phases:
             raise ValueError('phases must be given for every period or none')
         # -- accepted: from here on nothing raises ----------------------------
         if self._j is None:
-            self._start(e.shape[0])
+            self._start(j)
         self._phases = has
-        if self._pending_scales is not None:
-            self._scales = self._pending_scales
-        n = self.substeps
+        if scales is not None:
+            self._scales = scales
         m = e.shape[1] // n
-        e2 = e * e
-        parts = np.empty((e.shape[0], self._sum.shape[1]))
-        grid = e2.reshape(e.shape[0], m, n)
+        grid = e2.reshape(j, m, n)
+        parts = self._parts
+        parts[:, _ALL] = s_all
         parts[:, _ON] = grid[:, :, 0].sum(axis=1)
         parts[:, _INTER] = grid[:, :, 1:].sum(axis=(1, 2))
-        parts[:, _ALL] = e2.sum(axis=1)
         if has:
-            for code in range(len(PHASES)):
-                mask = lab == code
-                parts[:, _PHASE0 + code] = np.where(mask, e2, 0.0).sum(axis=1)
-                self._phase_count[:, code] += mask.sum(axis=1)
-        else:
-            parts[:, _PHASE0:] = 0.0
-        # Neumaier: the low-order part lost by each addition is kept in
+            idx = (lab + self._offsets).ravel()
+            size = j * len(PHASES)
+            parts[:, _PHASE0:] = np.bincount(
+                idx, weights=e2.ravel(), minlength=size).reshape(j, -1)
+            self._phase_count += np.bincount(
+                idx, minlength=size).reshape(j, -1)
+        # Knuth's TwoSum: the rounding error of each addition is kept in
         # _comp and added back in result().
         s = self._sum
         t = s + parts
-        self._comp += np.where(np.abs(s) >= np.abs(parts),
-                               (s - t) + parts, (parts - t) + s)
+        z = t - s
+        self._comp += (s - (t - z)) + (parts - z)
         self._sum = t
-        ae = np.abs(e).reshape(e.shape[0], m, n)
+        ae = np.abs(e).reshape(j, m, n)
         mx = self._max
-        np.maximum(mx[:, 0], ae.max(axis=(1, 2)), out=mx[:, 0])
-        np.maximum(mx[:, 1], ae[:, :, 0].max(axis=1), out=mx[:, 1])
+        on = ae[:, :, 0].max(axis=1)
+        np.maximum(mx[1], on, out=mx[1])
         if n > 1:
-            np.maximum(mx[:, 2], ae[:, :, 1:].max(axis=(1, 2)),
-                       out=mx[:, 2])
+            inter = ae[:, :, 1:].max(axis=(1, 2))
+            np.maximum(mx[2], inter, out=mx[2])
+            np.maximum(mx[0], np.maximum(on, inter), out=mx[0])
+        else:
+            np.maximum(mx[0], on, out=mx[0])
         self.periods += m
 
     def result(self):
@@ -329,7 +342,7 @@ class RunningSummary:
 
         out = {'joints': []}
         for jj in range(j):
-            mx = self._max[jj]
+            mx = self._max[:, jj]
             row = {'rms': root_mean(total[jj, _ALL], counts[0]),
                    'max': float(mx[0]),
                    'rms_on_sample': root_mean(total[jj, _ON], counts[1]),
@@ -345,7 +358,7 @@ class RunningSummary:
             out['joints'].append(row)
         out['all'] = {
             'rms': root_mean(_fsum(total[:, _ALL]), j * counts[0]),
-            'max': float(self._max[:, 0].max()),
+            'max': float(self._max[0].max()),
             'rms_on_sample': root_mean(_fsum(total[:, _ON]), j * counts[1]),
             'rms_intersample': root_mean(_fsum(total[:, _INTER]),
                                          j * counts[2])}
