@@ -28,7 +28,8 @@ the layout and formats of rosbag2 in ROS 2 Jazzy (metadata version 9), so
   metadata of rosbag2's MCAP plugin; a ``rosbag2`` metadata record with
   the serialized bag metadata, written at open (so that a truncated file
   still carries it) and again at close.
-* Messages are serialized by rclpy (CDR, in C) and written into chunks
+* Messages are serialized by rclpy (CDR, in C), cut to their exact
+  length with zeroed padding (:func:`cdr_clean`), and written into chunks
   (zstd by default).  A chunk is closed when it holds ``chunk_bytes`` or
   spans ``chunk_span_ns`` of log time (1 s: at most 1 s of a 200 Hz
   loop), and on :meth:`BagWriter.flush`; memory is one chunk, whatever
@@ -58,6 +59,7 @@ import json
 import os
 import re
 import shutil
+import struct
 import sys
 import tempfile
 import threading
@@ -73,7 +75,7 @@ import yaml
 
 __all__ = [
     'BackgroundWriter', 'BagWriter', 'LOOP_TOPICS', 'bag_to_npz',
-    'close_run', 'loop_custom_data', 'main', 'message_class',
+    'cdr_clean', 'close_run', 'loop_custom_data', 'main', 'message_class',
     'message_definition', 'qos_to_dicts', 'read_bag_info',
     'read_messages', 'recover', 'type_hash', 'type_name',
 ]
@@ -206,6 +208,108 @@ def type_hash(msg_type):
     return ''
 
 
+_BASIC_SIZE = {
+    'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1,
+    'int16': 2, 'uint16': 2, 'short': 2, 'unsigned short': 2,
+    'int32': 4, 'uint32': 4, 'long': 4, 'unsigned long': 4, 'float': 4,
+    'int64': 8, 'uint64': 8, 'long long': 8, 'unsigned long long': 8,
+    'double': 8,
+}
+_PLANS = {}
+
+
+def _plan(cls):
+    """CDR layout of a message class, from its rosidl SLOT_TYPES."""
+    if cls in _PLANS:
+        return _PLANS[cls]
+    from rosidl_parser import definition as d
+    ops = []
+    for slot in cls.SLOT_TYPES:
+        many = None                      # None, 'seq' or an array size
+        if isinstance(slot, d.AbstractSequence):
+            many, slot = 'seq', slot.value_type
+        elif isinstance(slot, d.Array):
+            many, slot = slot.size, slot.value_type
+        if isinstance(slot, d.BasicType):
+            item = ('b', _BASIC_SIZE[slot.typename])
+        elif isinstance(slot, d.AbstractString) and not isinstance(
+                slot, d.AbstractWString):
+            item = ('s', None)
+        elif isinstance(slot, d.NamespacedType):
+            sub = getattr(importlib.import_module(
+                '.'.join(slot.namespaces)), slot.name)
+            item = ('m', _plan(sub))
+        else:
+            raise ValueError('unsupported CDR type %r' % slot)
+        ops.append((many,) + item)
+    _PLANS[cls] = ops
+    return ops
+
+
+def _walk(ops, buf, pos, _u32=struct.Struct('<I').unpack_from):
+    """Zero the padding of one message at ``pos``; its end."""
+    for many, kind, arg in ops:
+        if many == 'seq':
+            pad = -pos % 4
+            if pad:
+                buf[pos:pos + pad] = _ZEROS[pad]
+                pos += pad
+            count = _u32(buf, pos)[0]
+            pos += 4
+        else:
+            count = 1 if many is None else many
+        if kind == 'b':
+            if count:
+                pad = -pos % arg
+                if pad:
+                    buf[pos:pos + pad] = _ZEROS[pad]
+                pos += pad + arg * count
+        elif kind == 's':
+            for _ in range(count):
+                pad = -pos % 4
+                if pad:
+                    buf[pos:pos + pad] = _ZEROS[pad]
+                    pos += pad
+                pos += 4 + _u32(buf, pos)[0]
+        else:
+            for _ in range(count):
+                pos = _walk(arg, buf, pos)
+    return pos
+
+
+_ZEROS = [bytes(i) for i in range(8)]
+
+
+def cdr_clean(data, msg_type):
+    """
+    Return a CDR message cut to its real length, padding zeroed.
+
+    ``rclpy.serialization.serialize_message`` (rmw_fastrtps, Jazzy)
+    returns the *estimated* size: the real message followed by up to tens
+    of bytes of uninitialized memory, and its alignment padding is
+    uninitialized too.  Readers that check the size (rosbags) refuse such
+    data, and the bag would hold stray process memory.  This walks the
+    little-endian CDR (XCDR1) layout of ``msg_type`` and returns the exact
+    bytes.  Data it cannot walk (big-endian, wide strings, corrupt) is
+    returned unchanged.
+    """
+    if len(data) < 4 or bytes(data[:2]) != b'\x00\x01':
+        return bytes(data)
+    try:
+        ops = _plan(msg_type if isinstance(msg_type, type)
+                    else message_class(msg_type))
+        body = bytearray(memoryview(data)[4:])
+        end = _walk(ops, body, 0)
+    except (ValueError, KeyError, ImportError, AttributeError,
+            struct.error):
+        return bytes(data)
+    # CDR pads a message to a multiple of 4 (rosbag2 data keeps that).
+    end += -end % 4
+    if end > len(body):
+        return bytes(data)
+    return bytes(data[:4]) + bytes(body[:end])
+
+
 def _duration_dict(d):
     ns = getattr(d, 'nanoseconds', d)
     ns = int(ns or 0)
@@ -276,11 +380,16 @@ class BagWriter:
         rosbag2 ``custom_data`` (e.g. :func:`loop_custom_data`).
     ros_distro : str
         ``ros_distro`` of the metadata.
+    clean : bool
+        Store each message cut to its exact CDR length with zeroed
+        padding (:func:`cdr_clean`; rclpy's serializer leaves stray
+        bytes), for topics whose type is installed.
 
     """
 
     def __init__(self, path, chunk_bytes=1 << 20, chunk_span_ns=10**9,
-                 compression='zstd', custom_data=None, ros_distro='jazzy'):
+                 compression='zstd', custom_data=None, ros_distro='jazzy',
+                 clean=True):
         path = os.path.abspath(os.fspath(path))
         if os.path.isdir(path) and os.listdir(path):
             raise FileExistsError('bag folder %s exists and is not empty'
@@ -294,6 +403,7 @@ class BagWriter:
         self.custom_data = {str(k): str(v)
                             for k, v in (custom_data or {}).items()}
         self.ros_distro = ros_distro
+        self.clean = bool(clean)
         comp = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                 'none': CompressionType.NONE}[compression]
         self._file = open(os.path.join(path, self.file_name), 'wb')
@@ -347,8 +457,13 @@ class BagWriter:
             name, 'cdr', self._schemas[tname],
             {'offered_qos_profiles': _dump(qos_list) if qos_list else '',
              'topic_type_hash': thash})
+        try:
+            cls = message_class(tname) if self.clean else None
+        except (ImportError, AttributeError):
+            cls = None                  # not installed: written as given
         self.topics[name] = {'type': tname, 'qos': qos_list,
-                             'hash': thash, 'count': 0, 'id': cid}
+                             'hash': thash, 'count': 0, 'id': cid,
+                             'cls': cls}
         return cid
 
     # -- data --
@@ -372,8 +487,9 @@ class BagWriter:
         topic : str
             A registered topic.
         data : bytes or message
-            The CDR-serialized message (``serialize_message``) or the
-            message itself (serialized here).
+            The CDR-serialized message (``serialize_message`` or a raw
+            subscription) or the message itself (serialized here); stored
+            cleaned (see ``clean``).
         log_time_ns : int
             Receive time [ns] (rosbag2's log time; e.g. the node clock's
             ``now()`` in the callback).
@@ -387,6 +503,8 @@ class BagWriter:
         if not isinstance(data, (bytes, bytearray, memoryview)):
             from rclpy.serialization import serialize_message
             data = serialize_message(data)
+        if info['cls'] is not None:
+            data = cdr_clean(data, info['cls'])
         log_time_ns = int(log_time_ns)
         if self._chunk_start is not None and (
                 self._pending >= self.chunk_bytes

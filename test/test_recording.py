@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
@@ -79,6 +79,10 @@ def loop_messages(run):
         yield '/ns/effort_command', itf.pack_command(run['u'][i])
 
 
+def message_class(topic):
+    return rc.message_class(TOPICS[topic])
+
+
 def new_bag(path, **kw):
     bag = rc.BagWriter(path, custom_data=rc.loop_custom_data(
         JOINTS, TS_NS, N), **kw)
@@ -94,7 +98,7 @@ def record(path, run, background=False, **kw):
     for topic, msg in loop_messages(run):
         t = int(run['k'][0]) * TS_NS + len(sent) * 1000
         data = serialize_message(msg)      # the packer reuses its message
-        sent.append((topic, data, t))
+        sent.append((topic, rc.cdr_clean(data, TOPICS[topic]), t))
         (sink.submit if background else sink.write)(topic, data, t)
     sink.close()
     return bag, sent
@@ -202,7 +206,7 @@ def test_truncated_file_keeps_every_complete_chunk(tmp_path, run):
     sent = []
     ends = []                                   # file size after a chunk
     for topic, msg in loop_messages(run):
-        data = serialize_message(msg)
+        data = rc.cdr_clean(serialize_message(msg), TOPICS[topic])
         bag.write(topic, data, len(sent))
         sent.append(data)
         if bag.buffered_bytes == len(data):     # a chunk was just closed
@@ -258,8 +262,8 @@ def test_buffered_memory_is_bounded(tmp_path):
     # 200 000 messages; what the writer holds never exceeds one chunk.
     bag = rc.BagWriter(tmp_path / 'big', chunk_bytes=64 << 10)
     bag.add_topic('/js', JointState)
-    data = serialize_message(itf.pack_joint_values(['a'] * 6, 0, 1,
-                                                   np.ones(6)))
+    data = rc.cdr_clean(serialize_message(itf.pack_joint_values(
+        ['a'] * 6, 0, 1, np.ones(6))), JointState)
     peak = 0
     for i in range(200_000):
         bag.write('/js', data, i * 1000)
@@ -297,11 +301,14 @@ def test_background_flush_writes_a_readable_prefix(tmp_path, run):
     bag = new_bag(tmp_path / 'f')
     w = rc.BackgroundWriter(bag)
     msgs = list(loop_messages(run))[:20]
+    msgs = [(t, deserialize_message(serialize_message(m), message_class(t)))
+            for t, m in msgs]           # copies: the packer reuses one
     for i, (topic, msg) in enumerate(msgs):
         w.submit(topic, msg, i)
     assert w.flush(timeout=30)
     got = list(rc.read_messages(tmp_path / 'f', raw=True))   # still open
-    assert [d for _, d, _ in got] == [serialize_message(m) for _, m in msgs]
+    assert [d for _, d, _ in got] == [
+        rc.cdr_clean(serialize_message(m), TOPICS[t]) for t, m in msgs]
     w.close()
 
 
@@ -437,3 +444,28 @@ def test_killed_writer_loses_only_the_open_chunk(tmp_path):
     assert got == [float(i) for i in range(len(got))]
     assert not os.path.exists(tmp_path / 'k' / 'metadata.yaml')
     assert rc.recover(tmp_path / 'k') == len(got)
+
+
+def test_cdr_clean_cuts_rclpys_stray_bytes(run):
+    # rclpy (rmw_fastrtps) returns the estimated size: stray bytes after
+    # the message and in the padding.  The exact sizes below are those of
+    # an independent CDR implementation (rosbags 0.11.9) for these
+    # messages (J = 2, N = 4).
+    msgs = dict(loop_messages(make_run(periods=1)))
+    for topic, size in (('/ns/joint_states', 68),
+                        ('/ns/reference_fine', 368),
+                        ('/ns/output_fine', 208)):
+        msg = msgs[topic]
+        raw = serialize_message(msg)
+        clean = rc.cdr_clean(raw, TOPICS[topic])
+        assert len(clean) == size <= len(raw)
+        assert rc.cdr_clean(clean, TOPICS[topic]) == clean
+        assert rc.cdr_clean(serialize_message(msg), TOPICS[topic]) == clean
+        back = deserialize_message(clean, message_class(topic))
+        assert serialize_message(back)[:4] == clean[:4]
+        assert rc.cdr_clean(serialize_message(back), TOPICS[topic]) == clean
+    # What it cannot walk is left alone.
+    assert rc.cdr_clean(b'\x00\x00\x00\x00abc', JointState) == \
+        b'\x00\x00\x00\x00abc'
+    assert rc.cdr_clean(b'\x00\x01\x00\x00', JointState) == \
+        b'\x00\x01\x00\x00'
