@@ -85,7 +85,7 @@ def synthetic(j, k0, rng):
 
 
 def message_pool(j, rng, raw):
-    """BLOCK periods of the loop's seven messages (as a subscriber has them)."""
+    """Make BLOCK periods of the loop's seven messages, as received."""
     joints = ['joint%d' % (i + 1) for i in range(j)]
     ref, out, per_k = synthetic(j, 0, rng)
     ref_p = itf.FinePacker(joints, TS_NS, H_NS, N, derivatives=3)

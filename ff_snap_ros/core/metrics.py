@@ -125,7 +125,7 @@ def summarize(t_fine, e_fine, substeps, labels=None):
     return out
 
 
-# -- incremental summary -------------------------------------------------------
+# -- incremental summary ------------------------------------------------------
 
 # Columns of the running sums: all points, on-sample, intersample, then one
 # per phase (in the order of PHASES).
