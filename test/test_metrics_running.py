@@ -16,7 +16,7 @@
 
 import math
 
-from ff_snap_ros.core import loop, metrics
+from ff_snap_ros.core import experiment, loop, metrics
 import numpy as np
 import pytest
 
@@ -64,7 +64,7 @@ def test_random_data_equals_summarize(j, n):
 
 @pytest.fixture(scope='module')
 def real_run():
-    setup = loop.paper_setup(joints=2, move=dict(repeat=2))
+    setup = experiment.paper_setup(n_joints=2, move=dict(repeat=2))
     return loop.run_method(setup, 'mr')
 
 

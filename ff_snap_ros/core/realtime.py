@@ -55,6 +55,7 @@ import math
 import numpy as np
 
 from .checks import integer
+from .errors import ConfigurationError
 
 __all__ = ['ModalPropagator', 'RealtimeCounters', 'RealtimePlant']
 
@@ -124,32 +125,36 @@ class ModalPropagator:
             models = [models]
         models = list(models)
         if not models:
-            raise ValueError('models must hold at least one model')
+            raise ConfigurationError('models must hold at least one model')
         modes = {len(md.omega) for md in models}
         if len(modes) != 1:
-            raise ValueError('models must all have the same number of modes,'
-                             ' got %s' % sorted(modes))
+            raise ConfigurationError(
+                'models must all have the same number of modes,'
+                ' got %s' % sorted(modes))
         self.n_joints = len(models)
         self.modes = modes.pop()
         self.order = 2 + 2 * self.modes
         m = np.array([float(md.m) for md in models])
         c = np.array([float(md.viscous) for md in models])
         if not np.all(np.isfinite(m) & (m > 0)):
-            raise ValueError('m must be finite and > 0, got %s' % m.tolist())
+            raise ConfigurationError('m must be finite and > 0, got %s' % m.tolist())
         if not np.all(np.isfinite(c) & (c >= 0)):
-            raise ValueError('viscous must be finite and >= 0, got %s'
-                             % c.tolist())
+            raise ConfigurationError(
+                'viscous must be finite and >= 0, got %s'
+                % c.tolist())
         shape = (self.n_joints, self.modes)
         k = np.array([md.k for md in models], dtype=float).reshape(shape)
         z = np.array([md.zeta for md in models], dtype=float).reshape(shape)
         w = np.array([md.omega for md in models], dtype=float).reshape(shape)
         if not (np.all(np.isfinite(k)) and np.all(np.isfinite(w))
                 and np.all(w > 0)):
-            raise ValueError('k and omega must be finite (omega > 0), got '
-                             'k=%s omega=%s' % (k.tolist(), w.tolist()))
+            raise ConfigurationError(
+                'k and omega must be finite (omega > 0), got '
+                'k=%s omega=%s' % (k.tolist(), w.tolist()))
         if not np.all((z >= 0) & (z <= 1)):
-            raise ValueError('zeta must be in [0, 1] (overdamped modes are '
-                             'not supported), got %s' % z.tolist())
+            raise ConfigurationError(
+                'zeta must be in [0, 1] (overdamped modes are '
+                'not supported), got %s' % z.tolist())
         self._m = m
         self._a = c / m                              # (J,) [1/s]
         self._friction = bool(np.any(c > 0))
@@ -193,8 +198,9 @@ class ModalPropagator:
     def _check_dt(self, dt):
         dt = np.asarray(dt, dtype=float)
         if dt.ndim > 1 or not np.all(np.isfinite(dt)) or np.any(dt < 0):
-            raise ValueError('dt must be a finite value or 1-D array >= 0 '
-                             '[s], got %r' % (dt,))
+            raise ConfigurationError(
+                'dt must be a finite value or 1-D array >= 0 '
+                '[s], got %r' % (dt,))
         return dt
 
     def _pieces(self, dt):
@@ -256,11 +262,13 @@ class ModalPropagator:
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
         if x.shape != (self.n_joints, self.order):
-            raise ValueError('x must have shape %s, got %s'
-                             % ((self.n_joints, self.order), x.shape))
+            raise ConfigurationError(
+                'x must have shape %s, got %s'
+                % ((self.n_joints, self.order), x.shape))
         if u.shape != (self.n_joints,):
-            raise ValueError('u must have shape (%d,), got %s'
-                             % (self.n_joints, u.shape))
+            raise ConfigurationError(
+                'u must have shape (%d,), got %s'
+                % (self.n_joints, u.shape))
         out = self._propagate(x, dt.reshape(-1), u)
         return out[0] if dt.ndim == 0 else out
 
@@ -379,15 +387,17 @@ class RealtimeCounters:
 def _ns(name, value):
     """Return ``value`` as an int [ns], or raise naming ``name``."""
     if isinstance(value, (bool, np.bool_)):
-        raise ValueError('%s must be integer nanoseconds, got %r'
-                         % (name, value))
+        raise ConfigurationError(
+            '%s must be integer nanoseconds, got %r'
+            % (name, value))
     try:
         ok = int(value) == value
     except (TypeError, ValueError, OverflowError):
         ok = False
     if not ok:
-        raise ValueError('%s must be integer nanoseconds, got %r'
-                         % (name, value))
+        raise ConfigurationError(
+            '%s must be integer nanoseconds, got %r'
+            % (name, value))
     return int(value)
 
 
@@ -431,22 +441,26 @@ class RealtimePlant:
         sims = list(plants.sims)
         for s in sims:
             if s.options.coulomb > 0:
-                raise ValueError('options.coulomb must be 0 in real time '
-                                 '(Coulomb friction is a lockstep option)')
+                raise ConfigurationError(
+                    'options.coulomb must be 0 in real time '
+                    '(Coulomb friction is a lockstep option)')
             if s.options.delay:
-                raise ValueError('options.delay must be off in real time '
-                                 '(the one-sample delay is a lockstep '
-                                 'option)')
+                raise ConfigurationError(
+                    'options.delay must be off in real time '
+                    '(the one-sample delay is a lockstep '
+                    'option)')
         self.propagator = ModalPropagator([s.model for s in sims])
         self.n_joints = len(sims)
         self.substeps = int(plants.substeps)
         ts_ns = round(plants.ts * 1e9)
         if ts_ns < 1 or abs(ts_ns - plants.ts * 1e9) > 1e-3:
-            raise ValueError('ts must be a whole number of nanoseconds, got '
-                             '%r' % (plants.ts,))
+            raise ConfigurationError(
+                'ts must be a whole number of nanoseconds, got '
+                '%r' % (plants.ts,))
         if ts_ns % self.substeps:
-            raise ValueError('ts must be a whole number of substeps ns, got '
-                             'ts=%d ns, substeps=%d' % (ts_ns, self.substeps))
+            raise ConfigurationError(
+                'ts must be a whole number of substeps ns, got '
+                'ts=%d ns, substeps=%d' % (ts_ns, self.substeps))
         self.ts_ns = ts_ns
         self.h_ns = ts_ns // self.substeps
         self.capacity = integer('capacity', capacity, minimum=2)
