@@ -50,6 +50,7 @@ setup(
             'basis_table = ff_snap_ros.cli:basis_table_main',
             'bode_plot = ff_snap_ros.cli:bode_main',
             'tuner = ff_snap_ros.tuner:main',
+            'bag_to_npz = ff_snap_ros.recording:main',
         ],
     },
 )

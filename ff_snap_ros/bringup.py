@@ -197,7 +197,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
               **feedback_node.CONTROLLER.values_of(setup.controller))
     logger = dict(common, substeps=setup.substeps, output_dir=output_dir,
                   run_name=run_name or m.name, samples=int(setup.samples),
-                  checkpoint_period=0.0)
+                  npz=True)
     if injection:
         traj_fb = dict(traj, moves=[0.0])
     else:

@@ -67,6 +67,7 @@ def compare(setup, methods=methods.NAMES, processes=False, out='.',
     from ff_snap_ros import bringup
     ros, offline, recs, timing = {}, {}, {}, {}
     for method in methods:
+        records.remove_run(out, method)
         cfgs = bringup.node_configs(setup, method, theta=theta,
                                     output_dir=out)
         t_start = time.time()

@@ -88,3 +88,18 @@ def save_json(path, obj):
     """Write ``obj`` as indented JSON atomically."""
     text = json.dumps(obj, indent=2, sort_keys=True, default=float) + '\n'
     return atomic_write(path, lambda f: f.write(text.encode()))
+
+
+def remove_run(folder, name):
+    """
+    Remove a run's files (bag folder, JSON, NPZ, PNG) from ``folder``.
+
+    For tools that rerun a named run in the same folder (the demo, the
+    tuner): logger_node never overwrites a run, it records ``<name>-1``.
+    """
+    import shutil
+    shutil.rmtree(os.path.join(folder, name), ignore_errors=True)
+    for ext in ('.json', '.npz', '.png'):
+        path = os.path.join(folder, name + ext)
+        if os.path.exists(path):
+            os.remove(path)

@@ -88,10 +88,15 @@ class RosTrials:
                  injection=False):
         self.setup, self.orders, self.out = setup, tuple(orders), out
         self.trial = 0
+        # Run files are never overwritten: injection trials get a name of
+        # their own, so a later loop in the same folder does not collide.
+        self.prefix = '%s_%s' % ('inject' if injection else 'trial',
+                                 differentiator)
         th = np.zeros((setup.n_joints, len(self.orders)))
         cfgs = bringup.node_configs(setup, differentiator, theta=th,
                                     orders=self.orders, output_dir=out,
-                                    run_name='trial', injection=injection)
+                                    run_name=self.prefix,
+                                    injection=injection)
         self.bringup = bringup.Bringup(cfgs, processes=processes,
                                        domain_id=domain_id,
                                        executor=executor)
@@ -128,9 +133,10 @@ class RosTrials:
         The record is the logger's run file as arrays (schema in
         :mod:`ff_snap_ros.records`).
         """
-        name = 'trial_%03d' % self.trial
+        name = '%s_%03d' % (self.prefix, self.trial)
         self.trial += 1
         self._set(self.params, theta=[float(v) for v in np.ravel(theta)])
+        records.remove_run(self.out, name)
         self._set(self.logger_params, run_name=name)
         b = self.bringup
         t0 = time.time()

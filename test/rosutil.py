@@ -65,10 +65,10 @@ def set_params(node, **values):
                                 for k, v in values.items()])
 
 
-def stop_process(proc, timeout=15.0):
-    """SIGINT a node process (like Ctrl-C) and return its exit code."""
+def stop_process(proc, timeout=15.0, sig=subprocess.signal.SIGINT):
+    """Signal a node process (SIGINT: like Ctrl-C); return its exit code."""
     if proc.poll() is None:
-        proc.send_signal(subprocess.signal.SIGINT)
+        proc.send_signal(sig)
     end = time.monotonic() + timeout
     while proc.poll() is None and time.monotonic() < end:
         time.sleep(0.05)

@@ -18,7 +18,7 @@ import json
 import os
 import subprocess
 
-from ff_snap_ros import bringup, records
+from ff_snap_ros import bringup, records, recording
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.nodes.logger_node import LoggerNode
 import numpy as np
@@ -66,7 +66,7 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
         Parameter('joints', value=JOINTS),
         Parameter('output_dir', value=str(tmp_path)),
         Parameter('run_name', value='unit'),
-        Parameter('checkpoint_period', value=0.0)])
+        Parameter('npz', value=True)])
     executor.add_node(node)
     probe = setup_probe(ctx, executor)
     spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
@@ -88,14 +88,24 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
     assert summary['all']['rms'] == pytest.approx(
         np.sqrt(np.mean((r - y) ** 2)), rel=1e-12)
     assert os.path.getsize(tmp_path / 'unit.png') > 1000
+    # The bag holds every message and the computed error.
+    assert (tmp_path / 'unit' / 'metadata.yaml').exists()
+    errors = [itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[1][:, 0]
+              for topic, m, _ in recording.read_messages(
+                  tmp_path / 'unit', topics=['/error_fine'])]
+    np.testing.assert_array_equal(np.concatenate(errors), r - y)
+    info = recording.read_bag_info(tmp_path / 'unit')
+    assert info['topics']['/output_fine']['count'] == 30
+    assert summary['samples'] == 30 and summary['recording']['dropped'] == 0
 
 
-def test_ctrl_c_flushes_the_run(ros, executor, sub_env, tmp_path):
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_a_signal_flushes_the_run(ros, executor, sub_env, tmp_path, sig):
     ctx, _ = ros
     pfile = bringup.write_params_file(
         tmp_path / 'log.yaml', 'logger_node',
         dict(joints=JOINTS, output_dir=str(tmp_path / 'runs'),
-             run_name='killed', checkpoint_period=0.0, plot=False))
+             run_name='killed', npz=True, plot=False))
     proc = subprocess.Popen([bringup.executable('logger_node'), '--ros-args',
                              '--params-file', str(pfile)], env=sub_env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
@@ -107,32 +117,58 @@ def test_ctrl_c_flushes_the_run(ros, executor, sub_env, tmp_path):
             publish_period(probe, k, *signal(k))
         spin_for(executor, 1.0)       # let the process receive it all
     finally:
-        code = stop_process(proc)
-    assert code == 0
+        code = stop_process(proc, sig=getattr(subprocess.signal, sig))
+    out = proc.stdout.read().decode(errors='replace')
+    assert code == 0, out
+    assert 'Traceback' not in out and 'FATAL' not in out, out
     data = records.load_run(tmp_path / 'runs' / 'killed.npz')
     assert data['k'].size == 40
-    leftovers = [f for f in os.listdir(tmp_path / 'runs')
-                 if f.endswith('.tmp')]
+    summary = json.loads((tmp_path / 'runs' / 'killed.json').read_text())
+    assert summary['samples'] == 40 and summary['complete']
+    leftovers = [f for _, _, files in os.walk(tmp_path / 'runs')
+                 for f in files if f.endswith('.tmp')]
     assert not leftovers
 
 
-def test_unwritable_folder_is_logged_and_data_kept(ros, executor, tmp_path):
+def test_unusable_folder_refused_at_start_and_at_run_time(ros, tmp_path):
+    from ff_snap_ros.core.errors import ConfigurationError
     ctx, _ = ros
     blocker = tmp_path / 'not_a_dir'
     blocker.write_text('a file where the folder should be')
+    with pytest.raises(ConfigurationError, match='not usable'):
+        LoggerNode(context=ctx, parameter_overrides=[
+            Parameter('joints', value=JOINTS),
+            Parameter('output_dir', value=str(blocker / 'runs'))])
     node = LoggerNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
-        Parameter('output_dir', value=str(blocker / 'runs')),
-        Parameter('samples', value=5),
-        Parameter('checkpoint_period', value=0.0)])
+        Parameter('output_dir', value=str(tmp_path))])
+    res = node.set_parameters([Parameter('output_dir',
+                                         value=str(blocker / 'x'))])
+    assert not res[0].successful and 'not usable' in res[0].reason
+    for bad in ('../escaped', 'a/b', '.', '', '/abs'):
+        res = node.set_parameters([Parameter('run_name', value=bad)])
+        assert not res[0].successful, bad
+    node.destroy_node()
+
+
+def test_a_run_never_overwrites_another(ros, executor, tmp_path):
+    ctx, _ = ros
+    params = [Parameter('joints', value=JOINTS),
+              Parameter('output_dir', value=str(tmp_path)),
+              Parameter('run_name', value='same'),
+              Parameter('samples', value=3)]
+    node = LoggerNode(context=ctx, parameter_overrides=params)
     executor.add_node(node)
     probe = setup_probe(ctx, executor)
     spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
          and probe.matched('/reference_fine', subscribers=1))
-    for k in range(8):
+    for k in range(3):
         publish_period(probe, k, *signal(k))
-    spin(executor, lambda: node.complete == 8)   # alive after failing at 5
-    assert node.dirty and node.saved == []
-    node.set_parameters([Parameter('output_dir', value=str(tmp_path))])
-    assert node.save()                           # nothing was lost
-    assert records.load_run(tmp_path / 'run.npz')['k'].size == 8
+    spin(executor, lambda: node.complete == 3 and node.writer is None)
+    node.on_reset()                  # a second run with the same name
+    for k in range(10, 13):
+        publish_period(probe, k, *signal(k))
+    spin(executor, lambda: node.complete == 3 and node.writer is None)
+    first = json.loads((tmp_path / 'same.json').read_text())
+    second = json.loads((tmp_path / 'same-1.json').read_text())
+    assert first['first_index'] == 0 and second['first_index'] == 10

@@ -25,7 +25,7 @@ import numpy as np
 
 from .errors import ConfigurationError
 
-__all__ = ['PHASES', 'RunningSummary', 'classify_phases', 'rms',
+__all__ = ['Envelope', 'PHASES', 'RunningSummary', 'classify_phases', 'rms',
            'summarize']
 
 PHASES = ('acceleration', 'constant_velocity', 'settling')
@@ -371,3 +371,90 @@ class RunningSummary:
 def _fsum(x):
     """Exactly rounded sum of a 1-D array (math.fsum)."""
     return math.fsum(float(v) for v in x)
+
+
+class Envelope:
+    """
+    A bounded min/max envelope of e(t), for plotting runs of any length.
+
+    Each period adds one bucket per joint (its time span, min and max of
+    e, and the phase of its first point).  When ``capacity`` buckets are
+    held, neighbours are merged in pairs, so memory is fixed and the cost
+    per period O(1) amortised, whatever the run length; the envelope of a
+    long run has ``capacity / 2 .. capacity`` buckets.
+
+    Parameters
+    ----------
+    n_joints : int
+    capacity : int
+        Buckets kept at most (even, >= 2).
+
+    """
+
+    def __init__(self, n_joints, capacity=20000):
+        self.n_joints = int(n_joints)
+        self.capacity = max(2, int(capacity) // 2 * 2)
+        self.t = np.zeros((self.capacity, 2))
+        self.lo = np.zeros((self.capacity, self.n_joints))
+        self.hi = np.zeros((self.capacity, self.n_joints))
+        self.phase = np.zeros((self.capacity,), dtype=np.int8)
+        self.size = 0
+        self.span = 1                 # periods per bucket
+        self._open = 0                # periods in the last, open bucket
+
+    def add(self, t0, t1, e, phase=2):
+        """
+        Add one period: times ``[t0, t1]`` [s], e shape (J, N).
+
+        Raises ``ValueError`` on non-finite values.
+        """
+        e = np.asarray(e, dtype=float)
+        if not np.all(np.isfinite(e)):
+            raise ValueError('e contains non-finite values')
+        lo, hi = e.min(axis=-1), e.max(axis=-1)
+        if self._open and self._open < self.span:
+            i = self.size - 1
+            self.t[i, 1] = t1
+            np.minimum(self.lo[i], lo, out=self.lo[i])
+            np.maximum(self.hi[i], hi, out=self.hi[i])
+            self._open += 1
+            return
+        if self.size == self.capacity:
+            self._halve()
+            self.add(t0, t1, e, phase)
+            return
+        i = self.size
+        self.t[i] = (t0, t1)
+        self.lo[i], self.hi[i] = lo, hi
+        self.phase[i] = phase
+        self.size += 1
+        self._open = 1
+
+    def _halve(self):
+        n = self.size // 2
+        self.t[:n, 0] = self.t[0:2 * n:2, 0]
+        self.t[:n, 1] = self.t[1:2 * n:2, 1]
+        self.lo[:n] = np.minimum(self.lo[0:2 * n:2], self.lo[1:2 * n:2])
+        self.hi[:n] = np.maximum(self.hi[0:2 * n:2], self.hi[1:2 * n:2])
+        self.phase[:n] = self.phase[0:2 * n:2]
+        self.size = n
+        self.span *= 2
+        self._open = self.span        # the last bucket is full
+
+    def curves(self):
+        """
+        Return a polyline through the envelope, for a plot.
+
+        Returns
+        -------
+        t : ndarray, shape (2 S,)
+        e : ndarray, shape (J, 2 S)
+            Min at a bucket's start, max at its end.
+        phase : ndarray, shape (2 S,)
+
+        """
+        s = self.size
+        t = self.t[:s].reshape(-1)
+        e = np.stack([self.lo[:s], self.hi[:s]], axis=1).reshape(
+            2 * s, self.n_joints).T
+        return t, e, np.repeat(self.phase[:s], 2)

@@ -12,6 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
+
 """
 logger_node: records e(t) = r(t) - y(t) on the fine grid, and the loop.
 
@@ -22,54 +23,96 @@ Topics (relative, remappable; all in)
     ``feedforward_stamped``, ``effort_command_stamped`` (JointState effort):
     u_ff[k] and u[k].
 
-Files, per run, in ``output_dir`` (schema in :mod:`ff_snap_ros.records`):
-``<run_name>.npz`` (data), ``<run_name>.json`` (summary: RMS and max of
-e(t), on-sample and intersample RMS, RMS per reference phase) and
-``<run_name>.png`` (e(t) with the phases shaded), in that order, so the
-JSON's presence means the run is complete on disk.  All are written
-atomically: when ``samples`` complete periods have been recorded, every
-``checkpoint_period`` seconds while data arrives, on ``~/save``, on
-``~/reset`` (if anything is unwritten; it then starts a new, empty run
-named by the current ``run_name``) and on shutdown or Ctrl-C.  Nothing
-recorded is lost.
+Recording.  Every message is streamed, as it arrives, into a rosbag2 bag
+in MCAP storage, ``<output_dir>/<run_name>/`` (``ros2 bag info``,
+Foxglove, PlotJuggler), together with the computed error on
+``error_fine`` (JointTrajectory, the fine-grid layout): the callbacks only
+queue serialized messages (:class:`ff_snap_ros.recording.BackgroundWriter`
+writes them on its own thread and closes a chunk at least every second,
+so a crash loses at most the last second; a full queue drops and counts,
+never blocks).  The summary (RMS and max of e(t), on-sample and
+intersample RMS, per phase) is updated per period in O(1)
+(:class:`ff_snap_ros.core.metrics.RunningSummary`), and a bounded min/max
+envelope of e(t) is kept for the plot: memory is constant whatever the
+run length.
+
+Files of a run, written when ``samples`` periods are complete, on
+``~/reset`` (then a new run starts, named by the current ``run_name``), on
+shutdown (SIGINT, SIGTERM): the bag is closed first (``metadata.yaml``),
+then ``<run_name>.npz`` if ``npz`` (converted from the bag, streaming),
+``<run_name>.png`` and last ``<run_name>.json``, so the JSON's presence
+means the run is complete on disk.  ``~/save`` flushes the bag and writes
+the PNG and JSON of the run so far.  A run never overwrites another: if
+``<run_name>`` exists, the run is ``<run_name>-1``, ``-2``, ...
+``run_name`` is a plain file name, confined to ``output_dir``.
 
 A run's sample 0 is the first period for which both r(t) and y(t) arrived
 after start-up or ``~/reset``; e(t) uses only periods that have both.
 """
 
 import os
+import re
+import shutil
 
-import numpy as np
-from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
-from ff_snap_ros import plots, records
+from ff_snap_ros import plots, recording, records
 from ff_snap_ros.core import metrics
+from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
-from ff_snap_ros.nodes.common import DATA_QOS
+from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import Param, ParameterTable
 
 PARAMETERS = ParameterTable(
     TIMING, FINE,
     Param('output_dir', 'ff_snap_ros_runs', 'Folder of the run files.',
           read_only=False),
-    Param('run_name', 'run', 'Base name of the run files; a change names '
-          'the run that starts at the next ~/reset.', read_only=False),
+    Param('run_name', 'run', 'Base name of the run files (a plain name: '
+          'letters, digits, - _ .); a change names the run that starts at '
+          'the next ~/reset.', read_only=False),
     Param('samples', 0, 'Write the run when this many periods are complete'
           ' (0: never by count).', low=0, high=2 ** 31 - 1),
-    Param('plot', True, 'Write the PNG plot with each save.',
+    Param('plot', True, 'Write the PNG plot with the run.',
           read_only=False),
-    Param('checkpoint_period', 5.0, 'Checkpoint while data arrives [s, '
-          'wall] (0: off).', low=0.0, high=86400.0),
+    Param('npz', False, 'Also write <run_name>.npz (converted from the bag '
+          'when the run ends; for numpy users, costs about 0.5 ms per '
+          'message).', read_only=False),
+    Param('pending_periods', 2000, 'Periods kept while waiting for their '
+          'other half (r or y); older ones are dropped and counted.',
+          low=1, high=1000000),
 )
 
-#: The stamped per-sample inputs: record key, topic, JointState field.
-VALUES = (('y', 'joint_states', 'position'),
-          ('u_ff', 'feedforward_stamped', 'effort'),
-          ('u', 'effort_command_stamped', 'effort'))
+#: The stamped per-sample inputs: topic, JointState field.
+VALUES = (('joint_states', 'position'),
+          ('feedforward_stamped', 'effort'),
+          ('effort_command_stamped', 'effort'))
+
+_NAME = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_.-]*$')
+
+
+def check_run_name(name):
+    """Return ``name`` if it is a plain file name, else raise."""
+    if not isinstance(name, str) or not _NAME.match(name) or \
+            name in ('.', '..'):
+        raise ConfigurationError(
+            'run_name must be a plain name (letters, digits, - _ .; no '
+            'path), got %r' % (name,))
+    return name
+
+
+def check_folder(path):
+    """Return ``path`` if it is (or can be made) a writable folder."""
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigurationError('output_dir %r is not usable: %s'
+                                 % (path, exc)) from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ConfigurationError('output_dir %r is not writable' % path)
+    return path
 
 
 class LoggerNode(LoopNode):
@@ -80,43 +123,154 @@ class LoggerNode(LoopNode):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        check_run_name(self.params['run_name'])
         self.samples = self.params['samples']
         self._j = len(self.joints)
-        qos = DATA_QOS
-        self.create_subscription(JointTrajectory, 'reference_fine',
-                                 self._on_ref_fine, qos)
-        self.create_subscription(JointTrajectory, 'output_fine',
-                                 self._on_out_fine, qos)
-        for key, topic, fld in VALUES:
-            self.create_subscription(
+        self.add_on_set_parameters_callback(self._on_set)
+        self._subs = {}
+        self._subs['reference_fine'] = self.create_subscription(
+            JointTrajectory, 'reference_fine', self._on_ref_fine, DATA_QOS)
+        self._subs['output_fine'] = self.create_subscription(
+            JointTrajectory, 'output_fine', self._on_out_fine, DATA_QOS)
+        for topic, fld in VALUES:
+            self._subs[topic] = self.create_subscription(
                 JointState, topic,
-                lambda m, key=key, fld=fld: self._on_values(m, key, fld),
-                qos)
+                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS)
         self.create_service(Trigger, '~/save', self._on_save)
-        period = self.params['checkpoint_period']
-        if period > 0:
-            self.create_timer(period, self._on_checkpoint,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._err = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
+                                   self.substeps)
         self.saved = []
-        self._clear()
+        self.runs = 0
+        self.writer = None
+        try:
+            self._start_run()
+        except OSError as exc:
+            raise ConfigurationError('output_dir %r is not usable: %s'
+                                     % (self.params['output_dir'], exc)) \
+                from None
 
     @classmethod
     def endpoints(cls, params):
         """Publish nothing; read the fine grids and the stamped values."""
         return (), ('reference_fine', 'output_fine') + tuple(
-            topic for _, topic, _ in VALUES)
+            topic for topic, _ in VALUES)
 
-    def _clear(self):
-        # A run's file name is bound when the run starts: a later change of
-        # run_name names the next run, never rewrites this one.
-        self.run_name = self.get_parameter('run_name').value
-        self.ref = {}          # k -> (N, J, 3)
-        self.out = {}          # k -> (N, J)
-        self.vals = {key: {} for key, _, _ in VALUES}
+    def _on_set(self, params):
+        for p in params:
+            try:
+                if p.name == 'run_name':
+                    check_run_name(p.value)
+                elif p.name == 'output_dir':
+                    check_folder(p.value)
+            except ConfigurationError as exc:
+                return result(False, str(exc))
+        return result(True)
+
+    # -- runs --------------------------------------------------------------
+
+    def _start_run(self):
+        """Open the bag of a new run (named by the current run_name)."""
+        folder = os.path.abspath(self.get_parameter('output_dir').value)
+        base = check_run_name(self.get_parameter('run_name').value)
+        name, i = base, 0
+        while os.path.exists(os.path.join(folder, name)) or \
+                os.path.exists(os.path.join(folder, name + '.json')):
+            i += 1
+            name = '%s-%d' % (base, i)
+        if name != base:
+            self.get_logger().info('run %s exists: recording %s'
+                                   % (base, name))
+        self.folder, self.run_name = folder, name
+        self.base = os.path.join(folder, name)
+        os.makedirs(folder, exist_ok=True)
+        bag = recording.BagWriter(self.base, custom_data=(
+            recording.loop_custom_data(self.joints, self.ts_ns,
+                                       self.substeps)))
+        for topic, sub in self._subs.items():
+            bag.add_topic(sub.topic_name, recording.LOOP_TOPICS[topic],
+                          DATA_QOS)
+        self._err_topic = self.resolve_topic_name('error_fine')
+        bag.add_topic(self._err_topic, recording.LOOP_TOPICS['error_fine'],
+                      DATA_QOS)
+        self.writer = recording.BackgroundWriter(bag)
+        self.summary = metrics.RunningSummary(self.substeps)
+        self.envelope = metrics.Envelope(self._j)
+        self.ref, self.out = {}, {}     # pending halves: k -> values
         self.first = None
+        self.last = None
         self.complete = 0
-        self.dirty = False
-        self.written_complete = False
+        self.unpaired = 0
+        self.out_of_order = 0
+        self.finished = False
+        self.runs += 1
+
+    def _close_run(self, final=True):
+        """
+        Write the run's files (bag, NPZ, PNG, JSON last); return the paths.
+
+        ``final=False`` (``~/save``): flush the bag and write the PNG and
+        JSON of the run so far; the run goes on.
+        """
+        if self.writer is None:
+            return []
+        paths = []
+        try:
+            if final:
+                self.writer.close()
+                paths.append(self.writer.bag.path)
+                if self.get_parameter('npz').value and self.complete:
+                    paths.append(recording.bag_to_npz(
+                        self.writer.bag.path, self.base + '.npz'))
+            else:
+                self.writer.flush(timeout=10.0)
+                paths.append(self.writer.bag.path)
+            if self.complete and self.get_parameter('plot').value:
+                try:
+                    t, e, ph = self.envelope.curves()
+                    paths.append(plots.errors(
+                        self.base + '.png', t,
+                        {j: e[i] for i, j in enumerate(self.joints)}, ph,
+                        title='e(t): %s (min/max envelope)'
+                        % self.run_name))
+                except Exception as exc:   # a plot must never cost data
+                    self.get_logger().error('plot failed: %s' % exc)
+            paths.append(records.save_json(self.base + '.json',
+                                           self.run_summary(final)))
+        except OSError as exc:
+            self.get_logger().error('could not write the run %s: %s'
+                                    % (self.base, exc))
+            return []
+        self.saved = paths
+        self.get_logger().info('wrote %s (%d samples)'
+                               % (self.base, self.complete))
+        return paths
+
+    def run_summary(self, final=True):
+        """Return the JSON summary of the run so far."""
+        s = self.summary.result() if self.complete else {}
+        s['samples'] = self.complete
+        s['complete'] = bool(final)
+        s['joint_names'] = list(self.joints)
+        s['first_index'] = self.first
+        span = 0 if self.first is None else self.last - self.first + 1
+        s['gaps'] = span - self.complete
+        s['unpaired'] = self.unpaired
+        s['rejected'] = dict(self.counters)
+        stats = self.writer.stats()
+        s['recording'] = {'bag': self.writer.bag.path,
+                          'written': stats['written'],
+                          'dropped': stats['dropped'],
+                          'bytes': stats['bytes']}
+        return s
+
+    # -- intake ----------------------------------------------------------------
+
+    def _record(self, topic, msg):
+        if self.writer is None:
+            self.counters['after_run'] += 1   # the run is complete
+            return
+        now = self.get_clock().now().nanoseconds
+        self.writer.submit(self._subs[topic].topic_name, msg, now)
 
     def _on_ref_fine(self, msg):
         try:
@@ -125,7 +279,8 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
             return
-        self.ref[k] = np.transpose(vals, (0, 2, 1))      # (N, 3, J)
+        self._record('reference_fine', msg)
+        self.ref[k] = vals                     # (N, J, 3)
         self._arrived(k)
 
     def _on_out_fine(self, msg):
@@ -135,135 +290,110 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
-        self.out[k] = vals
+        self._record('output_fine', msg)
+        self.out[k] = vals                     # (N, J)
         self._arrived(k)
 
-    def _on_values(self, msg, key, field):
+    def _on_value(self, msg, topic):
+        field = dict(VALUES)[topic]
         try:
-            k, v = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
-                                           field)
+            itf.unpack_joint_values(msg, self.joints, self.ts_ns, field)
         except itf.InterfaceError as exc:
-            self.reject(key, exc)
+            self.reject(topic, exc)
             return
-        self.vals[key][k] = v
-        self.dirty = True
+        self._record(topic, msg)
 
     def _arrived(self, k):
-        self.dirty = True
+        if self.writer is None:
+            self.ref.pop(k, None)
+            self.out.pop(k, None)
+            return
         if k in self.ref and k in self.out:
-            if self.first is None or k < self.first:
-                self.first = k
-            self.complete += 1
-            if self.samples and self.complete >= self.samples \
-                    and not self.written_complete:
-                self.written_complete = True
-                self.save()
+            self._period(k, self.ref.pop(k), self.out.pop(k))
+        for buf in (self.ref, self.out):
+            while len(buf) > self.params['pending_periods']:
+                buf.pop(min(buf))
+                self.unpaired += 1
 
-    # -- assembling and writing ----------------------------------------------
-
-    def arrays(self):
-        """Assemble the recorded run (see the schema); None if empty."""
-        ks = sorted(k for k in self.ref if k in self.out)
-        if not ks:
-            return None
-        k0 = ks[0]
-        ks = [k for k in ks if k >= k0]
-        n, jj = self.substeps, self._j
-        rel = np.array(ks) - k0
-        ref = np.stack([self.ref[k] for k in ks])      # (K, N, 3, J)
-        out = np.stack([self.out[k] for k in ks])      # (K, N, J)
-        t_fine = (rel[:, None] * self.ts
-                  + np.arange(n)[None, :] * (self.ts / n)).reshape(-1)
-
-        def fine(a):
-            return np.transpose(a, (2, 0, 1)).reshape(jj, -1)
-
-        r_fine = fine(ref[:, :, 0, :])
-        v_fine = fine(ref[:, :, 1, :])
-        a_fine = fine(ref[:, :, 2, :])
-        y_fine = fine(out)
-        per_k = {}
-        for key, buf in self.vals.items():
-            a = np.full((jj, len(ks)), np.nan)
-            for i, k in enumerate(ks):
-                if k in buf:
-                    a[:, i] = buf[k]
-            per_k[key] = a
-        return dict(joints=np.array(self.joints), ts=self.ts,
-                    substeps=n, first_index=k0, k=rel, t=rel * self.ts,
-                    t_fine=t_fine, r_fine=r_fine, v_fine=v_fine,
-                    a_fine=a_fine, y_fine=y_fine, e_fine=r_fine - y_fine,
-                    phase=metrics.classify_phases(v_fine, a_fine), **per_k)
-
-    def summary(self, data):
-        """Compute the JSON summary of a run's arrays."""
-        s = metrics.summarize(data['t_fine'], data['e_fine'],
-                              self.substeps, data['phase'])
-        s['samples'] = int(data['k'].size)
-        s['joint_names'] = list(self.joints)
-        s['first_index'] = int(data['first_index'])
-        s['gaps'] = int(data['k'][-1] + 1 - data['k'].size)
-        return s
-
-    def save(self):
-        """
-        Write the current run (NPZ, PNG, JSON) atomically; paths or [].
-
-        A failed write (e.g. an unwritable ``output_dir``) is logged and
-        keeps the data in memory, marked unwritten, for the next save.
-        """
+    def _period(self, k, ref, out):
+        """Both halves of period k are in: e(t), summary, bag, envelope."""
+        e = (ref[:, :, 0] - out).T             # (J, N)
         try:
-            return self._save()
-        except OSError as exc:
-            self.dirty = True
-            self.get_logger().error('could not write the run: %s' % exc)
-            return []
+            self.summary.update(e, velocity=ref[:, :, 1].T,
+                                acceleration=ref[:, :, 2].T)
+        except ValueError as exc:
+            self.reject('period', exc)
+            return
+        if self.first is None:
+            self.first = k
+        if self.last is not None and k < self.last:
+            self.out_of_order += 1
+        self.last = k if self.last is None else max(self.last, k)
+        self.complete += 1
+        self._record_error(k, e)
+        rel = (k - self.first) * self.ts
+        phase = int(metrics.classify_phases(ref[:1, :1, 1],
+                                            ref[:1, :1, 2])[0, 0])
+        self.envelope.add(rel, rel + self.ts * (1 - 1 / self.substeps), e,
+                          phase)
+        if self.samples and self.complete >= self.samples \
+                and not self.finished:
+            self.finished = True
+            self._close_run()
+            self.writer = None
 
-    def _save(self):
-        data = self.arrays()
-        if data is None:
-            return []
-        folder = self.get_parameter('output_dir').value
-        name = self.run_name
-        base = os.path.join(folder, name)
-        paths = [records.save_run(base + '.npz', **data)]
-        self.dirty = False
-        if self.get_parameter('plot').value:
-            try:
-                paths.append(plots.errors(
-                    base + '.png', data['t_fine'],
-                    {j: data['e_fine'][i] for i, j in enumerate(
-                        self.joints)}, data['phase'][0],
-                    title='e(t): %s' % name))
-            except Exception as exc:   # a plot must never cost the data
-                self.get_logger().error('plot failed: %s' % exc)
-        # The summary comes last: its presence means the run is on disk.
-        paths.append(records.save_json(base + '.json', self.summary(data)))
-        self.saved = paths
-        self.get_logger().info('wrote %s (%d samples)'
-                               % (base, data['k'].size))
-        return paths
+    def _record_error(self, k, e):
+        msg = self._err.pack(k, e.T)
+        self.writer.submit(self._err_topic, msg,
+                           self.get_clock().now().nanoseconds)
 
-    def _on_checkpoint(self):
-        if self.dirty:
-            self.save()
+    def diagnostic_values(self):
+        """Return the recording's figures: periods, drops, queue."""
+        out = dict(periods=self.complete, unpaired=self.unpaired,
+                   run=self.run_name)
+        if self.writer is not None:
+            stats = self.writer.stats()
+            out.update(queued=stats['queued'], dropped=stats['dropped'],
+                       written=stats['written'])
+        return out
+
+    # -- services ----------------------------------------------------------
 
     def _on_save(self, request, response):
-        paths = self.save()
+        if self.writer is None:
+            response.success = bool(self.saved)
+            response.message = ('run complete: %s' % ' '.join(self.saved)
+                                if self.saved else 'nothing recorded')
+            return response
+        paths = self._close_run(final=False)
         response.success = bool(paths)
-        response.message = ' '.join(paths) if paths else 'nothing recorded'
+        response.message = (' '.join(paths) if paths else
+                            'could not write the run (see the log)')
         return response
 
+    def _discard_if_empty(self):
+        """Close the run; remove its bag if nothing was recorded."""
+        if self.writer is None:
+            return True
+        if self.writer.stats()['submitted']:
+            return False
+        self.writer.close()
+        shutil.rmtree(self.writer.bag.path, ignore_errors=True)
+        self.writer = None
+        return True
+
     def on_reset(self):
-        """Save what is unwritten and start a new, empty run."""
-        paths = self.save() if self.dirty else []
-        self._clear()
-        return 'saved %s; new run' % ' '.join(paths) if paths else 'new run'
+        """Close the current run and start a new one."""
+        paths = [] if self._discard_if_empty() else self._close_run()
+        self._start_run()
+        return 'saved %s; new run %s' % (' '.join(paths), self.run_name) \
+            if paths else 'new run %s' % self.run_name
 
     def on_shutdown(self):
-        """Flush the recorded run when the node stops."""
-        if self.dirty:
-            self.save()
+        """Write the run's files when the node stops."""
+        if not self._discard_if_empty():
+            self._close_run()
+        self.writer = None
 
 
 def main(args=None):
