@@ -97,3 +97,24 @@ def test_feedback_drops_an_overtaken_sample(ros, executor):
     y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
     spin_for(executor, 0.3)                # a repeated y[1] is ignored
     assert len(cmds) == 1 and node.pending is None
+
+
+def test_reset_mid_run_never_stalls(ros, executor):
+    """After ~/reset, an input the stream has passed is not waited for."""
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 30.0)
+    x = reference(30)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x[:9]))
+    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0],
+                                     'effort'))
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 1)
+    node.on_reset()                      # buffered r and u_ff are gone
+    # The streams go on past sample 1: r from 9 on, u_ff from 5 on.
+    ref.publish(itf.pack_reference(JOINTS, 9, TS_NS, x[9:10]))
+    ff.publish(itf.pack_joint_values(JOINTS, 5, TS_NS, [0.0, 0.0],
+                                     'effort'))
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    # Served at once (the wait would be 30 s), as a late reference.
+    spin(executor, lambda: len(cmds) == 2, timeout=5.0)
+    assert node.late_reference == 1

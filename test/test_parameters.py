@@ -78,3 +78,31 @@ def test_coercion_and_ranges():
     text = table.yaml({'x': 0.5})
     assert text.startswith('/**:\n  ros__parameters:\n')
     assert '    x: 0.5\n' in text
+
+
+def test_paper_params_file_is_current():
+    sys.path.insert(0, os.path.join(REPO, 'tools'))
+    import paper_params
+    with open(os.path.join(REPO, 'config', 'paper_lockstep.yaml')) as f:
+        assert f.read() == paper_params.text(), \
+            'config/paper_lockstep.yaml is stale: run tools/paper_params.py'
+
+
+@pytest.mark.ros
+def test_paper_params_file_loads_into_every_node_in_a_namespace(ros):
+    """Each node reads its /**/<name> section, even in a namespace."""
+    from ff_snap_ros.core import experiment
+    ctx, _ = ros
+    path = os.path.join(REPO, 'config', 'paper_lockstep.yaml')
+    setup = experiment.paper_setup()
+    for cfg in bringup.node_configs(setup, 'mr'):
+        node = cfg.kind.node_class()(context=ctx, cli_args=[
+            '--ros-args', '--params-file', path, '-r', '__ns:=/robot1'])
+        try:
+            assert node.get_namespace() == '/robot1'
+            for name, value in cfg.params.items():
+                if (cfg.exe, name) == ('plant_simulator_node', 'autostart'):
+                    value = True           # the file's one difference
+                assert node.params[name] == value, (cfg.name, name)
+        finally:
+            node.destroy_node()

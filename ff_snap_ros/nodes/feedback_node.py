@@ -29,8 +29,13 @@ not arrived, the node waits up to ``input_timeout`` seconds (wall time;
 lockstep runs use a long timeout so that the result is deterministic, real
 time runs 0).  After that it uses ``u_ff[k] = 0`` (counted in
 ``late_feedforward``); with r[k] missing it repeats its last command
-(counted in ``late_reference``).  If y[k+1] arrives while sample k still
-waits, the plant has moved on (it held its input): sample k is dropped
+(counted in ``late_reference``).  It does not wait for an input that can
+no longer come: once a later sample's r (or u_ff) has arrived, the stream
+has passed sample k (after a ``~/reset``, which clears the buffered inputs
+with the controller state, the next ``preview`` samples are served this
+way, at once, instead of stalling the loop).  If y[k+1] arrives while
+sample k still waits, the plant has moved on (it held its input): sample k
+is dropped
 (``dropped``), because a command sent now would be taken for k+1.  A
 repeated or older measurement is ignored.  Nothing raises in a callback.
 """
@@ -176,10 +181,25 @@ class FeedbackNode(LoopNode):
     def _ready(self, k):
         return k in self.r and (not self.use_ff or k in self.u_ff)
 
+    def _lost(self, k):
+        """
+        Return whether an input of sample k can no longer arrive.
+
+        Each input is one in-order reliable stream: once a later sample's
+        r (or u_ff) is here, r[k] (u_ff[k]) will never come (after a
+        reset, or a writer restarted past it), so waiting would only stall
+        the loop.
+        """
+        if k not in self.r and self.r and max(self.r) > k:
+            return True
+        return self.use_ff and k not in self.u_ff and bool(self.u_ff) \
+            and max(self.u_ff) > k
+
     def _try(self):
         if self.pending is None:
             return False
-        if self._ready(self.pending[0]) or self.timeout <= 0.0:
+        k = self.pending[0]
+        if self._ready(k) or self.timeout <= 0.0 or self._lost(k):
             self._finish()
             return True
         return False
