@@ -25,8 +25,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 
 from ff_snap_ros.core.errors import ConfigurationError
 
-__all__ = ['DATA_QOS', 'INPUT_QOS', 'make_executor', 'matched_endpoints',
-           'result', 'run', 'spin_until']
+__all__ = ['DATA_QOS', 'INPUT_QOS', 'drain', 'make_executor',
+           'matched_endpoints', 'result', 'run', 'spin_until']
 
 #: The loop's own topics: reliable, keep-last 200 and transient-local, so
 #: that no sample of the lockstep loop is lost -- not even one published
@@ -104,6 +104,28 @@ def spin_until(executor, done, timeout, step=0.05):
     return done()
 
 
+def drain(node, executor):
+    """
+    Take in what is still queued before a node stops.
+
+    A node with ``DRAIN_ON_STOP = s`` (the logger) keeps spinning after the
+    stop signal until its ``received`` count has not grown for 0.1 s, or
+    for ``s`` seconds at most, so the messages already delivered to it
+    when the loop stopped are recorded too.
+    """
+    import time
+    limit = getattr(node, 'DRAIN_ON_STOP', 0.0)
+    if not limit:
+        return
+    end = time.monotonic() + limit
+    last, quiet = getattr(node, 'received', 0), time.monotonic()
+    while time.monotonic() < end and time.monotonic() - quiet < 0.1:
+        executor.spin_once(timeout_sec=0.02)
+        now = getattr(node, 'received', 0)
+        if now != last:
+            last, quiet = now, time.monotonic()
+
+
 def run(node_factory, args=None):
     """
     Run a node with the Jazzy ``main()`` idiom and finite-timeout spins.
@@ -142,6 +164,7 @@ def run(node_factory, args=None):
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        drain(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigurationError as exc:

@@ -120,6 +120,8 @@ class LoggerNode(LoopNode):
 
     NAME = 'logger_node'
     PARAMETERS = PARAMETERS
+    #: On SIGINT/SIGTERM, take in what is already queued first [s at most].
+    DRAIN_ON_STOP = 2.0
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -140,6 +142,7 @@ class LoggerNode(LoopNode):
         self._err = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
                                    self.substeps)
         self.saved = []
+        self.received = 0
         self.runs = 0
         self.writer = None
         try:
@@ -266,6 +269,7 @@ class LoggerNode(LoopNode):
     # -- intake ----------------------------------------------------------------
 
     def _record(self, topic, msg):
+        self.received += 1
         if self.writer is None:
             self.counters['after_run'] += 1   # the run is complete
             return
