@@ -136,7 +136,8 @@ class NodeConfig:
 
 def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None,
-                 preview=paper.PREVIEW, timeout=10.0, injection=False):
+                 preview=paper.PREVIEW, timeout=10.0, injection=False,
+                 realtime=False):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -164,6 +165,12 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         The data-driven ILC trial: feedback and logger see the reference at
         rest, while a second trajectory node feeds the real reference to
         the feedforward (so its basis functions are injected alone).
+    realtime : bool
+        Run on the wall clock instead of in lockstep: trajectory_node on
+        its phase-locked timer, the plant in real time (inputs held from
+        their arrival; volatile commands), feedback_node without waiting
+        (``input_timeout`` 0); the logger still closes the run after
+        ``setup.samples`` periods.
 
     Returns
     -------
@@ -177,13 +184,15 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         raise ConfigurationError('an injection trial needs a feedforward '
                                  'method')
     common = dict(joints=list(setup.joints), ts=setup.ts)
-    traj = dict(common, substeps=setup.substeps, sync='measurement',
+    traj = dict(common, substeps=setup.substeps,
+                sync='timer' if realtime else 'measurement',
                 preview=int(preview), scale=list(setup.scale),
                 start=list(setup.start), **setup.move)
     _per_joint(traj, ('scale', 'start'))
-    plant = dict(common, substeps=setup.substeps, mode='lockstep',
+    plant = dict(common, substeps=setup.substeps,
+                 mode='realtime' if realtime else 'lockstep',
                  input_timeout=float(timeout), samples=int(setup.samples),
-                 autostart=False, command_transient_local=True,
+                 autostart=False, command_transient_local=not realtime,
                  mass_scale=list(setup.mass_scale),
                  frequency_scale=list(setup.frequency_scale),
                  initial_position=list(setup.start),
@@ -193,7 +202,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
     fb = dict(common, use_feedforward=m.feedforward,
-              input_timeout=float(timeout) / 2,
+              input_timeout=0.0 if realtime else float(timeout) / 2,
               **feedback_node.CONTROLLER.values_of(setup.controller))
     logger = dict(common, substeps=setup.substeps, output_dir=output_dir,
                   run_name=run_name or m.name, samples=int(setup.samples),

@@ -143,6 +143,7 @@ class LoggerNode(LoopNode):
                                    self.substeps)
         self.saved = []
         self.received = 0
+        self.after_run = 0
         self.runs = 0
         self.writer = None
         try:
@@ -271,7 +272,7 @@ class LoggerNode(LoopNode):
     def _record(self, topic, msg):
         self.received += 1
         if self.writer is None:
-            self.counters['after_run'] += 1   # the run is complete
+            self.after_run += 1          # the run is complete: not recorded
             return
         now = self.get_clock().now().nanoseconds
         self.writer.submit(self._subs[topic].topic_name, msg, now)
@@ -354,7 +355,7 @@ class LoggerNode(LoopNode):
     def diagnostic_values(self):
         """Return the recording's figures: periods, drops, queue."""
         out = dict(periods=self.complete, unpaired=self.unpaired,
-                   run=self.run_name)
+                   after_run=self.after_run, run=self.run_name)
         if self.writer is not None:
             stats = self.writer.stats()
             out.update(queued=stats['queued'], dropped=stats['dropped'],

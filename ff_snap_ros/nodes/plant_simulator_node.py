@@ -62,6 +62,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import plant as pl
+from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.realtime import RealtimePlant
 from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
@@ -313,6 +314,9 @@ class RealtimeEngine:
         # (arrival ns, input) of the recent accepted commands: for
         # diagnostics and for replaying a real-time run offline.
         self.input_events = collections.deque(maxlen=10000)
+        # When in its period each input arrives: the delay with which the
+        # command of sample k acts (lockstep: 0), which costs tracking.
+        self.input_phase = DeadlineMonitor(node.ts)
         self.timer = PhaseLockedTimer(node, node.ts_ns, self._tick)
 
     @property
@@ -334,6 +338,7 @@ class RealtimeEngine:
         now = self.node.get_clock().now().nanoseconds
         self.plant.input(now, u)
         self.input_events.append((now, u.copy()))
+        self.input_phase.record((now % self.node.ts_ns) * 1e-9)
 
     def _tick(self, k, lateness, skipped):
         node = self.node
@@ -350,8 +355,12 @@ class RealtimeEngine:
         node.publish_y(k, y)
 
     def diagnostic_values(self):
-        """Return the real-time plant's counters (late inputs, ...)."""
-        return self.plant.counters.as_dict()
+        """Return the real-time plant's counters and input phases."""
+        out = self.plant.counters.as_dict()
+        st = self.input_phase.stats()
+        out.update(input_phase_p50_ms=st['lateness_p50_ms'],
+                   input_phase_p99_ms=st['lateness_p99_ms'])
+        return out
 
 
 ENGINES = {'lockstep': LockstepEngine, 'realtime': RealtimeEngine}

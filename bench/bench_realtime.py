@@ -1,0 +1,223 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""
+The whole loop in real time, as processes: misses, lateness, CPU, memory.
+
+Each configuration runs the five nodes as ``ros2 run`` processes on the
+wall clock (trajectory on its phase-locked timer, the plant in real time,
+feedback without waiting) for ``--seconds``, after the graph has matched
+and every node was reset.  Per node it reports what the node itself
+publishes on ``/diagnostics`` (samples, missed, lateness p50/p99/max over
+the last window and the largest since the start), and what the kernel
+says of the process (CPU % over the run, RSS at the end).  Lateness is
+against the k Ts grid for timer-driven nodes and the response time for
+event-driven ones (docs/interfaces.md, "Diagnostics").  The tracking RMS
+of the logger's run is printed beside the lockstep (offline) value for the
+same move.
+
+    python bench/bench_realtime.py [--seconds 60] [--json]
+        [--config 1x5ms 6x5ms 1x1ms] [--stress 20]
+
+``--stress S`` runs two bounded busy processes (one per core) for S
+seconds in the middle of each run.
+"""
+
+import argparse
+import json
+import math
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import machine  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+import numpy as np  # noqa: E402
+from ff_snap_ros import bringup  # noqa: E402
+from ff_snap_ros.core import experiment, loop  # noqa: E402
+
+CONFIGS = {'1x5ms': (1, 5e-3), '6x5ms': (6, 5e-3), '1x1ms': (1, 1e-3)}
+FIELDS = ('samples', 'missed', 'lateness_p50_ms', 'lateness_p99_ms',
+          'lateness_max_total_ms')
+
+
+def _busy(seconds):
+    end = time.monotonic() + seconds
+    x = 0
+    while time.monotonic() < end:
+        x += 1
+
+
+def _proc_cpu_s(pid):
+    with open('/proc/%d/stat' % pid) as f:
+        parts = f.read().rsplit(')', 1)[1].split()
+    return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _proc_rss_mb(pid):
+    with open('/proc/%d/status' % pid) as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    return math.nan
+
+
+def setup_for(joints, ts, seconds):
+    """The paper's move, repeated to fill the run, at this Ts."""
+    substeps = max(1, round(ts / 250e-6))
+    base = experiment.paper_setup(n_joints=joints, ts=ts,
+                                  substeps=substeps)
+    repeat = int(math.ceil(seconds / (base.samples * ts))) + 1
+    return experiment.paper_setup(
+        n_joints=joints, ts=ts, substeps=substeps,
+        move=dict(repeat=repeat), samples=int(seconds / ts))
+
+
+def run_config(name, seconds, stress, domain_id):
+    """Run one configuration; return the per-node results."""
+    joints, ts = CONFIGS[name]
+    setup = setup_for(joints, ts, seconds)
+    out = tempfile.mkdtemp(prefix='bench_rt_')
+    cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True)
+    b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
+                        workdir=os.path.join(out, 'w'))
+    os.makedirs(b.workdir, exist_ok=True)
+    last = {}
+    with b:
+        b.watcher.create_subscription(
+            DiagnosticArray, '/diagnostics',
+            lambda m: last.update({s.hardware_id: {
+                kv.key: kv.value for kv in s.values} for s in m.status}),
+            10)
+        b.wait_for_graph(60)
+        b.call('/plant_simulator_node/reset')
+        b.reset()
+        # The counters are totals since each node started: take the ones
+        # of the first report after the reset as the baseline.
+        last.clear()
+        b.spin_until(lambda: len(last) >= len(b.procs), 5.0)
+        base = {n: dict(d) for n, d in last.items()}
+        pids = {n: p.pid for n, (p, _) in b.procs.items()}
+        cpu0 = {n: _proc_cpu_s(pid) for n, pid in pids.items()}
+        t0 = time.monotonic()
+        workers = []
+        if stress:
+            b.spin_until(lambda: False, max(0.0, (seconds - stress) / 2))
+            workers = [multiprocessing.Process(target=_busy, args=(stress,))
+                       for _ in range(os.cpu_count() or 2)]
+            for w in workers:
+                w.start()
+        b.spin_until(lambda: False, seconds - (time.monotonic() - t0))
+        for w in workers:
+            w.join()
+        wall = time.monotonic() - t0
+        b.spin_until(lambda: False, 1.5)     # one more diagnostics report
+        cpu = {n: 100.0 * (_proc_cpu_s(pid) - cpu0[n]) / wall
+               for n, pid in pids.items()}
+        rss = {n: _proc_rss_mb(pid) for n, pid in pids.items()}
+    nodes = {}
+    for n in pids:
+        d = last.get('/' + n, {})
+        d0 = base.get('/' + n, {})
+        row = {k: float(d.get(k, 'nan')) for k in FIELDS}
+        for k in ('samples', 'missed'):
+            row[k] = int(float(d.get(k, 0))) - int(float(d0.get(k, 0)))
+        # The largest lateness over the run: the window's, the last
+        # report's (the total includes the start-up before the reset).
+        row['lateness_max_ms'] = float(d.get('lateness_max_ms', 'nan'))
+        row.pop('lateness_max_total_ms')
+        row['cpu_percent'] = cpu[n]
+        row['rss_mb'] = rss[n]
+        extra = {k: v for k, v in d.items() if k.startswith(
+            ('late_', 'dropped', 'measurement_gaps', 'samples_missed',
+             'periods_without_input', 'late_inputs', 'input_phase'))}
+        row['counters'] = extra
+        nodes[n] = row
+    result = {'joints': joints, 'ts_ms': ts * 1e3, 'seconds': seconds,
+              'stress_s': stress, 'nodes': nodes}
+    # The run after the reset is the newest (mr-1: mr was the start-up).
+    runs = sorted((f for f in os.listdir(out) if f.startswith('mr')
+                   and f.endswith('.json')),
+                  key=lambda f: os.path.getmtime(os.path.join(out, f)))
+    try:
+        with open(os.path.join(out, runs[-1])) as f:
+            logged = json.load(f)
+        result['tracking_rms_realtime'] = logged['all']['rms']
+        result['logged_samples'] = logged['samples']
+    except (IndexError, OSError, KeyError, ValueError):
+        result['tracking_rms_realtime'] = math.nan
+    lock_setup = experiment.paper_setup(n_joints=joints, ts=ts,
+                                        substeps=setup.substeps)
+    res = loop.run_method(lock_setup, 'mr')
+    result['tracking_rms_lockstep'] = res.summary()['all']['rms']
+    # First-order explanation: a command that acts delta after k Ts shifts
+    # the response by delta, e(t) grows by about delta r'(t).
+    phase = float(nodes.get('plant_simulator_node', {}).get(
+        'counters', {}).get('input_phase_p50_ms', 'nan')) * 1e-3
+    rms_v = float(np.sqrt(np.mean(res.v_fine ** 2)))
+    result['input_phase_p50_ms'] = phase * 1e3
+    result['tracking_rms_explained'] = math.hypot(
+        result['tracking_rms_lockstep'], phase * rms_v)
+    return result
+
+
+def table(results):
+    """Return the results as a text table."""
+    lines = ['%-7s %-22s %8s %7s %9s %9s %9s %6s %7s' % (
+        'config', 'node', 'samples', 'missed', 'p50 [ms]', 'p99 [ms]',
+        'max [ms]', 'cpu %', 'RSS MB')]
+    for name, res in results.items():
+        for n, r in res['nodes'].items():
+            lines.append('%-7s %-22s %8d %7d %9.3f %9.3f %9.3f %6.1f %7.1f'
+                         % (name, n, r['samples'], r['missed'],
+                            r['lateness_p50_ms'], r['lateness_p99_ms'],
+                            r['lateness_max_ms'], r['cpu_percent'],
+                            r['rss_mb']))
+        lines.append('%-7s tracking RMS e(t): real time %.3e, lockstep %.3e;'
+                     ' commands act %.3f ms after k Ts (p50), which '
+                     'explains %.3e' % (name, res['tracking_rms_realtime'],
+                                        res['tracking_rms_lockstep'],
+                                        res['input_phase_p50_ms'],
+                                        res['tracking_rms_explained']))
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Run the configurations; print a table or JSON."""
+    p = argparse.ArgumentParser(prog='bench_realtime')
+    p.add_argument('--seconds', type=float, default=60.0)
+    p.add_argument('--config', nargs='+', default=list(CONFIGS),
+                   choices=list(CONFIGS))
+    p.add_argument('--stress', type=float, default=0.0,
+                   help='seconds of two busy processes mid-run')
+    p.add_argument('--domain-id', type=int, default=77)
+    p.add_argument('--json', action='store_true')
+    args = p.parse_args(argv)
+    results = {c: run_config(c, args.seconds, args.stress, args.domain_id)
+               for c in args.config}
+    if args.json:
+        print(json.dumps({'machine': machine(), 'results': results},
+                         indent=1))
+    else:
+        print(machine())
+        print(table(results))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
