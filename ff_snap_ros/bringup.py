@@ -206,7 +206,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
               **feedback_node.CONTROLLER.values_of(setup.controller))
     logger = dict(common, substeps=setup.substeps, output_dir=output_dir,
                   run_name=run_name or m.name, samples=int(setup.samples),
-                  npz=True)
+                  npz=not realtime)
     if injection:
         traj_fb = dict(traj, moves=[0.0])
     else:

@@ -169,6 +169,7 @@ def test_a_run_never_overwrites_another(ros, executor, tmp_path):
     for k in range(10, 13):
         publish_period(probe, k, *signal(k))
     spin(executor, lambda: node.complete == 3 and node.writer is None)
+    node.shutdown()                  # waits for the files being written
     first = json.loads((tmp_path / 'same.json').read_text())
     second = json.loads((tmp_path / 'same-1.json').read_text())
     assert first['first_index'] == 0 and second['first_index'] == 10

@@ -53,6 +53,7 @@ after start-up or ``~/reset``; e(t) uses only periods that have both.
 import os
 import re
 import shutil
+import threading
 
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -142,6 +143,7 @@ class LoggerNode(LoopNode):
         self._err = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
                                    self.substeps)
         self.saved = []
+        self._closing = []           # threads writing finished runs
         self.received = 0
         self.after_run = 0
         self.runs = 0
@@ -212,41 +214,66 @@ class LoggerNode(LoopNode):
         """
         Write the run's files (bag, NPZ, PNG, JSON last); return the paths.
 
-        ``final=False`` (``~/save``): flush the bag and write the PNG and
-        JSON of the run so far; the run goes on.
+        ``final=True``: the bag is closed and the files are written on a
+        thread of their own (closing the bag, converting it to NPZ and
+        drawing the plot take seconds on a long run, and the intake must go
+        on: a new run starts at once); the returned paths are those that
+        will be written, the JSON last.  ``final=False`` (``~/save``):
+        flush the bag and write the PNG and JSON of the run so far, now;
+        the run goes on.
         """
         if self.writer is None:
             return []
+        job = dict(writer=self.writer, base=self.base, name=self.run_name,
+                   envelope=self.envelope, complete=self.complete,
+                   summary=self.run_summary(final), final=final,
+                   npz=final and self.get_parameter('npz').value,
+                   plot=self.get_parameter('plot').value)
+        if not final:
+            return self._write_files(job)
+        self.writer = None
+        thread = threading.Thread(target=self._write_files, args=(job,),
+                                  name='logger-close-%s' % self.run_name)
+        thread.start()
+        self._closing = [t for t in self._closing if t.is_alive()]
+        self._closing.append(thread)
+        return [job['writer'].bag.path, job['base'] + '.json']
+
+    def _write_files(self, job):
+        writer, base = job['writer'], job['base']
         paths = []
         try:
-            if final:
-                self.writer.close()
-                paths.append(self.writer.bag.path)
-                if self.get_parameter('npz').value and self.complete:
-                    paths.append(recording.bag_to_npz(
-                        self.writer.bag.path, self.base + '.npz'))
+            if job['final']:
+                writer.close()
             else:
-                self.writer.flush(timeout=10.0)
-                paths.append(self.writer.bag.path)
-            if self.complete and self.get_parameter('plot').value:
+                writer.flush(timeout=10.0)
+            paths.append(writer.bag.path)
+            if job['npz'] and job['complete']:
+                paths.append(recording.bag_to_npz(writer.bag.path,
+                                                  base + '.npz'))
+            if job['complete'] and job['plot']:
                 try:
-                    t, e, ph = self.envelope.curves()
+                    t, e, ph = job['envelope'].curves()
                     paths.append(plots.errors(
-                        self.base + '.png', t,
+                        base + '.png', t,
                         {j: e[i] for i, j in enumerate(self.joints)}, ph,
-                        title='e(t): %s (min/max envelope)'
-                        % self.run_name))
+                        title='e(t): %s (min/max envelope)' % job['name']))
                 except Exception as exc:   # a plot must never cost data
                     self.get_logger().error('plot failed: %s' % exc)
-            paths.append(records.save_json(self.base + '.json',
-                                           self.run_summary(final)))
-        except OSError as exc:
+            summary = job['summary']
+            stats = writer.stats()
+            summary['recording'] = {'bag': writer.bag.path,
+                                    'written': stats['written'],
+                                    'dropped': stats['dropped'],
+                                    'bytes': stats['bytes']}
+            paths.append(records.save_json(base + '.json', summary))
+        except (OSError, ValueError) as exc:
             self.get_logger().error('could not write the run %s: %s'
-                                    % (self.base, exc))
+                                    % (base, exc))
             return []
         self.saved = paths
         self.get_logger().info('wrote %s (%d samples)'
-                               % (self.base, self.complete))
+                               % (base, job['complete']))
         return paths
 
     def run_summary(self, final=True):
@@ -260,11 +287,6 @@ class LoggerNode(LoopNode):
         s['gaps'] = span - self.complete
         s['unpaired'] = self.unpaired
         s['rejected'] = dict(self.counters)
-        stats = self.writer.stats()
-        s['recording'] = {'bag': self.writer.bag.path,
-                          'written': stats['written'],
-                          'dropped': stats['dropped'],
-                          'bytes': stats['bytes']}
         return s
 
     # -- intake ----------------------------------------------------------------
@@ -395,10 +417,12 @@ class LoggerNode(LoopNode):
             if paths else 'new run %s' % self.run_name
 
     def on_shutdown(self):
-        """Write the run's files when the node stops."""
+        """Write the run's files when the node stops (and wait for them)."""
         if not self._discard_if_empty():
             self._close_run()
         self.writer = None
+        for thread in self._closing:
+            thread.join()
 
 
 def main(args=None):

@@ -342,8 +342,8 @@ class RealtimeEngine:
 
     def _tick(self, k, lateness, skipped):
         node = self.node
-        now = node.get_clock().now().nanoseconds
-        got = self.plant.tick(now)
+        # The instant the timer saw: the plant measures the same sample k.
+        got = self.plant.tick(k * node.ts_ns + int(round(lateness * 1e9)))
         node.deadlines.record(lateness)
         node.deadlines.miss(skipped)
         if got is None:
