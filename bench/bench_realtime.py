@@ -78,7 +78,7 @@ def _proc_rss_mb(pid):
 
 
 def setup_for(joints, ts, seconds):
-    """The paper's move, repeated to fill the run, at this Ts."""
+    """Return the paper's move, repeated to fill the run, at this Ts."""
     substeps = max(1, round(ts / 250e-6))
     base = experiment.paper_setup(n_joints=joints, ts=ts,
                                   substeps=substeps)

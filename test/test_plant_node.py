@@ -254,6 +254,10 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
         spin(executor, lambda n=n: len(fine) >= n + 4)
     pub.publish(itf.pack_command([np.nan, 0.0]))       # rejected
     spin(executor, lambda: node.rejected == 1)
+    # Enough measurements whatever the load (a loaded machine skips ticks,
+    # and then a period's fine grid comes with fewer y[k]).
+    n = len(ys)
+    spin(executor, lambda: len(ys) >= n + 12)
     assert len(node.engine.input_events) == 3
     # Replay offline from the recorded arrival instants.
     sims = [pl.PlantSimulator(pl.ModalModel(), 5e-3, 20) for _ in JOINTS]
