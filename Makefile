@@ -6,7 +6,7 @@ ENV := set +u; source .venv/bin/activate; source _ws/install/setup.bash; set -u;
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: setup demo demo-processes test bench tune lock clean
+.PHONY: setup demo demo-processes test bench bench-realtime tune lock clean
 
 setup:
 	bash tools/bootstrap.sh
@@ -31,7 +31,15 @@ bench: setup
 	$(ENV) python bench/bench_feedforward.py
 	$(ENV) python bench/bench_trajectory.py
 	$(ENV) python bench/bench_plant.py
+	$(ENV) python bench/bench_realtime_plant.py
+	$(ENV) python bench/bench_recorder.py
 	$(ENV) python bench/bench_loop.py
+
+# The whole loop in real time, as processes (10 minutes per configuration
+# with BENCH_RT_ARGS="--seconds 600"); see docs/benchmarks.md.
+BENCH_RT_ARGS ?=
+bench-realtime: setup
+	$(ENV) python bench/bench_realtime.py $(BENCH_RT_ARGS)
 
 # Regenerate requirements/jazzy.lock from requirements/jazzy.in.
 lock:

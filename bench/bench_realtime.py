@@ -105,8 +105,10 @@ def run_config(name, seconds, stress, domain_id):
                 kv.key: kv.value for kv in s.values} for s in m.status}),
             10)
         b.wait_for_graph(60)
-        b.call('/plant_simulator_node/reset')
-        b.reset()
+        b.call('/plant_simulator_node/reset', timeout=60.0)
+        for cfg in b.configs:             # Bringup.reset, patient
+            if cfg.kind.reset_before_run:
+                b.call('/%s/reset' % cfg.name, timeout=60.0)
         # The counters are totals since each node started: take the ones
         # of the first report after the reset as the baseline.
         last.clear()
@@ -182,6 +184,9 @@ def table(results):
         'config', 'node', 'samples', 'missed', 'p50 [ms]', 'p99 [ms]',
         'max [ms]', 'cpu %', 'RSS MB')]
     for name, res in results.items():
+        if 'error' in res:
+            lines.append('%-7s failed: %s' % (name, res['error'][:300]))
+            continue
         for n, r in res['nodes'].items():
             lines.append('%-7s %-22s %8d %7d %9.3f %9.3f %9.3f %6.1f %7.1f'
                          % (name, n, r['samples'], r['missed'],
@@ -208,8 +213,16 @@ def main(argv=None):
     p.add_argument('--domain-id', type=int, default=77)
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
-    results = {c: run_config(c, args.seconds, args.stress, args.domain_id)
-               for c in args.config}
+    results = {}
+    for c in args.config:
+        try:
+            results[c] = run_config(c, args.seconds, args.stress,
+                                    args.domain_id)
+        except (TimeoutError, RuntimeError) as exc:
+            # A configuration the machine cannot run is a result too.
+            results[c] = {'error': str(exc)[:2000], 'nodes': {}}
+        print('%s done: %s' % (c, json.dumps(results[c])[:200]),
+              file=sys.stderr)
     if args.json:
         print(json.dumps({'machine': machine(), 'results': results},
                          indent=1))

@@ -1069,19 +1069,14 @@ def bag_to_npz(bag, npz_path=None, block=4096):
                     key, field = fields[role]
                     k, v = itf.unpack_joint_values(msg, joints, ts_ns, field)
                     shape = (j,)
+                elif role == 'reference_fine':
+                    # r, r', r'' per point: (N, J, 3) -> (N, 3, J).
+                    k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns,
+                                           derivatives=3)
+                    key, v, shape = role, np.transpose(v, (0, 2, 1)), (n, 3, j)
                 else:
                     k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns)
                     key, shape = role, (n, j)
-                    if role == 'reference_fine':
-                        extra = np.array([[p.velocities, p.accelerations]
-                                          for p in msg.points], dtype=float)
-                        if extra.shape != (n, 2, j):
-                            raise itf.InterfaceError('velocities')
-                        perm = itf.name_permutation(msg.joint_names, joints)
-                        if perm is not None:
-                            extra = extra[:, :, perm]
-                        v = np.concatenate([v[:, None, :], extra], axis=1)
-                        shape = (n, 3, j)
             except (itf.InterfaceError, ValueError):
                 rejected += 1
                 continue

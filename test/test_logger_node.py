@@ -69,15 +69,19 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
         Parameter('npz', value=True)])
     executor.add_node(node)
     probe = setup_probe(ctx, executor)
+    live = probe.listen(JointTrajectory, 'tracking_error')
+    live_rms = probe.listen(JointState, 'tracking_error_rms')
     spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
-         and probe.matched('/reference_fine', subscribers=1))
+         and probe.matched('/reference_fine', subscribers=1)
+         and probe.matched('/tracking_error_rms', publishers=1))
     for k in range(100, 130):
         publish_period(probe, k, *signal(k))
     # A malformed message is rejected, and nothing recorded is lost.
     bad = itf.pack_fine(JOINTS, 131, TS_NS, H_NS, np.zeros((N, 1)))
     bad.points.pop()
     probe.pubs['output_fine'].publish(bad)
-    spin(executor, lambda: node.complete == 30 and node.rejected == 1)
+    spin(executor, lambda: node.complete == 30 and node.rejected == 1
+         and len(live_rms) == 30)
     node.shutdown()
     data = records.load_run(tmp_path / 'unit.npz')
     assert data['first_index'] == 100 and data['k'].size == 30
@@ -97,6 +101,14 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
     info = recording.read_bag_info(tmp_path / 'unit')
     assert info['topics']['/output_fine']['count'] == 30
     assert summary['samples'] == 30 and summary['recording']['dropped'] == 0
+    # The live error topics during the run: e(t) per period, running RMS.
+    live_e = np.concatenate([itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[1][:, 0]
+                             for m in live])
+    np.testing.assert_array_equal(live_e, r - y)
+    assert live_rms[-1].position[0] == pytest.approx(
+        summary['all']['rms'], rel=1e-12)
+    assert live_rms[-1].effort[0] == pytest.approx(summary['all']['max'],
+                                                   rel=1e-15)
 
 
 @pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])

@@ -106,3 +106,56 @@ def test_paper_params_file_loads_into_every_node_in_a_namespace(ros):
                 assert node.params[name] == value, (cfg.name, name)
         finally:
             node.destroy_node()
+
+
+def _get_all(executor, probe, name):
+    """What ``ros2 param dump`` does: list, then get every parameter."""
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+    from rosutil import spin
+    client = AsyncParameterClient(probe, name)
+    spin(executor, client.services_are_ready)
+    fut = client.list_parameters()
+    spin(executor, fut.done)
+    names = list(fut.result().result.names)
+    fut = client.get_parameters(names)
+    spin(executor, fut.done)
+    values = fut.result().values
+    assert len(values) == len(names), 'a parameter is not set'
+    return {n: parameter_value_to_python(v) for n, v in zip(names, values)}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('exe', sorted(bringup.NODES))
+def test_get_and_dump_every_parameter_and_load_it_back(ros, executor, exe,
+                                                       tmp_path):
+    """Every declared parameter has a value; a dump loads back the same."""
+    from rosutil import Probe
+    ctx, _ = ros
+    cls = bringup.NODES[exe].node_class()
+    node = cls(context=ctx, cli_args=['--ros-args', '-r',
+                                      '__node:=renamed'])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    try:
+        got = _get_all(executor, probe, 'renamed')
+        for p in cls.PARAMETERS:
+            assert p.name in got, p.name
+            assert got[p.name] is not None, p.name
+        ours = {k: v for k, v in got.items() if k in cls.PARAMETERS.rows}
+        dump = tmp_path / 'dump.yaml'
+        dump.write_text(cls.PARAMETERS.yaml(ours))     # under /**
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+    fresh = cls(context=ctx, cli_args=['--ros-args', '--params-file',
+                                       str(dump), '-r', '__ns:=/other'])
+    executor.add_node(fresh)
+    try:
+        again = _get_all(executor, probe, '/other/' + cls.NAME)
+        for name, value in ours.items():
+            assert again[name] == value, name
+    finally:
+        executor.remove_node(fresh)
+        fresh.destroy_node()

@@ -101,6 +101,8 @@ class FeedbackNode(LoopNode):
         self.late_reference = 0
         self.dropped = 0
         self.measurement_gaps = 0
+        self._started = {'reference': False, 'feedforward': False}
+        self.waiting = {'reference': 0, 'feedforward': 0}
         self._t_y = None
         self.get_logger().info('K: %s' % (self.spec,))
 
@@ -129,6 +131,7 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
+        self._started['reference'] = True
         for p in range(states.shape[0]):
             self.r[k0 + p] = states[p, :, 0].copy()
         self._trim(self.r)
@@ -141,6 +144,7 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('feedforward', exc)
             return
+        self._started['feedforward'] = True
         self.u_ff[k] = u
         self._trim(self.u_ff)
         self._try()
@@ -225,21 +229,15 @@ class FeedbackNode(LoopNode):
         self._cancel_wait()
         r = self.r.get(k)
         if r is None:
-            self.late_reference += 1
-            self.get_logger().warn('r[%d] missing: repeated the last command'
-                                   ' (%d so far)' % (k, self.late_reference),
-                                   throttle_duration_sec=1.0)
+            self._missing('reference', k, 'repeated the last command')
             u = self.last_u
         else:
             uff = np.zeros(len(self.joints))
             if self.use_ff:
                 got = self.u_ff.get(k)
                 if got is None:
-                    self.late_feedforward += 1
-                    self.get_logger().warn(
-                        'u_ff[%d] missing: feedback only for this sample (%d '
-                        'so far)' % (k, self.late_feedforward),
-                        throttle_duration_sec=1.0)
+                    self._missing('feedforward', k,
+                                  'feedback only for this sample')
                 else:
                     uff = got
             u = self.controller.step(r - y) + uff
@@ -258,10 +256,38 @@ class FeedbackNode(LoopNode):
         # The response time from y[k]'s arrival to u[k] sent.
         self.deadlines.record(time.perf_counter() - self._t_y)
 
+    def _missing(self, what, k, action):
+        """
+        An input of sample k is missing: count it; warn once it streamed.
+
+        Before the first message of that input (the loop is starting, the
+        other node is not up yet) it is not a fault: the node says once, at
+        INFO, that it waits, and counts the samples as ``waiting``.  Once
+        the input has streamed, each miss is counted as late and warned
+        (throttled).
+        """
+        if not self._started[what]:
+            self.waiting[what] += 1
+            if self.waiting[what] == 1:
+                self.get_logger().info('waiting for the first %s message '
+                                       '(%s meanwhile)' % (what, action))
+            return
+        if what == 'reference':
+            self.late_reference += 1
+            count = self.late_reference
+        else:
+            self.late_feedforward += 1
+            count = self.late_feedforward
+        self.get_logger().warn('%s of sample %d missing: %s (%d so far)'
+                               % (what, k, action, count),
+                               throttle_duration_sec=1.0)
+
     def diagnostic_values(self):
         """Return the late inputs, dropped samples and measurement gaps."""
         return dict(late_feedforward=self.late_feedforward,
                     late_reference=self.late_reference,
+                    waiting_reference=self.waiting['reference'],
+                    waiting_feedforward=self.waiting['feedforward'],
                     dropped=self.dropped,
                     measurement_gaps=self.measurement_gaps)
 

@@ -16,12 +16,18 @@
 """
 logger_node: records e(t) = r(t) - y(t) on the fine grid, and the loop.
 
-Topics (relative, remappable; all in)
-    ``reference_fine`` (JointTrajectory): exact r, r', r'' on the fine grid.
-    ``output_fine`` (JointTrajectory): the plant's true y(t).
-    ``joint_states`` (JointState): y[k].
-    ``feedforward_stamped``, ``effort_command_stamped`` (JointState effort):
-    u_ff[k] and u[k].
+Topics (relative, remappable)
+    ``reference_fine`` (in, JointTrajectory): exact r, r', r'' on the fine
+    grid.
+    ``output_fine`` (in, JointTrajectory): the plant's true y(t).
+    ``joint_states`` (in, JointState): y[k].
+    ``feedforward_stamped``, ``effort_command_stamped`` (in, JointState
+    effort): u_ff[k] and u[k].
+    ``tracking_error`` (out, JointTrajectory, the fine-grid layout): e(t)
+    of each period as soon as it is computed (``positions`` per point).
+    ``tracking_error_rms`` (out, JointState, stamp k Ts): the running RMS
+    of e(t) of the run in ``position`` and the running max |e| in
+    ``effort``, per joint (for ``ros2 topic echo``, rqt_plot, PlotJuggler).
 
 Recording.  Every message is streamed, as it arrives, into a rosbag2 bag
 in MCAP storage, ``<output_dir>/<run_name>/`` (``ros2 bag info``,
@@ -55,6 +61,7 @@ import re
 import shutil
 import threading
 
+import numpy as np
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
@@ -140,6 +147,12 @@ class LoggerNode(LoopNode):
                 JointState, topic,
                 lambda m, topic=topic: self._on_value(m, topic), DATA_QOS)
         self.create_service(Trigger, '~/save', self._on_save)
+        # The live error: e(t) of each period as it is computed (the
+        # fine-grid layout) and the running RMS and max |e| of the run.
+        self.pub_error = self.create_publisher(JointTrajectory,
+                                               'tracking_error', DATA_QOS)
+        self.pub_rms = self.create_publisher(JointState,
+                                             'tracking_error_rms', DATA_QOS)
         self._err = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
                                    self.substeps)
         self.saved = []
@@ -157,9 +170,10 @@ class LoggerNode(LoopNode):
 
     @classmethod
     def endpoints(cls, params):
-        """Publish nothing; read the fine grids and the stamped values."""
-        return (), ('reference_fine', 'output_fine') + tuple(
-            topic for topic, _ in VALUES)
+        """Publish the live error; read the fine grids and stamped values."""
+        return ('tracking_error', 'tracking_error_rms'), (
+            'reference_fine', 'output_fine') + tuple(
+                topic for topic, _ in VALUES)
 
     def _on_set(self, params):
         for p in params:
@@ -200,6 +214,8 @@ class LoggerNode(LoopNode):
                       DATA_QOS)
         self.writer = recording.BackgroundWriter(bag)
         self.summary = metrics.RunningSummary(self.substeps)
+        self._sq = np.zeros(self._j)         # live running RMS and max
+        self._peak = np.zeros(self._j)
         self.envelope = metrics.Envelope(self._j)
         self.ref, self.out = {}, {}     # pending halves: k -> values
         self.first = None
@@ -357,6 +373,8 @@ class LoggerNode(LoopNode):
             self.out_of_order += 1
         self.last = k if self.last is None else max(self.last, k)
         self.complete += 1
+        self._sq += np.einsum('jn,jn->j', e, e)
+        np.maximum(self._peak, np.abs(e).max(axis=1), out=self._peak)
         self._record_error(k, e)
         rel = (k - self.first) * self.ts
         phase = int(metrics.classify_phases(ref[:1, :1, 1],
@@ -373,6 +391,11 @@ class LoggerNode(LoopNode):
         msg = self._err.pack(k, e.T)
         self.writer.submit(self._err_topic, msg,
                            self.get_clock().now().nanoseconds)
+        self.pub_error.publish(msg)
+        rms = np.sqrt(self._sq / (self.complete * self.substeps))
+        live = itf.pack_joint_values(self.joints, k, self.ts_ns, rms)
+        live.effort = self._peak.tolist()
+        self.pub_rms.publish(live)
 
     def diagnostic_values(self):
         """Return the recording's figures: periods, drops, queue."""
