@@ -14,24 +14,28 @@
 
 """Tests of the snap-limited planner and its exact evaluation."""
 
+import math
+
 import numpy as np
 import pytest
-from scipy.optimize import minimize
+from snap_lp import min_time
 
 from ff_snap_ros.core import trajectory as tr
 
 # v, a, j, d chosen so that each bound becomes active at its own distance.
 BOUNDS = (0.5, 20.0, 2000.0, 4e5)
 TS = 5e-3
+# The independent check of issue 11.
+ISSUE = (10.0, 400.0, 3e4, 3e6)
 
 CASES = {
-    # distance: (t1 > 0, t2 > 0, t3 > 0, t4 > 0)
-    'snap only (j, a, v not reached)': (1e-5, (True, False, False, False)),
-    'jerk reached, a not': (5e-3, (True, True, False, False)),
-    'acceleration reached, v not': (0.015, (True, True, True, False)),
-    'all reached': (0.5, (True, True, True, True)),
-    'negative all reached': (-0.5, (True, True, True, True)),
-    'negative snap only': (-1e-5, (True, False, False, False)),
+    # distance: bounds reached (v, a, j); snap is always reached
+    'snap only (j, a, v not reached)': (1e-5, (False, False, False)),
+    'jerk reached, a not': (5e-3, (False, False, True)),
+    'acceleration reached, v not': (0.015, (False, True, True)),
+    'all reached': (0.5, (True, True, True)),
+    'negative all reached': (-0.5, (True, True, True)),
+    'negative snap only': (-1e-5, (False, False, False)),
 }
 
 
@@ -40,110 +44,155 @@ def dense(profile, n=200001):
     return t, profile.evaluate(t)
 
 
-def min_time_search(p, v, a, j, d, seed=0):
-    """
-    Independent optimiser over (t1, t2, t3) of the total time.
-
-    For given t1, t2, t3 the best snap level is the largest one the bounds
-    allow, and t4 follows from the distance; if t4 would be negative the
-    snap is lowered so that t4 = 0.
-    """
-    p = abs(p)
-
-    def total(z):
-        t1, t2, t3 = np.exp(z[0]), max(z[1], 0.0), max(z[2], 0.0)
-        s = min(d, j / t1, a / (t1 * (t1 + t2)),
-                v / (t1 * (t1 + t2) * (2 * t1 + t2 + t3)))
-        f3 = t1 * (t1 + t2) * (2 * t1 + t2 + t3)
-        t4 = p / (s * f3) - (4 * t1 + 2 * t2 + t3)
-        if t4 < 0:
-            t4 = 0.0
-        return 8 * t1 + 4 * t2 + 2 * t3 + t4
-
-    rng = np.random.default_rng(seed)
-    best = np.inf
-    scale = (p / d) ** 0.25
-    for _ in range(60):
-        z0 = [np.log(scale) + rng.normal(0, 1.5), abs(rng.normal(0, scale)),
-              abs(rng.normal(0, 3 * scale))]
-        res = minimize(total, z0, method='Nelder-Mead',
-                       options={'xatol': 1e-12, 'fatol': 1e-14,
-                                'maxiter': 4000})
-        best = min(best, res.fun)
-    return best
+def random_case(rng):
+    """Distance 1e-6..10, each bound over four decades."""
+    return (10 ** rng.uniform(-6, 1),
+            (10 ** rng.uniform(-1, 3), 10 ** rng.uniform(1, 5),
+             10 ** rng.uniform(2, 6), 10 ** rng.uniform(4, 8)))
 
 
-@pytest.mark.parametrize('name', sorted(CASES))
-def test_bounds_end_and_structure(name):
-    p, structure = CASES[name]
-    v, a, j, d = BOUNDS
-    prof = tr.plan(p, *BOUNDS)
-    assert tuple(tk > 0 for tk in prof.phases) == structure, prof.phases
-    t, x = dense(prof)
+def check_profile(prof, p, bounds, n=200001, exact_snap=True):
+    """Dense check: bounds at every instant, end exact and at rest, C^3."""
+    v, a, j, d = bounds
+    t, x = dense(prof, n)
     tol = 1 + 1e-12
-    assert np.max(np.abs(x[:, 1])) <= v * tol
-    assert np.max(np.abs(x[:, 2])) <= a * tol
-    assert np.max(np.abs(x[:, 3])) <= j * tol
-    assert np.max(np.abs(x[:, 4])) <= d * tol
-    assert abs(prof.evaluate(prof.duration)[0] - p) <= 1e-12 * abs(p)
+    for k, b in zip((1, 2, 3, 4), (v, a, j, d)):
+        assert np.max(np.abs(x[:, k])) <= b * tol, (k, prof.structure)
+    # the exact peaks agree with (and bound) the dense samples
+    peaks = prof.peaks()
+    for k, name in zip((1, 2, 3), 'vaj'):
+        assert np.max(np.abs(x[:, k])) <= peaks[name] * tol
+        assert peaks[name] <= dict(zip('vaj', bounds))[name] * tol
+    end = prof.evaluate(prof.duration)
+    assert abs(end[0] - p) <= 1e-12 * abs(p)
+    inside = prof.evaluate(prof.duration * (1 - 1e-15))
+    scale = np.max(np.abs(x), axis=0)
+    for k in (1, 2, 3):
+        assert abs(inside[k]) <= 1e-9 * scale[k] + 1e-300
     assert np.all(x[t < 0] == 0)
     assert np.all(x[t >= prof.duration, 0] == p)
-    # Snap takes only +-d and 0.
-    assert set(np.unique(np.round(x[:, 4] / d, 12))) <= {-1.0, 0.0, 1.0}
+    assert np.all(x[t >= prof.duration, 1:] == 0)
+    if exact_snap:
+        assert set(np.unique(np.round(x[:, 4] / d, 12))) <= {-1.0, 0.0, 1.0}
     assert np.sign(x[t > 0, 1]).min() * np.sign(p) >= 0  # no overshoot
-
-
-@pytest.mark.parametrize('name', sorted(CASES))
-def test_active_bounds(name):
-    p, structure = CASES[name]
-    prof = tr.plan(p, *BOUNDS)
-    act = prof.active_bounds()
-    assert act['d']
-    assert act['j'] == structure[1]
-    assert act['a'] == structure[2]
-    assert act['v'] == structure[3]
-
-
-@pytest.mark.parametrize('name', sorted(CASES))
-def test_jerk_and_lower_continuous_at_switches(name):
-    p, _ = CASES[name]
-    prof = tr.plan(p, *BOUNDS)
+    # C^3: r .. r''' continuous at every switch
     starts, _ = prof.segments()
-    eps = 1e-9 * max(prof.duration, 1e-3)
+    eps = 1e-9 * prof.duration
     left = prof.evaluate(starts - eps)
     right = prof.evaluate(starts + eps)
-    scale = np.max(np.abs(dense(prof, 20001)[1]), axis=0)
     for order in range(4):
         jump = np.max(np.abs(left[:, order] - right[:, order]))
-        # Continuous up to the first-order change over 2 eps.
         assert jump <= 4 * eps * scale[order + 1] + 1e-12 * scale[order], \
             (order, jump)
 
 
 @pytest.mark.parametrize('name', sorted(CASES))
-def test_near_time_optimal(name):
-    p, _ = CASES[name]
+def test_bounds_end_and_structure(name):
+    p, reached = CASES[name]
     prof = tr.plan(p, *BOUNDS)
-    best = min_time_search(p, *BOUNDS)
-    # No feasible profile is shorter by more than 1 %.
-    assert prof.duration <= best * 1.01, (prof.duration, best)
+    check_profile(prof, p, BOUNDS)
+    act = prof.active_bounds()
+    assert act['d']
+    assert (act['v'], act['a'], act['j']) == reached, act
+
+
+def test_snap_only_is_the_chebyshev_optimum():
+    """Issue 11: p = 0.001, 0.02 are limited by the snap bound only."""
+    d = ISSUE[3]
+    for p in (0.001, 0.02):
+        prof = tr.plan(p, *ISSUE)
+        T = (384 * p / d) ** 0.25
+        assert prof.structure == 'free'
+        assert abs(prof.duration - T) <= 1e-9 * T
+        # bang-bang snap, switches at T/2 (1 - cos(k pi/4)), k = 1, 2, 3
+        starts, snaps = prof.segments()
+        sw = T / 2 * (1 - np.cos(np.arange(1, 4) * np.pi / 4))
+        np.testing.assert_allclose(starts[1:-1], sw, rtol=1e-9)
+        np.testing.assert_array_equal(snaps, [d, -d, d, -d])
+        old = sum(h for _, h in tr._greedy(p, *ISSUE, None, False)[0])
+        assert abs(old - (512 * p / d) ** 0.25) <= 1e-9 * old
+        check_profile(prof, p, ISSUE)
+
+
+def test_issue_case_p03_beats_the_15_segment_profile():
+    p = 0.3
+    prof = tr.plan(p, *ISSUE)
+    old = sum(h for _, h in tr._greedy(p, *ISSUE, None, False)[0])
+    assert prof.duration <= old * (1 - 0.05)
+    best, _, _ = min_time(p, *ISSUE, prof.duration)
+    assert prof.duration <= best * 1.005
+    check_profile(prof, p, ISSUE)
+
+
+def test_against_independent_lp():
+    """
+    No profile the LP finds is more than 0.5 % shorter (seeded sample).
+
+    ``min_time`` returns the certified duration of a profile that keeps
+    every bound at every instant, so it is an upper bound on the optimum;
+    a coarse grid only makes it longer.  The full sweep of 1000 cases is
+    ``bench/verify_planner_optimality.py``.
+    """
+    rng = np.random.default_rng(11)
+    worst = -1.0
+    for _ in range(30):
+        p, bounds = random_case(rng)
+        prof = tr.plan(p, *bounds)
+        knee = 1.0
+        if prof.structure in ('plateau', '15-segment'):
+            cruise = max(prof.durations)
+            knee = min(1.0, 1 - cruise / prof.duration + 0.05)
+        best, _, _ = min_time(p, *bounds, prof.duration, n=80, knee=knee,
+                              rtol=1e-3, bracket=(1 / 1.01, 1.001),
+                              max_n=300)
+        worst = max(worst, prof.duration / best - 1)
+        assert prof.duration <= best * 1.005, (p, bounds, prof.structure)
+    assert worst > -0.02   # the LP is not vacuous: it comes close
+
+
+def test_random_profiles_dense():
+    """Every bound at every instant, end exact, C^3, on random cases."""
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        p, bounds = random_case(rng)
+        p = math.copysign(p, rng.uniform(-1, 1))
+        prof = tr.plan(p, *bounds)
+        check_profile(prof, p, bounds, n=20001)
+        old = sum(h for _, h in tr._greedy(abs(p), *bounds, None, False)[0])
+        assert prof.duration <= old * (1 + 1e-12)
+
+
+def test_fallback_is_always_valid():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        p, bounds = random_case(rng)
+        segs, _ = tr._greedy(p, *bounds, None, False)
+        assert tr._valid(tr._clean(segs), p, *bounds)
 
 
 def test_quantized():
     v, a, j, d = BOUNDS
-    for p in [1e-5, 2e-3, 0.03, 0.5, -0.5]:
-        prof = tr.plan(p, *BOUNDS, ts=TS, quantize=True)
-        for tk in prof.phases:
-            assert abs(tk / TS - round(tk / TS)) < 1e-9
-        assert abs(prof.snap) <= d
-        _, x = dense(prof)
-        tol = 1 + 1e-12
-        assert np.max(np.abs(x[:, 1])) <= v * tol
-        assert np.max(np.abs(x[:, 2])) <= a * tol
-        assert np.max(np.abs(x[:, 3])) <= j * tol
-        assert abs(prof.evaluate(prof.duration)[0] - p) <= 1e-12 * abs(p)
-        free = tr.plan(p, *BOUNDS)
-        assert free.duration <= prof.duration <= free.duration + 15 * TS
+    rng = np.random.default_rng(7)
+    cases = [(p, BOUNDS) for p in [1e-5, 1e-4, 2e-3, 0.03, 0.5, -0.5]]
+    cases += [random_case(rng) for _ in range(20)]
+    for p, bounds in cases:
+        prof = tr.plan(p, *bounds, ts=TS, quantize=True)
+        for h in prof.durations:
+            assert abs(h / TS - round(h / TS)) < 1e-9
+        check_profile(prof, p, bounds, n=20001, exact_snap=False)
+        free = tr.plan(p, *bounds)
+        old = tr._greedy(abs(p), *bounds, TS, True)[0]
+        assert free.duration <= prof.duration
+        assert prof.duration <= sum(h for _, h in old) + 1e-9 * TS
+
+
+def test_quantized_optimal_family_is_used():
+    """Short moves: the rounded Chebyshev-like profile beats 15 segments."""
+    prof = tr.plan(1e-5, *BOUNDS, ts=TS, quantize=True)
+    assert prof.structure == 'free'
+    assert prof.duration == pytest.approx(4 * TS)
+    old = tr._greedy(1e-5, *BOUNDS, TS, True)[0]
+    assert sum(h for _, h in old) == pytest.approx(8 * TS)
 
 
 def test_derivatives_agree_with_finite_differences():
@@ -194,10 +243,11 @@ def test_sequence_back_and_forth():
     x = seq.evaluate(t)
     assert np.all(x[t < 0.1, 0] == 0.2)
     np.testing.assert_allclose(x[-1, 0], 0.2, atol=1e-15)
-    (s0, e0), (s1, _) = seq.move_intervals()[:2]
-    assert s0 == 0.1 and abs(s1 - (e0 + 0.05)) < 1e-15
+    ends = seq.move_starts + [p.duration for p in seq.profiles]
+    assert seq.move_starts[0] == 0.1
+    assert abs(seq.move_starts[1] - (ends[0] + 0.05)) < 1e-15
     # C^3 across the joins: compare both sides of each move start.
-    for s, e in seq.move_intervals():
+    for s, e in zip(seq.move_starts, ends):
         for tt in (s, e):
             left, right = seq.evaluate([tt - 1e-10, tt + 1e-10])
             np.testing.assert_allclose(left[:4], right[:4],
@@ -219,6 +269,52 @@ def test_multi_joint_independent():
     assert ref.duration == max(s.duration for s in seqs)
 
 
+def test_synchronized_joints():
+    distances = [0.05, -0.3, 1e-4, 0.0, 0.02, -2.0]
+    bounds = [BOUNDS, BOUNDS, (0.1, 5.0, 100.0, 1e4), BOUNDS, ISSUE,
+              (2.0, 50.0, 5e3, 1e6)]
+    alone = [tr.plan(p, *b) for p, b in zip(distances, bounds)]
+    profs = tr.plan_synchronized(distances, bounds)
+    T = max(prof.duration for prof in alone)
+    assert all(prof.duration == T for prof in profs)
+    for prof, solo, p, b in zip(profs, alone, distances, bounds):
+        if p == 0.0:
+            assert np.all(prof.evaluate(np.linspace(0, T, 11)) == 0)
+            continue
+        check_profile(prof, p, b, n=100001, exact_snap=(prof is solo))
+        # r_j(t T_j / T): derivative n scales by (T_j / T)^n
+        k = solo.duration / T
+        t = np.linspace(0, T, 2001)
+        np.testing.assert_allclose(
+            prof.evaluate(t), solo.evaluate(t * k) * k ** np.arange(5),
+            rtol=1e-9, atol=1e-9 * np.max(np.abs(solo.evaluate(t * k)
+                                                 * k ** np.arange(5))))
+    shared = tr.plan_synchronized([0.1, 0.2], BOUNDS)
+    assert shared[0].duration == shared[1].duration
+    with pytest.raises(ValueError, match='bounds'):
+        tr.plan_synchronized([0.1, 0.2], [BOUNDS])
+
+
+def test_plan_joints_synchronize():
+    ref = tr.plan_joints(3, [0.05, -0.05], *BOUNDS, scale=[1.0, 0.2, -0.5],
+                         start=[0.0, 1.0, 2.0], dwell=0.1, delay=0.02,
+                         synchronize=True)
+    starts = [s.move_starts for s in ref.sequences]
+    for s in starts[1:]:
+        np.testing.assert_array_equal(s, starts[0])
+    durs = [[p.duration for p in s.profiles] for s in ref.sequences]
+    assert durs[1] == durs[0] and durs[2] == durs[0]
+    t = np.linspace(0, ref.duration, 20001)
+    x = ref.evaluate(t)
+    v, a, j, d = BOUNDS
+    for k, b in zip((1, 2, 3, 4), BOUNDS):
+        assert np.max(np.abs(x[..., k])) <= b * (1 + 1e-12)
+    np.testing.assert_allclose(x[:, -1, 0], [0.0, 1.0, 2.0], atol=1e-15)
+    with pytest.raises(ValueError, match='quantize'):
+        tr.plan_joints(2, [0.05], *BOUNDS, ts=TS, quantize=True,
+                       synchronize=True)
+
+
 def test_right_continuous_at_switches_on_the_sample_grid():
     """Snap sampled exactly at a switch (k Ts) is the new segment's."""
     seq = tr.plan_sequence([0.05, -0.05], *BOUNDS, dwell=0.3, delay=0.05,
@@ -226,5 +322,5 @@ def test_right_continuous_at_switches_on_the_sample_grid():
     k = np.arange(int(seq.duration / TS) + 2)
     snap = seq.evaluate(k * TS)[:, 4]
     mid = seq.evaluate((k + 0.5) * TS)[:, 4]
-    # Phases are whole samples, so snap is constant on [k Ts, (k+1) Ts).
+    # Segments are whole samples, so snap is constant on [k Ts, (k+1) Ts).
     np.testing.assert_array_equal(snap, mid)

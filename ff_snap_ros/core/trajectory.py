@@ -15,33 +15,85 @@
 """
 Snap-limited (4th-order) point-to-point trajectories, evaluated exactly.
 
-The profile is the symmetric 15-segment profile of Lambrechts, Boerlage and
-Steinbuch (2005): snap is piecewise constant in ``{+d, 0, -d}``, jerk is
-continuous, so ``r(t)`` is C^3.  Its shape is fixed by four phase durations
+A move of distance ``p`` starts and ends at rest.  Snap is piecewise
+constant, so ``r(t)`` is a piecewise quartic and C^3 (jerk continuous),
+and :meth:`Profile.evaluate` is exact.  :func:`plan` keeps ``|r'| <= v``,
+``|r''| <= a``, ``|r'''| <= j`` and ``|r''''| <= d`` at every instant.
 
-* ``t1``: constant snap,   * ``t2``: constant jerk,
-* ``t3``: constant acceleration,   * ``t4``: constant velocity,
+Time-optimal planning
+---------------------
+A shortest rest-to-rest move can be taken antisymmetric about ``T/2``: if
+the snap ``u(t)`` is feasible so is ``-u(T - t)``, and so is their mean
+(linear dynamics, convex bounds).  Only the first half is designed, with
+the end conditions ``r''(T/2) = 0`` and ``r(T/2) = p/2``; the second half
+is the mirror ``u(T - t) = -u(t)``.  On the half, snap is bang-bang
+(Pontryagin) with zero-snap arcs where a bound is active, so the jerk is
+piecewise linear: a *positive lobe* (ramp up to ``J1 <= j``, a plateau at
+``j`` when reached, ramp down to 0), an acceleration plateau at ``a`` when
+reached, then a *negative part* (ramp down to ``-K``, ``K <= j``, a
+plateau at ``-j`` when reached, and a tail).  Both carry the same area,
+the peak acceleration, which makes ``r''(T/2) = 0``.  Three families are
+solved exactly (``brentq`` to full precision):
 
-arranged as ``t1 t2 t1 t3 t1 t2 t1 t4 t1 t2 t1 t3 t1 t2 t1``, for a total
-time ``8 t1 + 4 t2 + 2 t3 + t4``.
+* ``'free'``, velocity bound not reached: the negative part ends at
+  ``T/2`` on its ramp or on its jerk plateau.  One monotone parameter (the
+  peak acceleration, then the acceleration plateau) is solved for the
+  distance.  With only the snap bound active this is the Chebyshev
+  pattern, switches at ``T/2 (1 - cos(k pi/4))``, ``T = (384 p/d)^(1/4)``,
+  where the 15-segment profile needs ``(512 p/d)^(1/4)`` (7.5 % longer).
+* ``'touch'``: the velocity reaches ``v`` at ``T/2`` only.  The negative
+  part ends with a rising ramp that takes back a fraction ``rho`` of
+  ``K``; for each ``rho`` the condition ``r'(T/2) = v`` fixes the peak
+  acceleration, and ``rho`` is solved for the distance.
+* ``'plateau'``: ``rho = 1`` (jerk and acceleration zero at the top
+  speed), then a constant-velocity phase for the remaining distance.
 
-Planning (:func:`plan`) is greedy in the order make4 uses: ``t1`` as long as
-the distance and the jerk, acceleration and velocity bounds allow, then
-``t2`` for that ``t1``, then ``t3``, then ``t4`` for the remaining
-distance.  A bound that the distance does not let the profile reach gives a
-zero-length phase.  With ``ts`` and ``quantize=True`` every phase is then
-rounded *up* to a whole number of samples and the snap level lowered to
-``d' = p / f(t1..t4)``, where ``f`` is the distance per unit snap, so the
-end position stays exact.  Because ``f``, ``f/t1``, ``f/(t1(t1+t2))`` and
-``f/(t1(t1+t2)(2t1+t2+t3))`` all grow with every phase, the peak jerk,
-acceleration and velocity of the quantised profile never exceed those of
-the unquantised one: every bound still holds.
+Each candidate is checked (exact peaks of every derivative on every
+segment; end at rest at ``p``) and the shortest valid one is used.  The
+symmetric 15-segment profile of Lambrechts, Boerlage and Steinbuch (2005),
+greedy make4-style phases ``t1..t4`` (:func:`_phases`), is always a
+candidate too (``structure == '15-segment'``), so planning never fails.
 
-Evaluation (:meth:`Profile.evaluate`) is a closed-form piecewise polynomial
-(a quartic per segment, Horner form), vectorised over any array of times.
-Before the start the profile is at rest at 0; after the end it holds ``p``.
-At a switching instant it is right-continuous: the snap sampled exactly at
-a switch is the new segment's (see ``_nudged``).
+What optimal means here: a 'free' solution that keeps the velocity bound
+is the optimum (for a fixed duration the largest distance is an LP; a
+bound that is not active can be dropped, and within the remaining bounds
+the structure above is the Pontryagin one).  With the velocity bound
+active the true optimum of this problem chatters (a third-order state
+constraint, Robbins 1980): snap switches accumulate where a velocity
+plateau begins and ends, and near the onset of a plateau the velocity may
+touch ``v`` at several instants.  Those profiles are not planned; 'touch'
+and 'plateau' are finite-switch approximations of them.  The remaining
+gap is measured by an independent LP over piecewise-constant snap
+(``test/snap_lp.py``, ``bench/verify_planner_optimality.py``): below
+0.5 % on the recorded sweep (``docs/benchmarks.md``).
+
+Quantised mode
+--------------
+With ``ts`` and ``quantize=True`` every segment lasts a whole number of
+samples.  For the 'free' and 'touch' families each half-segment is
+rounded *up* and the positive and negative snap levels are re-solved (two
+linear equations: ``r''(T/2) = 0``, ``r(T/2) = p/2``); the result is kept
+only if its exact peaks keep every bound.  The 15-segment profile is
+quantised as before: phases rounded up, snap level lowered to
+``d' = p / f(t1..t4)``, ``f`` the distance per unit snap; because ``f``,
+``f/t1``, ``f/(t1(t1+t2))`` and ``f/(t1(t1+t2)(2t1+t2+t3))`` all grow
+with every phase, its peaks never exceed the unquantised ones, so it is
+always valid.  The shortest valid quantised candidate is used.
+
+Synchronised joints
+-------------------
+:func:`plan_synchronized` plans every joint time-optimally (``T_j``) and
+stretches the faster ones to ``T = max T_j``: ``r_j(t T_j / T)``.  That is
+exact (durations times ``T/T_j``, snaps times ``(T_j/T)^4``) and
+derivative ``n`` scales by ``(T_j/T)^n <= 1``, so every bound still holds.
+
+Evaluation
+----------
+A closed-form piecewise polynomial (a quartic per segment, Horner form),
+vectorised over any array of times.  Before the start the profile is at
+rest at 0; after the end it holds ``p``.  At a switching instant it is
+right-continuous: the snap sampled exactly at a switch is the new
+segment's (see ``_nudged``).
 """
 
 from dataclasses import dataclass, field
@@ -53,11 +105,13 @@ from scipy.optimize import brentq
 from .checks import integer, number, per_joint
 
 __all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
-           'plan_joints', 'plan_sequence']
+           'plan_joints', 'plan_sequence', 'plan_synchronized']
 
 _SIGNS = np.array([1, 0, -1, 0, -1, 0, 1, 0, -1, 0, 1, 0, 1, 0, -1], float)
 _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
 ORDER = 4  # derivatives returned: r, r', r'', r''', r''''
+_EPS = np.finfo(float).eps
+_TOL = 1e-12        # relative slack of the validity checks
 
 
 def _nudged(t):
@@ -119,6 +173,106 @@ def _pieces(start, moves):
     return np.array(starts), np.array(coef)
 
 
+def _end(segs):
+    """State ``(r, r', r'', r''')`` after segments ``(snap, duration)``."""
+    x = v = a = jk = 0.0
+    for s, h in segs:
+        x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
+        v += h * (a + h * (jk / 2 + h * s / 6))
+        a += h * (jk + h * s / 2)
+        jk += h * s
+    return x, v, a, jk
+
+
+def _clean(segs):
+    """Drop empty segments and merge neighbours of equal snap."""
+    out = []
+    for s, h in segs:
+        if h <= 0.0:
+            continue
+        if out and out[-1][0] == s:
+            out[-1] = (s, out[-1][1] + h)
+        else:
+            out.append((s, h))
+    return out
+
+
+def _mirror(half):
+    """Whole move from its first half: ``u(T - t) = -u(t)``."""
+    return _clean(half + [(-s, h) for s, h in reversed(half)])
+
+
+def _coefficients(segs):
+    """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
+    coef = np.zeros((len(segs), 5))
+    x = v = a = jk = 0.0
+    for i, (s, h) in enumerate(segs):
+        coef[i] = x, v, a, jk, s
+        x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
+        v += h * (a + h * (jk / 2 + h * s / 6))
+        a += h * (jk + h * s / 2)
+        jk += h * s
+    return coef, (x, v, a, jk)
+
+
+def _extremes(coef, durations):
+    """
+    Exact signed extremes of r', r'', r''' over the segments.
+
+    Returns ``{'v': (min, max), 'a': ..., 'j': ...}``.  Within a segment
+    r''' is linear, r'' has its extremum where r''' = 0 and r' where
+    r'' = 0 (closed-form roots), so checking those instants and the ends
+    is exact.
+    """
+    lo = {'v': 0.0, 'a': 0.0, 'j': 0.0}
+    hi = {'v': 0.0, 'a': 0.0, 'j': 0.0}
+
+    def put(key, value):
+        lo[key] = min(lo[key], value)
+        hi[key] = max(hi[key], value)
+
+    for (_, v0, a0, j0, s), h in zip(coef, durations):
+        put('j', j0)
+        put('j', j0 + s * h)
+        times = [h]
+        if s != 0.0 and 0.0 < -j0 / s < h:
+            times.append(-j0 / s)
+        for t in times:
+            put('a', a0 + t * (j0 + t * s / 2))
+        times = [h]
+        if s != 0.0:
+            disc = j0 * j0 - 2 * s * a0
+            if disc >= 0.0:
+                sq = math.sqrt(disc)
+                times += [t for t in ((-j0 + sq) / s, (-j0 - sq) / s)
+                          if 0.0 < t < h]
+        elif j0 != 0.0 and 0.0 < -a0 / j0 < h:
+            times.append(-a0 / j0)
+        for t in times:
+            put('v', v0 + t * (a0 + t * (j0 / 2 + t * s / 6)))
+    return {k: (lo[k], hi[k]) for k in lo}
+
+
+def _valid(segs, p, v, a, j, d):
+    """Whether a whole move keeps every bound and ends at rest at p > 0."""
+    if not segs:
+        return p == 0.0
+    durations = [h for _, h in segs]
+    coef, (x, ve, ae, je) = _coefficients(segs)
+    if np.max(np.abs(coef[:, 4])) > d * (1 + _TOL):
+        return False
+    ext = _extremes(coef, durations)
+    for key, bound in (('v', v), ('a', a), ('j', j)):
+        if max(-ext[key][0], ext[key][1]) > bound * (1 + _TOL):
+            return False
+    if ext['v'][0] < -_TOL * v:                    # no reversal
+        return False
+    T = sum(durations)
+    return (abs(x - p) <= _TOL * p and abs(ve) <= 1e-9 * p / T
+            and abs(ae) <= 1e-9 * p / T ** 2
+            and abs(je) <= 1e-9 * p / T ** 3)
+
+
 def _distance_per_snap(t1, t2, t3, t4):
     """Distance of the profile with unit snap and the given phases."""
     return t1 * (t1 + t2) * (2 * t1 + t2 + t3) * (4 * t1 + 2 * t2 + t3 + t4)
@@ -157,6 +311,144 @@ def _phases(p, v, a, j, d):
                  for tk in (t1, t2, t3, t4))
 
 
+def _positive_lobe(apk, j, d):
+    """Fastest jerk lobe of area ``apk``: up, plateau at j if reached, down."""
+    j1 = min(math.sqrt(apk * d), j)
+    return [(d, j1 / d), (0.0, max(apk / j1 - j1 / d, 0.0)), (-d, j1 / d)]
+
+
+def _split(sigma, a, j):
+    """Family parameter -> (peak acceleration, acceleration plateau)."""
+    if sigma <= a:
+        return sigma, 0.0
+    return a, (sigma - a) / j
+
+
+def _free_half(sigma, a, j, d):
+    """Half of a 'free' move: negative part ends on its ramp or plateau."""
+    apk, hold = _split(sigma, a, j)
+    if apk <= 0.0:
+        return []
+    k = min(math.sqrt(2 * apk * d), j)
+    return _positive_lobe(apk, j, d) + [
+        (0.0, hold), (-d, k / d), (0.0, max(apk - k * k / (2 * d), 0.0) / k)]
+
+
+def _touch_half(sigma, rho, a, j, d):
+    """Half of a 'touch' move: the tail takes back ``rho`` of the jerk."""
+    apk, hold = _split(sigma, a, j)
+    if apk <= 0.0:
+        return []
+    c = 0.5 + rho - rho * rho / 2     # negative area = c k^2 / d (+ k h2)
+    k = min(math.sqrt(apk * d / c), j)
+    h2 = max(apk - c * k * k / d, 0.0) / k
+    return _positive_lobe(apk, j, d) + [
+        (0.0, hold), (-d, k / d), (0.0, h2), (d, rho * k / d)]
+
+
+def _root(f, lo, hi):
+    """Brent's method to full precision on a bracket with a sign change."""
+    return brentq(f, lo, hi, xtol=1e-300, rtol=4 * _EPS, maxiter=200)
+
+
+def _grow(f, start):
+    """Smallest ``start * 2**k`` with ``f >= 0`` (f increasing), or None."""
+    x = start
+    for _ in range(2100):
+        if f(x) >= 0.0:
+            return x
+        x *= 2.0
+    return None
+
+
+def _optimal_halves(p, v, a, j, d):
+    """
+    Candidate first halves ``(structure, segments)`` for a distance p > 0.
+
+    See the module docstring.  A family whose equations have no solution
+    in its range is skipped; the caller validates what is returned.
+    """
+    half = p / 2
+
+    def free_x(sigma):
+        return _end(_free_half(sigma, a, j, d))[0] - half
+
+    hi = _grow(free_x, a)
+    if hi is None:
+        return []
+    sigma = _root(free_x, 0.0, hi)
+    free = _free_half(sigma, a, j, d)
+    if _end(free)[1] <= v * (1 + _TOL):
+        return [('free', free)]
+    out = []
+
+    def free_v(sigma):
+        return _end(_free_half(sigma, a, j, d))[1] - v
+
+    sigma_top = _root(free_v, 0.0, sigma)
+
+    def sigma_of(rho):
+        def fv(s):
+            return _end(_touch_half(s, rho, a, j, d))[1] - v
+        top = _grow(fv, sigma_top)
+        return _root(fv, 0.0, top)
+
+    def touch_x(rho):
+        return _end(_touch_half(sigma_of(rho), rho, a, j, d))[0] - half
+
+    try:
+        full = touch_x(1.0)
+        if full >= 0.0:
+            rho = _root(touch_x, 0.0, 1.0)
+            out.append(('touch', _touch_half(sigma_of(rho), rho, a, j, d)))
+        else:
+            top = _touch_half(sigma_of(1.0), 1.0, a, j, d)
+            out.append(('plateau', top + [(0.0, -full / v)]))
+    except (ValueError, RuntimeError, ZeroDivisionError):
+        pass
+    return out
+
+
+def _quantized_half(half, p, ts):
+    """
+    Round a half's segments up to whole samples and re-solve the levels.
+
+    The positive snap segments get level ``alpha``, the negative ones
+    ``-beta``: ``r''(T/2) = 0`` and ``r(T/2) = p/2`` are linear in them.
+    Returns the new half, or None (the caller validates the bounds).
+    """
+    half = _clean(half)
+    durs = [math.ceil(h / ts - 1e-9) * ts for _, h in half]
+    unit = []
+    for sign in (1.0, -1.0):
+        segs = [(sign if s * sign > 0 else 0.0, h)
+                for (s, _), h in zip(half, durs)]
+        unit.append(_end(segs))
+    m = np.array([[unit[0][2], unit[1][2]], [unit[0][0], unit[1][0]]])
+    try:
+        alpha, beta = np.linalg.solve(m, [0.0, p / 2])
+    except np.linalg.LinAlgError:
+        return None
+    if not (alpha > 0.0 and beta > 0.0):
+        return None
+    return [(alpha if s > 0 else (-beta if s < 0 else 0.0), h)
+            for (s, _), h in zip(half, durs)]
+
+
+def _greedy(p, v, a, j, d, ts, quantize):
+    """Plan the 15-segment profile: its segments and phases."""
+    phases = _phases(p, v, a, j, d)
+    if quantize:
+        phases = tuple(math.ceil(tk / ts - 1e-9) * ts for tk in phases)
+    f = _distance_per_snap(*phases)
+    snap = p / f if f > 0 else 0.0
+    if not quantize:
+        snap = min(snap, d)  # rounding: never above the bound
+    segs = [(sg * snap, phases[i])
+            for sg, i in zip(_SIGNS, _PHASE_OF_SEGMENT)]
+    return segs, phases
+
+
 @dataclass(frozen=True)
 class Profile:
     """
@@ -168,59 +460,65 @@ class Profile:
         Signed move distance p [unit].
     bounds : tuple of float
         ``(v, a, j, d)``: velocity, acceleration, jerk and snap bounds.
-    phases : tuple of float
-        ``(t1, t2, t3, t4)`` [s].
-    snap : float
-        Signed snap level actually used [unit/s^4] (``|snap| <= d``).
+    durations : tuple of float
+        Duration of every constant-snap segment [s] (none is empty).
+    snaps : tuple of float
+        Signed snap of every segment [unit/s^4].
+    structure : str
+        ``'free'``, ``'touch'``, ``'plateau'`` (time-optimal families) or
+        ``'15-segment'`` (module docstring); ``' (stretched)'`` is
+        appended by :func:`plan_synchronized`.
     ts : float or None
-        Sampling time the phases were quantised to, if any.
+        Sampling time given to :func:`plan`, if any (the segments are
+        whole samples of it when planned with ``quantize``).
+    phases : tuple of float or None
+        ``(t1, t2, t3, t4)`` [s] of a ``'15-segment'`` profile, else None.
 
     """
 
     distance: float
     bounds: tuple
-    phases: tuple
-    snap: float
+    durations: tuple
+    snaps: tuple
+    structure: str
     ts: float = None
+    phases: tuple = None
     _starts: np.ndarray = field(repr=False, compare=False, default=None)
     _coef: np.ndarray = field(repr=False, compare=False, default=None)
     _table: tuple = field(repr=False, compare=False, default=None)
 
     @property
     def duration(self):
-        """Total time ``8 t1 + 4 t2 + 2 t3 + t4`` [s]."""
-        t1, t2, t3, t4 = self.phases
-        return 8 * t1 + 4 * t2 + 2 * t3 + t4
+        """Total time [s]: the sum of the segment durations."""
+        return float(self._starts[-1])
+
+    @property
+    def snap(self):
+        """Largest snap magnitude used, signed like the distance."""
+        level = max((abs(s) for s in self.snaps), default=0.0)
+        return math.copysign(level, self.distance)
 
     def segments(self):
-        """Segment start times (16, the last is the end) and snap (15)."""
-        return self._starts.copy(), _SIGNS * self.snap
+        """Segment start times (n + 1, the last is the end) and snaps (n)."""
+        return self._starts.copy(), np.array(self.snaps, dtype=float)
+
+    def peaks(self):
+        """Exact peak ``|r'''|``, ``|r''|``, ``|r'|``, ``|r''''|``: j, a, v, d."""
+        ext = _extremes(self._coef, self.durations)
+        out = {k: max(-lo, hi) for k, (lo, hi) in ext.items()}
+        out['d'] = abs(self.snap)
+        return out
 
     def active_bounds(self):
         """
         Which bounds the profile reaches: dict of name -> bool.
 
-        ``'d'`` is reached when the snap level equals d (unquantised, or
-        quantisation did not lower it); ``'j'``, ``'a'``, ``'v'`` when the
-        constant-jerk, -acceleration, -velocity phase has non-zero length
-        or the peak equals the bound to 1e-9.
+        A bound is reached when its exact peak (:meth:`peaks`) equals it
+        to 1e-9 relative.
         """
-        v, a, j, d = self.bounds
-        t1, t2, t3, t4 = self.phases
         peaks = self.peaks()
-        return {
-            'd': bool(t1 > 0 and abs(abs(self.snap) - d) <= 1e-9 * d),
-            'j': bool(t2 > 0 or abs(peaks['j'] - j) <= 1e-9 * j),
-            'a': bool(t3 > 0 or abs(peaks['a'] - a) <= 1e-9 * a),
-            'v': bool(t4 > 0 or abs(peaks['v'] - v) <= 1e-9 * v),
-        }
-
-    def peaks(self):
-        """Peak |jerk|, |acceleration|, |velocity| in closed form."""
-        t1, t2, t3, _ = self.phases
-        s = abs(self.snap)
-        return {'j': s * t1, 'a': s * t1 * (t1 + t2),
-                'v': s * t1 * (t1 + t2) * (2 * t1 + t2 + t3)}
+        return {k: bool(peaks[k] >= b * (1 - 1e-9))
+                for k, b in zip('vajd', self.bounds)}
 
     def evaluate(self, t):
         """
@@ -239,31 +537,45 @@ class Profile:
         return _evaluate(*self._table, t)
 
 
-def _build(distance, bounds, phases, snap, ts):
-    durations = np.array([phases[i] for i in _PHASE_OF_SEGMENT])
+def _make(distance, bounds, segs, structure, ts=None, phases=None,
+          duration=None):
+    """Profile of the signed distance from segments of the move |p|."""
+    segs = _clean(segs)
+    sign = -1.0 if distance < 0 else 1.0
+    segs = [(sign * s, h) for s, h in segs]
+    durations = tuple(float(h) for _, h in segs)
     starts = np.concatenate([[0.0], np.cumsum(durations)])
-    coef = np.zeros((15, 5))
-    state = np.zeros(4)                     # p, v, a, j at segment start
-    for i in range(15):
-        s = _SIGNS[i] * snap
-        coef[i, :4] = state
-        coef[i, 4] = s
-        h = durations[i]
-        p0, v0, a0, j0 = state
-        state = np.array([
-            p0 + h * (v0 + h * (a0 / 2 + h * (j0 / 6 + h * s / 24))),
-            v0 + h * (a0 + h * (j0 / 2 + h * s / 6)),
-            a0 + h * (j0 + h * s / 2),
-            j0 + h * s])
-    prof = Profile(distance=float(distance), bounds=bounds, phases=phases,
-                   snap=float(snap), ts=ts, _starts=starts, _coef=coef)
+    if duration is not None and len(segs):
+        starts[-1] = duration
+    coef, _ = _coefficients(segs)
+    prof = Profile(distance=float(distance), bounds=tuple(bounds),
+                   durations=durations,
+                   snaps=tuple(float(s) for s, _ in segs),
+                   structure=structure, ts=ts, phases=phases,
+                   _starts=starts, _coef=coef.reshape(-1, 5))
     object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
     return prof
 
 
+def _candidates(p, v, a, j, d, ts, quantize):
+    """List the valid whole moves ``(structure, segments)`` for p > 0."""
+    out = []
+    for name, half in _optimal_halves(p, v, a, j, d):
+        if quantize:
+            if name == 'plateau':
+                continue
+            half = _quantized_half(half, p, ts)
+            if half is None:
+                continue
+        segs = _mirror(half)
+        if _valid(segs, p, v, a, j, d):
+            out.append((name, segs))
+    return out
+
+
 def plan(distance, v, a, j, d, ts=None, quantize=False):
     """
-    Plan a snap-limited point-to-point move.
+    Plan a time-optimal snap-limited point-to-point move.
 
     Parameters
     ----------
@@ -275,12 +587,14 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     ts : float, optional
         Sampling time [s]; required for ``quantize``.
     quantize : bool
-        Round every phase up to whole samples and lower the snap level so
-        the end position stays exact (module docstring).
+        Make every segment a whole number of samples, keeping the end
+        position exact and every bound (module docstring).
 
     Returns
     -------
     Profile
+        The shortest valid candidate (module docstring); the 15-segment
+        profile if no time-optimal family applies.
 
     Raises
     ------
@@ -301,15 +615,19 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     if ts is not None:
         ts = number('ts', ts, positive=True)
     elif quantize:
-        raise ValueError('ts is required to quantize the phases')
-    phases = _phases(abs(p), v, a, j, d)
-    if quantize and p != 0.0:
-        phases = tuple(math.ceil(tk / ts - 1e-9) * ts for tk in phases)
-    f = _distance_per_snap(*phases)
-    snap = abs(p) / f if f > 0 else 0.0
-    if not quantize:
-        snap = min(snap, d)  # rounding: never above the bound
-    return _build(p, (v, a, j, d), phases, math.copysign(snap, p), ts)
+        raise ValueError('ts is required to quantize the segments')
+    bounds = (v, a, j, d)
+    if p == 0.0:
+        return _make(p, bounds, [], '15-segment', ts, (0.0,) * 4)
+    q = abs(p)
+    segs, phases = _greedy(q, v, a, j, d, ts, quantize)
+    best = ('15-segment', segs, phases)
+    length = sum(h for _, h in segs)
+    for name, cand in _candidates(q, v, a, j, d, ts, quantize):
+        total = sum(h for _, h in cand)
+        if total < length:
+            best, length = (name, cand, None), total
+    return _make(p, bounds, best[1], best[0], ts, best[2])
 
 
 class Sequence:
@@ -357,11 +675,6 @@ class Sequence:
         self.end = pos
         self._pieces = _pieces(self.start, list(zip(
             self.move_starts, self.offsets, self.profiles)))
-
-    def move_intervals(self):
-        """(start, end) time of every move [s]."""
-        return [(s, s + p.duration)
-                for s, p in zip(self.move_starts, self.profiles)]
 
     def evaluate(self, t):
         """
@@ -440,13 +753,67 @@ class MultiJointReference:
         """Exact states of every joint, shape (J, ..., 5)."""
         return np.stack([s.evaluate(t) for s in self.sequences])
 
-    def move_intervals(self):
-        """Union over joints of the (start, end) intervals of every move."""
-        return sorted(iv for s in self.sequences for iv in s.move_intervals())
+
+def _stretched(prof, duration):
+    """``r(t T_p / T)``: the same move lasting ``duration >= T_p``."""
+    if prof.distance == 0.0:
+        segs = [(0.0, duration)] if duration > 0 else []
+        return _make(0.0, prof.bounds, segs, 'rest', prof.ts)
+    k = prof.duration / duration
+    sign = -1.0 if prof.distance < 0 else 1.0
+    segs = [(sign * s * k ** 4, h / k)
+            for s, h in zip(prof.snaps, prof.durations)]
+    name = prof.structure
+    if k != 1.0:
+        name += ' (stretched)'
+    return _make(prof.distance, prof.bounds, segs, name, prof.ts,
+                 duration=duration)
+
+
+def plan_synchronized(distances, bounds, ts=None):
+    """
+    Plan moves of several joints that start and arrive together.
+
+    Each joint is planned time-optimally (:func:`plan`, duration ``T_j``);
+    every profile is then stretched in time to ``T = max T_j``,
+    ``r_j(t T_j / T)``, which keeps the end exact and scales derivative
+    ``n`` by ``(T_j / T)^n <= 1``, so every joint keeps its bounds.  A
+    zero distance gives a profile that rests for ``T``.
+
+    Parameters
+    ----------
+    distances : sequence of float
+        Signed distance of every joint [unit].
+    bounds : sequence of float, or sequence of sequences
+        ``(v, a, j, d)`` shared by every joint, or one such tuple per
+        joint.
+    ts : float, optional
+        Stored on the profiles (quantised synchronisation is not
+        provided: a stretch would move the switches off the sample grid).
+
+    Returns
+    -------
+    list of Profile
+        One per joint, all of duration ``T`` (exactly equal floats).
+
+    """
+    distances = [float(p) for p in distances]
+    if not distances:
+        raise ValueError('distances must not be empty')
+    if np.ndim(bounds) == 1:
+        bounds = [tuple(bounds)] * len(distances)
+    bounds = [tuple(b) for b in bounds]
+    if len(bounds) != len(distances) or any(len(b) != 4 for b in bounds):
+        raise ValueError('bounds must be one (v, a, j, d) or one per joint '
+                         '(%d joints)' % len(distances))
+    profiles = [plan(p, *b, ts=ts) for p, b in zip(distances, bounds)]
+    duration = max(prof.duration for prof in profiles)
+    return [_stretched(prof, duration) for prof in profiles]
 
 
 def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
-                delay=0.0, repeat=1, ts=None, quantize=False):
+                delay=0.0, repeat=1, ts=None, quantize=False,
+                synchronize=False):
     """
     One call for J joints: the same move list, scaled per joint.
 
@@ -464,6 +831,10 @@ def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
         Per-joint start position (default 0).
     dwell, delay, repeat, ts, quantize
         See :func:`plan_sequence`.
+    synchronize : bool
+        Give every joint's k-th move the duration of the slowest joint's
+        (:func:`plan_synchronized`), so all joints start and arrive
+        together; not with ``quantize``.
 
     Returns
     -------
@@ -474,8 +845,25 @@ def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
     scale = per_joint('scale', scale, joints, 1.0)
     start = per_joint('start', start, joints, 0.0)
     moves = [float(m) for m in moves]
+    if not synchronize:
+        return MultiJointReference([
+            plan_sequence([m * sc for m in moves], v, a, j, d, start=st,
+                          dwell=dwell, delay=delay, repeat=repeat, ts=ts,
+                          quantize=quantize)
+            for sc, st in zip(scale, start)])
+    if quantize:
+        raise ValueError('synchronize is not available with quantize')
+    repeat = integer('repeat', repeat)
+    if np.ndim(dwell) == 0:
+        dwells = [dwell] * len(moves)
+    else:
+        dwells = list(dwell)
+        if len(dwells) != len(moves):
+            raise ValueError('dwell must be a number or have one entry per '
+                             'move (%d), got %d' % (len(moves), len(dwells)))
+    per_move = [plan_synchronized([m * sc for sc in scale], (v, a, j, d),
+                                  ts=ts) for m in moves]
     return MultiJointReference([
-        plan_sequence([m * sc for m in moves], v, a, j, d, start=st,
-                      dwell=dwell, delay=delay, repeat=repeat, ts=ts,
-                      quantize=quantize)
-        for sc, st in zip(scale, start)])
+        Sequence(st, [pm[i] for pm in per_move] * repeat, dwells * repeat,
+                 delay)
+        for i, st in enumerate(start)])
