@@ -185,10 +185,16 @@ def _end(segs):
 
 
 def _clean(segs):
-    """Drop empty segments and merge neighbours of equal snap."""
+    """
+    Drop empty segments and merge neighbours of equal snap.
+
+    Segments shorter than 1e-13 of the whole (root-finding rounding, e.g.
+    a plateau that should be absent) count as empty.
+    """
+    floor = 1e-13 * sum(h for _, h in segs)
     out = []
     for s, h in segs:
-        if h <= 0.0:
+        if h <= floor:
             continue
         if out and out[-1][0] == s:
             out[-1] = (s, out[-1][1] + h)
@@ -370,22 +376,20 @@ def _optimal_halves(p, v, a, j, d):
     """
     half = p / 2
 
-    def free_x(sigma):
-        return _end(_free_half(sigma, a, j, d))[0] - half
-
-    hi = _grow(free_x, a)
-    if hi is None:
-        return []
-    sigma = _root(free_x, 0.0, hi)
-    free = _free_half(sigma, a, j, d)
-    if _end(free)[1] <= v * (1 + _TOL):
-        return [('free', free)]
-    out = []
-
     def free_v(sigma):
         return _end(_free_half(sigma, a, j, d))[1] - v
 
-    sigma_top = _root(free_v, 0.0, sigma)
+    def free_x(sigma):
+        return _end(_free_half(sigma, a, j, d))[0] - half
+
+    top = _grow(free_v, a)
+    if top is None:
+        return []
+    sigma_top = _root(free_v, 0.0, top)    # the free family reaches v
+    if free_x(sigma_top) >= 0.0:
+        return [('free', _free_half(_root(free_x, 0.0, sigma_top),
+                                    a, j, d))]
+    out = []
 
     def sigma_of(rho):
         def fv(s):
@@ -444,7 +448,7 @@ def _greedy(p, v, a, j, d, ts, quantize):
     snap = p / f if f > 0 else 0.0
     if not quantize:
         snap = min(snap, d)  # rounding: never above the bound
-    segs = [(sg * snap, phases[i])
+    segs = [(float(sg) * snap, phases[i])
             for sg, i in zip(_SIGNS, _PHASE_OF_SEGMENT)]
     return segs, phases
 
