@@ -14,7 +14,7 @@
 
 
 """
-Sweep: is any feasible profile shorter than the planner's?
+Sweep: check that no feasible profile is shorter than the planner's.
 
 For random rest-to-rest cases (distance 1e-6..10, each bound over four
 decades) the independent LP of ``test/snap_lp.py`` (piecewise-constant
