@@ -52,7 +52,9 @@ Each candidate is checked (exact peaks of every derivative on every
 segment; end at rest at ``p``) and the shortest valid one is used.  The
 symmetric 15-segment profile of Lambrechts, Boerlage and Steinbuch (2005),
 greedy make4-style phases ``t1..t4`` (:func:`_phases`), is always a
-candidate too (``structure == '15-segment'``), so planning never fails.
+candidate too (``structure == '15-segment'``), so planning never fails;
+it wins ties (1e-12), e.g. the paper's move, and is then bit-identical to
+the previous planner's profile.
 
 What optimal means here: a 'free' solution that keeps the velocity bound
 is the optimum (for a fixed duration the largest distance is an LP; a
@@ -543,8 +545,13 @@ class Profile:
 
 def _make(distance, bounds, segs, structure, ts=None, phases=None,
           duration=None):
-    """Profile of the signed distance from segments of the move |p|."""
-    segs = _clean(segs)
+    """
+    Profile of the signed distance from segments of the move |p|.
+
+    Empty segments are dropped but neighbours are not merged, so the
+    15-segment profile is evaluated exactly as before this planner.
+    """
+    segs = [(s, h) for s, h in segs if h > 0.0]
     sign = -1.0 if distance < 0 else 1.0
     segs = [(sign * s, h) for s, h in segs]
     durations = tuple(float(h) for _, h in segs)
@@ -597,8 +604,9 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     Returns
     -------
     Profile
-        The shortest valid candidate (module docstring); the 15-segment
-        profile if no time-optimal family applies.
+        The shortest valid candidate (module docstring).  The 15-segment
+        profile when no other is shorter by more than 1e-12 relative; it
+        is then the very profile of the previous planner, bit for bit.
 
     Raises
     ------
@@ -629,9 +637,13 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     length = sum(h for _, h in segs)
     for name, cand in _candidates(q, v, a, j, d, ts, quantize):
         total = sum(h for _, h in cand)
-        if total < length:
+        if total < length * (1 - 1e-12):  # ties: the 15-segment profile
             best, length = (name, cand, None), total
-    return _make(p, bounds, best[1], best[0], ts, best[2])
+    if best[2] is None:
+        return _make(p, bounds, best[1], best[0], ts)
+    t1, t2, t3, t4 = phases      # the end exactly as before this planner
+    return _make(p, bounds, segs, best[0], ts, phases,
+                 duration=8 * t1 + 4 * t2 + 2 * t3 + t4)
 
 
 class Sequence:
