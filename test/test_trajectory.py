@@ -324,3 +324,16 @@ def test_right_continuous_at_switches_on_the_sample_grid():
     mid = seq.evaluate((k + 0.5) * TS)[:, 4]
     # Segments are whole samples, so snap is constant on [k Ts, (k+1) Ts).
     np.testing.assert_array_equal(snap, mid)
+
+
+def test_touch_newton_agrees_with_nested_roots(monkeypatch):
+    """The fast 'touch' solve and its safe fallback give the same move."""
+    p, bounds = 0.0041, (0.291, 3.12e3, 1.28e5, 2.83e6)
+    fast = tr.plan(p, *bounds)
+    assert fast.structure == 'touch'
+    check_profile(fast, p, bounds)
+    monkeypatch.setattr(tr, '_touch_newton', lambda *args: None)
+    safe = tr.plan(p, *bounds)
+    assert safe.structure == 'touch'
+    assert abs(safe.duration - fast.duration) <= 1e-12 * fast.duration
+    np.testing.assert_allclose(safe.durations, fast.durations, rtol=1e-9)

@@ -369,6 +369,45 @@ def _grow(f, start):
     return None
 
 
+def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
+    """
+    Solve the 'touch' half by Newton in ``(sigma, rho)``, or None.
+
+    ``r'(T/2) = v`` and ``r(T/2) = p/2``, started by interpolating
+    between the family's ends (``rho = 0``: ``s0``, offset ``x0 < 0``;
+    ``rho = 1``: ``s1``, ``x1 >= 0``).  None when it does not converge to
+    rounding inside ``0 <= rho <= 1``; the caller then uses nested roots.
+    """
+    half = p / 2
+    w = -x0 / (x1 - x0)
+    z = np.array([s0 + w * (s1 - s0), w])
+    scale = np.array([v, half])
+
+    def f(z):
+        x, vel = _end(_touch_half(z[0], z[1], a, j, d))[:2]
+        return np.array([vel - v, x - half]) / scale
+
+    fz = f(z)
+    for _ in range(30):
+        if np.max(np.abs(fz)) <= 4 * _EPS:
+            return _touch_half(z[0], z[1], a, j, d)
+        h = np.array([1e-7 * z[0], 1e-7])
+        jac = np.empty((2, 2))
+        for i in range(2):
+            dz = np.zeros(2)
+            dz[i] = h[i] if z[i] + h[i] <= (1.0 if i else np.inf) else -h[i]
+            jac[:, i] = (f(z + dz) - fz) / dz[i]
+        try:
+            step = np.linalg.solve(jac, -fz)
+        except np.linalg.LinAlgError:
+            return None
+        z = z + step
+        if not (z[0] > 0.0 and 0.0 <= z[1] <= 1.0):
+            return None
+        fz = f(z)
+    return None
+
+
 def _optimal_halves(p, v, a, j, d):
     """
     Candidate first halves ``(structure, segments)`` for a distance p > 0.
@@ -403,12 +442,17 @@ def _optimal_halves(p, v, a, j, d):
         return _end(_touch_half(sigma_of(rho), rho, a, j, d))[0] - half
 
     try:
-        full = touch_x(1.0)
+        sigma_one = sigma_of(1.0)
+        full = _end(_touch_half(sigma_one, 1.0, a, j, d))[0] - half
         if full >= 0.0:
-            rho = _root(touch_x, 0.0, 1.0)
-            out.append(('touch', _touch_half(sigma_of(rho), rho, a, j, d)))
+            touch = _touch_newton(p, v, a, j, d, sigma_top,
+                                  free_x(sigma_top), sigma_one, full)
+            if touch is None:               # safe, slower: nested roots
+                rho = _root(touch_x, 0.0, 1.0)
+                touch = _touch_half(sigma_of(rho), rho, a, j, d)
+            out.append(('touch', touch))
         else:
-            top = _touch_half(sigma_of(1.0), 1.0, a, j, d)
+            top = _touch_half(sigma_one, 1.0, a, j, d)
             out.append(('plateau', top + [(0.0, -full / v)]))
     except (ValueError, RuntimeError, ZeroDivisionError):
         pass
