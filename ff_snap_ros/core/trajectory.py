@@ -66,8 +66,11 @@ plateau begins and ends, and near the onset of a plateau the velocity may
 touch ``v`` at several instants.  Those profiles are not planned; 'touch'
 and 'plateau' are finite-switch approximations of them.  The remaining
 gap is measured by an independent LP over piecewise-constant snap
-(``test/snap_lp.py``, ``bench/verify_planner_optimality.py``): below
-0.5 % on the recorded sweep (``docs/benchmarks.md``).
+(``test/snap_lp.py``, ``bench/verify_planner_optimality.py``).  Recorded
+sweep of 1000 random cases (``bench/planner_optimality_1000.json``): the
+LP never beat a 'free' or 'touch' profile beyond its own discretisation
+error, and beat velocity-plateau profiles (mostly still the 15-segment
+one, which ties with 'plateau') by at most 0.084 %.
 
 Quantised mode
 --------------
