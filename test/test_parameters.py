@@ -109,7 +109,7 @@ def test_paper_params_file_loads_into_every_node_in_a_namespace(ros):
 
 
 def _get_all(executor, probe, name):
-    """What ``ros2 param dump`` does: list, then get every parameter."""
+    """Do what ``ros2 param dump`` does: list, then get every parameter."""
     from rclpy.parameter import parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
     from rosutil import spin

@@ -108,6 +108,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from .checks import integer, number, per_joint
+from .errors import ConfigurationError
 
 __all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
            'plan_joints', 'plan_sequence', 'plan_synchronized']
@@ -665,16 +666,16 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     try:
         p = float(distance)
     except (TypeError, ValueError):
-        raise ValueError('distance must be a number, got %r' % (distance,)) \
+        raise ConfigurationError('distance must be a number, got %r' % (distance,)) \
             from None
     if not math.isfinite(p):
-        raise ValueError('distance must be finite, got %r' % (distance,))
+        raise ConfigurationError('distance must be finite, got %r' % (distance,))
     v, a, j, d = (number(n, x, positive=True) for n, x in
                   (('v', v), ('a', a), ('j', j), ('d', d)))
     if ts is not None:
         ts = number('ts', ts, positive=True)
     elif quantize:
-        raise ValueError('ts is required to quantize the segments')
+        raise ConfigurationError('ts is required to quantize the segments')
     bounds = (v, a, j, d)
     if p == 0.0:
         return _make(p, bounds, [], '15-segment', ts, (0.0,) * 4)
@@ -717,13 +718,13 @@ class Sequence:
     def __init__(self, start, profiles, dwells, delay=0.0):
         self.start = float(start)
         if not math.isfinite(self.start):
-            raise ValueError('start must be finite, got %r' % (start,))
+            raise ConfigurationError('start must be finite, got %r' % (start,))
         self.profiles = list(profiles)
         self.dwells = [number('dwell', w, nonnegative=True) for w in dwells]
         if len(self.dwells) != len(self.profiles):
-            raise ValueError('dwells must have one entry per move: %d moves, '
-                             '%d dwells' % (len(self.profiles),
-                                            len(self.dwells)))
+            raise ConfigurationError(
+                'dwells must have one entry per move: %d moves, %d dwells'
+                % (len(self.profiles), len(self.dwells)))
         self.delay = number('delay', delay, nonnegative=True)
         starts, offsets = [], []
         t, pos = self.delay, self.start
@@ -783,8 +784,9 @@ def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
     else:
         dwells = list(dwell)
         if len(dwells) != len(moves):
-            raise ValueError('dwell must be a number or have one entry per '
-                             'move (%d), got %d' % (len(moves), len(dwells)))
+            raise ConfigurationError(
+                'dwell must be a number or have one entry per '
+                'move (%d), got %d' % (len(moves), len(dwells)))
     profiles = [plan(m, v, a, j, d, ts=ts, quantize=quantize) for m in moves]
     return Sequence(start, profiles * int(repeat), dwells * int(repeat),
                     delay)
@@ -804,7 +806,7 @@ class MultiJointReference:
     def __init__(self, sequences):
         self.sequences = list(sequences)
         if not self.sequences:
-            raise ValueError('at least one joint is required')
+            raise ConfigurationError('at least one joint is required')
         self.duration = max(s.duration for s in self.sequences)
 
     @property
@@ -862,27 +864,28 @@ def plan_synchronized(distances, bounds, ts=None):
     """
     distances = [float(p) for p in distances]
     if not distances:
-        raise ValueError('distances must not be empty')
+        raise ConfigurationError('distances must not be empty')
     if np.ndim(bounds) == 1:
         bounds = [tuple(bounds)] * len(distances)
     bounds = [tuple(b) for b in bounds]
     if len(bounds) != len(distances) or any(len(b) != 4 for b in bounds):
-        raise ValueError('bounds must be one (v, a, j, d) or one per joint '
-                         '(%d joints)' % len(distances))
+        raise ConfigurationError(
+            'bounds must be one (v, a, j, d) or one per joint '
+            '(%d joints)' % len(distances))
     profiles = [plan(p, *b, ts=ts) for p, b in zip(distances, bounds)]
     duration = max(prof.duration for prof in profiles)
     return [_stretched(prof, duration) for prof in profiles]
 
 
-def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
-                delay=0.0, repeat=1, ts=None, quantize=False,
+def plan_joints(n_joints, moves, v, a, j, d, scale=None, start=None,
+                dwell=0.0, delay=0.0, repeat=1, ts=None, quantize=False,
                 synchronize=False):
     """
     One call for J joints: the same move list, scaled per joint.
 
     Parameters
     ----------
-    joints : int
+    n_joints : int
         Number of joints J.
     moves : sequence of float
         Signed distances [unit] of the shared move list.
@@ -904,9 +907,9 @@ def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
     MultiJointReference
 
     """
-    joints = integer('joints', joints)
-    scale = per_joint('scale', scale, joints, 1.0)
-    start = per_joint('start', start, joints, 0.0)
+    n_joints = integer('n_joints', n_joints)
+    scale = per_joint('scale', scale, n_joints, 1.0)
+    start = per_joint('start', start, n_joints, 0.0)
     moves = [float(m) for m in moves]
     if not synchronize:
         return MultiJointReference([
@@ -915,15 +918,16 @@ def plan_joints(joints, moves, v, a, j, d, scale=None, start=None, dwell=0.0,
                           quantize=quantize)
             for sc, st in zip(scale, start)])
     if quantize:
-        raise ValueError('synchronize is not available with quantize')
+        raise ConfigurationError('synchronize is not available with quantize')
     repeat = integer('repeat', repeat)
     if np.ndim(dwell) == 0:
         dwells = [dwell] * len(moves)
     else:
         dwells = list(dwell)
         if len(dwells) != len(moves):
-            raise ValueError('dwell must be a number or have one entry per '
-                             'move (%d), got %d' % (len(moves), len(dwells)))
+            raise ConfigurationError(
+                'dwell must be a number or have one entry per '
+                'move (%d), got %d' % (len(moves), len(dwells)))
     per_move = [plan_synchronized([m * sc for sc in scale], (v, a, j, d),
                                   ts=ts) for m in moves]
     return MultiJointReference([

@@ -258,7 +258,7 @@ class FeedbackNode(LoopNode):
 
     def _missing(self, what, k, action):
         """
-        An input of sample k is missing: count it; warn once it streamed.
+        Count a missing input of sample k; warn once it has streamed.
 
         Before the first message of that input (the loop is starting, the
         other node is not up yet) it is not a fault: the node says once, at

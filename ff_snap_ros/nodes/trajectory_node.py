@@ -119,12 +119,7 @@ class TrajectoryNode(LoopNode):
         if self.sync not in SYNCS:
             raise ConfigurationError('sync must be one of %s, got %r'
                                      % (SYNCS, self.sync))
-        try:
-            self.reference = reference_from(p, self.ts)
-        except ValueError as exc:
-            # The planner's argument checks (core/trajectory.py) raise
-            # ValueError; they are configuration errors here.
-            raise ConfigurationError(str(exc)) from None
+        self.reference = reference_from(p, self.ts)
         self._next_reference = None
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
