@@ -224,13 +224,17 @@ class PhaseLockedTimer:
 
     An rclpy timer keeps the phase of the instant it was created, which is
     arbitrary: sample k would then go out anywhere in ``[k Ts, (k+1) Ts)``.
-    This timer is created at a grid instant (a one-shot timer waits for the
-    next ``k Ts`` first), so each tick comes just after its sample instant;
-    when the ticks drift late (20 in a row later than ``realign`` of a
-    period), it aligns again.  Each tick computes k from the clock, so a
-    late tick serves the right sample; a tick for a sample already served
-    (jitter) is ignored and counted; samples with no tick are passed as
-    ``skipped``.
+    Here a one-shot timer waits for the next grid instant ``k Ts`` and
+    starts the periodic timer there, so each tick comes just after its
+    sample instant; when the ticks drift late (20 in a row later than
+    ``realign`` of a period, at most once a second), it aligns again.
+    Both timers are created once and re-armed (period exchange and reset),
+    never destroyed and created anew: rclpy defers destroying a timer that
+    is in use, and a timer destroyed from its own callback was never freed
+    (the clock's timer list grew without bound at 1 kHz).  Each tick
+    computes k from the clock, so a late tick serves the right sample; a
+    tick for a sample already served (jitter) is ignored and counted;
+    samples with no tick are passed as ``skipped``.
 
     Parameters
     ----------
@@ -253,34 +257,34 @@ class PhaseLockedTimer:
         self.jitter = 0
         self.alignments = 0
         self._late_run = 0
-        self._timer = None
-        self._oneshot = None
-        self._align()
+        self._last_align = None
+        self._timer = node.create_timer(self.period_ns * 1e-9, self._tick)
+        self._timer.cancel()
+        self._oneshot = node.create_timer(self._wait() * 1e-9, self._first)
 
     def _now(self):
         return self.node.get_clock().now().nanoseconds
 
+    def _wait(self):
+        """Return the time to the next grid instant [ns], > 0."""
+        return self.period_ns - self._now() % self.period_ns
+
     def _align(self):
-        if self._timer is not None:
-            self.node.destroy_timer(self._timer)
-            self._timer = None
-        wait = self.period_ns - self._now() % self.period_ns
-        self._oneshot = self.node.create_timer(wait * 1e-9, self._first)
+        self._timer.cancel()
+        self._oneshot.timer_period_ns = self._wait()
+        self._oneshot.reset()
 
     def _first(self):
-        self.node.destroy_timer(self._oneshot)
-        self._oneshot = None
+        self._oneshot.cancel()
         self.alignments += 1
-        self._timer = self.node.create_timer(self.period_ns * 1e-9,
-                                             self._tick)
+        self._last_align = self._now()
+        self._timer.reset()
         self._tick()
 
     def cancel(self):
         """Stop ticking."""
-        for t in (self._timer, self._oneshot):
-            if t is not None:
-                self.node.destroy_timer(t)
-        self._timer = self._oneshot = None
+        self._timer.cancel()
+        self._oneshot.cancel()
 
     def _tick(self):
         now = self._now()
@@ -294,7 +298,7 @@ class PhaseLockedTimer:
         self.callback(k, lateness_ns * 1e-9, skipped)
         if lateness_ns > self.realign * self.period_ns:
             self._late_run += 1
-            if self._late_run >= 20:
+            if self._late_run >= 20 and now - self._last_align > 10 ** 9:
                 self._late_run = 0
                 self._align()
         else:
