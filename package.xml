@@ -29,6 +29,10 @@
   <!-- Run recorder (rosbag2 MCAP bags): the rosdep key (pip) that installs
        mcap-ros2-support and with it mcap, lz4 and zstandard. -->
   <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- The recorder reads the bag metadata (YAML) and the message layouts
+       (rosidl_parser) to store exact CDR. -->
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rosidl_parser</exec_depend>
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -21,9 +21,9 @@ plant's y -> u round trip (from its log) are measured.
 """
 
 import collections
-import glob
 import os
 import re
+import shutil
 import sys
 import tempfile
 import time
@@ -76,15 +76,14 @@ def run(setup, processes, domain_id, executor='events'):
         b.call('/logger_node/save', timeout=60)
         lat = None
         if not processes:
-            lat = sorted(b.nodes['plant_simulator_node'].latencies)
+            lat = sorted(b.nodes['plant_simulator_node'].engine.latencies)
             lat = lat[len(lat) // 2] * 1e6
         workdir = b.workdir
     if processes:
         text = open(os.path.join(workdir, 'plant_simulator_node.log')).read()
         m = re.findall(r'round trip (\d+) us', text)
         lat = float(m[-1]) if m else float('nan')
-    for f in glob.glob(os.path.join(out, '*')):
-        os.unlink(f)
+    shutil.rmtree(out, ignore_errors=True)
     return setup.samples * setup.ts / wall, wall / setup.samples * 1e6, lat
 
 

@@ -52,7 +52,8 @@ class DeadlineMonitor:
         p99 lateness above which the level is WARN [s] (default period/5).
     error : float
         Lateness above which a sample counts as missed when it is
-        recorded [s] (default: one period).
+        recorded [s] (default: one period; inf: never, for a task with no
+        deadline such as the lockstep round trip).
 
     """
 
@@ -61,8 +62,10 @@ class DeadlineMonitor:
         self.window = integer('window', window)
         self.warn = self.period / 5 if warn is None else number(
             'warn', warn, positive=True)
-        self.error = self.period if error is None else number(
-            'error', error, positive=True)
+        self.error = self.period if error is None else float(error)
+        if not self.error > 0:
+            raise ValueError('error must be > 0 (inf: never), got %r'
+                             % (error,))
         self._ring = np.zeros(self.window)
         self.reset()
 

@@ -750,6 +750,18 @@ class Sequence:
         return _evaluate(*self._pieces, t)
 
 
+def _dwells(dwell, count):
+    """One dwell per move: a number for all, or a list of ``count``."""
+    if np.ndim(dwell) == 0:
+        return [dwell] * count
+    dwells = list(dwell)
+    if len(dwells) != count:
+        raise ConfigurationError(
+            'dwell must be a number or have one entry per move (%d), got %d'
+            % (count, len(dwells)))
+    return dwells
+
+
 def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
                   repeat=1, ts=None, quantize=False):
     """
@@ -779,14 +791,7 @@ def plan_sequence(moves, v, a, j, d, start=0.0, dwell=0.0, delay=0.0,
     """
     repeat = integer('repeat', repeat)
     moves = list(moves)
-    if np.ndim(dwell) == 0:
-        dwells = [dwell] * len(moves)
-    else:
-        dwells = list(dwell)
-        if len(dwells) != len(moves):
-            raise ConfigurationError(
-                'dwell must be a number or have one entry per '
-                'move (%d), got %d' % (len(moves), len(dwells)))
+    dwells = _dwells(dwell, len(moves))
     profiles = [plan(m, v, a, j, d, ts=ts, quantize=quantize) for m in moves]
     return Sequence(start, profiles * int(repeat), dwells * int(repeat),
                     delay)
@@ -920,14 +925,7 @@ def plan_joints(n_joints, moves, v, a, j, d, scale=None, start=None,
     if quantize:
         raise ConfigurationError('synchronize is not available with quantize')
     repeat = integer('repeat', repeat)
-    if np.ndim(dwell) == 0:
-        dwells = [dwell] * len(moves)
-    else:
-        dwells = list(dwell)
-        if len(dwells) != len(moves):
-            raise ConfigurationError(
-                'dwell must be a number or have one entry per '
-                'move (%d), got %d' % (len(moves), len(dwells)))
+    dwells = _dwells(dwell, len(moves))
     per_move = [plan_synchronized([m * sc for sc in scale], (v, a, j, d),
                                   ts=ts) for m in moves]
     return MultiJointReference([

@@ -176,6 +176,9 @@ class LockstepEngine:
 
     def __init__(self, node):
         self.node = node
+        # Lockstep has no deadline: the y -> u round trip is recorded as
+        # the lateness, and only an input timeout counts as a miss.
+        node.deadlines = DeadlineMonitor(node.ts, error=math.inf)
         self.timeout = node.params['input_timeout']
         self.samples = node.params['samples']
         self.pub_clock = node.create_publisher(ClockMsg, '/clock', 10)
