@@ -48,10 +48,10 @@ def test_every_parameter_is_described_and_ranged(exe):
 
 def test_docs_are_generated_from_the_tables():
     sys.path.insert(0, os.path.join(REPO, 'tools'))
-    import parameter_docs
+    import generate
     with open(os.path.join(REPO, 'docs', 'parameters.md')) as f:
-        assert f.read() == parameter_docs.text(), \
-            'docs/parameters.md is stale: run python3 tools/parameter_docs.py'
+        assert f.read() == generate.parameters_md(), \
+            'docs/parameters.md is stale: run python3 tools/generate.py'
 
 
 def test_param_rows_refuse_what_ros_cannot_hold():
@@ -82,10 +82,10 @@ def test_coercion_and_ranges():
 
 def test_paper_params_file_is_current():
     sys.path.insert(0, os.path.join(REPO, 'tools'))
-    import paper_params
+    import generate
     with open(os.path.join(REPO, 'config', 'paper_lockstep.yaml')) as f:
-        assert f.read() == paper_params.text(), \
-            'config/paper_lockstep.yaml is stale: run tools/paper_params.py'
+        assert f.read() == generate.paper_lockstep_yaml(), \
+            'config/paper_lockstep.yaml is stale: run tools/generate.py'
 
 
 @pytest.mark.ros
