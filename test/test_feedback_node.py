@@ -118,3 +118,23 @@ def test_reset_mid_run_never_stalls(ros, executor):
     # Served at once (the wait would be 30 s), as a late reference.
     spin(executor, lambda: len(cmds) == 2, timeout=5.0)
     assert node.late_reference == 1
+
+
+def test_one_far_future_measurement_does_not_freeze(ros, executor):
+    """A y stamped 10^6 samples ahead is refused; later samples are served."""
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    x = reference(30)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x[:20]))
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 1)
+    y.publish(itf.pack_joint_values(JOINTS, 10 ** 6, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.counters['measurement'] == 1)
+    for k in (1, 2, 3):
+        y.publish(itf.pack_joint_values(JOINTS, k, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 4)
+    got = [itf.unpack_joint_values(m, JOINTS, TS_NS, 'effort')[0]
+           for m in cmds]
+    assert got == [0, 1, 2, 3]
+    y.publish(itf.pack_joint_values(JOINTS, 2, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.counters['measurement'] == 2)   # old: told

@@ -164,3 +164,30 @@ def test_changed_overlapping_reference_restarts_the_stream(ros, executor):
     pub.publish(other)                    # overlaps 20..24 with new values
     spin(executor, lambda: node.gaps == 1)
     assert node.ff.start == 20 and node.stream.received == 10
+
+
+def test_one_far_future_reference_does_not_freeze(ros, executor):
+    """A reference 10^6 samples ahead is refused; the stream goes on."""
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor)
+    x = reference(40)
+    for i in range(10):
+        pub.publish(itf.pack_reference(JOINTS, i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: node.stream.received == 10)
+    pub.publish(itf.pack_reference(JOINTS, 10 ** 6, TS_NS, x[10:11]))
+    spin(executor, lambda: node.counters['reference'] == 1)
+    for i in range(10, 30):
+        pub.publish(itf.pack_reference(JOINTS, i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: node.stream.received == 30)
+    spin(executor, lambda: all(k in values(out) for k in range(20)))
+    assert node.gaps == 0
+    got = values(out)
+    want = ffm.feedforward(np.transpose(x[:30], (1, 0, 2)),
+                           np.reshape(THETA, (2, 3)), 0.005)
+    for k in range(20):
+        np.testing.assert_allclose(got[k], want[:, k], rtol=1e-12,
+                                   atol=1e-12 * np.abs(want).max())
+    # A message carrying more samples than the window is refused too.
+    big = itf.pack_reference(JOINTS, 30, TS_NS, np.repeat(x[29:30], 201, 0))
+    pub.publish(big)
+    spin(executor, lambda: node.counters['reference'] == 2)

@@ -170,3 +170,21 @@ def test_invalid_parameters_exit_nonzero(sub_env, tmp_path):
                           timeout=60)
     assert proc.returncode == 2
     assert 'v must be finite and > 0' in proc.stderr
+
+
+def test_far_future_measurements_refused_and_the_node_lives(ros, executor):
+    """2^31 s or 1000 samples ahead: refused, no huge message, no crash."""
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, PARAMS)
+    got = probe.listen(JointTrajectory, 'reference')
+    probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/reference', publishers=1))
+    drive(executor, probe, got, 0, 5)
+    pub = probe.pubs['joint_states']
+    for k in (2 ** 31 * 200, 1000 + 4, 10 ** 5):
+        pub.publish(itf.pack_joint_values(['a', 'b'], k, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.counters['measurement'] == 3)
+    drive(executor, probe, got, 5, 10)             # the stream goes on
+    assert max(len(m.points) for m in got) <= 1 + 6
+    assert max(received_samples(got)) == 14 + 6

@@ -49,6 +49,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.stamps import StampGate
 from ff_snap_ros.nodes.common import matched_endpoints, run
 from ff_snap_ros.nodes.parameters import Param
 
@@ -62,6 +63,11 @@ DIAGNOSTICS_PERIOD = 1.0
 TIMING = (
     Param('joints', ['joint1'], 'Joint names, in order.'),
     Param('ts', paper.TS, 'Control period [s].', low=1e-6, high=10.0),
+    Param('stamp_window', 200, 'Plausible stamps: a message more than this '
+          'many samples from its stream is refused and counted (3 '
+          'consecutive agreeing messages move the stream); also the most '
+          'samples one message may carry [samples].', low=1,
+          high=1000000),
 )
 
 #: The fine grid, for the nodes that publish or record it.
@@ -104,6 +110,7 @@ class LoopNode(Node):
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()
+        self._gates = {}
         self.deadlines = DeadlineMonitor(self.ts)
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self.create_service(Trigger, '~/matched', self._on_matched_service)
@@ -146,6 +153,29 @@ class LoopNode(Node):
     def on_reset(self):
         """Return to the initial state; return a message for the reply."""
         return 'reset'
+
+    def plausible(self, what, k, count=1):
+        """
+        Return whether input ``what`` at sample ``k`` is plausible.
+
+        Its stamp must lie within ``stamp_window`` samples of the input's
+        stream (:class:`ff_snap_ros.core.stamps.StampGate`) and it may
+        carry at most ``stamp_window`` samples; otherwise it is rejected
+        (counted, logged) and the node's state is untouched.
+        """
+        window = self.params['stamp_window']
+        if count > window:
+            self.reject(what, '%d samples in one message (at most %d)'
+                        % (count, window))
+            return False
+        gate = self._gates.get(what)
+        if gate is None:
+            gate = self._gates[what] = StampGate(window, window)
+        reason = gate.check(k)
+        if reason is not None:
+            self.reject(what, reason)
+            return False
+        return True
 
     def diagnostic_values(self):
         """Return the node's own figures for /diagnostics (name: number)."""

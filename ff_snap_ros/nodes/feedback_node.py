@@ -131,6 +131,8 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
+        if not self.plausible('reference', k0, states.shape[0]):
+            return
         self._started['reference'] = True
         for p in range(states.shape[0]):
             self.r[k0 + p] = states[p, :, 0].copy()
@@ -144,6 +146,8 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('feedforward', exc)
             return
+        if not self.plausible('feedforward', k):
+            return
         self._started['feedforward'] = True
         self.u_ff[k] = u
         self._trim(self.u_ff)
@@ -155,8 +159,12 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
+        if not self.plausible('measurement', k):
+            return
         if self.last_k is not None and k <= self.last_k:
-            return               # a repeated or old measurement
+            self.reject('measurement', 'repeated or old sample %d (at %d): '
+                        'ignored' % (k, self.last_k))
+            return
         if self.last_k is not None and k > self.last_k + 1 \
                 and self.pending is None:
             # Samples whose measurement never came: nothing was sent.

@@ -194,6 +194,8 @@ class FeedforwardNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
+        if not self.plausible('reference', k0, states.shape[0]):
+            return
         t0 = time.perf_counter()
         emitted, restart = self.ff.push(k0, states)
         if restart is not None:

@@ -322,6 +322,8 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
             return
+        if not self.plausible('reference_fine', k):
+            return
         self._record('reference_fine', msg)
         self.ref[k] = vals                     # (N, J, 3)
         self._arrived(k)
@@ -333,6 +335,8 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
+        if not self.plausible('output_fine', k):
+            return
         self._record('output_fine', msg)
         self.out[k] = vals                     # (N, J)
         self._arrived(k)
@@ -340,9 +344,12 @@ class LoggerNode(LoopNode):
     def _on_value(self, msg, topic):
         field = dict(VALUES)[topic]
         try:
-            itf.unpack_joint_values(msg, self.joints, self.ts_ns, field)
+            k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
+                                           field)
         except itf.InterfaceError as exc:
             self.reject(topic, exc)
+            return
+        if not self.plausible(topic, k):
             return
         self._record(topic, msg)
 

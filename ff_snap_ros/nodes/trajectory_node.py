@@ -233,6 +233,8 @@ class TrajectoryNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
+        if not self.plausible('measurement', k):
+            return
         t0 = time.perf_counter()
         self.tick(k)
         # Measurement mode: the response time from y[k] to r published.

@@ -1,0 +1,47 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+
+"""core.stamps.StampGate: a far-off stamp is refused, a real jump followed."""
+
+from ff_snap_ros.core.stamps import StampGate
+
+
+def test_window_and_refusal():
+    g = StampGate(ahead=10, behind=5)
+    assert g.check(100) is None
+    assert g.check(101) is None and g.check(99) is None
+    assert 'samples from the stream' in g.check(10 ** 6)
+    assert 'samples from the stream' in g.check(2 ** 31 * 200)
+    assert g.check(102) is None and g.last == 102      # not derailed
+    assert g.refused == 2 and g.jumps == 0
+    assert g.check(90) is not None                     # too far back
+
+
+def test_a_confirmed_jump_is_followed():
+    g = StampGate(ahead=10, behind=5, confirm=3)
+    g.check(100)
+    assert g.check(5000) is not None
+    assert g.check(5001) is not None
+    assert g.check(5002) is None                       # three agree
+    assert g.last == 5002 and g.jumps == 1
+    assert g.check(5003) is None
+
+
+def test_scattered_far_stamps_never_confirm():
+    g = StampGate(ahead=10, behind=5, confirm=3)
+    g.check(0)
+    for k in (10 ** 6, 10 ** 9, 10 ** 6 + 500, 3 * 10 ** 9):
+        assert g.check(k) is not None
+    assert g.last == 0
