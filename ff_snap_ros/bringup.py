@@ -204,6 +204,13 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     fb = dict(common, use_feedforward=m.feedforward,
               input_timeout=0.0 if realtime else float(timeout) / 2,
               **feedback_node.CONTROLLER.values_of(setup.controller))
+    if injection:
+        # A gradient trial injects a basis function with theta = 1: efforts
+        # and positions far beyond a stage's, but the loop is linear and
+        # the trial is a measurement of it, so the plausibility limits are
+        # lifted for it alone.
+        plant['max_effort'] = fb['max_effort'] = 1e12
+        fb['position_limit'] = 1e15
     logger = dict(common, substeps=setup.substeps, output_dir=output_dir,
                   run_name=run_name or m.name, samples=int(setup.samples),
                   npz=not realtime)

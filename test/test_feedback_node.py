@@ -138,3 +138,26 @@ def test_one_far_future_measurement_does_not_freeze(ros, executor):
     assert got == [0, 1, 2, 3]
     y.publish(itf.pack_joint_values(JOINTS, 2, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: node.counters['measurement'] == 2)   # old: told
+
+
+def test_huge_values_are_refused_and_never_reach_the_state(ros, executor):
+    """Refuse y = 1e300 and u_ff = 1e300; K's state stays clean."""
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    x = reference(10)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
+    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1e300, 0.0],
+                                     'effort'))
+    spin(executor, lambda: node.counters['feedforward'] == 1)
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1e300, 0.0]))
+    spin(executor, lambda: node.counters['measurement'] == 1)
+    for k in (0, 1, 2):
+        ff.publish(itf.pack_joint_values(JOINTS, k, TS_NS, [0.0, 0.0],
+                                         'effort'))
+        y.publish(itf.pack_joint_values(JOINTS, k, TS_NS, [0.001, 0.0]))
+    spin(executor, lambda: len(cmds) == 3)
+    b, a = ct.design(ct.ControllerDesign(), 0.005)
+    k_ref = ct.Controller(b, a, 2)
+    for k in range(3):
+        want = k_ref.step(x[k, :, 0] - np.array([0.001, 0.0]))
+        np.testing.assert_allclose(cmds[k].effort, want, rtol=1e-15)

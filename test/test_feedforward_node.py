@@ -191,3 +191,11 @@ def test_one_far_future_reference_does_not_freeze(ros, executor):
     big = itf.pack_reference(JOINTS, 30, TS_NS, np.repeat(x[29:30], 201, 0))
     pub.publish(big)
     spin(executor, lambda: node.counters['reference'] == 2)
+
+
+def test_absurd_theta_is_refused_at_run_time(ros, executor):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor)
+    res = set_params(node, theta=[1e300] * 6)
+    assert not res[0].successful and 'must lie in' in res[0].reason
+    assert node.theta.reshape(-1).tolist() == THETA

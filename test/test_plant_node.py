@@ -125,13 +125,14 @@ def test_bad_commands_are_rejected_and_loop_goes_on(ros, executor):
     node, probe = bring_up(ctx, executor, dict(PARAMS, samples=30))
     drv = Driver(probe)
     drv.bad = [itf.pack_command([np.nan, 0.0]),
-               itf.pack_command([1.0, 2.0, 3.0])]
+               itf.pack_command([1.0, 2.0, 3.0]),
+               itf.pack_command([1e300, 0.0])]        # beyond max_effort
     probe.create_subscription(JointState, 'joint_states', drv, 200)
     fine = probe.listen(JointTrajectory, 'output_fine')
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
     start(executor, probe)
     spin(executor, lambda: len(fine) >= 30, 60)
-    assert node.rejected == 60 and node.engine.missed_inputs == 0
+    assert node.rejected == 90 and node.engine.missed_inputs == 0
     _, expect = offline(30)
     np.testing.assert_allclose(fine_values(fine), expect, rtol=0,
                                atol=1e-12 * np.abs(expect).max())

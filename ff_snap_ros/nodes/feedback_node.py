@@ -63,6 +63,12 @@ PARAMETERS = ParameterTable(
     Param('use_feedforward', True, 'Add u_ff[k] from feedforward_stamped.'),
     Param('input_timeout', 0.0, "Wait for a late r[k] or u_ff[k] [s]; keep "
           "it below the plant's input_timeout.", low=0.0, high=3600.0),
+    Param('max_effort', 1e3, 'Command limit |u| [N]: u is clamped to it '
+          '(counted), and a u_ff beyond it is rejected.', low=0.0,
+          high=1e12),
+    Param('position_limit', 1e6, 'Largest plausible |y| and |r| [unit]: a '
+          'measurement or reference beyond it is rejected before it can '
+          'reach the controller state.', low=0.0, high=1e15),
 )
 
 
@@ -101,6 +107,7 @@ class FeedbackNode(LoopNode):
         self.late_reference = 0
         self.dropped = 0
         self.measurement_gaps = 0
+        self.clamped = 0
         self._started = {'reference': False, 'feedforward': False}
         self.waiting = {'reference': 0, 'feedforward': 0}
         self._t_y = None
@@ -133,6 +140,10 @@ class FeedbackNode(LoopNode):
             return
         if not self.plausible('reference', k0, states.shape[0]):
             return
+        if np.abs(states[:, :, 0]).max() > self.params['position_limit']:
+            self.reject('reference', 'a position beyond position_limit %g'
+                        % self.params['position_limit'])
+            return
         self._started['reference'] = True
         for p in range(states.shape[0]):
             self.r[k0 + p] = states[p, :, 0].copy()
@@ -148,6 +159,10 @@ class FeedbackNode(LoopNode):
             return
         if not self.plausible('feedforward', k):
             return
+        if np.abs(u).max() > self.params['max_effort']:
+            self.reject('feedforward', '|u_ff| %.3g beyond max_effort %.3g'
+                        % (np.abs(u).max(), self.params['max_effort']))
+            return
         self._started['feedforward'] = True
         self.u_ff[k] = u
         self._trim(self.u_ff)
@@ -160,6 +175,10 @@ class FeedbackNode(LoopNode):
             self.reject('measurement', exc)
             return
         if not self.plausible('measurement', k):
+            return
+        if np.abs(y).max() > self.params['position_limit']:
+            self.reject('measurement', '|y| %.3g beyond position_limit %g'
+                        % (np.abs(y).max(), self.params['position_limit']))
             return
         if self.last_k is not None and k <= self.last_k:
             self.reject('measurement', 'repeated or old sample %d (at %d): '
@@ -253,6 +272,13 @@ class FeedbackNode(LoopNode):
                 self.get_logger().error('non-finite command at %d: held'
                                         % k)
                 u = self.last_u
+            lim = self.params['max_effort']
+            if np.abs(u).max() > lim:
+                self.clamped += 1
+                self.get_logger().warn('u[%d] clamped to max_effort %g (%d '
+                                       'so far)' % (k, lim, self.clamped),
+                                       throttle_duration_sec=1.0)
+                u = np.clip(u, -lim, lim)
         self.last_u = np.array(u, dtype=float)
         self.last_k = k
         for buf in (self.r, self.u_ff):
@@ -296,7 +322,7 @@ class FeedbackNode(LoopNode):
                     late_reference=self.late_reference,
                     waiting_reference=self.waiting['reference'],
                     waiting_feedforward=self.waiting['feedforward'],
-                    dropped=self.dropped,
+                    dropped=self.dropped, clamped=self.clamped,
                     measurement_gaps=self.measurement_gaps)
 
 

@@ -164,9 +164,12 @@ class FeedforwardNode(LoopNode):
             if p.name != 'theta':
                 continue
             try:
+                # Shape and finiteness, then the table's range (rclpy
+                # checks no array elements).
                 self._theta_next = ffm.check_theta(
                     p.value, len(self.joints), len(self.orders))
-            except ValueError as exc:
+                PARAMETERS.check({'theta': list(p.value)})
+            except (ValueError, TypeError) as exc:
                 self.get_logger().warn('theta rejected: %s' % exc)
                 return result(False, str(exc))
         return result(True)

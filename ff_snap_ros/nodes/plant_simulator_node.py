@@ -53,6 +53,8 @@ import collections
 import math
 import time
 
+import numpy as np
+
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -87,6 +89,10 @@ PARAMETERS = ParameterTable(
     Param('command_transient_local', False, 'Subscribe to effort_command '
           'with transient-local durability (lockstep with feedback_node: no'
           ' command lost at start; needs a transient-local publisher).'),
+    Param('max_effort', 1e3, 'Largest plausible |command| [N]: a command '
+          'beyond it is rejected (the last valid input is kept), counted '
+          'and logged; options.saturation is the actuator limit.', low=0.0,
+          high=1e12),
     MODEL,
     per_joint_list('mass_scale', 1.0, 'Per-joint mass factor (mismatch).',
                    1e-6, 1e6),
@@ -167,6 +173,12 @@ class PlantSimulatorNode(LoopNode):
             u = itf.unpack_command(msg, len(self.joints))
         except itf.InterfaceError as exc:
             self.reject('command', '%s; keeping the last valid input' % exc)
+            return
+        if float(np.max(np.abs(u))) > self.params['max_effort']:
+            self.reject('command', '|u| %.3g beyond max_effort %.3g; keeping '
+                        'the last valid input'
+                        % (float(np.max(np.abs(u))),
+                           self.params['max_effort']))
             return
         self.engine.command(u)
 
