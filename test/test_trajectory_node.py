@@ -127,6 +127,17 @@ def test_runtime_rejection_keeps_running(ros, executor):
     assert not res.successful and 'v must be finite and > 0' in res.reason
     res = set_params(node, scale=[1.0])[0]
     assert not res.successful and 'scale' in res.reason
+    # Absurd values and unbounded cost, refused before any planning.
+    for bad, why in ((dict(repeat=1000000), 'out of range'),
+                     (dict(a=1e300), 'out of range'),
+                     (dict(start_delay=1e300), 'out of range'),
+                     (dict(moves=[1e300]), 'must lie in'),
+                     (dict(moves=[0.01] * 11, repeat=10000), 'at most'),
+                     (dict(d=1e-300), 'no plan'),
+                     (dict(dwell=3600.0, repeat=10000), 'lasts')):
+        res = node.set_parameters_atomically(
+            [Parameter(k, value=v) for k, v in bad.items()])
+        assert not res.successful and why in res.reason, (bad, res.reason)
     assert node.get_parameter('v').value == 0.5
     drive(executor, probe, got, 0, 10)
     check_against_planner(received_samples(got), 0, planned())

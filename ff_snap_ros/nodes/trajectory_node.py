@@ -91,17 +91,45 @@ PARAMETERS = ParameterTable(
 SYNCS = ('timer', 'measurement')
 
 
+#: Bounds on the cost of one plan, checked before planning: moves run in
+#: all (the list times repeat), and the reference's length [s].
+MAX_MOVES = 100000
+MAX_DURATION = 1e6
+
+
 def reference_from(values, ts):
-    """Plan the reference from the node's parameter values (or raise)."""
+    """
+    Plan the reference from the node's parameter values (or raise).
+
+    The cost is bounded before anything is allocated: at most
+    ``MAX_MOVES`` moves in all; a reference longer than ``MAX_DURATION``
+    seconds (tiny bounds, long dwells) is refused after the (cheap,
+    closed-form) planning.
+    """
     moves = list(values['moves'])
     if not moves:
         raise ConfigurationError('moves must not be empty')
-    return tr.plan_joints(
-        len(values['joints']), moves, values['v'], values['a'],
-        values['j'], values['d'], scale=list(values['scale']),
-        start=list(values['start']), dwell=values['dwell'],
-        delay=values['start_delay'], repeat=values['repeat'], ts=ts,
-        quantize=values['quantize'])
+    if len(moves) * values['repeat'] > MAX_MOVES:
+        raise ConfigurationError(
+            'moves x repeat = %d moves; at most %d'
+            % (len(moves) * values['repeat'], MAX_MOVES))
+    try:
+        ref = tr.plan_joints(
+            len(values['joints']), moves, values['v'], values['a'],
+            values['j'], values['d'], scale=list(values['scale']),
+            start=list(values['start']), dwell=values['dwell'],
+            delay=values['start_delay'], repeat=values['repeat'], ts=ts,
+            quantize=values['quantize'])
+    except RuntimeError as exc:
+        # The planner's root finders can fail to converge on extreme
+        # bound ratios: an input the node refuses, not a crash.
+        raise ConfigurationError('no plan for these bounds: %s' % exc) \
+            from None
+    if not ref.duration <= MAX_DURATION:
+        raise ConfigurationError(
+            'the reference lasts %.3g s; at most %.3g s (check the bounds '
+            'and the dwell)' % (ref.duration, MAX_DURATION))
+    return ref
 
 
 class TrajectoryNode(LoopNode):
@@ -160,6 +188,9 @@ class TrajectoryNode(LoopNode):
         if not any(p.name in PLAN_PARAMS for p in params):
             return result(True)
         try:
+            # The table's ranges first (rclpy checks no list elements).
+            PARAMETERS.check({p.name: p.value for p in params
+                              if p.name in PLAN_PARAMS})
             ref = reference_from(self._plan_values(params), self.ts)
         except (ValueError, TypeError) as exc:
             self.get_logger().warn('parameter change rejected: %s' % exc)
