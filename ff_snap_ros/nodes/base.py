@@ -40,6 +40,7 @@ import collections
 import json
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -153,6 +154,21 @@ class LoopNode(Node):
     def on_reset(self):
         """Return to the initial state; return a message for the reply."""
         return 'reset'
+
+    def within(self, what, values, limit):
+        """
+        Return whether every |value| is at most the parameter ``limit``.
+
+        Otherwise the input is rejected (counted under ``what``, logged
+        with the largest value) before it reaches any state.
+        """
+        peak = float(np.max(np.abs(values)))
+        bound = self.params[limit]
+        if peak > bound:
+            self.reject(what, '|value| %.3g beyond %s %.3g'
+                        % (peak, limit, bound))
+            return False
+        return True
 
     def plausible(self, what, k, count=1):
         """

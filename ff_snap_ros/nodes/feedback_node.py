@@ -140,9 +140,7 @@ class FeedbackNode(LoopNode):
             return
         if not self.plausible('reference', k0, states.shape[0]):
             return
-        if np.abs(states[:, :, 0]).max() > self.params['position_limit']:
-            self.reject('reference', 'a position beyond position_limit %g'
-                        % self.params['position_limit'])
+        if not self.within('reference', states[:, :, 0], 'position_limit'):
             return
         self._started['reference'] = True
         for p in range(states.shape[0]):
@@ -159,9 +157,7 @@ class FeedbackNode(LoopNode):
             return
         if not self.plausible('feedforward', k):
             return
-        if np.abs(u).max() > self.params['max_effort']:
-            self.reject('feedforward', '|u_ff| %.3g beyond max_effort %.3g'
-                        % (np.abs(u).max(), self.params['max_effort']))
+        if not self.within('feedforward', u, 'max_effort'):
             return
         self._started['feedforward'] = True
         self.u_ff[k] = u
@@ -176,9 +172,7 @@ class FeedbackNode(LoopNode):
             return
         if not self.plausible('measurement', k):
             return
-        if np.abs(y).max() > self.params['position_limit']:
-            self.reject('measurement', '|y| %.3g beyond position_limit %g'
-                        % (np.abs(y).max(), self.params['position_limit']))
+        if not self.within('measurement', y, 'position_limit'):
             return
         if self.last_k is not None and k <= self.last_k:
             self.reject('measurement', 'repeated or old sample %d (at %d): '

@@ -53,8 +53,6 @@ import collections
 import math
 import time
 
-import numpy as np
-
 from rclpy.clock import Clock, ClockType
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -174,12 +172,8 @@ class PlantSimulatorNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('command', '%s; keeping the last valid input' % exc)
             return
-        if float(np.max(np.abs(u))) > self.params['max_effort']:
-            self.reject('command', '|u| %.3g beyond max_effort %.3g; keeping '
-                        'the last valid input'
-                        % (float(np.max(np.abs(u))),
-                           self.params['max_effort']))
-            return
+        if not self.within('command', u, 'max_effort'):
+            return                   # the last valid input is kept
         self.engine.command(u)
 
 
