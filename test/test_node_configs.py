@@ -66,7 +66,8 @@ def build(ctx, cfg):
 
 
 @pytest.mark.ros
-def test_every_setup_field_reaches_the_nodes(ros):
+def test_every_setup_field_reaches_the_nodes(ros, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)       # the logger's default output_dir
     ctx, _ = ros
     setup = every_field()
     cfgs = {c.name: c for c in bringup.node_configs(setup, 'mr')}

@@ -89,8 +89,10 @@ def test_paper_params_file_is_current():
 
 
 @pytest.mark.ros
-def test_paper_params_file_loads_into_every_node_in_a_namespace(ros):
+def test_paper_params_file_loads_into_every_node_in_a_namespace(
+        ros, tmp_path, monkeypatch):
     """Each node reads its /**/<name> section, even in a namespace."""
+    monkeypatch.chdir(tmp_path)       # the logger's default output_dir
     from ff_snap_ros.core import experiment
     ctx, _ = ros
     path = os.path.join(REPO, 'config', 'paper_lockstep.yaml')
@@ -128,8 +130,10 @@ def _get_all(executor, probe, name):
 @pytest.mark.ros
 @pytest.mark.parametrize('exe', sorted(bringup.NODES))
 def test_get_and_dump_every_parameter_and_load_it_back(ros, executor, exe,
-                                                       tmp_path):
+                                                       tmp_path,
+                                                       monkeypatch):
     """Every declared parameter has a value; a dump loads back the same."""
+    monkeypatch.chdir(tmp_path)       # the logger's default output_dir
     from rosutil import Probe
     ctx, _ = ros
     cls = bringup.NODES[exe].node_class()
