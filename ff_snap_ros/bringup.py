@@ -312,15 +312,39 @@ class Bringup:
         Topic remaps applied to every node (and to the bringup's own
         watcher), e.g. ``{'effort_command': '/effort_controller/commands'}``;
         a node's own remaps take precedence.
+    prefix : dict, optional
+        Node name -> command prefix of that node's process (processes
+        only), e.g. ``{'plant_simulator_node': ['ip', 'netns', 'exec',
+        'robot']}`` starts the plant in another network namespace: another
+        host, as far as DDS can tell (docs/interfaces.md, "Two hosts on one
+        machine").
+    env : dict, optional
+        Node name -> environment variables of that node's process, over
+        this process's environment (processes only); a value of None
+        removes the variable.
 
     """
 
     def __init__(self, nodes, processes=False, domain_id=None,
-                 executor='events', workdir=None, remaps=None):
+                 executor='events', workdir=None, remaps=None, prefix=None,
+                 env=None):
         self.remaps = dict(remaps or {})
         self.configs = [NodeConfig(c.exe, c.name, c.params,
                                    {**self.remaps, **c.remaps})
                         for c in nodes]
+        names = {c.name for c in self.configs}
+        self.prefix = {n: [str(a) for a in p]
+                       for n, p in (prefix or {}).items()}
+        self.env = {n: dict(e) for n, e in (env or {}).items()}
+        for what, per_node in (('prefix', self.prefix), ('env', self.env)):
+            unknown = sorted(set(per_node) - names)
+            if unknown:
+                raise ConfigurationError('%s for nodes the bringup does not '
+                                         'start: %s (nodes: %s)'
+                                         % (what, unknown, sorted(names)))
+            if per_node and not processes:
+                raise ConfigurationError('%s applies to node processes: '
+                                         'set processes=True' % what)
         self.processes = processes
         self.domain_id = domain_id
         self.executor_kind = executor
@@ -378,13 +402,21 @@ class Bringup:
             pfile = write_params_file(
                 os.path.join(self.workdir, cfg.name + '.yaml'), cfg.exe,
                 cfg.params)
-            cmd = [executable(cfg.exe), '--ros-args', '-r',
-                   '__node:=%s' % cfg.name, '--params-file', pfile]
+            cmd = self.prefix.get(cfg.name, []) + [
+                executable(cfg.exe), '--ros-args', '-r',
+                '__node:=%s' % cfg.name, '--params-file', pfile]
             for a, b in cfg.remaps.items():
                 cmd += ['-r', '%s:=%s' % (a, b)]
+            node_env = dict(env)
+            for key, value in self.env.get(cfg.name, {}).items():
+                if value is None:
+                    node_env.pop(key, None)
+                else:
+                    node_env[key] = str(value)
             log = open(os.path.join(self.workdir, cfg.name + '.log'), 'wb')
             self.procs[cfg.name] = (subprocess.Popen(
-                cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
+                cmd, env=node_env, stdout=log, stderr=subprocess.STDOUT),
+                log)
 
     def stop(self):
         """Destroy the nodes (flushing the logger) or SIGINT the processes."""

@@ -134,3 +134,45 @@ def test_expected_graph_from_the_node_endpoints():
     assert graph['/reference'] == (1, 2)
     assert graph['/feedforward_stamped'] == (1, 2)
     assert '/effort_command' not in graph
+
+
+def test_process_prefix_and_environment_per_node(monkeypatch, tmp_path):
+    """A node's process gets its command prefix and its variables."""
+    started = {}
+
+    class FakePopen:
+        def __init__(self, cmd, env, **kw):
+            name = next(a.split(':=')[1] for a in cmd
+                        if a.startswith('__node:='))
+            started[name] = (cmd, env)
+
+    monkeypatch.setattr(bringup.subprocess, 'Popen', FakePopen)
+    monkeypatch.setenv('FF_TEST_GONE', 'here')
+    cfgs = bringup.node_configs(experiment.paper_setup(), 'mr',
+                                output_dir=str(tmp_path))
+    b = bringup.Bringup(
+        cfgs, processes=True, domain_id=7, workdir=str(tmp_path),
+        prefix={'plant_simulator_node': ['ip', 'netns', 'exec', 'robot']},
+        env={'plant_simulator_node': {'FF_TEST_SET': 1,
+                                      'FF_TEST_GONE': None}})
+    b._start_processes()
+    for _, log in b.procs.values():
+        log.close()
+    cmd, env = started['plant_simulator_node']
+    assert cmd[:4] == ['ip', 'netns', 'exec', 'robot']
+    assert cmd[4] == bringup.executable('plant_simulator_node')
+    assert env['FF_TEST_SET'] == '1' and 'FF_TEST_GONE' not in env
+    assert env['ROS_DOMAIN_ID'] == '7'
+    cmd, env = started['feedback_node']
+    assert cmd[0] == bringup.executable('feedback_node')
+    assert env['FF_TEST_GONE'] == 'here' and 'FF_TEST_SET' not in env
+
+
+def test_process_prefix_for_unknown_nodes_or_in_process_is_refused():
+    cfgs = bringup.node_configs(experiment.paper_setup(), 'mr')
+    with pytest.raises(ConfigurationError, match='does not start'):
+        bringup.Bringup(cfgs, processes=True, prefix={'robot': ['x']})
+    with pytest.raises(ConfigurationError, match='processes=True'):
+        bringup.Bringup(cfgs, prefix={'plant_simulator_node': ['x']})
+    with pytest.raises(ConfigurationError, match='does not start'):
+        bringup.Bringup(cfgs, processes=True, env={'nobody': {'A': 1}})
