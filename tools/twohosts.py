@@ -285,23 +285,34 @@ class Link:
             _run(nft + ['add chain inet %s %s { type filter hook %s '
                         'priority 0 ; policy accept ; }'
                         % (NFT_TABLE, chain, hook)])
+            # First count every packet, then drop N % of them.
+            _run(nft + ['add rule inet %s %s %s "%s" counter'
+                        % (NFT_TABLE, chain, match, dev)])
             _run(nft + ['add rule inet %s %s %s "%s" numgen random mod 100 '
                         '< %d counter drop' % (NFT_TABLE, chain, match, dev,
                                                percent)])
 
-    def dropped(self):
-        """Return the packets the loss rules dropped: {'in': n, 'out': n}."""
+    def counters(self):
+        """
+        Return what the loss rules saw and dropped, per direction.
+
+        ``{'in': n, 'out': n, 'in_seen': n, 'out_seen': n}`` packets
+        (into and out of the robot); all 0 without a loss rule.
+        """
         res = _run(self.prefix('robot') + ['nft', '-j', 'list', 'table',
                                            'inet', NFT_TABLE], check=False)
-        out = {'in': 0, 'out': 0}
+        out = {'in': 0, 'out': 0, 'in_seen': 0, 'out_seen': 0}
         if res.returncode != 0:
             return out
         for item in json.loads(res.stdout)['nftables']:
             rule = item.get('rule')
-            if rule:
-                for e in rule['expr']:
-                    if 'counter' in e:
-                        out[rule['chain']] += e['counter']['packets']
+            if not rule:
+                continue
+            drops = any('drop' in e for e in rule['expr'])
+            for e in rule['expr']:
+                if 'counter' in e:
+                    key = rule['chain'] + ('' if drops else '_seen')
+                    out[key] += e['counter']['packets']
         return out
 
 
@@ -343,8 +354,8 @@ def make_setup(spec):
     """
     Return the experiment of a run: the paper's, maybe cut or repeated.
 
-    ``samples`` (0: the whole move) cuts the run; a real-time run of
-    ``realtime`` seconds repeats the move to fill them.
+    ``samples`` (0: the whole move) cuts the run, ``repeat`` repeats the
+    move; a real-time run of ``realtime`` seconds repeats it to fill them.
     """
     from ff_snap_ros.core import experiment
     kw = dict(n_joints=int(spec.get('joints', 1)))
@@ -354,6 +365,8 @@ def make_setup(spec):
         kw['move'] = dict(repeat=int(math.ceil(
             seconds / (base.samples * base.ts))) + 1)
         kw['samples'] = int(round(seconds / base.ts))
+    elif int(spec.get('repeat', 1)) != 1:
+        kw['move'] = dict(repeat=int(spec['repeat']))
     if spec.get('samples'):
         kw['samples'] = int(spec['samples'])
     return experiment.paper_setup(**kw)
@@ -364,7 +377,7 @@ def drive(spec):
     Run the loop once, from the host namespace; return what was measured.
 
     ``spec`` (a dict) has the link's names (``link``), ``method``,
-    ``joints``, ``samples`` (0: the whole move), ``loss`` [%],
+    ``joints``, ``samples`` (0: the whole move), ``repeat``, ``loss`` [%],
     ``realtime`` (seconds on the wall clock; 0: lockstep), ``out`` and
     ``domain_id``.  The loss applies from after discovery and the resets
     to the end of the run.
@@ -427,17 +440,13 @@ def drive(spec):
                 'timeout', 900.0))
             b.wait_for_file(os.path.join(out, name + '.json'), t_start,
                             timeout=120.0)
-        res['dropped'] = link.dropped()
+        res['dropped'] = link.counters()
         link.loss(0)
         after = {s: link.stats(s) for s in ('host', 'robot')}
         res['veth'] = {s: _delta(before[s], after[s]) for s in before}
-        # The robot's veth counts a packet on arrival, before the input
-        # hook drops it, and on departure, after the output hook.
-        rv = res['veth']['robot']
-        res['loss_measured'] = {
-            'in': res['dropped']['in'] / max(rv['rx_packets'], 1),
-            'out': res['dropped']['out'] / max(
-                rv['tx_packets'] + res['dropped']['out'], 1)}
+        d = res['dropped']
+        res['loss_measured'] = {side: d[side] / max(d[side + '_seen'], 1)
+                                for side in ('in', 'out')}
         res['robot_lo'] = _delta(lo0, link.stats('robot', 'lo'))
         res['robot_ns_pids'] = _pids_in(link.ns['robot'])
         res['plant_pid'] = b.procs[PLANT][0].pid
@@ -455,6 +464,10 @@ def drive(spec):
             lines = [ln for ln in f if '%s: ' % cfg.name in ln
                      and ' samples, ' in ln and ' missed' in ln]
         res['summaries'][cfg.name] = lines[-1].strip() if lines else ''
+        if cfg.name == PLANT:
+            with open(path, errors='replace') as f:
+                rtt = re.findall(r'round trip (\d+) us', f.read())
+            res['round_trip_median_us'] = int(rtt[-1]) if rtt else None
     record = os.path.join(out, name + ('.json' if realtime else '.npz'))
     res['record'] = record if os.path.exists(record) else None
     return res
@@ -552,7 +565,8 @@ def _pids_in(ns):
 
 
 def run_across(link, out, domain_id, loss=0, method='mr', joints=1,
-               samples=0, realtime=0.0, profile=PROFILE, timeout=900.0):
+               samples=0, repeat=1, realtime=0.0, profile=PROFILE,
+               timeout=900.0):
     """
     Run the loop across ``link`` (a driver process in its host namespace).
 
@@ -566,8 +580,9 @@ def run_across(link, out, domain_id, loss=0, method='mr', joints=1,
     os.makedirs(out, exist_ok=True)
     spec = dict(link=link.names(), out=os.path.abspath(out),
                 domain_id=int(domain_id), loss=int(loss), method=method,
-                joints=int(joints), samples=int(samples),
-                realtime=float(realtime), timeout=float(timeout))
+                joints=int(joints), samples=int(samples), repeat=int(repeat),
+                realtime=float(realtime), timeout=float(timeout),
+                profile=profile and os.path.abspath(profile))
     spec_path = os.path.join(out, 'spec.json')
     result_path = os.path.join(out, 'result.json')
     with open(spec_path, 'w') as f:
