@@ -22,7 +22,7 @@ the reason; any other exception is a bug and crashes with its traceback.
 Wrong *types* (a string where a number belongs) raise ``TypeError``.
 """
 
-__all__ = ['ConfigurationError', 'FfSnapError', 'InterfaceError']
+__all__ = ['ConfigurationError', 'FfSnapError', 'GoalRejected', 'InterfaceError']
 
 
 class FfSnapError(Exception):
@@ -35,3 +35,7 @@ class ConfigurationError(FfSnapError, ValueError):
 
 class InterfaceError(FfSnapError, ValueError):
     """A message does not follow its documented layout or limits."""
+
+
+class GoalRejected(FfSnapError, ValueError):
+    """A runtime goal cannot be executed; the message says why."""

@@ -99,7 +99,7 @@ def reference_samples(reference, ts, samples, shift=0.0):
 
 
 def run(setup, feedforward=None, ff_shift=0.0, plants=None,
-        injection=False):
+        injection=False, reference=None):
     """
     Run the closed loop once.
 
@@ -119,6 +119,10 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
         (and e(t)) sees a reference held at the start positions: the trial
         that measures the loop's response to the injected feedforward
         alone (data-driven ILC).
+    reference : optional
+        Another reference than the setup's (anything with ``evaluate``),
+        e.g. the setup's with runtime goals replayed
+        (:func:`ff_snap_ros.core.goals.replay`).
 
     Returns
     -------
@@ -130,9 +134,10 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
     plants = plants or setup.make_plants()
     ctrl = setup.make_controller()
     preview = feedforward.preview if feedforward is not None else 0
-    ref = setup.rest_reference if injection else setup.reference
+    planned = setup.reference if reference is None else reference
+    ref = setup.rest_reference if injection else planned
     x_ref = reference_samples(ref, ts, kk)
-    x_ff = (reference_samples(setup.reference, ts, kk + preview, ff_shift)
+    x_ff = (reference_samples(planned, ts, kk + preview, ff_shift)
             if feedforward is not None else None)
     t_fine = (np.arange(kk)[:, None] * ts
               + np.arange(n)[None, :] * (ts / n)).reshape(-1)
@@ -191,7 +196,7 @@ class ArrayFeedforward:
 
 
 def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
-               injection=False):
+               injection=False, reference=None):
     """
     Run one of the comparison's methods (:data:`.methods.METHODS`).
 
@@ -208,6 +213,8 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
         Basis derivative orders.
     injection : bool
         Feedback sees the reference at rest (see :func:`run`).
+    reference : optional
+        Another reference than the setup's (see :func:`run`).
 
     Returns
     -------
@@ -217,8 +224,9 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
     m = _method(method)
     orders = check_orders(orders)
     if not m.feedforward:
-        return run(setup, None, injection=injection)
+        return run(setup, None, injection=injection, reference=reference)
     theta = setup.theta(orders) if theta is None else theta
     ff = FeedforwardStream(setup.n_joints, setup.ts, theta, orders,
                            m.differentiator)
-    return run(setup, ff, ff_shift=m.shift * setup.ts, injection=injection)
+    return run(setup, ff, ff_shift=m.shift * setup.ts, injection=injection,
+               reference=reference)

@@ -111,7 +111,8 @@ from .checks import integer, number, per_joint
 from .errors import ConfigurationError
 
 __all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
-           'plan_joints', 'plan_sequence', 'plan_synchronized']
+           'plan_joints', 'plan_phase_synchronized', 'plan_sequence',
+           'plan_synchronized', 'scaled', 'stop']
 
 _SIGNS = np.array([1, 0, -1, 0, -1, 0, 1, 0, -1, 0, 1, 0, 1, 0, -1], float)
 _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
@@ -167,16 +168,17 @@ def _pieces(start, moves):
     move and after each, so evaluation is one search and one quartic
     whatever the number of moves.
     """
-    starts = [-math.inf]
-    coef = [[start, 0.0, 0.0, 0.0, 0.0]]
+    starts = [np.array([-math.inf])]
+    coef = [np.array([[start, 0.0, 0.0, 0.0, 0.0]])]
     for t0, pos, prof in moves:
         if prof.duration > 0:
-            for s0, c in zip(prof._starts[:-1], prof._coef):
-                starts.append(t0 + s0)
-                coef.append([pos + c[0], c[1], c[2], c[3], c[4]])
-        starts.append(t0 + prof.duration)
-        coef.append([pos + prof.distance, 0.0, 0.0, 0.0, 0.0])
-    return np.array(starts), np.array(coef)
+            starts.append(t0 + prof._starts[:-1])
+            c = prof._coef.copy()
+            c[:, 0] = pos + c[:, 0]
+            coef.append(c)
+        starts.append(np.array([t0 + prof.duration]))
+        coef.append(np.array([[pos + prof.distance, 0.0, 0.0, 0.0, 0.0]]))
+    return np.concatenate(starts), np.concatenate(coef)
 
 
 def _end(segs):
@@ -214,10 +216,10 @@ def _mirror(half):
     return _clean(half + [(-s, h) for s, h in reversed(half)])
 
 
-def _coefficients(segs):
+def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
     """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
     coef = np.zeros((len(segs), 5))
-    x = v = a = jk = 0.0
+    x, v, a, jk = state
     for i, (s, h) in enumerate(segs):
         coef[i] = x, v, a, jk, s
         x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
@@ -740,6 +742,34 @@ class Sequence:
         self._pieces = _pieces(self.start, list(zip(
             self.move_starts, self.offsets, self.profiles)))
 
+    @property
+    def motion_end(self):
+        """End of the last move [s] (``-inf`` without moves): at rest after."""
+        if not self.profiles:
+            return -math.inf
+        return float(self.move_starts[-1] + self.profiles[-1].duration)
+
+    @property
+    def breakpoints(self):
+        """Every instant where the snap may switch [s], sorted."""
+        return self._pieces[0][1:]
+
+    def truncated(self, t):
+        """
+        Return this sequence without the moves from ``t`` on.
+
+        The piece table is a prefix of this one, so up to the end of the
+        last kept move the two evaluate to the same bits; afterwards the
+        truncated sequence holds that move's end.
+        """
+        keep = int(np.searchsorted(self.move_starts, t, side='left'))
+        if keep == len(self.profiles):
+            return self
+        dwells = self.dwells[:keep]
+        if dwells:
+            dwells[-1] = 0.0
+        return Sequence(self.start, self.profiles[:keep], dwells, self.delay)
+
     def evaluate(self, t):
         """
         Exact ``[r, r', r'', r''', r'''']`` at times ``t``, shape (..., 5).
@@ -823,6 +853,23 @@ class MultiJointReference:
         """Exact states of every joint, shape (J, ..., 5)."""
         return np.stack([s.evaluate(t) for s in self.sequences])
 
+    @property
+    def motion_end(self):
+        """End of the last move of any joint [s] (``-inf`` without moves)."""
+        return max(s.motion_end for s in self.sequences)
+
+    @property
+    def ends(self):
+        """End position of every joint, shape (J,)."""
+        return np.array([s.end for s in self.sequences])
+
+    def truncated(self, t):
+        """Every joint without its moves that start at or after ``t``."""
+        seqs = [s.truncated(t) for s in self.sequences]
+        if all(a is b for a, b in zip(seqs, self.sequences)):
+            return self
+        return MultiJointReference(seqs)
+
 
 def _stretched(prof, duration):
     """``r(t T_p / T)``: the same move lasting ``duration >= T_p``."""
@@ -838,6 +885,161 @@ def _stretched(prof, duration):
         name += ' (stretched)'
     return _make(prof.distance, prof.bounds, segs, name, prof.ts,
                  duration=duration)
+
+
+def scaled(prof, distance):
+    """
+    ``(distance / p) r(t)``: the same timing for another distance.
+
+    Derivative ``n`` scales by ``|distance / p|``, so with
+    ``|distance| <= |p|`` every bound still holds; the end is exactly
+    ``distance`` (a zero distance rests for the same duration).
+    """
+    if prof.distance == 0.0:
+        if distance != 0.0:
+            raise ConfigurationError('cannot scale a zero move to %r'
+                                     % (distance,))
+        return prof
+    # From rest every coefficient is linear in the distance: scale the
+    # tables (no re-integration), and hold exactly ``distance`` after.
+    k = float(distance) / prof.distance
+    starts, table = prof._table
+    table = table * k
+    table[-1] = [float(distance), 0.0, 0.0, 0.0, 0.0]
+    out = Profile(distance=float(distance), bounds=prof.bounds,
+                  durations=prof.durations,
+                  snaps=tuple(s * k for s in prof.snaps),
+                  structure=prof.structure + ' (scaled)', ts=prof.ts,
+                  _starts=prof._starts, _coef=prof._coef * k)
+    object.__setattr__(out, '_table', (starts, table))
+    return out
+
+
+def _s_curve(p, a, j, d):
+    """
+    Snap segments of a rest-to-rest third-order move of ``p >= 0``.
+
+    The symmetric 7-segment jerk-limited profile (time-optimal for three
+    bounds) of a quantity whose first, second and third derivatives are
+    bounded by ``a``, ``j`` and ``d``: used for a velocity change, so the
+    position's acceleration, jerk and snap keep their bounds.
+    """
+    if p <= 0.0:
+        return []
+    tj = min((p / (2 * d)) ** (1 / 3), j / d, math.sqrt(a / d))
+    ta = min(a / (d * tj) - tj,
+             (-3 * tj + math.sqrt(tj * tj + 4 * p / (d * tj))) / 2)
+    ta = max(ta, 0.0)
+    peak = d * tj * (tj + ta)
+    tv = max((p - peak * (2 * tj + ta)) / peak, 0.0)
+    return [(d, tj), (0.0, ta), (-d, tj), (0.0, tv), (-d, tj), (0.0, ta),
+            (d, tj)]
+
+
+def stop(state, v, a, j, d):
+    """
+    Bring a moving state to rest, every bound kept (a snap-limited stop).
+
+    Two stages, each time-optimal on its own: the jerk and acceleration
+    are brought to zero (bang-bang snap, a jerk plateau when ``j`` is
+    reached; the acceleration overshoots no more than any continuation
+    must), then the velocity is brought to zero by a 7-segment profile of
+    the acceleration, jerk and snap (:func:`_s_curve`).
+
+    Parameters
+    ----------
+    state : sequence of float
+        Velocity, acceleration and jerk at the start.
+    v, a, j, d : float
+        Bounds.  The velocity is not controlled: it drifts in the first
+        stage and falls monotonically in the second; the caller checks it
+        exactly (``goals.check_bounds``).
+
+    Returns
+    -------
+    Profile
+        Starting at ``r = 0`` with the given derivatives (its coefficient
+        table carries them), ending at rest at ``distance``; structure
+        ``'stop'``.
+
+    """
+    v0, a0, j0 = (float(x) for x in state)
+    segs = []
+    if a0 != 0.0 or j0 != 0.0:
+        sw = a0 + j0 * abs(j0) / (2 * d)
+        sg = 1.0 if sw > 0 or (sw == 0 and j0 > 0) else -1.0
+        ah, jh = sg * a0, sg * j0          # the frame where a must fall
+        jp = math.sqrt(max(d * ah + jh * jh / 2, 0.0))
+        if jp <= j:
+            segs += [(-sg * d, (jh + jp) / d), (sg * d, jp / d)]
+        else:
+            plateau = (ah + jh * jh / (2 * d) - j * j / d) / j
+            segs += [(-sg * d, (jh + j) / d), (0.0, max(plateau, 0.0)),
+                     (sg * d, j / d)]
+    _, v1, _, _ = _end_from((0.0, v0, a0, j0), segs)
+    sg = 1.0 if v1 > 0 else -1.0
+    segs += [(-sg * s, h) for s, h in _s_curve(abs(v1), a, j, d)]
+    segs = [(s, h) for s, h in segs if h > 0.0]
+    coef, (x, _, _, _) = _coefficients(segs, (0.0, v0, a0, j0))
+    durations = tuple(float(h) for _, h in segs)
+    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    prof = Profile(distance=float(x), bounds=(v, a, j, d),
+                   durations=durations,
+                   snaps=tuple(float(s) for s, _ in segs), structure='stop',
+                   _starts=starts, _coef=coef.reshape(-1, 5))
+    object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
+    return prof
+
+
+def _end_from(state, segs):
+    """State ``(r, r', r'', r''')`` after segments from ``state``."""
+    x, v, a, jk = state
+    for s, h in segs:
+        x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
+        v += h * (a + h * (jk / 2 + h * s / 6))
+        a += h * (jk + h * s / 2)
+        jk += h * s
+    return x, v, a, jk
+
+
+def plan_phase_synchronized(distances, bounds, duration=None):
+    """
+    Plan moves of several joints on one time base: scaled copies.
+
+    The joint with the largest distance is planned time-optimally (or
+    stretched to ``duration`` if that is longer); every other joint
+    follows ``(p_j / p_max)`` times that profile, so all joints start and
+    arrive together along a straight line in joint space (Ruckig's phase
+    synchronisation).  With shared bounds every joint keeps them, and the
+    duration is the slowest joint's optimum.  One plan per call, whatever
+    the number of joints.
+
+    Parameters
+    ----------
+    distances : sequence of float
+        Signed distance of every joint [unit].
+    bounds : sequence of float
+        ``(v, a, j, d)`` shared by every joint.
+    duration : float, optional
+        Least duration [s] (an earliest arrival).
+
+    Returns
+    -------
+    list of Profile
+        One per joint, all of the same duration.
+
+    """
+    distances = np.array([float(p) for p in distances])
+    if not len(distances):
+        raise ConfigurationError('distances must not be empty')
+    lead = int(np.argmax(np.abs(distances)))
+    prof = plan(distances[lead], *bounds)
+    if duration is not None and duration > prof.duration:
+        prof = _stretched(prof, float(duration))
+    if prof.distance == 0.0:
+        return [prof] * len(distances)
+    return [prof if i == lead else scaled(prof, p)
+            for i, p in enumerate(distances)]
 
 
 def plan_synchronized(distances, bounds, ts=None):

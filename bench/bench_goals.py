@@ -1,0 +1,97 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Planning time per runtime goal (core.goals.plan_goal), as trajectory_node does it.
+
+Cases: 1 and 6 joints; a goal from rest, and a goal that preempts a move
+in progress at several instants of it (each candidate method appears).
+Random targets (seeded) with the paper's bounds.  Prints the median,
+p99 and max per case, and which preemption methods were chosen; with
+``--json`` one JSON object.  The target is <= 2 ms per goal, so that a
+goal planned right after a tick never delays the next 5 ms sample.
+"""
+
+import argparse
+import collections
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import machine  # noqa: E402
+from ff_snap_ros.core import goals as gl  # noqa: E402
+from ff_snap_ros.core import paper  # noqa: E402
+from ff_snap_ros.core import trajectory as tr  # noqa: E402
+
+BOUNDS = tuple(paper.MOVE[k] for k in 'vajd')
+
+
+def case(n_joints, preempt, goals, rng):
+    """Time ``goals`` plans; return (times [s], methods)."""
+    times, methods = [], collections.Counter()
+    for _ in range(goals):
+        base = tr.plan_joints(n_joints, [0.0], *BOUNDS)
+        ref = gl.GoalReference(base)
+        first = gl.Goal(rng.uniform(-0.2, 0.2, (1, n_joints)), [0.0])
+        t_s = 0.0
+        if preempt:
+            plan = gl.plan_goal(ref, first, 0.0, BOUNDS)
+            ref = plan.reference
+            t_s = rng.uniform(0.0, plan.end)
+        goal = gl.Goal(rng.uniform(-0.2, 0.2, (1, n_joints)), [0.0])
+        t0 = time.perf_counter()
+        plan = gl.plan_goal(ref, goal, t_s, BOUNDS)
+        times.append(time.perf_counter() - t0)
+        methods[plan.method] += 1
+    return np.array(times), dict(methods)
+
+
+def main(argv=None):
+    """Run the cases and print the table (or JSON)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument('--goals', type=int, default=300)
+    ap.add_argument('--seed', type=int, default=1)
+    ap.add_argument('--json', action='store_true')
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    rows = []
+    for n_joints in (1, 6):
+        for preempt in (False, True):
+            times, methods = case(n_joints, preempt, args.goals, rng)
+            ms = times * 1e3
+            rows.append(dict(joints=n_joints, preempt=preempt,
+                             goals=args.goals,
+                             median_ms=float(np.median(ms)),
+                             p99_ms=float(np.percentile(ms, 99)),
+                             max_ms=float(ms.max()), methods=methods))
+    out = dict(machine=machine(), bounds=BOUNDS, target_ms=2.0, rows=rows)
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(out['machine'])
+    print('%-7s %-8s %9s %8s %8s  %s' % ('joints', 'preempt', 'median_ms',
+                                         'p99_ms', 'max_ms', 'methods'))
+    for r in rows:
+        print('%-7d %-8s %9.3f %8.3f %8.3f  %s'
+              % (r['joints'], r['preempt'], r['median_ms'], r['p99_ms'],
+                 r['max_ms'], r['methods']))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

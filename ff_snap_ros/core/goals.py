@@ -1,0 +1,808 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Runtime goals: a reference that new targets extend or preempt, C^3 always.
+
+The reference is a sum of *layers* on a time base shared by all joints::
+
+    r(t) = base(t) + offset + sum_g layer_g(t)
+
+``base`` is the planned :class:`~.trajectory.MultiJointReference` (the
+``moves`` list, or a hold at the start); each accepted goal adds one layer,
+a chain of rest-to-rest moves (one per goal point) that starts from zero,
+so a layer contributes nothing, with all its derivatives, before it
+begins.
+
+Preemption by superposition
+---------------------------
+A goal accepted at the *switch* instant ``t_s`` first drops every move of
+the base and of the older layers that has not begun by ``t_s`` ("replace
+the rest of the motion"); the moves in progress finish.  Their end is the
+current target ``c``.  The new layer moves by ``target - c``: from rest, so
+the sum is exactly as smooth as its parts (C^3: r, r', r'', r''' are
+continuous at ``t_s`` and everywhere) and it ends exactly at the target.
+Bounds: the sum of the old motion and the new move must keep
+``|r'| <= v, |r''| <= a, |r'''| <= j, |r''''| <= d`` at every instant.  The
+planner tries, and keeps the earliest arrival among the feasible ones:
+
+1. the time-optimal new move starting at ``t_s`` (``'immediate'``);
+2. a new move planned within the *headroom* the old motion leaves, ``bound
+   - max |old derivative|`` from ``t_s`` on, starting at ``t_s``
+   (``'headroom'``; feasible by the triangle inequality);
+3. the time-optimal move starting at a later switching instant of the old
+   motion (``'deferred'``), up to the old motion's end (``'after'``,
+   always feasible: the old motion is at rest then).
+
+Every candidate is checked exactly, not on samples: between the merged
+switching instants of all parts the sum is one quartic, whose extremes
+of r', r'', r''' are found in closed form (:func:`check_bounds`); the
+position is bounded on each interval by its end value and the velocity's
+extremes.  The cost of preemption is the time lost against a move from
+rest: at most the old motion's remaining duration (candidate 3).
+
+Joints move together: every joint of a layer follows a scaled copy of the
+lead joint's time-optimal profile (:func:`~.trajectory.plan_phase_synchronized`).
+Several points are visited in turn, each from rest to rest; a point's
+earliest arrival (relative to ``t_s``) stretches its move in time.
+
+Everything here is deterministic in the switch instant, so the offline
+loop replays a ROS run's goals exactly (:func:`replay`).
+"""
+
+from dataclasses import dataclass
+import math
+import uuid
+
+import numpy as np
+
+from . import trajectory as tr
+from .errors import GoalRejected
+
+__all__ = ['Goal', 'GoalPlan', 'GoalRecord', 'GoalReference', 'GoalTracker',
+           'MAX_POINTS', 'STATES', 'ScaledLayer', 'Spliced', 'check_bounds',
+           'plan_goal', 'replay']
+
+#: Most points of one goal (bounds the cost of planning before any work).
+MAX_POINTS = 1000
+#: Relative slack of the exact bound checks (float rounding of the sum).
+SLACK = 1e-9
+#: Most later start instants tried for a preempting move.
+MAX_DEFERRED = 4
+
+
+@dataclass(frozen=True)
+class Goal:
+    """
+    Target positions for every joint, visited in turn.
+
+    Attributes
+    ----------
+    targets : ndarray, shape (P, J)
+        Target of each joint at each point; NaN: the joint holds its
+        target (the previous point's, or the current one).
+    earliest : ndarray, shape (P,)
+        Earliest arrival at each point [s] after the goal's start.
+
+    """
+
+    targets: np.ndarray
+    earliest: np.ndarray
+
+    def __post_init__(self):
+        """Check shapes and values (GoalRejected with the reason)."""
+        tg = np.array(self.targets, dtype=float)
+        if tg.ndim != 2 or tg.shape[0] == 0:
+            raise GoalRejected('a goal needs at least one point')
+        if tg.shape[0] > MAX_POINTS:
+            raise GoalRejected('%d points; at most %d'
+                               % (tg.shape[0], MAX_POINTS))
+        if np.any(np.isinf(tg)):
+            raise GoalRejected('targets must be finite')
+        ea = np.array(self.earliest, dtype=float).reshape(-1)
+        if ea.shape != (tg.shape[0],):
+            raise GoalRejected('one earliest arrival per point is required')
+        if not np.all(np.isfinite(ea)) or np.any(ea < 0):
+            raise GoalRejected('earliest arrivals must be finite and >= 0')
+        object.__setattr__(self, 'targets', tg)
+        object.__setattr__(self, 'earliest', ea)
+
+
+class ScaledLayer:
+    """
+    One move of every joint as a scaled copy of the lead joint's move.
+
+    ``layer_j(t) = (p_j / p_lead) lead(t)``, evaluated once for all
+    joints; after the move each joint holds exactly ``p_j``.
+    """
+
+    def __init__(self, lead, distances):
+        self.lead = lead                          # a Sequence, one move
+        self.distances = np.array(distances, dtype=float)
+        big = lead.end - lead.start
+        self.ratios = (self.distances / big if big != 0.0
+                       else np.zeros_like(self.distances))
+
+    @property
+    def joints(self):
+        """Return the number of joints J."""
+        return len(self.distances)
+
+    @property
+    def motion_end(self):
+        """End of the move [s] (``-inf`` once truncated away)."""
+        return self.lead.motion_end
+
+    @property
+    def ends(self):
+        """Return the final contribution of every joint, shape (J,)."""
+        if not self.lead.profiles:
+            return np.zeros(self.joints)
+        return self.distances
+
+    @property
+    def breakpoints(self):
+        """Switching instants [s]."""
+        return self.lead.breakpoints
+
+    def evaluate(self, t):
+        """States of every joint, shape (J, ..., 5)."""
+        t = np.asarray(t, dtype=float)
+        x = self.lead.evaluate(t)
+        out = self.ratios.reshape((-1,) + (1,) * x.ndim) * x[None]
+        if self.lead.profiles:
+            done = t >= self.lead.motion_end
+            if np.any(done):
+                out[:, done, :] = 0.0
+                out[:, done, 0] = self.distances[:, None]
+        return out
+
+    def truncated(self, t):
+        """Without its move if that starts at or after ``t``."""
+        cut = self.lead.truncated(t)
+        return self if cut is self.lead else ScaledLayer(cut, self.distances)
+
+
+class GoalReference:
+    """
+    The runtime reference: base + offset + layers (module docstring).
+
+    With no goal it evaluates to the base's very bits.
+    """
+
+    def __init__(self, base, layers=(), offset=None):
+        self.base = base
+        self.layers = list(layers)
+        self.offset = (np.zeros(base.joints) if offset is None
+                       else np.array(offset, dtype=float))
+
+    @property
+    def joints(self):
+        """Return the number of joints J."""
+        return self.base.joints
+
+    @property
+    def motion_end(self):
+        """Time after which every joint rests [s] (``-inf``: always)."""
+        return max([self.base.motion_end]
+                   + [layer.motion_end for layer in self.layers])
+
+    @property
+    def duration(self):
+        """End of the base (with its last dwell) or of the last move [s]."""
+        return max(self.base.duration, self.motion_end)
+
+    @property
+    def ends(self):
+        """Return the final position of every joint, shape (J,)."""
+        out = self.base.ends + self.offset
+        for layer in self.layers:
+            out = out + layer.ends
+        return out
+
+    def evaluate(self, t):
+        """Exact states of every joint, shape (J, ..., 5)."""
+        out = self.base.evaluate(t)
+        if not self.layers and not np.any(self.offset):
+            return out
+        out[..., 0] += self.offset.reshape((-1,) + (1,) * (out.ndim - 2))
+        for layer in self.layers:
+            out += layer.evaluate(t)
+        return out
+
+    def breakpoints(self, t_from):
+        """Switching instants of every part at or after ``t_from``, sorted."""
+        parts = [s.breakpoints for s in self.base.sequences]
+        for layer in self.layers:
+            parts += ([layer.breakpoints] if isinstance(layer, ScaledLayer)
+                      else [s.breakpoints for s in layer.sequences])
+        pts = np.concatenate(parts + [[t_from]])
+        return np.unique(pts[pts >= t_from])
+
+    def truncated(self, t_s):
+        """
+        Return the motion left if nothing new begins at or after ``t_s``.
+
+        Moves in progress are kept; layers that have ended by ``t_s`` are
+        folded into the offset (their end positions), so the number of
+        layers stays bounded by the goals still moving.
+        """
+        offset = self.offset.copy()
+        layers = []
+        for layer in self.layers:
+            cut = layer.truncated(t_s)
+            if cut.motion_end <= t_s:
+                offset = offset + cut.ends
+            else:
+                layers.append(cut)
+        return GoalReference(self.base.truncated(t_s), layers, offset)
+
+    def with_layer(self, layer):
+        """Return this reference plus one more layer."""
+        return GoalReference(self.base, self.layers + [layer], self.offset)
+
+    def forget_before(self, t):
+        """Drop what is only needed before ``t`` (nothing to drop here)."""
+        return self
+
+
+class Spliced:
+    """
+    ``head`` before the switch instant, ``tail`` from it on.
+
+    The tail starts from the head's state at the switch (r, r', r'', r'''
+    copied), so the whole is C^3; used when a goal stops the motion in
+    progress instead of adding to it.
+    """
+
+    def __init__(self, head, switch, tail):
+        self.head = head
+        self.switch = float(switch)
+        self.tail = tail
+
+    @property
+    def joints(self):
+        """Return the number of joints J."""
+        return self.tail.joints
+
+    @property
+    def motion_end(self):
+        """Time after which every joint rests [s]."""
+        return max(self.tail.motion_end, self.switch)
+
+    @property
+    def duration(self):
+        """End of the last move [s]."""
+        return max(self.tail.motion_end, self.switch)
+
+    @property
+    def ends(self):
+        """Return the final position of every joint, shape (J,)."""
+        return self.tail.ends
+
+    def evaluate(self, t):
+        """Exact states of every joint, shape (J, ..., 5)."""
+        t = np.asarray(t, dtype=float)
+        late = t >= self.switch
+        if np.all(late):
+            return self.tail.evaluate(t)
+        out = self.head.evaluate(t)
+        if np.any(late):
+            out[:, late] = self.tail.evaluate(t[late])
+        return out
+
+    def breakpoints(self, t_from):
+        """Switching instants at or after ``t_from`` (>= the switch)."""
+        if t_from < self.switch:
+            head = self.head.breakpoints(t_from)
+            head = head[head < self.switch]
+            return np.unique(np.concatenate(
+                [head, self.tail.breakpoints(self.switch)]))
+        return self.tail.breakpoints(t_from)
+
+    def truncated(self, t_s):
+        """See :meth:`GoalReference.truncated` (``t_s`` >= the switch)."""
+        return Spliced(self.head, self.switch, self.tail.truncated(t_s))
+
+    def with_layer(self, layer):
+        """Return this reference plus one more layer (after the switch)."""
+        return Spliced(self.head, self.switch, self.tail.with_layer(layer))
+
+    def forget_before(self, t):
+        """
+        Drop the head once nothing before the switch is evaluated again.
+
+        The values at or after ``t`` are unchanged; a node calls this with
+        the first instant it will still evaluate, so memory stays bounded
+        however many goals stop a motion.
+        """
+        if t >= self.switch:
+            return self.tail.forget_before(t)
+        return Spliced(self.head.forget_before(t), self.switch, self.tail)
+
+
+@dataclass(frozen=True)
+class GoalPlan:
+    """
+    An accepted goal: the reference to use from now on, and its timing.
+
+    Attributes
+    ----------
+    reference : GoalReference
+    switch : float
+        ``t_s``: the reference is unchanged before this instant [s].
+    begin : float
+        When the new motion begins [s].
+    arrivals : tuple of float
+        Arrival at each point [s].
+    targets : ndarray, shape (P, J)
+        The targets, held joints filled in.
+    method : str
+        ``'rest'`` (nothing was moving), ``'immediate'``, ``'headroom'``,
+        ``'deferred'`` or ``'after'`` (module docstring).
+    candidates : int
+        How many first moves were checked.
+
+    """
+
+    reference: GoalReference
+    switch: float
+    begin: float
+    arrivals: tuple
+    targets: np.ndarray
+    method: str
+    candidates: int
+
+    @property
+    def end(self):
+        """Arrival at the last point [s]."""
+        return self.arrivals[-1]
+
+
+def _interval_extremes(c, h):
+    """
+    Exact extremes of r', r'', r''' on each interval of a quartic table.
+
+    ``c`` (..., N, 5) holds ``[r, r', r'', r''', snap]`` at each interval
+    start, ``h`` (N,) the interval lengths.  Returns (lo, hi), each
+    (..., N, 3) for (r', r'', r''').
+    """
+    v0, a0, j0, s = c[..., 1], c[..., 2], c[..., 3], c[..., 4]
+    j1 = j0 + s * h
+    a1 = a0 + h * (j0 + h * s / 2)
+    v1 = v0 + h * (a0 + h * (j0 / 2 + h * s / 6))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        # r'' extremum where r''' = 0.
+        ta = np.where(s != 0, -j0 / s, -1.0)
+        ta = np.where((ta > 0) & (ta < h), ta, 0.0)
+        am = a0 + ta * (j0 + ta * s / 2)
+        # r' extrema where r'' = 0: s t^2 / 2 + j0 t + a0 = 0.
+        disc = j0 * j0 - 2 * s * a0
+        sq = np.sqrt(np.maximum(disc, 0.0))
+        quad = s != 0
+        r1 = np.where(quad, (-j0 + sq) / s, np.where(j0 != 0, -a0 / j0,
+                                                     -1.0))
+        r2 = np.where(quad, (-j0 - sq) / s, -1.0)
+        ok = (disc >= 0) | ~quad
+        vms = []
+        for t in (r1, r2):
+            t = np.where(ok & (t > 0) & (t < h), t, 0.0)
+            vms.append(v0 + t * (a0 + t * (j0 / 2 + t * s / 6)))
+    vlo = np.minimum.reduce([v0, v1] + vms)
+    vhi = np.maximum.reduce([v0, v1] + vms)
+    alo = np.minimum.reduce([a0, a1, am])
+    ahi = np.maximum.reduce([a0, a1, am])
+    lo = np.stack([vlo, alo, np.minimum(j0, j1)], axis=-1)
+    hi = np.stack([vhi, ahi, np.maximum(j0, j1)], axis=-1)
+    return lo, hi
+
+
+def check_bounds(reference, t_from, bounds, limits=None):
+    """
+    Whether ``reference`` keeps every bound at every instant after ``t_from``.
+
+    Exact for r', r'', r''' and the snap (closed-form extremes of the sum
+    between merged switching instants); the position is checked against
+    ``limits`` conservatively (its value at each switching instant plus
+    the velocity's extreme times the interval).
+
+    Parameters
+    ----------
+    reference : GoalReference or Spliced
+        The reference to check.
+    t_from : float
+        Start of the checked span [s].
+    bounds : sequence of float
+        ``(v, a, j, d)``.
+    limits : (ndarray, ndarray), optional
+        Per-joint position range (lo, hi).
+
+    Returns
+    -------
+    (bool, dict)
+        Whether it holds, and the peak of each of ``'v', 'a', 'j', 'd'``
+        over all joints.
+
+    """
+    t = reference.breakpoints(t_from)
+    x = reference.evaluate(t)                     # (J, N, 5)
+    limit = np.array(bounds) * (1 + SLACK)
+    at = np.abs(x[..., 1:5]).max(axis=(0, 1))
+    if np.any(at > limit):                        # cheap: at the switches
+        return False, dict(zip('vajd', (float(p) for p in at)))
+    h = np.diff(t)
+    c = x[:, :-1, :]
+    lo, hi = _interval_extremes(c, h)
+    peaks = np.maximum(-lo, hi).max(axis=(0, 1)) if len(h) else np.zeros(3)
+    # The last instant: beyond it everything holds still (r' .. r'''' of
+    # the final state are zero up to rounding, and are checked too).
+    end = np.abs(x[:, -1, 1:4]).max(axis=0)
+    peaks = np.maximum(peaks, end)
+    snap = float(np.abs(x[..., 4]).max())
+    peak = dict(v=float(peaks[0]), a=float(peaks[1]), j=float(peaks[2]),
+                d=snap)
+    ok = all(peak[k] <= b * (1 + SLACK) for k, b in zip('vajd', bounds))
+    if ok and limits is not None:
+        pos = x[:, :, 0]
+        pad_lo = np.concatenate([np.minimum(lo[..., 0], 0) * h,
+                                 np.zeros((x.shape[0], 1))], axis=1)
+        pad_hi = np.concatenate([np.maximum(hi[..., 0], 0) * h,
+                                 np.zeros((x.shape[0], 1))], axis=1)
+        low, high = limits
+        ok = bool(np.all(pos + pad_lo >= np.asarray(low)[:, None]) and
+                  np.all(pos + pad_hi <= np.asarray(high)[:, None]))
+    return ok, peak
+
+
+def _peaks_from(reference, t_from):
+    """Exact per-joint peaks of |r'|, |r''|, |r'''|, |r''''| from t_from, (J, 4)."""
+    t = reference.breakpoints(t_from)
+    x = reference.evaluate(t)
+    h = np.diff(t)
+    out = np.abs(x[:, -1, 1:5])
+    if len(h):
+        lo, hi = _interval_extremes(x[:, :-1, :], h)
+        out[:, :3] = np.maximum(out[:, :3], np.maximum(-lo, hi).max(axis=1))
+    out[:, 3] = np.abs(x[..., 4]).max(axis=1)
+    return out
+
+
+def _layer(profiles_per_point, starts):
+    """Chain each joint's point-to-point moves into one layer, from zero."""
+    n_joints = len(profiles_per_point[0])
+    seqs = []
+    for jj in range(n_joints):
+        profs = [pp[jj] for pp in profiles_per_point]
+        dwells = [0.0] * len(profs)
+        for i in range(len(profs) - 1):
+            dwells[i] = starts[i + 1] - (starts[i] + profs[i].duration)
+        seqs.append(tr.Sequence(0.0, profs, dwells, starts[0]))
+    return tr.MultiJointReference(seqs)
+
+
+def _check_inputs(goal, current, bounds, limits):
+    targets = goal.targets.copy()
+    if targets.shape[1] != len(current):
+        raise GoalRejected('the goal has %d joints, the reference %d'
+                           % (targets.shape[1], len(current)))
+    for p in range(len(targets)):            # NaN: hold the last target
+        prev = current if p == 0 else targets[p - 1]
+        gap = np.isnan(targets[p])
+        targets[p, gap] = prev[gap]
+    for name, b in zip('vajd', bounds):
+        if not (math.isfinite(b) and b > 0):
+            raise GoalRejected('infeasible bounds: %s = %r (finite and > 0 '
+                               'required)' % (name, b))
+    if limits is not None:
+        low, high = (np.asarray(x, dtype=float) for x in limits)
+        bad = (targets < low) | (targets > high)
+        if np.any(bad):
+            p, jj = np.argwhere(bad)[0]
+            raise GoalRejected(
+                'point %d: target %.9g of joint %d is beyond its position '
+                'limits [%g, %g]' % (p, targets[p, jj], jj, low[jj],
+                                     high[jj]))
+    return targets
+
+
+def plan_goal(reference, goal, t_s, bounds, limits=None):
+    """
+    Plan a goal that takes effect at ``t_s`` (module docstring).
+
+    Parameters
+    ----------
+    reference : GoalReference or Spliced
+        The reference in use; it is not changed.
+    goal : Goal
+        Targets and earliest arrivals.
+    t_s : float
+        Switch instant [s]: the first instant not yet published.
+    bounds : sequence of float
+        ``(v, a, j, d)``.
+    limits : (array_like, array_like), optional
+        Per-joint position range; targets outside are rejected, and the
+        motion is kept inside (conservative check).
+
+    Returns
+    -------
+    GoalPlan
+
+    Raises
+    ------
+    GoalRejected
+        With the reason; ``reference`` is untouched.
+
+    """
+    bounds = tuple(float(b) for b in bounds)
+    old = reference.truncated(t_s)
+    current = old.ends
+    targets = _check_inputs(goal, current, bounds, limits)
+    try:
+        new, begin, arrival, method, tried = _first_move(
+            old, targets[0] - current, t_s, t_s + goal.earliest[0], bounds,
+            limits)
+    except (ValueError, RuntimeError) as exc:
+        raise GoalRejected('no plan: %s' % exc) from None
+    arrivals = [arrival]
+    moves, starts = [], []
+    for i in range(1, len(targets)):
+        try:
+            profs = tr.plan_phase_synchronized(
+                targets[i] - targets[i - 1], bounds,
+                duration=t_s + goal.earliest[i] - arrival)
+        except (ValueError, RuntimeError) as exc:
+            raise GoalRejected('no plan for point %d: %s' % (i, exc)) \
+                from None
+        moves.append(profs)
+        starts.append(arrival)
+        arrival = arrival + profs[0].duration
+        arrivals.append(arrival)
+    if moves:
+        new = new.with_layer(_layer(moves, starts))
+    return GoalPlan(reference=new, switch=float(t_s), begin=float(begin),
+                    arrivals=tuple(float(a) for a in arrivals),
+                    targets=targets, method=method, candidates=tried)
+
+
+def _stop_then_move(old, delta, t_s, earliest, bounds):
+    """Candidate: every joint stops (snap-limited), then all move together."""
+    x = old.evaluate(np.array([t_s]))[:, 0, :]              # (J, 5)
+    stops = [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
+    t_stop = max(p.duration for p in stops)
+    rest = x[:, 0] + np.array([p.distance for p in stops])
+    profs = tr.plan_phase_synchronized(
+        old.ends + delta - rest, bounds, duration=earliest - t_s - t_stop)
+    seqs = [tr.Sequence(x[jj, 0], [stops[jj], profs[jj]],
+                        [t_stop - stops[jj].duration, 0.0], t_s)
+            for jj in range(len(x))]
+    tail = GoalReference(tr.MultiJointReference(seqs))
+    return Spliced(old, t_s, tail), t_s + t_stop + profs[0].duration
+
+
+def _synced(lead, delta, least):
+    """Phase-synchronised profiles from the lead joint's planned profile."""
+    if least is not None and least > lead.duration:
+        lead = tr._stretched(lead, float(least))
+    big = float(np.max(np.abs(delta))) if len(delta) else 0.0
+    if big == 0.0:
+        return [lead] * len(delta)
+    return [tr.scaled(lead, p) for p in delta]
+
+
+def _first_move(old, delta, t_s, earliest, bounds, limits):
+    """
+    Plan the first point's move: (reference, begin, arrival, method, tried).
+
+    The candidates of the module docstring are ordered by their arrival
+    (known before any check, but for 'headroom', whose arrival is bounded
+    below by the unconstrained move's) and checked exactly in that order;
+    the first feasible one is taken.  'after' is always feasible.
+    """
+    old_end = max(old.motion_end, t_s)
+    lead_ix = int(np.argmax(np.abs(delta)))
+    lead = tr.plan(delta[lead_ix], *bounds)
+
+    def superposed(t_q, prof=lead):
+        least = earliest - t_q
+        if least > prof.duration:
+            prof = tr._stretched(prof, float(least))
+        layer = ScaledLayer(tr.Sequence(0.0, [prof], [0.0], t_q), delta)
+        return (old.with_layer(layer), max(old_end, t_q + prof.duration))
+
+    ref, arrive = superposed(t_s)
+    if old.motion_end <= t_s:
+        return ref, t_s, arrive, 'rest', 0
+    queue = [(arrive, 0, 'immediate', t_s, ref)]
+    later = old.breakpoints(t_s)
+    later = later[(later > t_s) & (later < old_end)]
+    if len(later) > MAX_DEFERRED:
+        later = later[np.linspace(0, len(later) - 1,
+                                  MAX_DEFERRED).astype(int)]
+    for t_q in later:
+        queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
+                      None))
+    ref, arrive = superposed(old_end)
+    queue.append((arrive, 4, 'after', old_end, ref))
+    stop_ref, stop_arrive = _stop_then_move(old, delta, t_s, earliest, bounds)
+    queue.append((stop_arrive, 1, 'stop', t_s, stop_ref))
+    queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
+                  None))
+    queue.sort(key=lambda c: (c[0], c[1]))
+    tried = 0
+    while queue:
+        arrive, rank, method, t_q, ref = queue.pop(0)
+        if method == 'after':
+            return ref, t_q, arrive, method, tried + 1
+        if ref is None:
+            if method == 'deferred':
+                ref, arrive = superposed(t_q)
+            else:
+                head = _headroom(old, delta, t_s, bounds)
+                if head is None:
+                    continue
+                ref, arrive = superposed(t_s, tr.plan(delta[lead_ix], *head))
+                if queue and arrive > queue[0][0]:
+                    # Its true arrival is later: back in line.
+                    queue.append((arrive, rank, method, t_q, ref))
+                    queue.sort(key=lambda c: (c[0], c[1]))
+                    continue
+        tried += 1
+        if check_bounds(ref, t_q if method != 'stop' else t_s, bounds,
+                        limits)[0]:
+            return ref, t_q, arrive, method, tried
+    raise GoalRejected('no feasible first move')        # not reached
+
+
+def arrive_floor(t_s, lead, earliest):
+    """Least arrival of a move from ``t_s`` with tighter bounds."""
+    return max(t_s + lead.duration, earliest)
+
+
+def _headroom(old, delta, t_s, bounds):
+    """Bounds the lead joint's move may use on top of the old motion."""
+    ratio = np.abs(delta) / max(np.max(np.abs(delta)), 1e-300)
+    moving = ratio > 0
+    if not np.any(moving):
+        return None
+    room = np.array(bounds) - _peaks_from(old, t_s)        # (J, 4)
+    head = np.min(room[moving] / ratio[moving, None], axis=0)
+    return tuple(head) if np.all(head > 0) else None
+
+
+def replay(base, goals, ts, bounds, limits=None):
+    """
+    Rebuild the reference from goals accepted at known samples (offline).
+
+    Parameters
+    ----------
+    base : MultiJointReference
+        The planned reference (the node's ``moves``).
+    goals : sequence of (int, Goal)
+        Switch sample (relative to the reference's start) and goal, in
+        order of acceptance.
+    ts : float
+        Control period [s].
+    bounds, limits
+        As :func:`plan_goal`.
+
+    Returns
+    -------
+    (GoalReference, list of GoalPlan)
+
+    """
+    ref = GoalReference(base)
+    plans = []
+    for k, goal in goals:
+        plan = plan_goal(ref, goal, k * ts, bounds, limits)
+        ref = plan.reference
+        plans.append(plan)
+    return ref, plans
+
+
+@dataclass
+class GoalRecord:
+    """
+    One goal's life: accepted or rejected, then executing and done.
+
+    Times are on the reference's time base [s]; ``switch`` is where the
+    reference starts to differ, ``end`` the planned arrival at the last
+    point.  ``state`` is one of :data:`STATES`.
+    """
+
+    goal_id: bytes
+    received: int                   # ROS time of acceptance/rejection [ns]
+    state: str
+    reason: str = ''
+    switch: float = math.nan
+    begin: float = math.nan
+    end: float = math.nan
+    method: str = ''
+
+
+#: The states a goal goes through; the last four are final.
+STATES = ('accepted', 'executing', 'succeeded', 'preempted', 'aborted',
+          'rejected')
+ACTIVE = ('accepted', 'executing')
+
+
+class GoalTracker:
+    """
+    The goals' state machine, with a bounded history.
+
+    accepted -> executing (the reference reaches ``switch``) -> succeeded
+    (it reaches ``end``); an accepted or executing goal becomes
+    preempted when a newer one is accepted before its end, aborted on a
+    reset.  Rejected goals are recorded too.  At most ``history`` goals
+    are kept (the oldest final ones are dropped first).
+    """
+
+    def __init__(self, history=32):
+        self.history = int(history)
+        self.records = []
+
+    def known(self, goal_id):
+        """Whether a goal with this id is in the history."""
+        return any(r.goal_id == goal_id for r in self.records)
+
+    def _add(self, rec):
+        self.records.append(rec)
+        while len(self.records) > self.history:
+            final = [r for r in self.records if r.state not in ACTIVE]
+            self.records.remove(final[0] if final else self.records[0])
+        return rec
+
+    def reject(self, goal_id, received, reason):
+        """Record a rejected goal; return the changed records."""
+        return [self._add(GoalRecord(goal_id, received, 'rejected',
+                                     reason))]
+
+    def accept(self, goal_id, received, plan):
+        """Record an accepted goal (a :class:`GoalPlan`); preempt others."""
+        changed = []
+        for rec in self.records:
+            if rec.state in ACTIVE:
+                rec.state = 'preempted'
+                rec.reason = 'replaced by %s' % _uuid_text(goal_id)
+                changed.append(rec)
+        changed.append(self._add(GoalRecord(
+            goal_id, received, 'accepted', switch=plan.switch,
+            begin=plan.begin, end=plan.end, method=plan.method)))
+        return changed
+
+    def advance(self, t):
+        """Move the states to reference time ``t``; return the changed records."""
+        changed = []
+        for rec in self.records:
+            if rec.state == 'accepted' and t >= rec.switch:
+                rec.state = 'executing'
+                changed.append(rec)
+            if rec.state == 'executing' and t >= rec.end:
+                rec.state = 'succeeded'
+                if rec not in changed:
+                    changed.append(rec)
+        return changed
+
+    def abort(self, reason):
+        """Abort every active goal (a reset); return the changed records."""
+        changed = []
+        for rec in self.records:
+            if rec.state in ACTIVE:
+                rec.state = 'aborted'
+                rec.reason = reason
+                changed.append(rec)
+        return changed
+
+
+def _uuid_text(goal_id):
+    return str(uuid.UUID(bytes=bytes(goal_id)))
