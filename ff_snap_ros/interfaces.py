@@ -50,9 +50,12 @@ effort command (std_msgs/Float64MultiArray)
 """
 
 import math
+import uuid
 
-import numpy as np
+from action_msgs.msg import GoalStatus, GoalStatusArray
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -215,6 +218,118 @@ def unpack_reference(msg, names, ts_ns):
     if perm is not None:
         out = out[:, perm, :]
     return k0, out
+
+
+# -- runtime goals -------------------------------------------------------------
+
+#: GoalStatus values of each goal state (action_msgs/GoalStatus).  A
+#: rejected goal never runs; it is listed as ABORTED, and its event says
+#: 'rejected' with the reason.  A preempted goal is CANCELED.
+GOAL_STATUS = {
+    'accepted': GoalStatus.STATUS_ACCEPTED,
+    'executing': GoalStatus.STATUS_EXECUTING,
+    'succeeded': GoalStatus.STATUS_SUCCEEDED,
+    'preempted': GoalStatus.STATUS_CANCELED,
+    'aborted': GoalStatus.STATUS_ABORTED,
+    'rejected': GoalStatus.STATUS_ABORTED,
+}
+
+
+def goal_id_of(msg):
+    """
+    Return the goal id: ``header.frame_id`` if a UUID, else a new one.
+
+    Returns ``(16 bytes, given)``; a client that wants to follow its goal
+    in ``goal_status`` puts its own UUID (text form) in ``frame_id``.
+    """
+    try:
+        return uuid.UUID(msg.header.frame_id).bytes, True
+    except (ValueError, AttributeError, TypeError):
+        return uuid.uuid4().bytes, False
+
+
+def unpack_goal(msg, names, max_points):
+    """
+    Validate a goal (JointTrajectory) and return its targets.
+
+    ``joint_names`` in any order, a subset of ``names`` (the others hold);
+    each point's ``positions`` are the targets, ``time_from_start`` the
+    earliest arrival.  Velocities, accelerations and efforts are ignored.
+
+    Returns
+    -------
+    targets : ndarray, shape (P, J)
+        In ``names`` order; NaN where the joint is not named.
+    earliest : ndarray, shape (P,)
+        [s].
+    ignored : bool
+        Whether a point carried velocities, accelerations or efforts.
+
+    """
+    given = list(msg.joint_names)
+    if not given:
+        raise InterfaceError('goal names no joints')
+    if len(set(given)) != len(given):
+        raise InterfaceError('goal names a joint twice: %s' % given)
+    unknown = [n for n in given if n not in names]
+    if unknown:
+        raise InterfaceError('goal names unknown joints %s (configured: %s)'
+                             % (unknown, list(names)))
+    count = len(msg.points)
+    if count == 0:
+        raise InterfaceError('goal has no points')
+    if count > max_points:
+        raise InterfaceError('goal has %d points; at most %d'
+                             % (count, max_points))
+    cols = [list(names).index(n) for n in given]
+    targets = np.full((count, len(names)), np.nan)
+    earliest = np.empty(count)
+    ignored = False
+    for p, pt in enumerate(msg.points):
+        if len(pt.positions) != len(given):
+            raise InterfaceError('goal point %d has %d positions for %d '
+                                 'joints' % (p, len(pt.positions),
+                                             len(given)))
+        targets[p, cols] = _finite(pt.positions, 'goal point %d' % p)
+        ns = duration_ns(pt.time_from_start)
+        if ns < 0:
+            raise InterfaceError('goal point %d: negative time_from_start'
+                                 % p)
+        earliest[p] = ns * 1e-9
+        ignored |= bool(len(pt.velocities) or len(pt.accelerations)
+                        or len(pt.effort))
+    return targets, earliest, ignored
+
+
+def pack_goal_status(records, stamp_of):
+    """Pack goal records (``core.goals.GoalRecord``) as a GoalStatusArray."""
+    msg = GoalStatusArray()
+    out = []
+    for rec in records:
+        st = GoalStatus()
+        st.goal_info.goal_id.uuid = list(rec.goal_id)
+        st.goal_info.stamp = to_time(stamp_of(rec))
+        st.status = GOAL_STATUS[rec.state]
+        out.append(st)
+    msg.status_list = out
+    return msg
+
+
+def pack_goal_event(rec, node, values):
+    """
+    Pack one goal's change as a DiagnosticStatus: id, state and timing.
+
+    ``name`` is the goal id (UUID text), ``message`` the state and reason,
+    ``values`` the figures (switch sample, planned end time, method, ...).
+    """
+    st = DiagnosticStatus()
+    st.level = (DiagnosticStatus.WARN if rec.state in ('rejected', 'aborted')
+                else DiagnosticStatus.OK)
+    st.name = str(uuid.UUID(bytes=bytes(rec.goal_id)))
+    st.message = rec.state + (': ' + rec.reason if rec.reason else '')
+    st.hardware_id = node
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return st
 
 
 # -- fine grid -----------------------------------------------------------------

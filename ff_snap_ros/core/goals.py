@@ -516,7 +516,8 @@ def _check_inputs(goal, current, bounds, limits):
     return targets
 
 
-def plan_goal(reference, goal, t_s, bounds, limits=None):
+def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
+              quantize=False):
     """
     Plan a goal that takes effect at ``t_s`` (module docstring).
 
@@ -533,6 +534,9 @@ def plan_goal(reference, goal, t_s, bounds, limits=None):
     limits : (array_like, array_like), optional
         Per-joint position range; targets outside are rejected, and the
         motion is kept inside (conservative check).
+    ts, quantize
+        Whole-sample segments for the moves (see ``trajectory.plan``);
+        stops and stretched moves are not quantised.
 
     Returns
     -------
@@ -551,7 +555,7 @@ def plan_goal(reference, goal, t_s, bounds, limits=None):
     try:
         new, begin, arrival, method, tried = _first_move(
             old, targets[0] - current, t_s, t_s + goal.earliest[0], bounds,
-            limits)
+            limits, dict(ts=ts, quantize=quantize))
     except (ValueError, RuntimeError) as exc:
         raise GoalRejected('no plan: %s' % exc) from None
     arrivals = [arrival]
@@ -560,7 +564,8 @@ def plan_goal(reference, goal, t_s, bounds, limits=None):
         try:
             profs = tr.plan_phase_synchronized(
                 targets[i] - targets[i - 1], bounds,
-                duration=t_s + goal.earliest[i] - arrival)
+                duration=t_s + goal.earliest[i] - arrival, ts=ts,
+                quantize=quantize)
         except (ValueError, RuntimeError) as exc:
             raise GoalRejected('no plan for point %d: %s' % (i, exc)) \
                 from None
@@ -575,14 +580,15 @@ def plan_goal(reference, goal, t_s, bounds, limits=None):
                     targets=targets, method=method, candidates=tried)
 
 
-def _stop_then_move(old, delta, t_s, earliest, bounds):
+def _stop_then_move(old, delta, t_s, earliest, bounds, grid):
     """Candidate: every joint stops (snap-limited), then all move together."""
     x = old.evaluate(np.array([t_s]))[:, 0, :]              # (J, 5)
     stops = [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
     t_stop = max(p.duration for p in stops)
     rest = x[:, 0] + np.array([p.distance for p in stops])
     profs = tr.plan_phase_synchronized(
-        old.ends + delta - rest, bounds, duration=earliest - t_s - t_stop)
+        old.ends + delta - rest, bounds, duration=earliest - t_s - t_stop,
+        **grid)
     seqs = [tr.Sequence(x[jj, 0], [stops[jj], profs[jj]],
                         [t_stop - stops[jj].duration, 0.0], t_s)
             for jj in range(len(x))]
@@ -600,7 +606,7 @@ def _synced(lead, delta, least):
     return [tr.scaled(lead, p) for p in delta]
 
 
-def _first_move(old, delta, t_s, earliest, bounds, limits):
+def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     """
     Plan the first point's move: (reference, begin, arrival, method, tried).
 
@@ -611,7 +617,7 @@ def _first_move(old, delta, t_s, earliest, bounds, limits):
     """
     old_end = max(old.motion_end, t_s)
     lead_ix = int(np.argmax(np.abs(delta)))
-    lead = tr.plan(delta[lead_ix], *bounds)
+    lead = tr.plan(delta[lead_ix], *bounds, **grid)
 
     def superposed(t_q, prof=lead):
         least = earliest - t_q
@@ -634,7 +640,8 @@ def _first_move(old, delta, t_s, earliest, bounds, limits):
                       None))
     ref, arrive = superposed(old_end)
     queue.append((arrive, 4, 'after', old_end, ref))
-    stop_ref, stop_arrive = _stop_then_move(old, delta, t_s, earliest, bounds)
+    stop_ref, stop_arrive = _stop_then_move(old, delta, t_s, earliest, bounds,
+                                            grid)
     queue.append((stop_arrive, 1, 'stop', t_s, stop_ref))
     queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
                   None))
@@ -651,7 +658,8 @@ def _first_move(old, delta, t_s, earliest, bounds, limits):
                 head = _headroom(old, delta, t_s, bounds)
                 if head is None:
                     continue
-                ref, arrive = superposed(t_s, tr.plan(delta[lead_ix], *head))
+                ref, arrive = superposed(t_s, tr.plan(delta[lead_ix], *head,
+                                                      **grid))
                 if queue and arrive > queue[0][0]:
                     # Its true arrival is later: back in line.
                     queue.append((arrive, rank, method, t_q, ref))
@@ -680,7 +688,7 @@ def _headroom(old, delta, t_s, bounds):
     return tuple(head) if np.all(head > 0) else None
 
 
-def replay(base, goals, ts, bounds, limits=None):
+def replay(base, goals, ts, bounds, limits=None, quantize=False):
     """
     Rebuild the reference from goals accepted at known samples (offline).
 
@@ -693,7 +701,7 @@ def replay(base, goals, ts, bounds, limits=None):
         order of acceptance.
     ts : float
         Control period [s].
-    bounds, limits
+    bounds, limits, quantize
         As :func:`plan_goal`.
 
     Returns
@@ -704,7 +712,8 @@ def replay(base, goals, ts, bounds, limits=None):
     ref = GoalReference(base)
     plans = []
     for k, goal in goals:
-        plan = plan_goal(ref, goal, k * ts, bounds, limits)
+        plan = plan_goal(ref, goal, k * ts, bounds, limits, ts=ts,
+                         quantize=quantize)
         ref = plan.reference
         plans.append(plan)
     return ref, plans

@@ -49,3 +49,10 @@ CONTROLLER = dict(bandwidth=8.0, alpha=3.0, beta=5.0)
 #: Reference samples trajectory_node publishes ahead of the due sample:
 #: twice the highest mr order of the default basis (4).
 PREVIEW = 8
+
+#: Runtime goals switch on multiples of this many samples from the
+#: reference's start, so the mr differentiator's lifted frames (n = 2 for
+#: acceleration, n = 4 for snap; 4 is their lcm) stay aligned with the
+#: moves: a move that starts between frames loses mr's exactness (3.4x the
+#: RMS error for an odd start sample, measured in test_goals_node).
+GOAL_FRAME = 4

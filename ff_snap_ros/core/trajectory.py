@@ -1002,7 +1002,8 @@ def _end_from(state, segs):
     return x, v, a, jk
 
 
-def plan_phase_synchronized(distances, bounds, duration=None):
+def plan_phase_synchronized(distances, bounds, duration=None, ts=None,
+                            quantize=False):
     """
     Plan moves of several joints on one time base: scaled copies.
 
@@ -1022,6 +1023,10 @@ def plan_phase_synchronized(distances, bounds, duration=None):
         ``(v, a, j, d)`` shared by every joint.
     duration : float, optional
         Least duration [s] (an earliest arrival).
+    ts, quantize
+        See :func:`plan`: the lead's segments are whole samples, and so
+        are the copies' (scaling keeps the durations); a stretch to
+        ``duration`` does not keep them whole.
 
     Returns
     -------
@@ -1033,7 +1038,7 @@ def plan_phase_synchronized(distances, bounds, duration=None):
     if not len(distances):
         raise ConfigurationError('distances must not be empty')
     lead = int(np.argmax(np.abs(distances)))
-    prof = plan(distances[lead], *bounds)
+    prof = plan(distances[lead], *bounds, ts=ts, quantize=quantize)
     if duration is not None and duration > prof.duration:
         prof = _stretched(prof, float(duration))
     if prof.distance == 0.0:

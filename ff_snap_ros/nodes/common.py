@@ -25,8 +25,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 
 from ff_snap_ros.core.errors import ConfigurationError
 
-__all__ = ['DATA_QOS', 'INPUT_QOS', 'drain', 'make_executor',
-           'matched_endpoints', 'result', 'run', 'spin_until']
+__all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
+           'drain', 'make_executor', 'matched_endpoints', 'result', 'run', 'spin_until']
 
 #: The loop's own topics: reliable, keep-last 200 and transient-local, so
 #: that no sample of the lockstep loop is lost -- not even one published
@@ -42,6 +42,24 @@ DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
 INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+
+#: Runtime goals in (trajectory_node ``goal``): reliable, volatile (any
+#: publisher is compatible) and a short queue: a goal is planned right
+#: after the next tick, so a burst beyond this depth is dropped by DDS.
+GOAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+#: ``goal_status`` as an action server publishes it (rcl_action's status
+#: QoS): reliable, transient-local, depth 1, so a late reader gets it.
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+#: ``goal_events``: every change, the last 100 kept for late readers.
+EVENTS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 _INFRA_TOPICS = ('/rosout', '/parameter_events', '/clock', '/diagnostics')
 

@@ -21,6 +21,22 @@ Topics (relative, remappable)
     grid of period k (for the logger).
     ``joint_states`` (in, JointState): the measurement, in
     ``sync:=measurement`` mode only (the lockstep handshake).
+    ``goal`` (in, JointTrajectory): a runtime goal, the type
+    ros2_controllers' JointTrajectoryController takes on its topic.
+    ``goal_status`` (out, action_msgs/GoalStatusArray): every goal's
+    state, with its UUID and acceptance stamp (latched, depth 1).
+    ``goal_events`` (out, diagnostic_msgs/DiagnosticStatus): one message
+    per change of a goal: its UUID, the state and reason, the switch
+    sample and the planned end time.
+
+Runtime goals.  A goal is planned right after the tick that receives it
+(so planning never delays a sample) and takes effect at the first sample
+not yet published: the preview is the goal's latency.  Targets are
+absolute positions; unnamed joints hold their current targets.  A goal
+during a move preempts it, C^3 at the switch and within the bounds
+(:mod:`ff_snap_ros.core.goals`).  The reference stays one continuous
+stream: nothing downstream restarts.  ``~/reset`` aborts the goals and
+restarts the planned ``moves``.
 
 Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
 (wall time, or sim time with ``use_sim_time``); the reference starts at the
@@ -35,18 +51,24 @@ change is rejected with the reason; the node keeps its reference).  An
 accepted change takes effect at the next ``~/reset``.
 """
 
+import collections
+import math
 import time
 
+from action_msgs.msg import GoalStatusArray
+from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
-from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
 from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
-from ff_snap_ros.nodes.common import DATA_QOS, result
+from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS, result,
+                                      STATUS_QOS)
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           per_joint_list)
 
@@ -85,8 +107,21 @@ PARAMETERS = ParameterTable(
           '(Ts/2: the half-sample baseline).', low=-1.0, high=1.0),
     Param('sync', 'timer', "'timer' (ROS clock) or 'measurement' (lockstep"
           ' handshake on joint_states).'),
+    Param('goal_frame', paper.GOAL_FRAME, 'Goals switch on multiples of '
+          'this many samples from the reference start (the mr frames: 4 '
+          'for orders 2 and 4).', low=1, high=1000, read_only=False),
+    per_joint_list('position_min', -math.inf, 'Lowest goal target per '
+                   'joint [unit]; the motion to it stays above too.',
+                   -math.inf, math.inf, read_only=False),
+    per_joint_list('position_max', math.inf, 'Highest goal target per '
+                   'joint [unit]; the motion to it stays below too.',
+                   -math.inf, math.inf, read_only=False),
     PLAN,
 )
+
+#: Goals received and not yet planned (they are planned after the next
+#: tick); one more is rejected.
+MAX_PENDING = 8
 
 SYNCS = ('timer', 'measurement')
 
@@ -147,8 +182,13 @@ class TrajectoryNode(LoopNode):
         if self.sync not in SYNCS:
             raise ConfigurationError('sync must be one of %s, got %r'
                                      % (SYNCS, self.sync))
-        self.reference = reference_from(p, self.ts)
+        self.base = reference_from(p, self.ts)
+        self.reference = gl.GoalReference(self.base)
         self._next_reference = None
+        self.goals = gl.GoalTracker()
+        self._pending = collections.deque()
+        self._accepted = 0
+        self._told_ignored = False
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
                                          DATA_QOS)
@@ -161,6 +201,12 @@ class TrajectoryNode(LoopNode):
                                                          / self.substeps)
         self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
                                     self.substeps)
+        self.create_subscription(JointTrajectory, 'goal', self._on_goal,
+                                 GOAL_QOS)
+        self.pub_status = self.create_publisher(GoalStatusArray,
+                                                'goal_status', STATUS_QOS)
+        self.pub_events = self.create_publisher(DiagnosticStatus,
+                                                'goal_events', EVENTS_QOS)
         if self.sync == 'measurement':
             self.create_subscription(JointState, 'joint_states',
                                      self._on_measurement, DATA_QOS)
@@ -174,8 +220,11 @@ class TrajectoryNode(LoopNode):
     @classmethod
     def endpoints(cls, params):
         """Publish r with preview and on the fine grid; read y if synced."""
-        subs = ('joint_states',) if params['sync'] == 'measurement' else ()
-        return ('reference', 'reference_fine'), subs
+        subs = ('goal',)
+        if params['sync'] == 'measurement':
+            subs += ('joint_states',)
+        return ('reference', 'reference_fine', 'goal_status',
+                'goal_events'), subs
 
     def _plan_values(self, overrides=None):
         values = {n: self.get_parameter(n).value for n in PLAN_PARAMS}
@@ -203,8 +252,14 @@ class TrajectoryNode(LoopNode):
     def on_reset(self):
         """Restart the reference (the accepted new one, if any)."""
         if self._next_reference is not None:
-            self.reference = self._next_reference
+            self.base = self._next_reference
             self._next_reference = None
+        self.reference = gl.GoalReference(self.base)
+        while self._pending:
+            gid, _ = self._pending.popleft()
+            self._publish_goals(self.goals.reject(
+                gid, self._now_ns(), 'reset before it was planned'))
+        self._publish_goals(self.goals.abort('~/reset'))
         self.epoch = None
         self.published = None
         self.last_tick = None
@@ -251,6 +306,117 @@ class TrajectoryNode(LoopNode):
         for i, kk in enumerate(periods):
             self.pub_fine.publish(self._fine.pack(
                 kk, x[i * n:(i + 1) * n, :, :3]))
+        self._publish_goals(self.goals.advance((k - self.epoch) * self.ts))
+        while self._pending:
+            self._plan(*self._pending.popleft())
+
+    # -- goals -------------------------------------------------------------
+
+    def _now_ns(self):
+        return self.get_clock().now().nanoseconds
+
+    def _on_goal(self, msg):
+        gid, _ = itf.goal_id_of(msg)
+        try:
+            targets, earliest, ignored = itf.unpack_goal(
+                msg, self.joints, gl.MAX_POINTS)
+            goal = gl.Goal(targets, earliest)
+            if self.goals.known(gid) or any(g == gid for g, _ in
+                                            self._pending):
+                # Not recorded: the id belongs to the earlier goal.
+                self.reject('goal', 'goal id already used')
+                self.pub_events.publish(itf.pack_goal_event(
+                    gl.GoalRecord(gid, self._now_ns(), 'rejected',
+                                  'goal id already used'),
+                    self.get_fully_qualified_name(), {}))
+                return
+            if len(self._pending) >= MAX_PENDING:
+                raise GoalRejected('%d goals already wait to be planned'
+                                   % MAX_PENDING)
+        except (itf.InterfaceError, GoalRejected) as exc:
+            self._reject_goal(gid, str(exc))
+            return
+        if ignored and not self._told_ignored:
+            self._told_ignored = True
+            self.get_logger().info(
+                'goal velocities, accelerations and efforts are ignored: '
+                'the planner sets them (docs/interfaces.md)')
+        self._pending.append((gid, goal))
+
+    def _reject_goal(self, gid, reason):
+        self.reject('goal', reason)
+        self._publish_goals(self.goals.reject(gid, self._now_ns(), reason))
+
+    def switch_sample(self):
+        """
+        Return the first sample (relative) a goal planned now may change.
+
+        The first sample not yet published (later by the time shift, if
+        positive), rounded up to a multiple of ``goal_frame``.
+        """
+        first = self.published + 1 - self.epoch
+        if self.time_shift > 0:
+            first += int(math.ceil(self.time_shift / self.ts))
+        frame = self.get_parameter('goal_frame').value
+        return -(-first // frame) * frame
+
+    def _plan(self, gid, goal):
+        """Plan one goal at the next unpublished sample, or reject it."""
+        k_rel = self.switch_sample()
+        p = {n: self.get_parameter(n).value for n in
+             ('v', 'a', 'j', 'd', 'position_min', 'position_max',
+              'quantize')}
+        t0 = time.perf_counter()
+        try:
+            plan = gl.plan_goal(self.reference, goal, k_rel * self.ts,
+                                (p['v'], p['a'], p['j'], p['d']),
+                                (p['position_min'], p['position_max']),
+                                ts=self.ts, quantize=p['quantize'])
+        except GoalRejected as exc:
+            self._reject_goal(gid, str(exc))
+            return
+        planning = time.perf_counter() - t0
+        # Nothing before the first instant still to evaluate is needed.
+        keep = (self.last_tick + 1 - self.epoch) * self.ts
+        keep = min(keep, (self.published + 1 - self.epoch) * self.ts
+                   + self.time_shift)
+        self.reference = plan.reference.forget_before(keep)
+        self._accepted += 1
+        self._publish_goals(self.goals.accept(gid, self._now_ns(), plan),
+                            plan=plan, k_rel=k_rel, planning=planning)
+        self.get_logger().info(
+            'goal %s accepted: %s, switch at sample %d, arrival in %.3f s'
+            % (gl._uuid_text(gid), plan.method, self.epoch + k_rel,
+               plan.end - plan.switch))
+
+    def _publish_goals(self, changed, plan=None, k_rel=None, planning=None):
+        """Publish the status array and one event per changed goal."""
+        if not changed:
+            return
+        self.pub_status.publish(itf.pack_goal_status(
+            self.goals.records, lambda r: r.received))
+        for rec in changed:
+            values = {'state': rec.state}
+            if rec.state == 'accepted' and plan is not None:
+                ts_ns = self.ts_ns
+                values.update(
+                    switch_sample=self.epoch + k_rel,
+                    switch_sample_relative=k_rel,
+                    end_time_ns=self.epoch * ts_ns + int(round(
+                        plan.end * 1e9)),
+                    end_relative_s=repr(plan.end),
+                    arrivals_relative_s=' '.join(repr(a) for a in
+                                                 plan.arrivals),
+                    method=plan.method, candidates=plan.candidates,
+                    planning_ms='%.3f' % (planning * 1e3))
+            self.pub_events.publish(itf.pack_goal_event(
+                rec, self.get_fully_qualified_name(), values))
+
+    def diagnostic_values(self):
+        """Goals accepted, and the one executing (if any)."""
+        active = [r for r in self.goals.records if r.state in gl.ACTIVE]
+        return {'goals_accepted': self._accepted,
+                'goals_active': len(active)}
 
     def _on_tick(self, k, lateness, skipped):
         """Timer mode: sample k is due; its lateness is on the ROS clock."""
