@@ -149,15 +149,23 @@ def test_exact_check_agrees_with_the_dense_one():
 
 
 def test_preemption_methods_and_costs():
-    """A reversal mid-move stops first; the arrival is far before waiting."""
+    """The figures docs/interfaces.md quotes for a reversal mid-move."""
     ref = hold(1)
+    first = gl.plan_goal(ref, goal([0.05]), 0.0, B)       # the paper's move
+    assert first.end == pytest.approx(0.14)
+    t_s = first.end / 2
+    plan = gl.plan_goal(first.reference, goal([0.0]), t_s, B)
+    assert plan.method == 'immediate'
+    assert plan.end - t_s == pytest.approx(0.14)          # waiting: 0.21
+    assert first.end + tr.plan(0.05, *B).duration - t_s == pytest.approx(0.21)
+    assert tr.plan(0.025, *B).duration == pytest.approx(0.09)   # from rest
+    # A longer move, reversed early: every joint stops, then returns.
     first = gl.plan_goal(ref, goal([0.2]), 0.0, B)
     t_s = 0.3 * first.end
     plan = gl.plan_goal(first.reference, goal([0.0]), t_s, B)
     assert plan.method == 'stop'
-    wait = first.end + tr.plan(0.2, *B).duration
-    assert plan.end < wait - 0.05
     assert isinstance(plan.reference, gl.Spliced)
+    assert plan.end < first.end + tr.plan(0.2, *B).duration - 0.05
 
 
 def test_phase_synchronised_joints_start_and_arrive_together():

@@ -33,3 +33,37 @@ def test_scripted_bringup_example_runs(domain_id, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, 'README.md', 'exec'), {})
     assert os.path.exists(tmp_path / 'runs' / 'mr.json')
+
+
+@pytest.mark.ros
+def test_runtime_goal_example_runs(domain_id, monkeypatch):
+    """The goal example, against trajectory_node started as the README says."""
+    import shlex
+    import subprocess
+
+    from ff_snap_ros import bringup
+    text = open(os.path.join(REPO, 'README.md')).read()
+    section = text[text.index('## Commanding motion at runtime'):]
+    shell = re.search(r'```bash\n(.*?)```', section, re.S).group(1).strip()
+    args = shlex.split(shell)
+    assert args[:3] == ['ros2', 'run', 'ff_snap_ros']
+    code = re.search(r'```python\n(.*?)```', section, re.S).group(1)
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    proc = subprocess.Popen([bringup.executable(args[3])] + args[4:],
+                            env=dict(os.environ), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    import signal
+
+    def too_long(*_):
+        raise TimeoutError('the README goal example did not finish')
+    old = signal.signal(signal.SIGALRM, too_long)
+    signal.alarm(60)                  # the example's loops have no timeout
+    try:
+        exec(compile(code, 'README.md', 'exec'), {})
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+        proc.send_signal(subprocess.signal.SIGINT)
+        out = proc.communicate(timeout=20)[0].decode()
+    assert proc.returncode == 0, out
+    assert 'accepted' in out
