@@ -321,6 +321,59 @@ def test_inputs_at_arbitrary_instants_equal_piecewise_expm_to_1e12():
     assert plant.counters.max_input_phase_ns > 0
 
 
+def test_true_state_is_output_rate_and_held_input_at_k_ts():
+    """true_state(k): y, y' (= C A x) and the input held at k Ts, exact."""
+    plants = make_plants(2, saturation=0.4)
+    plant = rt.RealtimePlant(make_plants(2, saturation=0.4))
+    rng = np.random.default_rng(3)
+    # Inputs at random instants, one exactly on k Ts (it counts from
+    # there), one just after k Ts (it must not), some beyond saturation.
+    times = sorted({0, 3 * TS_NS, 5 * TS_NS + 7, *rng.integers(
+        1, 12 * TS_NS, 14).tolist()})
+    events = [(int(t), rng.uniform(-0.6, 0.6, 2)) for t in times]
+    x = np.array([s.x for s in plants.sims])
+    u, t, expect = np.zeros(2), 0, {}
+    for t_ev, u_ev in events + [(12 * TS_NS + 1, None)]:
+        for k in range(-(-t // TS_NS), 12):
+            if k * TS_NS >= t_ev:
+                break
+            row = []
+            for j, s in enumerate(plants.sims):
+                a, b, c = s.model.state_space()
+                phi, gam = pl.zoh(a, b, (k * TS_NS - t) / 1e9)
+                xk = phi @ x[j] + gam * u[j]
+                row.append((c @ xk, c @ a @ xk, u[j]))
+            expect[k] = np.array(row).T
+        for j, s in enumerate(plants.sims):
+            a, b, _ = s.model.state_space()
+            phi, gam = pl.zoh(a, b, (t_ev - t) / 1e9)
+            x[j] = phi @ x[j] + gam * u[j]
+        t = t_ev
+        if u_ev is not None:
+            u = np.clip(u_ev, -0.4, 0.4)
+    got = {}
+    for t_ev, u_ev in events:
+        while (max(got, default=-1) + 1) * TS_NS < t_ev:
+            k = max(got, default=-1) + 1    # sample k after a later input
+            got[k] = np.array(plant.true_state(k))
+        plant.input(t_ev, u_ev)
+    for k in range(max(got) + 1, 12):
+        got[k] = np.array(plant.true_state(k))
+    assert sorted(got) == sorted(expect) == list(range(12))
+    for k in range(12):
+        scale = np.abs(expect[k]).max(axis=1, keepdims=True) + 1e-300
+        assert np.all(np.abs(got[k] - expect[k]) <= 1e-12 * scale), k
+    on_grid = dict(events)[3 * TS_NS]
+    np.testing.assert_array_equal(got[3][2], np.clip(on_grid, -0.4, 0.4))
+    np.testing.assert_array_equal(got[5][2], expect[5][2])
+    assert np.abs(got[11][1]).max() > 0
+    late = rt.RealtimePlant(make_plants(2))
+    late.input(TS_NS // 2, [0.3, 0.3])            # started mid-period 0
+    pos, vel, eff = late.true_state(0)             # before the start
+    assert (pos.tolist(), vel.tolist(), eff.tolist()) == (
+        [0.0, 0.1], [0.0, 0.0], [0.0, 0.0])
+
+
 def test_late_input_is_counted_and_time_never_goes_back():
     """An input stamped before the state time is applied from it."""
     plant = rt.RealtimePlant(make_plants(1))
@@ -367,7 +420,7 @@ def test_memory_is_bounded_over_a_long_run():
     """Buffers keep their size and identity; unread periods are dropped."""
     plant = rt.RealtimePlant(make_plants(3), capacity=4)
     buffers = [plant._values, plant._period, plant._fill, plant._dt,
-               plant._dt_ns, plant.x, plant.u]
+               plant._dt_ns, plant.x, plant.u, plant._rate0, plant._u0]
     shapes = [b.shape for b in buffers]
     u = move_input(2000, 3)
     plant.start(0)
@@ -379,7 +432,7 @@ def test_memory_is_bounded_over_a_long_run():
     assert [b.shape for b in buffers] == shapes
     assert all(a is b for a, b in zip(buffers, [
         plant._values, plant._period, plant._fill, plant._dt, plant._dt_ns,
-        plant.x, plant.u]))
+        plant.x, plant.u, plant._rate0, plant._u0]))
     c = plant.counters
     assert len(vars(plant)) == len(vars(rt.RealtimePlant(make_plants(3))))
     pending = len(plant.completed())

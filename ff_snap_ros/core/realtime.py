@@ -44,7 +44,8 @@ object with ``m``, ``viscous``, ``k``, ``zeta`` and ``omega`` as
 
 Real time.  :class:`RealtimePlant` is the plant of the real-time mode: J
 joints, the state time in integer nanoseconds, the held input, the fine
-grid of every period in a fixed ring buffer, the sample outputs y[k] and
+grid of every period in a fixed ring buffer, the sample outputs y[k] (and,
+for a hardware interface, the velocity and the held input at ``k Ts``) and
 the counters a deadline report wants.  It does no I/O: it takes integer
 nanoseconds and numpy arrays.
 """
@@ -117,6 +118,9 @@ class ModalPropagator:
         State dimension n = 2 + 2 M per joint.
     c : ndarray, shape (n,)
         Output row: ``y = c @ x``.
+    c_rate : ndarray, shape (n,)
+        Output-rate row: ``y' = c_rate @ x`` (the sum of the rigid-body
+        and modal velocities).
 
     """
 
@@ -192,6 +196,8 @@ class ModalPropagator:
         self._series_t = self._series_t.ravel()
         self.c = np.zeros(self.order)
         self.c[0::2] = 1.0
+        self.c_rate = np.zeros(self.order)
+        self.c_rate[1::2] = 1.0
 
     # -- the closed forms ----------------------------------------------------
 
@@ -412,7 +418,8 @@ class RealtimePlant:
     buffer of ``capacity`` periods, from which :meth:`completed` hands out
     every complete period once.  :meth:`sample` gives y[k], the output at
     ``k Ts`` exactly, measured with the :class:`~.plant.PlantSimulator`
-    semantics (quantisation, seeded noise per joint).  Memory is fixed at
+    semantics (quantisation, seeded noise per joint); :meth:`true_state`
+    the output, its rate and the held input at ``k Ts``.  Memory is fixed at
     construction and the work per fine point does not depend on the run
     length.
 
@@ -468,6 +475,9 @@ class RealtimePlant:
         # Preallocated: the ring of fine values, the interval scratch, the
         # state and the held input.
         self._values = np.zeros((r, n, self.n_joints))
+        # Output rate and held input at each period's start (fine point 0).
+        self._rate0 = np.zeros((r, self.n_joints))
+        self._u0 = np.zeros((r, self.n_joints))
         self._period = np.full(r, -1, dtype=np.int64)
         self._fill = np.zeros(r, dtype=np.int64)
         self._got_input = np.zeros(r, dtype=bool)
@@ -606,6 +616,10 @@ class RealtimePlant:
             if self._period[slot] != period:
                 self._open(period, slot)
             self._values[slot, i:i + take] = y[done:done + take]
+            if i == 0:                      # the period's start, k Ts
+                np.dot(xs[done], self.propagator.c_rate,
+                       out=self._rate0[slot])
+                self._u0[slot] = self.u
             self._fill[slot] += take
             if self._fill[slot] == n:
                 self._complete(period, slot)
@@ -670,25 +684,41 @@ class RealtimePlant:
 
     # -- samples -------------------------------------------------------------
 
-    def true_sample(self, k):
+    def true_state(self, k):
         """
-        Return the true output at ``k Ts`` exactly, shape (J,).
+        Return the output, its rate and the held input at ``k Ts`` exactly.
 
         Propagates to ``k Ts`` if the state is earlier; if it is later (an
-        input arrived after ``k Ts``), the recorded fine point is used.
+        input arrived after ``k Ts``), the values recorded at the period's
+        start are used.  The input is the one held from ``k Ts`` on (an
+        input arriving exactly then counts); before the start it is 0.
+
+        Returns
+        -------
+        position, velocity, effort : ndarray, shape (J,)
+            True output [unit], ``y'`` [unit/s] and the applied (saturated)
+            input [N].
+
         """
         k = _ns('k', k)
         t_k = k * self.ts_ns
         self.advance(t_k)
         if t_k == self.t_ns:
-            return self.outputs()
+            return self.outputs(), self.x @ self.propagator.c_rate, \
+                self.u.copy()
         if t_k < self.t0_ns:
-            return self._x0 @ self.propagator.c
+            return self._x0 @ self.propagator.c, \
+                self._x0 @ self.propagator.c_rate, np.zeros(self.n_joints)
         slot = k % self.capacity
         if self._period[slot] != k or self._fill[slot] < 1:
             raise ValueError('k: sample %d is older than the %d periods '
                              'kept' % (k, self.capacity))
-        return self._values[slot, 0].copy()
+        return self._values[slot, 0].copy(), self._rate0[slot].copy(), \
+            self._u0[slot].copy()
+
+    def true_sample(self, k):
+        """Return the true output at ``k Ts`` exactly, shape (J,)."""
+        return self.true_state(k)[0]
 
     def sample(self, k):
         """
