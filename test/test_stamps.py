@@ -13,9 +13,9 @@
 # limitations under the License.
 
 
-"""core.stamps.StampGate: a far-off stamp is refused, a real jump followed."""
+"""core.stamps: a far-off stamp is refused, a real jump followed."""
 
-from ff_snap_ros.core.stamps import StampGate
+from ff_snap_ros.core.stamps import ArrivalStampCheck, StampGate
 
 
 def test_window_and_refusal():
@@ -45,3 +45,18 @@ def test_scattered_far_stamps_never_confirm():
     for k in (10 ** 6, 10 ** 9, 10 ** 6 + 500, 3 * 10 ** 9):
         assert g.check(k) is not None
     assert g.last == 0
+
+
+def test_arrival_stamps_are_checked_against_the_arrival_instant():
+    c = ArrivalStampCheck(window_ns=10 ** 9)
+    now = 1_700_000_000 * 10 ** 9 + 123
+    assert c.check(now - 2_000_000, now) is None     # 2 ms transport
+    assert c.check(now + 500, now + 1000) is None     # any phase: no grid
+    assert c.check(0, now) is None                    # zero: "now"
+    assert 'not the same clock' in c.check(12 * 10 ** 9, now)   # sim time
+    assert 'not the same clock' in c.check(now + 2 * 10 ** 9, now)
+    assert 'out of order' in c.check(now - 1_000_000, now + 2000)
+    assert c.check(now + 600, now + 3000) is None     # newer again
+    assert c.refused == 3 and c.last == now + 600
+    c.reset()
+    assert c.check(now - 1_000_000, now) is None

@@ -14,7 +14,7 @@
 
 
 """
-Plausibility of sample indices: one far-off stamp must not derail a stream.
+Plausibility of stamps: one far-off stamp must not derail a stream.
 
 A node that follows a stream of stamped samples (k = stamp / Ts) keeps the
 index it is at.  A message whose index lies within ``[last - behind, last
@@ -24,11 +24,16 @@ notion of "now" there and freeze it, or make it allocate the samples in
 between -- unless ``confirm`` consecutive messages agree on the new place
 (each within ``ahead`` after the previous): then the stream has really
 moved (a node restarted, a new run's indices), and the gate follows it.
+
+Stamps off the grid.  A command stamped with its sender's own ``now()``
+(ros2_control's topic-based hardware interface) takes effect when it
+arrives, so its stamp is not an index; :class:`ArrivalStampCheck` only
+asks it to be plausible against the arrival instant.
 """
 
 from .checks import integer
 
-__all__ = ['StampGate']
+__all__ = ['ArrivalStampCheck', 'StampGate']
 
 
 class StampGate:
@@ -86,3 +91,52 @@ class StampGate:
         return ('sample %d is %+d samples from the stream (at %d; window '
                 '-%d/+%d)' % (k, k - self.last, self.last, self.behind,
                               self.ahead))
+
+
+class ArrivalStampCheck:
+    """
+    Plausibility of a stamp that is not on the sample grid.
+
+    The message acts from its arrival; its stamp (the sender's ``now()``)
+    is checked, not used.  A zero stamp means "now" (a hand-published
+    message) and passes.  Otherwise the stamp must lie within
+    ``window_ns`` of the arrival instant -- further away, the sender's
+    clock is not ours (sim time against wall time) or the message is stale
+    -- and must not be older than the last stamp accepted: an older
+    command arriving late (another publisher, a reordering) must not
+    replace a newer one.
+
+    Parameters
+    ----------
+    window_ns : int
+        Largest ``|stamp - arrival|`` [ns], >= 1.
+
+    """
+
+    def __init__(self, window_ns):
+        self.window_ns = integer('window_ns', window_ns)
+        self.reset()
+
+    def reset(self):
+        """Forget the last stamp accepted."""
+        self.last = None
+        self.refused = 0
+
+    def check(self, stamp_ns, arrival_ns):
+        """Return None if ``stamp_ns`` is plausible (and note it), else why."""
+        stamp_ns, arrival_ns = int(stamp_ns), int(arrival_ns)
+        if stamp_ns == 0:
+            return None
+        off = stamp_ns - arrival_ns
+        if abs(off) > self.window_ns:
+            self.refused += 1
+            return ('stamp %.6f s is %+.3f s from its arrival (window '
+                    '%.3f s): not the same clock, or stale'
+                    % (stamp_ns * 1e-9, off * 1e-9, self.window_ns * 1e-9))
+        if self.last is not None and stamp_ns < self.last:
+            self.refused += 1
+            return ('stamp %.6f s is %.6f s older than the last accepted '
+                    'command: out of order' % (stamp_ns * 1e-9,
+                                               (self.last - stamp_ns) * 1e-9))
+        self.last = stamp_ns
+        return None
