@@ -47,6 +47,16 @@ effort command (std_msgs/Float64MultiArray)
     one value per joint in the configured joint order, empty layout: what
     ros2_control's ``effort_controllers/JointGroupEffortController`` (a
     forward command controller) accepts on ``~/commands``.
+joint command (sensor_msgs/JointState)
+    what ros2_control's ``joint_state_topic_hardware_interface`` publishes
+    for joints whose one command interface is effort: ``name`` = the
+    joints of the ``<ros2_control>`` tag in its order, ``effort[i]`` for
+    ``name[i]``, ``position`` and ``velocity`` empty, ``header.stamp`` =
+    the sender's ``now()`` (not on the sample grid).
+hardware state (sensor_msgs/JointState)
+    what that interface reads back: ``header.stamp = k Ts``, ``name``, and
+    each field it is given (of position, velocity, effort) with one finite
+    value per name; the fields not given are empty.
 """
 
 import math
@@ -62,12 +72,15 @@ from ff_snap_ros.core.errors import InterfaceError
 __all__ = [
     'FinePacker', 'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
     'pack_command',
-    'pack_fine', 'pack_joint_values', 'pack_reference', 'period_ns',
+    'pack_fine', 'pack_hardware_state', 'pack_joint_values', 'pack_reference', 'period_ns',
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_fine',
-    'unpack_joint_values', 'unpack_reference',
+    'unpack_joint_command', 'unpack_joint_values', 'unpack_reference',
 ]
 
 STATE_WIDTH = 5  # r, r', r'', r''', r''''
+
+#: The JointState fields a hardware state may fill, in message order.
+STATE_FIELDS = ('position', 'velocity', 'effort')
 
 
 def period_ns(seconds, name='ts'):
@@ -373,3 +386,72 @@ def unpack_command(msg, joints):
         raise InterfaceError('effort command must have %d values (one per '
                              'joint), got %d' % (joints, len(msg.data)))
     return _finite(msg.data, 'effort command')
+
+
+# -- topic-based hardware (ros2_control joint_state_topic_hardware_interface) --
+
+def pack_hardware_state(names, index, ts_ns, values):
+    """
+    Pack the state a topic-based hardware interface reads, at sample k.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names, J.
+    index : int
+        Sample k (``header.stamp = k Ts``).
+    ts_ns : int
+        Control period [ns].
+    values : mapping
+        ``{field: (J,) values}`` for fields of :data:`STATE_FIELDS`; the
+        interface reads every non-empty field by index, so each has J
+        values and the fields not given stay empty.
+
+    """
+    msg = JointState()
+    msg.header.stamp = to_time(index * ts_ns)
+    msg.name = list(names)
+    for field, vals in values.items():
+        if field not in STATE_FIELDS:
+            raise InterfaceError('state field must be one of %s, got %r'
+                                 % (list(STATE_FIELDS), field))
+        vals = np.asarray(vals, dtype=float).reshape(-1)
+        if vals.size != len(msg.name):
+            raise InterfaceError('%s must have %d values, got %d'
+                                 % (field, len(msg.name), vals.size))
+        setattr(msg, field, _finite(vals, field).tolist())
+    return msg
+
+
+def unpack_joint_command(msg, names):
+    """
+    Validate a topic-based hardware command: ``(stamp_ns, efforts)``.
+
+    ``efforts`` (J,) is in ``names`` order, or None when every effort is
+    NaN: command interfaces that no controller has written yet
+    (ros2_control starts them at NaN, and the interface publishes them).
+
+    Raises
+    ------
+    InterfaceError
+        Unknown, missing or repeated names; position or velocity commands;
+        not one effort per name; some efforts non-finite.
+
+    """
+    perm = name_permutation(msg.name, names)
+    if len(msg.position) or len(msg.velocity):
+        raise InterfaceError(
+            'only effort commands are simulated, got %d position and %d '
+            'velocity values (give every joint one command interface, '
+            'effort)' % (len(msg.position), len(msg.velocity)))
+    if len(msg.effort) != len(msg.name):
+        raise InterfaceError('expected %d effort values (one per name), got'
+                             ' %d' % (len(msg.name), len(msg.effort)))
+    effort = np.asarray(msg.effort, dtype=float)
+    stamp = stamp_ns(msg.header.stamp)
+    if np.all(np.isnan(effort)):
+        return stamp, None
+    effort = _finite(effort, 'effort command')
+    if perm is not None:
+        effort = effort[perm]
+    return stamp, effort

@@ -141,6 +141,60 @@ def test_command_round_trip_and_validation():
         itf.unpack_command(msg, 2)
 
 
+def plugin_command(names, effort, stamp_ns=1_700_000_000_123_456_789):
+    """A command as joint_state_topic_hardware_interface's write() makes it."""
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.header.stamp = itf.to_time(stamp_ns)
+    msg.name = list(names)
+    msg.effort = list(effort)
+    return msg
+
+
+def test_joint_command_in_the_plugin_order():
+    msg = plugin_command(['b', 'a'], [0.5, -0.25])
+    stamp, u = itf.unpack_joint_command(msg, NAMES)
+    assert stamp == 1_700_000_000_123_456_789        # off the grid: fine
+    np.testing.assert_array_equal(u, [-0.25, 0.5])
+    nan = float('nan')
+    assert itf.unpack_joint_command(plugin_command(NAMES, [nan, nan]),
+                                    NAMES)[1] is None  # not written yet
+
+
+@pytest.mark.parametrize('names,effort,extra,reason', [
+    (['a', 'c'], [0.0, 0.0], {}, 'do not match'),
+    (['a'], [0.0], {}, 'do not match'),
+    (['a', 'a'], [0.0, 0.0], {}, 'do not match'),
+    (['a', 'b', 'c'], [0.0] * 3, {}, 'do not match'),
+    (NAMES, [0.0], {}, 'expected 2 effort'),
+    (NAMES, [0.0, 0.0, 0.0], {}, 'expected 2 effort'),
+    (NAMES, [0.0, float('nan')], {}, 'non-finite'),
+    (NAMES, [float('inf'), 0.0], {}, 'non-finite'),
+    (NAMES, [0.0, 0.0], {'position': [0.0, 0.0]}, 'only effort'),
+    (NAMES, [], {'velocity': [0.0, 0.0]}, 'only effort'),
+])
+def test_joint_command_validation(names, effort, extra, reason):
+    msg = plugin_command(names, effort)
+    for field, vals in extra.items():
+        setattr(msg, field, vals)
+    with pytest.raises(InterfaceError, match=reason):
+        itf.unpack_joint_command(msg, NAMES)
+
+
+def test_hardware_state_fills_the_given_fields_for_every_name():
+    msg = itf.pack_hardware_state(NAMES, 4, TS_NS, {
+        'position': [1.0, 2.0], 'velocity': [0.1, 0.2]})
+    assert itf.stamp_ns(msg.header.stamp) == 4 * TS_NS
+    assert list(msg.name) == NAMES and list(msg.effort) == []
+    assert list(msg.velocity) == [0.1, 0.2]
+    for field, vals, reason in (('acceleration', [0.0, 0.0], 'one of'),
+                                ('effort', [0.0], 'must have 2'),
+                                ('effort', [0.0, float('nan')],
+                                 'non-finite')):
+        with pytest.raises(InterfaceError, match=reason):
+            itf.pack_hardware_state(NAMES, 0, TS_NS, {field: vals})
+
+
 def test_interface_errors_are_value_errors_of_their_own_type():
     assert issubclass(InterfaceError, ValueError)
     assert itf.InterfaceError is InterfaceError
