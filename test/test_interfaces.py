@@ -142,7 +142,7 @@ def test_command_round_trip_and_validation():
 
 
 def plugin_command(names, effort, stamp_ns=1_700_000_000_123_456_789):
-    """A command as joint_state_topic_hardware_interface's write() makes it."""
+    """Build a command as joint_state_topic_hardware_interface's write() does."""
     from sensor_msgs.msg import JointState
     msg = JointState()
     msg.header.stamp = itf.to_time(stamp_ns)
