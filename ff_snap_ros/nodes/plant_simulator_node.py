@@ -47,6 +47,23 @@ between input changes by the closed forms of
 :class:`ff_snap_ros.core.realtime.RealtimePlant` (no matrix exponential
 per point).  Coulomb friction and the one-sample delay are lockstep options
 and are refused in real time.
+
+Topic-based hardware (``command_interface:=topic_based``, real time
+only).  The plant takes commands the way ros2_control's
+``joint_state_topic_hardware_interface/JointStateTopicSystem`` sends them
+and publishes the states it reads back, on the plugin's default topics:
+``joint_commands_topic`` (in, JointState, default
+``/robot_joint_commands``): ``name`` in any order, one ``effort`` per name,
+``position`` and ``velocity`` empty; ``joint_states_topic`` (out,
+JointState, default ``/robot_joint_states``): at every sample, the fields
+of ``state_interfaces``, each with one finite value per joint (position =
+y[k] as measured, velocity = y'(k Ts), effort = the input held at k Ts).
+A command acts from its arrival; its stamp (the controller's ``now()``,
+not on the grid) only has to lie within ``stamp_window`` samples of the
+arrival and not be older than the last one accepted (zero: "now").  A
+command whose efforts are all NaN (command interfaces no controller has
+written yet) is counted in ``commands_unset`` and changes nothing.  The
+Float64MultiArray ``effort_command`` is not read in this mode.
 """
 
 import collections
@@ -54,6 +71,9 @@ import math
 import time
 
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import NameValidationException
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                       ReliabilityPolicy)
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -65,6 +85,7 @@ from ff_snap_ros.core import plant as pl
 from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.realtime import RealtimePlant
+from ff_snap_ros.core.stamps import ArrivalStampCheck
 from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
@@ -73,6 +94,20 @@ from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
 
 MODEL = plant_model_group('model.', 'the simulated (true) plant')
 OPTIONS = dataclass_group('options.', pl.PlantOptions)
+
+#: How commands come in (``command_interface``).
+COMMAND_INTERFACES = ('forward_command', 'topic_based')
+
+#: Topic-based commands: the plugin writes them reliable, volatile, depth 1
+#: (``rclcpp::QoS(1)``); a few are kept in case the executor is busy.
+HARDWARE_COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
+
+#: Topic-based states: the plugin reads them best effort
+#: (``rclcpp::SensorDataQoS()``); a reliable, volatile writer serves that
+#: reader and a reliable one (``ros2 topic echo``) alike.
+HARDWARE_STATE_QOS = HARDWARE_COMMAND_QOS
 
 PARAMETERS = ParameterTable(
     TIMING, FINE,
@@ -87,6 +122,26 @@ PARAMETERS = ParameterTable(
     Param('command_transient_local', False, 'Subscribe to effort_command '
           'with transient-local durability (lockstep with feedback_node: no'
           ' command lost at start; needs a transient-local publisher).'),
+    Param('command_interface', 'forward_command', "How commands come in: "
+          "'forward_command' (Float64MultiArray on effort_command, as "
+          "ros2_control's forward command controllers send it) or "
+          "'topic_based' (JointState on joint_commands_topic, states on "
+          "joint_states_topic, as ros2_control's "
+          "joint_state_topic_hardware_interface sends and reads them; needs "
+          "mode:=realtime)."),
+    Param('joint_commands_topic', '/robot_joint_commands', 'topic_based: '
+          'the commands topic (the plugin\'s hardware parameter of this '
+          'name, with its default).'),
+    Param('joint_states_topic', '/robot_joint_states', 'topic_based: the '
+          'states topic (the plugin\'s hardware parameter of this name, '
+          'with its default).'),
+    Param('state_interfaces', ['position', 'velocity', 'effort'],
+          'topic_based: the JointState fields published, each with one '
+          'value per joint; exactly the state_interface entries of the '
+          'joints in the URDF '
+          '(the plugin fails on a field whose interface is missing). '
+          "position = y[k] as measured, velocity = y'(k Ts), effort = the "
+          'input held at k Ts.'),
     Param('max_effort', 1e3, 'Largest plausible |command| [N]: a command '
           'beyond it is rejected (the last valid input is kept), counted '
           'and logged; options.saturation is the actuator limit.', low=0.0,
@@ -123,14 +178,23 @@ class PlantSimulatorNode(LoopNode):
         if self.mode not in ENGINES:
             raise ConfigurationError('mode must be one of %s, got %r'
                                      % (sorted(ENGINES), self.mode))
+        self.command_interface = p['command_interface']
+        if self.command_interface not in COMMAND_INTERFACES:
+            raise ConfigurationError('command_interface must be one of %s, '
+                                     'got %r' % (list(COMMAND_INTERFACES),
+                                                 self.command_interface))
         self.plants = plants_from(p)
         self.pub_y = self.create_publisher(JointState, 'joint_states',
                                            DATA_QOS)
         self.pub_fine = self.create_publisher(JointTrajectory, 'output_fine',
                                               DATA_QOS)
-        self.create_subscription(
-            Float64MultiArray, 'effort_command', self._on_command,
-            DATA_QOS if p['command_transient_local'] else INPUT_QOS)
+        self.pub_hw = None
+        if self.command_interface == 'topic_based':
+            self._topic_based(p)
+        else:
+            self.create_subscription(
+                Float64MultiArray, 'effort_command', self._on_command,
+                DATA_QOS if p['command_transient_local'] else INPUT_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
         self.fine_packer = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
                                           self.substeps)
@@ -140,15 +204,51 @@ class PlantSimulatorNode(LoopNode):
                                % (len(self.joints), self.mode,
                                   self.plants.sims[0].model))
 
+    def _topic_based(self, p):
+        """Read JointState commands and publish hardware states."""
+        if self.mode != 'realtime':
+            raise ConfigurationError(
+                "command_interface 'topic_based' needs mode:=realtime "
+                '(ros2_control sends commands at its own rate and on its own'
+                ' clock: there is no lockstep handshake)')
+        fields = list(p['state_interfaces'])
+        if not fields or len(set(fields)) != len(fields) or not set(
+                fields) <= set(itf.STATE_FIELDS):
+            raise ConfigurationError(
+                'state_interfaces must be distinct names of %s, got %s'
+                % (list(itf.STATE_FIELDS), fields))
+        self.state_fields = [f for f in itf.STATE_FIELDS if f in fields]
+        self.arrivals = ArrivalStampCheck(p['stamp_window'] * self.ts_ns)
+        self.commands_unset = 0
+        try:
+            self.pub_hw = self.create_publisher(
+                JointState, p['joint_states_topic'], HARDWARE_STATE_QOS)
+            self.create_subscription(
+                JointState, p['joint_commands_topic'],
+                self._on_joint_command, HARDWARE_COMMAND_QOS)
+        except NameValidationException as exc:
+            raise ConfigurationError(str(exc).splitlines()[0]) from None
+
     @classmethod
     def endpoints(cls, params):
         """Publish the measurement and the fine grid; read the command."""
+        if params['command_interface'] == 'topic_based':
+            return (('joint_states', 'output_fine',
+                     params['joint_states_topic']),
+                    (params['joint_commands_topic'],))
         return ('joint_states', 'output_fine'), ('effort_command',)
 
     def publish_y(self, k, y):
         """Publish the measurement of sample k."""
         self.pub_y.publish(itf.pack_joint_values(self.joints, k, self.ts_ns,
                                                  y))
+
+    def publish_hardware_state(self, k, position, velocity, effort):
+        """Publish the state of sample k for topic-based hardware."""
+        values = dict(position=position, velocity=velocity, effort=effort)
+        self.pub_hw.publish(itf.pack_hardware_state(
+            self.joints, k, self.ts_ns,
+            {f: values[f] for f in self.state_fields}))
 
     def publish_fine(self, k, values):
         """Publish the true output on the fine grid of period k, (N, J)."""
@@ -164,7 +264,10 @@ class PlantSimulatorNode(LoopNode):
 
     def diagnostic_values(self):
         """Return the engine's counters."""
-        return self.engine.diagnostic_values()
+        out = self.engine.diagnostic_values()
+        if self.pub_hw is not None:
+            out['commands_unset'] = self.commands_unset
+        return out
 
     def _on_command(self, msg):
         try:
@@ -175,6 +278,31 @@ class PlantSimulatorNode(LoopNode):
         if not self.within('command', u, 'max_effort'):
             return                   # the last valid input is kept
         self.engine.command(u)
+
+    def _on_joint_command(self, msg):
+        """Take a command of topic-based hardware (the module docstring)."""
+        now = self.get_clock().now().nanoseconds
+        keep = '; keeping the last valid input'
+        try:
+            stamp, u = itf.unpack_joint_command(msg, self.joints)
+        except itf.InterfaceError as exc:
+            self.reject('command', str(exc) + keep)
+            return
+        if u is not None and not self.within('command', u, 'max_effort'):
+            return
+        reason = self.arrivals.check(stamp, now)
+        if reason is not None:
+            self.reject('command', reason + keep)
+            return
+        if u is None:
+            self.commands_unset += 1
+            if self.commands_unset == 1:
+                self.get_logger().info(
+                    'joint commands carry no value yet (every effort NaN: no'
+                    ' controller has written the command interfaces); '
+                    'holding the last input')
+            return
+        self.engine.command(u, now)
 
 
 class LockstepEngine:
@@ -342,9 +470,10 @@ class RealtimeEngine:
         self.plant.reset()
         return 'plant at rest'
 
-    def command(self, u):
-        """Hold ``u`` from its arrival instant."""
-        now = self.node.get_clock().now().nanoseconds
+    def command(self, u, now=None):
+        """Hold ``u`` from its arrival instant ``now`` [ns, ROS clock]."""
+        if now is None:
+            now = self.node.get_clock().now().nanoseconds
         self.plant.input(now, u)
         self.input_events.append((now, u.copy()))
         self.input_phase.record((now % self.node.ts_ns) * 1e-9)
@@ -362,6 +491,9 @@ class RealtimeEngine:
         k, y = got
         node.steps += 1
         node.publish_y(k, y)
+        if node.pub_hw is not None:
+            _, velocity, effort = self.plant.true_state(k)
+            node.publish_hardware_state(k, y, velocity, effort)
 
     def diagnostic_values(self):
         """Return the real-time plant's counters and input phases."""
