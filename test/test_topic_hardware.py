@@ -149,13 +149,17 @@ def test_plugin_commands_drive_the_plant_and_states_match_the_core(
             sent.append(u)
             pub.publish(plugin_command(probe, [u[1], u[0]]))   # y, x
     timer = probe.create_timer(0.007, controller)
-    spin(executor, lambda: len(node.engine.input_events) >= 25, 20)
+    spin(executor, lambda: len(sent) >= 25, 20)
     timer.cancel()
     n = len(states)
     spin(executor, lambda: len(states) >= n + 10)
     assert node.rejected == 0
-    applied = np.array([u for _, u in node.engine.input_events])
-    np.testing.assert_array_equal(applied, np.array(sent))  # reordered
+    # Reordered into our joint order, in the order sent.  (The plugin's
+    # writer keeps one sample, so a loaded machine may lose a command: the
+    # applied ones are then a subsequence of those sent.)
+    applied = [u.tolist() for _, u in node.engine.input_events]
+    rest = iter([u.tolist() for u in sent])
+    assert len(applied) >= 20 and all(u in rest for u in applied)
     phases = {t % TS_NS for t, _ in node.engine.input_events}
     assert len(phases) > 5                       # not on our sample grid
     k_last = node.engine.plant.k
@@ -189,7 +193,7 @@ def test_plugin_commands_drive_the_plant_and_states_match_the_core(
     last = [m for m in states
             if itf.stamp_ns(m.header.stamp) == k_last * TS_NS][0]
     np.testing.assert_array_equal(
-        [last.effort[last.name.index(j)] for j in JOINTS], sent[-1])
+        [last.effort[last.name.index(j)] for j in JOINTS], applied[-1])
 
 
 def test_fields_follow_state_interfaces(ros, executor):
