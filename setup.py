@@ -29,6 +29,7 @@ setup(
             ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config/paper', glob('config/paper/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

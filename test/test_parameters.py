@@ -80,12 +80,36 @@ def test_coercion_and_ranges():
     assert '    x: 0.5\n' in text
 
 
-def test_paper_params_file_is_current():
+def test_paper_params_files_are_current():
     sys.path.insert(0, os.path.join(REPO, 'tools'))
     import generate
-    with open(os.path.join(REPO, 'config', 'paper_lockstep.yaml')) as f:
-        assert f.read() == generate.paper_lockstep_yaml(), \
-            'config/paper_lockstep.yaml is stale: run tools/generate.py'
+    for rel, text in generate.files().items():
+        with open(os.path.join(REPO, rel)) as f:
+            assert f.read() == text(), \
+                '%s is stale: run tools/generate.py' % rel
+
+
+@pytest.mark.ros
+def test_paper_node_files_reach_renamed_nodes_in_a_namespace(
+        ros, tmp_path, monkeypatch):
+    """config/paper/<node>.yaml (/**) reaches -r __node:=x -r __ns:=/y."""
+    monkeypatch.chdir(tmp_path)       # the logger's default output_dir
+    from ff_snap_ros.core import experiment
+    ctx, _ = ros
+    setup = experiment.paper_setup()
+    for cfg in bringup.node_configs(setup, 'mr'):
+        path = os.path.join(REPO, 'config', 'paper', cfg.exe + '.yaml')
+        node = cfg.kind.node_class()(context=ctx, cli_args=[
+            '--ros-args', '--params-file', path, '-r', '__node:=renamed',
+            '-r', '__ns:=/robot1'])
+        try:
+            assert node.get_fully_qualified_name() == '/robot1/renamed'
+            for name, value in cfg.params.items():
+                if (cfg.exe, name) == ('plant_simulator_node', 'autostart'):
+                    value = True           # the file's one difference
+                assert node.params[name] == value, (cfg.name, name)
+        finally:
+            node.destroy_node()
 
 
 @pytest.mark.ros
