@@ -34,7 +34,7 @@
     input_timeout: 10.0
     samples: 186
     autostart: true
-    command_transient_local: true
+    command_transient_local: false
     model.type: 'modal'
     model.m: 0.0004
     model.k: [-1.0]

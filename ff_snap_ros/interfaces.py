@@ -73,7 +73,8 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
-    'FinePacker', 'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
+    'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_of', 'index_of',
+    'name_permutation', 'set_epoch',
     'pack_command',
     'pack_fine', 'pack_hardware_state', 'pack_joint_values', 'pack_reference', 'period_ns',
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_fine',
@@ -122,6 +123,17 @@ def to_time(ns):
 def _to_duration(ns):
     ns = int(ns)
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def epoch_of(msg):
+    """Return a loop message's epoch id (``header.frame_id``; '' if none)."""
+    return msg.header.frame_id
+
+
+def set_epoch(msg, epoch):
+    """Tag a packed loop message with its epoch id; return it."""
+    msg.header.frame_id = epoch
+    return msg
 
 
 def index_of(ns, step_ns):

@@ -38,6 +38,7 @@ The base of the loop's nodes: what every node of the loop shares.
 
 import collections
 import json
+import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -112,6 +113,11 @@ class LoopNode(Node):
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()
         self._gates = {}
+        # This process's epoch id (restart detection downstream) and the
+        # epoch last seen on each input stream.
+        self.session = uuid.uuid4().hex[:12]
+        self._epochs = {}
+        self.epoch_changes = collections.Counter()
         self.deadlines = DeadlineMonitor(self.ts)
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self.create_service(Trigger, '~/matched', self._on_matched_service)
@@ -193,6 +199,32 @@ class LoopNode(Node):
             return False
         return True
 
+    def new_epoch(self, what, msg):
+        """
+        Return whether input ``what`` comes from a new epoch (a restart).
+
+        Loop messages carry their epoch in ``header.frame_id``
+        (``interfaces.epoch_of``): the plant's run in lockstep, the
+        writer's process otherwise.  When it changes, the writer has
+        restarted or begun a new run: the input's stamp gate is reset (its
+        stamps start anew), the change is counted and logged, and the
+        caller drops what it holds from the old epoch.  The first epoch
+        seen is not a change.
+        """
+        epoch = itf.epoch_of(msg)
+        old = self._epochs.get(what)
+        if old == epoch:
+            return False
+        self._epochs[what] = epoch
+        if old is None:
+            return False
+        self._gates.pop(what, None)
+        self.epoch_changes[what] += 1
+        self.get_logger().info(
+            '%s: new epoch %r (was %r): its writer restarted or began a new '
+            'run; data of the old epoch dropped' % (what, epoch, old))
+        return True
+
     def diagnostic_values(self):
         """Return the node's own figures for /diagnostics (name: number)."""
         return {}
@@ -204,6 +236,8 @@ class LoopNode(Node):
         values.update(('rejected.%s' % k, v)
                       for k, v in sorted(self.counters.items()))
         values['rejected'] = self.rejected
+        values.update(('epoch_changes.%s' % k, v)
+                      for k, v in sorted(self.epoch_changes.items()))
         values.update(self.diagnostic_values())
         status = DiagnosticStatus()
         status.level = bytes([level])

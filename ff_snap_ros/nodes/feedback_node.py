@@ -51,7 +51,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
 from ff_snap_ros.nodes.base import LoopNode, TIMING
-from ff_snap_ros.nodes.common import DATA_QOS
+from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable)
 
@@ -89,8 +89,11 @@ class FeedbackNode(LoopNode):
                                          DATA_QOS)
         self.pub_stamped = self.create_publisher(
             JointState, 'effort_command_stamped', DATA_QOS)
+        # Volatile: a restarted node acts only on live measurements, never
+        # on a transient-local writer's history (r and u_ff are data keyed
+        # by sample, so their history is welcome).
         self.create_subscription(JointState, 'joint_states',
-                                 self._on_measurement, DATA_QOS)
+                                 self._on_measurement, INPUT_QOS)
         self.create_subscription(JointTrajectory, 'reference',
                                  self._on_reference, DATA_QOS)
         if self.use_ff:
@@ -111,6 +114,8 @@ class FeedbackNode(LoopNode):
         self._started = {'reference': False, 'feedforward': False}
         self.waiting = {'reference': 0, 'feedforward': 0}
         self._t_y = None
+        self._epoch = ''                 # the measurement's (the plant's)
+        self._data_epoch = {'reference': None, 'feedforward': None}
         self.get_logger().info('K: %s' % (self.spec,))
 
     @classmethod
@@ -121,11 +126,12 @@ class FeedbackNode(LoopNode):
             subs += ('feedforward_stamped',)
         return ('effort_command', 'effort_command_stamped'), subs
 
-    def on_reset(self):
+    def on_reset(self, keep_inputs=False):
         """Clear the controller state and the buffered inputs."""
         self.controller.reset()
-        self.r.clear()
-        self.u_ff.clear()
+        if not keep_inputs:
+            self.r.clear()
+            self.u_ff.clear()
         self.pending = None
         self.last_k = None
         self.last_u[:] = 0.0
@@ -138,6 +144,7 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
+        self._data(msg, 'reference', self.r)
         if not self.plausible('reference', k0, states.shape[0]):
             return
         if not self.within('reference', states[:, :, 0], 'position_limit'):
@@ -155,6 +162,7 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('feedforward', exc)
             return
+        self._data(msg, 'feedforward', self.u_ff)
         if not self.plausible('feedforward', k):
             return
         if not self.within('feedforward', u, 'max_effort'):
@@ -170,6 +178,16 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
+        old = self._epochs.get('measurement')
+        if self.new_epoch('measurement', msg):
+            # The plant restarted: a new run.  K starts from rest; inputs
+            # that served the old run are dropped, the new run's are kept.
+            self.on_reset(keep_inputs=True)
+            for what, buf in (('reference', self.r),
+                              ('feedforward', self.u_ff)):
+                if self._data_epoch[what] == old:
+                    buf.clear()
+        self._epoch = itf.epoch_of(msg)
         if not self.plausible('measurement', k):
             return
         if not self.within('measurement', y, 'position_limit'):
@@ -197,6 +215,12 @@ class FeedbackNode(LoopNode):
         self.pending = (k, y)
         if not self._try():
             self._arm_wait()
+
+    def _data(self, msg, what, buf):
+        """Drop an input's buffer when its writer starts a new epoch."""
+        if self.new_epoch(what, msg):
+            buf.clear()
+        self._data_epoch[what] = itf.epoch_of(msg)
 
     @staticmethod
     def _trim(buf, keep=2000):
@@ -279,8 +303,9 @@ class FeedbackNode(LoopNode):
             for old in [kk for kk in buf if kk <= k]:
                 del buf[old]
         self.pub.publish(itf.pack_command(self.last_u))
-        self.pub_stamped.publish(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, self.last_u, field='effort'))
+        self.pub_stamped.publish(itf.set_epoch(itf.pack_joint_values(
+            self.joints, k, self.ts_ns, self.last_u, field='effort'),
+            self._epoch))
         # The response time from y[k]'s arrival to u[k] sent.
         self.deadlines.record(time.perf_counter() - self._t_y)
 

@@ -106,6 +106,7 @@ class FeedforwardNode(LoopNode):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self._epoch = ''                 # of the reference being served
         p = self.params
         self.differentiator = dif.differentiator(p['differentiator']).name
         self.orders = ffm.check_orders(p['orders'])
@@ -197,6 +198,9 @@ class FeedforwardNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
+        if self.new_epoch('reference', msg):
+            self.on_reset()                   # trajectory_node restarted
+        self._epoch = itf.epoch_of(msg)
         if not self.plausible('reference', k0, states.shape[0]):
             return
         t0 = time.perf_counter()
@@ -216,8 +220,8 @@ class FeedforwardNode(LoopNode):
         self.values[k] = u
         if len(self.values) > 1000:
             self.values.pop(min(self.values))
-        self.pub_stamped.publish(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, u, field='effort'))
+        self.pub_stamped.publish(itf.set_epoch(itf.pack_joint_values(
+            self.joints, k, self.ts_ns, u, field='effort'), self._epoch))
 
     def _on_tick(self, k, lateness, skipped):
         """Publish u_ff[k] just after k Ts (the timed, phase-locked output)."""

@@ -161,6 +161,7 @@ class LoggerNode(LoopNode):
         self.after_run = 0
         self.runs = 0
         self.writer = None
+        self._ref_epoch = None
         try:
             self._start_run()
         except OSError as exc:
@@ -322,6 +323,9 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
             return
+        if self.new_epoch('reference_fine', msg):
+            self.ref.clear()                  # trajectory_node restarted
+        self._ref_epoch = itf.epoch_of(msg)
         if not self.plausible('reference_fine', k):
             return
         self._record('reference_fine', msg)
@@ -335,6 +339,14 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
+        if self.new_epoch('output_fine', msg):
+            # The plant restarted: its old run ends here (the gap is
+            # between the two runs' files) and a new run begins; reference
+            # periods already tagged with the new run are kept.
+            keep = (dict(self.ref) if self._ref_epoch == itf.epoch_of(msg)
+                    else {})
+            self.on_reset()
+            self.ref.update(keep)
         if not self.plausible('output_fine', k):
             return
         self._record('output_fine', msg)

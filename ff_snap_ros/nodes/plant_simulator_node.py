@@ -120,8 +120,9 @@ PARAMETERS = ParameterTable(
     Param('autostart', True, 'Start when effort_command has a publisher '
           'and joint_states a subscriber.'),
     Param('command_transient_local', False, 'Subscribe to effort_command '
-          'with transient-local durability (lockstep with feedback_node: no'
-          ' command lost at start; needs a transient-local publisher).'),
+          'with transient-local durability.  Off by default: a restarted '
+          'plant would take the writer\'s history (stale commands) as its '
+          'first inputs; the bringup starts the plant only once matched.'),
     Param('command_interface', 'forward_command', "How commands come in: "
           "'forward_command' (Float64MultiArray on effort_command, as "
           "ros2_control's forward command controllers send it) or "
@@ -240,8 +241,8 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_y(self, k, y):
         """Publish the measurement of sample k."""
-        self.pub_y.publish(itf.pack_joint_values(self.joints, k, self.ts_ns,
-                                                 y))
+        self.pub_y.publish(itf.set_epoch(itf.pack_joint_values(
+            self.joints, k, self.ts_ns, y), self.session))
 
     def publish_hardware_state(self, k, position, velocity, effort):
         """Publish the state of sample k for topic-based hardware."""
@@ -252,7 +253,8 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_fine(self, k, values):
         """Publish the true output on the fine grid of period k, (N, J)."""
-        self.pub_fine.publish(self.fine_packer.pack(k, values))
+        self.pub_fine.publish(itf.set_epoch(self.fine_packer.pack(k, values),
+                                            self.session))
 
     def _on_start(self, request, response):
         response.success, response.message = self.engine.start()

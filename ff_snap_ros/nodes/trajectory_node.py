@@ -67,8 +67,8 @@ from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
 from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
-from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS, result,
-                                      STATUS_QOS)
+from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS,
+                                      INPUT_QOS, result, STATUS_QOS)
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           per_joint_list)
 
@@ -207,9 +207,14 @@ class TrajectoryNode(LoopNode):
                                                 'goal_status', STATUS_QOS)
         self.pub_events = self.create_publisher(DiagnosticStatus,
                                                 'goal_events', EVENTS_QOS)
+        # The epoch of what is published: the plant's run in lockstep
+        # (from each measurement), this process otherwise.
+        self.run_epoch = self.session
         if self.sync == 'measurement':
+            # Volatile: a restarted node must not tick on the history of a
+            # transient-local writer, only on live measurements.
             self.create_subscription(JointState, 'joint_states',
-                                     self._on_measurement, DATA_QOS)
+                                     self._on_measurement, INPUT_QOS)
         else:
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.get_logger().info(
@@ -298,14 +303,14 @@ class TrajectoryNode(LoopNode):
         x = self.states(np.concatenate(times))
         if last >= first:
             n_new = last - first + 1
-            self.pub.publish(itf.pack_reference(
-                self.joints, first, self.ts_ns, x[:n_new]))
+            self.pub.publish(itf.set_epoch(itf.pack_reference(
+                self.joints, first, self.ts_ns, x[:n_new]), self.run_epoch))
             self.published = last
             x = x[n_new:]
         n = self.substeps
         for i, kk in enumerate(periods):
-            self.pub_fine.publish(self._fine.pack(
-                kk, x[i * n:(i + 1) * n, :, :3]))
+            self.pub_fine.publish(itf.set_epoch(self._fine.pack(
+                kk, x[i * n:(i + 1) * n, :, :3]), self.run_epoch))
         self._publish_goals(self.goals.advance((k - self.epoch) * self.ts))
         while self._pending:
             self._plan(*self._pending.popleft())
@@ -430,6 +435,9 @@ class TrajectoryNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
+        if self.new_epoch('measurement', msg):
+            self.on_reset()                   # the plant restarted: anew
+        self.run_epoch = itf.epoch_of(msg)
         if not self.plausible('measurement', k):
             return
         t0 = time.perf_counter()
