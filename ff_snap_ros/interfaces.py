@@ -47,6 +47,12 @@ effort command (std_msgs/Float64MultiArray)
     one value per joint in the configured joint order, empty layout: what
     ros2_control's ``effort_controllers/JointGroupEffortController`` (a
     forward command controller) accepts on ``~/commands``.
+controller trajectory (trajectory_msgs/JointTrajectory)
+    what a ros2_control ``joint_trajectory_controller`` takes on
+    ``~/joint_trajectory``: ``header.stamp`` the start; ``joint_names``;
+    per point ``time_from_start`` (strictly increasing), J ``positions``,
+    ``velocities``, ``accelerations`` and J ``effort`` (the feedforward's
+    point spacing: :func:`ff_snap_ros.core.jtc.zoh_points`).
 """
 
 import math
@@ -61,9 +67,10 @@ from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
     'FinePacker', 'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
-    'pack_command',
+    'pack_command', 'pack_controller_trajectory',
     'pack_fine', 'pack_joint_values', 'pack_reference', 'period_ns',
-    'stamp_ns', 'to_time', 'unpack_command', 'unpack_fine',
+    'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
+    'unpack_fine',
     'unpack_joint_values', 'unpack_reference',
 ]
 
@@ -373,3 +380,83 @@ def unpack_command(msg, joints):
         raise InterfaceError('effort command must have %d values (one per '
                              'joint), got %d' % (joints, len(msg.data)))
     return _finite(msg.data, 'effort command')
+
+
+# -- controller trajectory (JointTrajectoryController) ---------------------------
+
+def pack_controller_trajectory(names, stamp, times_ns, positions, velocities,
+                               accelerations, effort):
+    """
+    Pack points for a JointTrajectoryController.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names, J.
+    stamp : int
+        ``header.stamp`` [ns].
+    times_ns : sequence of int, shape (P,)
+        ``time_from_start`` of each point [ns].
+    positions, velocities, accelerations, effort : ndarray, shape (P, J)
+        The fields of each point, per joint.
+
+    """
+    msg = JointTrajectory()
+    msg.header.stamp = to_time(stamp)
+    msg.joint_names = list(names)
+    fields = [np.asarray(a, dtype=float) for a in
+              (positions, velocities, accelerations, effort)]
+    pts = []
+    for p, t in enumerate(times_ns):
+        pt = JointTrajectoryPoint()
+        pt.positions = fields[0][p].tolist()
+        pt.velocities = fields[1][p].tolist()
+        pt.accelerations = fields[2][p].tolist()
+        pt.effort = fields[3][p].tolist()
+        pt.time_from_start = _to_duration(t)
+        pts.append(pt)
+    msg.points = pts
+    return msg
+
+
+def unpack_controller_trajectory(msg, names):
+    """
+    Validate a controller trajectory.
+
+    Returns
+    -------
+    stamp : int
+        ``header.stamp`` [ns].
+    times_ns : ndarray of int, shape (P,)
+    positions, velocities, accelerations, effort : ndarray, shape (P, J)
+        In the order of ``names``.
+
+    Raises
+    ------
+    InterfaceError
+        Unknown or missing joints, no points, times not strictly
+        increasing, a field without one value per joint, non-finite values.
+
+    """
+    perm = name_permutation(msg.joint_names, names)
+    j = len(names)
+    if not msg.points:
+        raise InterfaceError('controller trajectory has no points')
+    times = np.array([duration_ns(pt.time_from_start) for pt in msg.points],
+                     dtype=np.int64)
+    if np.any(np.diff(times) <= 0):
+        raise InterfaceError('time_from_start must be strictly increasing')
+    out = np.empty((4, len(msg.points), j))
+    for p, pt in enumerate(msg.points):
+        for f, name in enumerate(('positions', 'velocities',
+                                  'accelerations', 'effort')):
+            got = getattr(pt, name)
+            if len(got) != j:
+                raise InterfaceError('point %d: expected %d %s, got %d'
+                                     % (p, j, name, len(got)))
+            out[f, p] = got
+    _finite(out, 'controller trajectory')
+    if perm is not None:
+        out = out[:, :, perm]
+    return (stamp_ns(msg.header.stamp), times, out[0], out[1], out[2],
+            out[3])

@@ -141,6 +141,37 @@ def test_command_round_trip_and_validation():
         itf.unpack_command(msg, 2)
 
 
+def test_controller_trajectory_round_trip_and_validation():
+    rng = np.random.default_rng(2)
+    fields = rng.standard_normal((4, 6, 2))
+    times = np.array([0, 4_999_000, 5_000_000, 9_999_000, 10_000_000,
+                      14_999_000])
+    msg = itf.pack_controller_trajectory(NAMES, 7 * TS_NS + 1_000_000, times,
+                                         *fields)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (0, 36_000_000)
+    assert msg.points[1].time_from_start.nanosec == 4_999_000
+    assert len(msg.points[0].effort) == 2
+    stamp, t, *got = itf.unpack_controller_trajectory(msg, ['b', 'a'])
+    assert stamp == 36_000_000
+    np.testing.assert_array_equal(t, times)
+    for g, f in zip(got, fields):
+        np.testing.assert_array_equal(g, f[:, ::-1])
+    msg.points[2].time_from_start = msg.points[1].time_from_start
+    with pytest.raises(InterfaceError, match='strictly increasing'):
+        itf.unpack_controller_trajectory(msg, NAMES)
+    msg = itf.pack_controller_trajectory(NAMES, 0, times, *fields)
+    msg.points[3].effort = [1.0, 2.0, 3.0, 4.0]      # the reference's 2J
+    with pytest.raises(InterfaceError, match='expected 2 effort'):
+        itf.unpack_controller_trajectory(msg, NAMES)
+    msg = itf.pack_controller_trajectory(NAMES, 0, times, *fields)
+    msg.points[0].velocities[1] = float('inf')
+    with pytest.raises(InterfaceError, match='non-finite'):
+        itf.unpack_controller_trajectory(msg, NAMES)
+    msg.points = []
+    with pytest.raises(InterfaceError, match='no points'):
+        itf.unpack_controller_trajectory(msg, NAMES)
+
+
 def test_interface_errors_are_value_errors_of_their_own_type():
     assert issubclass(InterfaceError, ValueError)
     assert itf.InterfaceError is InterfaceError
