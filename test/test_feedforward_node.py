@@ -16,8 +16,9 @@
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import jtc
 from ff_snap_ros.core import trajectory as tr
-from ff_snap_ros.nodes.feedforward_node import FeedforwardNode
+from ff_snap_ros.nodes.feedforward_node import FeedforwardNode, JTC_QOS
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -38,11 +39,12 @@ def reference(k):
     return np.transpose(ref.evaluate(np.arange(k) * 0.005), (1, 0, 2))
 
 
-def make(ctx, executor, **params):
+def make(ctx, executor, cli_args=None, **params):
     p = dict(joints=JOINTS, theta=THETA, timed_output=False)
     p.update(params)
-    node = FeedforwardNode(context=ctx, parameter_overrides=[
-        Parameter(k, value=v) for k, v in p.items()])
+    node = FeedforwardNode(context=ctx, cli_args=cli_args,
+                           parameter_overrides=[
+                               Parameter(k, value=v) for k, v in p.items()])
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
@@ -199,3 +201,84 @@ def test_absurd_theta_is_refused_at_run_time(ros, executor):
     res = set_params(node, theta=[1e300] * 6)
     assert not res[0].successful and 'must lie in' in res[0].reason
     assert node.theta.reshape(-1).tolist() == THETA
+
+
+JTC_TOPIC = '/joint_trajectory_controller/joint_trajectory'
+
+
+def test_joint_trajectory_output_equals_the_offline_feedforward(ros,
+                                                                executor):
+    """The JTC output, remapped, against core: content and what JTC does."""
+    ctx, _ = ros
+    node, probe, out, pub = make(
+        ctx, executor, jtc_output=True, jtc_window=6, jtc_stamp_offset=1e-3,
+        cli_args=['--ros-args', '-r', 'joint_trajectory:=' + JTC_TOPIC])
+    msgs = probe.listen(JointTrajectory, JTC_TOPIC, JTC_QOS)
+    spin(executor, lambda: node.pub_jtc.get_subscription_count() >= 1)
+    x = reference(61)
+    k0 = 7000
+    for i in range(61):
+        # One at a time: the topic keeps the newest 10 messages only.
+        pub.publish(itf.pack_reference(JOINTS, k0 + i, TS_NS, x[i:i + 1]))
+        spin(executor, lambda: node.stream.received == i + 1
+             and len(msgs) == node.jtc_messages)
+    # mr emits whole frames of 4 samples, 4 samples of preview behind.
+    assert node.jtc_messages == 15
+    batch = ffm.feedforward(np.transpose(x, (1, 0, 2)),
+                            np.reshape(THETA, (2, 3)), 0.005).T   # (K, J)
+    tol = 1e-12 * np.abs(batch).max()
+    newest, trajs = [], []
+    for m in msgs:
+        stamp, times, pos, vel, acc, eff = itf.unpack_controller_trajectory(
+            m, JOINTS)
+        k_first, rest = divmod(stamp - 1_000_000, TS_NS)
+        assert rest == 0
+        p = len(times) // 2
+        i0 = k_first - k0
+        want = jtc.zoh_points(x[i0:i0 + p + 1], batch[i0:i0 + p], TS_NS,
+                              1000)
+        np.testing.assert_array_equal(times, want.times_ns)
+        np.testing.assert_allclose(eff, want.effort, rtol=0, atol=tol)
+        np.testing.assert_allclose(eff[0::2], batch[i0:i0 + p], rtol=0,
+                                   atol=tol)
+        for got, w in ((pos, want.positions), (vel, want.velocities),
+                       (acc, want.accelerations)):
+            np.testing.assert_allclose(got, w, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(pos[0::2], x[i0:i0 + p, :, 0])
+        newest.append(k_first + p - 1)
+        assert p == min(6, newest[-1] - k0 + 1)
+        trajs.append(jtc.Trajectory(stamp, times, pos, vel, acc, eff))
+    assert newest == list(range(k0 + 3, k0 + 60, 4))
+    assert node.diagnostic_values()['jtc_messages'] == 15
+    # What a 1 kHz effort-only JTC makes of them, each message arriving
+    # 0.3 ms after the sample 4 before its newest (as from a timer-driven
+    # trajectory_node with preview 8): u_ff held, exactly.
+    model = jtc.JtcModel(2, 1_000_000)
+    arrivals = [(k - 4) * TS_NS + 300_000 for k in newest]
+    got, want = [], []
+    for i, traj in enumerate(trajs):
+        assert model.receive(traj, arrivals[i])
+        end = arrivals[i + 1] if i + 1 < len(trajs) else newest[-1] * TS_NS
+        for t in range(arrivals[i] + 700_000, end, 1_000_000):
+            if t >= k0 * TS_NS:
+                got.append(model.update(t))
+                want.append(batch[t // TS_NS - k0])
+    assert len(got) == 5 * 59
+    np.testing.assert_allclose(np.array(got), np.array(want), rtol=0,
+                               atol=tol)
+
+
+def test_joint_trajectory_is_off_by_default_and_checked(ros, executor):
+    from ff_snap_ros.core.errors import ConfigurationError
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor)
+    assert node.jtc is None
+    assert 'joint_trajectory' not in FeedforwardNode.endpoints(node.params)[0]
+    assert 'jtc_messages' not in node.diagnostic_values()
+    for name, value, why in (('jtc_hold_end', 5e-3, 'less than ts'),
+                             ('jtc_hold_end', 1.5e-9, 'whole number'),
+                             ('jtc_stamp_offset', 1e-10, 'whole number')):
+        with pytest.raises(ConfigurationError, match=why):
+            FeedforwardNode(context=ctx, parameter_overrides=[
+                Parameter('jtc_output', value=True),
+                Parameter(name, value=value)])

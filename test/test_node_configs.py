@@ -134,3 +134,10 @@ def test_expected_graph_from_the_node_endpoints():
     assert graph['/reference'] == (1, 2)
     assert graph['/feedforward_stamped'] == (1, 2)
     assert '/effort_command' not in graph
+    assert '/joint_trajectory' not in graph          # jtc_output is off
+    cfgs = [bringup.NodeConfig(c.exe, c.name, dict(c.params, jtc_output=True),
+                               {'joint_trajectory': '/jtc/joint_trajectory'})
+            if c.exe == 'feedforward_node' else c
+            for c in bringup.node_configs(setup, 'mr')]
+    graph = bringup.Bringup(cfgs)._expected_graph()
+    assert graph['/jtc/joint_trajectory'] == (1, 0)   # a writer, no reader

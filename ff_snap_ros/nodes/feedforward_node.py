@@ -31,6 +31,20 @@ Topics (relative, remappable)
     after k Ts; a late tick sends the sample that is due, never a stale
     one, and a second tick for the same sample (jitter) sends nothing.
     Lateness and missed samples are on ``/diagnostics``.
+    ``joint_trajectory`` (out, JointTrajectory, ``jtc_output``; off by
+    default): for a ros2_control JointTrajectoryController with the effort
+    command interface (remap it to
+    ``/joint_trajectory_controller/joint_trajectory``).  After every
+    reference message that defines new u_ff, the newest ``jtc_window``
+    samples whose u_ff is known, as :class:`ff_snap_ros.core.jtc.ZohWindow`
+    points: r, r', r'' of sample k with ``effort = u_ff[k]`` at
+    ``time_from_start = (k - k_first) Ts`` and again (r, r', r'' of that
+    instant) at ``(k - k_first + 1) Ts - jtc_hold_end``, so that JTC's
+    linear interpolation of effort keeps u_ff held; ``header.stamp =
+    k_first Ts + jtc_stamp_offset``.  Each message starts in the past and
+    replaces the previous one in JTC without a step (docs/ros2_control.md).
+    Reliable, volatile, depth 10: a JTC that starts late gets no stale
+    trajectory.
 
 Computation.  :class:`ff_snap_ros.core.feedforward.IndexedFeedforward`: the
 lifted differentiator coefficients are computed once at start-up; a
@@ -54,6 +68,8 @@ counts it in ``late``, and warns at most once a second.
 import time
 
 import numpy as np
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
+                       ReliabilityPolicy)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
@@ -61,6 +77,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import differentiators as dif
 from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import jtc
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.base import LoopNode, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
@@ -68,6 +85,13 @@ from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           plant_model_group)
 
 MODEL = plant_model_group('model.', 'the physical theta')
+
+#: joint_trajectory: reliable (as JTC's SystemDefaultsQoS subscription),
+#: volatile, so that a controller started late is not handed trajectories
+#: that have already ended (JTC refuses them with an error each).
+JTC_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
 
 
 def _physical_theta(values):
@@ -90,6 +114,22 @@ PARAMETERS = ParameterTable(
           'paper), not a differentiator output.'),
     Param('timed_output', True, 'Publish feedforward (Float64MultiArray) by'
           ' a timer at each sample of the ROS clock.'),
+    Param('jtc_output', False, 'Publish the feedforward as '
+          'trajectory_msgs/JointTrajectory on joint_trajectory, for a '
+          'ros2_control JointTrajectoryController with the effort command '
+          'interface (docs/ros2_control.md).'),
+    Param('jtc_window', 16, 'Samples per joint_trajectory message (two '
+          'points each): the newest ones whose u_ff is known; must exceed '
+          "trajectory_node's preview minus the feedforward's [samples].",
+          low=1, high=1000),
+    Param('jtc_hold_end', 1e-6, 'The second point of sample k is at (k+1) '
+          'Ts - jtc_hold_end, with u_ff[k] again, so JTC holds u_ff (ZOH) '
+          'instead of ramping it; less than ts, whole ns [s].',
+          low=1e-9, high=10.0),
+    Param('jtc_stamp_offset', 0.0, 'Added to the header.stamp of '
+          'joint_trajectory; the JTC update period cancels the one-period '
+          'lead of an effort-only JTC (it writes the effort sampled one '
+          'period ahead); whole ns [s].', low=0.0, high=10.0),
     MODEL,
     Param('theta', _physical_theta, 'theta, flat joint-major (J x B); '
           'default: the physical theta of the model.* parameters.',
@@ -132,6 +172,23 @@ class FeedforwardNode(LoopNode):
                                  self._on_reference, DATA_QOS)
         if self.timed:
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
+        self.jtc = None
+        self.jtc_messages = 0
+        if p['jtc_output']:
+            try:
+                hold_end = itf.period_ns(p['jtc_hold_end'], 'jtc_hold_end')
+                if hold_end >= self.ts_ns:
+                    raise ValueError('jtc_hold_end must be less than ts '
+                                     '(%g s), got %g s'
+                                     % (self.ts, p['jtc_hold_end']))
+                self.jtc_offset_ns = 0 if p['jtc_stamp_offset'] == 0 else \
+                    itf.period_ns(p['jtc_stamp_offset'], 'jtc_stamp_offset')
+                self.jtc = jtc.ZohWindow(len(self.joints), self.ts_ns,
+                                         p['jtc_window'], hold_end)
+            except ValueError as exc:
+                raise ConfigurationError(str(exc)) from None
+            self.pub_jtc = self.create_publisher(
+                JointTrajectory, 'joint_trajectory', JTC_QOS)
         self.values = {}             # k -> u_ff[k] (J,), pending for timer
         self.late = 0
         self.computed = 0
@@ -142,10 +199,12 @@ class FeedforwardNode(LoopNode):
 
     @classmethod
     def endpoints(cls, params):
-        """Publish u_ff (stamped, and timed if enabled); read r."""
+        """Publish u_ff (stamped; timed, JTC if enabled); read r."""
         pubs = ('feedforward_stamped',)
         if params['timed_output']:
             pubs += ('feedforward',)
+        if params['jtc_output']:
+            pubs += ('joint_trajectory',)
         return pubs, ('reference',)
 
     @property
@@ -189,6 +248,8 @@ class FeedforwardNode(LoopNode):
         """Restart the stream at the next reference sample."""
         self.ff.reset()
         self.values.clear()
+        if self.jtc is not None:
+            self.jtc.reset()
         return 'stream reset; theta %s' % self.theta.tolist()
 
     def _on_reference(self, msg):
@@ -205,8 +266,14 @@ class FeedforwardNode(LoopNode):
             self.get_logger().error(
                 'reference %s at sample %d: stream restarted there'
                 % ('skipped samples' if restart == 'gap' else 'changed', k0))
+        if self.jtc is not None:
+            if restart is not None:
+                self.jtc.forget_from(k0)
+            self.jtc.add_reference(k0, states)
         for k, u in emitted:
             self._emit(k, u)
+        if self.jtc is not None and emitted:
+            self._publish_trajectory()
         if not self.timed:
             # Without the timed output: the response time per reference.
             self.deadlines.record(time.perf_counter() - t0)
@@ -214,10 +281,24 @@ class FeedforwardNode(LoopNode):
     def _emit(self, k, u):
         self.computed += 1
         self.values[k] = u
+        if self.jtc is not None:
+            self.jtc.add_feedforward(k, u)
         if len(self.values) > 1000:
             self.values.pop(min(self.values))
         self.pub_stamped.publish(itf.pack_joint_values(
             self.joints, k, self.ts_ns, u, field='effort'))
+
+    def _publish_trajectory(self):
+        """Publish the newest window on joint_trajectory (jtc_output)."""
+        got = self.jtc.take()
+        if got is None:
+            return
+        k_first, traj = got
+        self.pub_jtc.publish(itf.pack_controller_trajectory(
+            self.joints, k_first * self.ts_ns + self.jtc_offset_ns,
+            traj.times_ns, traj.positions, traj.velocities,
+            traj.accelerations, traj.effort))
+        self.jtc_messages += 1
 
     def _on_tick(self, k, lateness, skipped):
         """Publish u_ff[k] just after k Ts (the timed, phase-locked output)."""
@@ -237,9 +318,12 @@ class FeedforwardNode(LoopNode):
         self.pub.publish(itf.pack_command(u))
 
     def diagnostic_values(self):
-        """Return the restarts, late timed samples and computed samples."""
-        return dict(restarts=self.ff.restarts, late=self.late,
-                    computed=self.computed)
+        """Return restarts, late timed samples, computed samples (, JTC)."""
+        out = dict(restarts=self.ff.restarts, late=self.late,
+                   computed=self.computed)
+        if self.jtc is not None:
+            out['jtc_messages'] = self.jtc_messages
+        return out
 
 
 def main(args=None):
