@@ -14,6 +14,8 @@
 
 """feedforward_node over real DDS."""
 
+import time
+
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import jtc
@@ -211,18 +213,18 @@ def test_joint_trajectory_output_equals_the_offline_feedforward(ros,
     """The JTC output, remapped, against core: content and what JTC does."""
     ctx, _ = ros
     node, probe, out, pub = make(
-        ctx, executor, jtc_output=True, jtc_window=6, jtc_stamp_offset=1e-3,
+        ctx, executor, jtc_output=True, jtc_window=9, jtc_stamp_offset=1e-3,
         cli_args=['--ros-args', '-r', 'joint_trajectory:=' + JTC_TOPIC])
     msgs = probe.listen(JointTrajectory, JTC_TOPIC, JTC_QOS)
     spin(executor, lambda: node.pub_jtc.get_subscription_count() >= 1)
     x = reference(61)
-    k0 = 7000
+    k0 = time.time_ns() // TS_NS + 2000   # 10 s ahead: no window has ended
     for i in range(61):
         # One at a time: the topic keeps the newest 10 messages only.
         pub.publish(itf.pack_reference(JOINTS, k0 + i, TS_NS, x[i:i + 1]))
         spin(executor, lambda: node.stream.received == i + 1
              and len(msgs) == node.jtc_messages)
-    # mr emits whole frames of 4 samples, 4 samples of preview behind.
+    # mr emits a frame of 4 samples when the sample after it arrives.
     assert node.jtc_messages == 15
     batch = ffm.feedforward(np.transpose(x, (1, 0, 2)),
                             np.reshape(THETA, (2, 3)), 0.005).T   # (K, J)
@@ -246,15 +248,16 @@ def test_joint_trajectory_output_equals_the_offline_feedforward(ros,
             np.testing.assert_allclose(got, w, rtol=0, atol=1e-15)
         np.testing.assert_array_equal(pos[0::2], x[i0:i0 + p, :, 0])
         newest.append(k_first + p - 1)
-        assert p == min(6, newest[-1] - k0 + 1)
+        assert p == min(9, newest[-1] - k0 + 1)
         trajs.append(jtc.Trajectory(stamp, times, pos, vel, acc, eff))
     assert newest == list(range(k0 + 3, k0 + 60, 4))
     assert node.diagnostic_values()['jtc_messages'] == 15
+    assert node.diagnostic_values()['jtc_stale'] == 0
     # What a 1 kHz effort-only JTC makes of them, each message arriving
-    # 0.3 ms after the sample 4 before its newest (as from a timer-driven
+    # 0.3 ms after the sample 7 before its newest (as from a timer-driven
     # trajectory_node with preview 8): u_ff held, exactly.
     model = jtc.JtcModel(2, 1_000_000)
-    arrivals = [(k - 4) * TS_NS + 300_000 for k in newest]
+    arrivals = [(k - 7) * TS_NS + 300_000 for k in newest]
     got, want = [], []
     for i, traj in enumerate(trajs):
         assert model.receive(traj, arrivals[i])
@@ -266,6 +269,19 @@ def test_joint_trajectory_output_equals_the_offline_feedforward(ros,
     assert len(got) == 5 * 59
     np.testing.assert_allclose(np.array(got), np.array(want), rtol=0,
                                atol=tol)
+
+
+def test_windows_that_have_ended_are_counted_not_sent(ros, executor):
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor, jtc_output=True)
+    msgs = probe.listen(JointTrajectory, 'joint_trajectory', JTC_QOS)
+    spin(executor, lambda: node.pub_jtc.get_subscription_count() >= 1)
+    x = reference(20)
+    for i in range(20):                   # sample 7000: 35 s after 1970
+        pub.publish(itf.pack_reference(JOINTS, 7000 + i, TS_NS, x[i:i + 1]))
+    spin(executor, lambda: node.computed == 16)
+    assert node.diagnostic_values()['jtc_stale'] == 4      # 4 mr frames
+    assert node.jtc_messages == 0 and msgs == []
 
 
 def test_joint_trajectory_is_off_by_default_and_checked(ros, executor):

@@ -43,6 +43,8 @@ Topics (relative, remappable)
     linear interpolation of effort keeps u_ff held; ``header.stamp =
     k_first Ts + jtc_stamp_offset``.  Each message starts in the past and
     replaces the previous one in JTC without a step (docs/ros2_control.md).
+    A window that has already ended by the node's clock (a backlog of
+    reference messages) is not sent, but counted in ``jtc_stale``.
     Reliable, volatile, depth 10: a JTC that starts late gets no stale
     trajectory.
 
@@ -119,9 +121,9 @@ PARAMETERS = ParameterTable(
           'ros2_control JointTrajectoryController with the effort command '
           'interface (docs/ros2_control.md).'),
     Param('jtc_window', 16, 'Samples per joint_trajectory message (two '
-          'points each): the newest ones whose u_ff is known; must exceed '
-          "trajectory_node's preview minus the feedforward's [samples].",
-          low=1, high=1000),
+          'points each): the newest ones whose u_ff is known; more than '
+          "trajectory_node's preview, so each message starts in the past "
+          '[samples].', low=1, high=1000),
     Param('jtc_hold_end', 1e-6, 'The second point of sample k is at (k+1) '
           'Ts - jtc_hold_end, with u_ff[k] again, so JTC holds u_ff (ZOH) '
           'instead of ramping it; less than ts, whole ns [s].',
@@ -174,6 +176,7 @@ class FeedforwardNode(LoopNode):
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.jtc = None
         self.jtc_messages = 0
+        self.jtc_stale = 0
         if p['jtc_output']:
             try:
                 hold_end = itf.period_ns(p['jtc_hold_end'], 'jtc_hold_end')
@@ -294,10 +297,21 @@ class FeedforwardNode(LoopNode):
         if got is None:
             return
         k_first, traj = got
+        stamp = k_first * self.ts_ns + self.jtc_offset_ns
+        now = self.get_clock().now().nanoseconds
+        if stamp + int(traj.times_ns[-1]) < now:
+            # Ended already (a backlog of reference messages, e.g. the
+            # transient-local history at start): JTC would refuse it.
+            self.jtc_stale += 1
+            self.get_logger().info(
+                'joint_trajectory: window of samples %d..%d has ended; not '
+                'sent (%d so far)' % (k_first, k_first + len(traj) // 2 - 1,
+                                      self.jtc_stale),
+                throttle_duration_sec=1.0)
+            return
         self.pub_jtc.publish(itf.pack_controller_trajectory(
-            self.joints, k_first * self.ts_ns + self.jtc_offset_ns,
-            traj.times_ns, traj.positions, traj.velocities,
-            traj.accelerations, traj.effort))
+            self.joints, stamp, traj.times_ns, traj.positions,
+            traj.velocities, traj.accelerations, traj.effort))
         self.jtc_messages += 1
 
     def _on_tick(self, k, lateness, skipped):
@@ -323,6 +337,7 @@ class FeedforwardNode(LoopNode):
                    computed=self.computed)
         if self.jtc is not None:
             out['jtc_messages'] = self.jtc_messages
+            out['jtc_stale'] = self.jtc_stale
         return out
 
 
