@@ -58,9 +58,11 @@ def main():
           '| clock phase | RMS(Δu) / RMS(u_ff) | max \\|Δu\\| [N] '
           '| RMS e [rad] | RMS e / ZOH |')
     print('|---|---|---|---|---|---|---|---|---|')
+    position = 0.0
     for rate, lead, spacing, offset, phase in CASES:
         r = jtc.effort_study(setup, 10 ** 9 // rate, spacing, lead, offset,
                              phase, ideal=ideal)
+        position = max(position, r['position_max'])
         print('| %d Hz | %s | %s | %g ms | %g ms | %.3f | %.2e | %.3g '
               '| %.1f |' % (
                   rate, 'effort' if lead else 'position, effort',
@@ -69,6 +71,8 @@ def main():
                   r['du_max'], r['e_rms'], r['e_rms'] / r['e_ideal']))
     print('\nZOH u_ff in the same loop: RMS e = %.3g rad; RMS u_ff = %.3g N'
           % (r['e_ideal'], r['u_rms']))
+    print('Position setpoints, every row: max |desired - r(t - offset)| = '
+          '%.2g rad' % position)
 
 
 if __name__ == '__main__':

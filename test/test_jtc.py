@@ -241,6 +241,7 @@ def test_the_recorded_interpolation_errors(paper, case, e_rms):
                          phase, ideal=ideal)
     assert r['e_rms'] == pytest.approx(e_rms, rel=5e-3)
     assert r['e_ideal'] == pytest.approx(3.37e-6, rel=5e-3)
+    assert r['position_max'] < 1e-13
     if r['e_rms'] < 1e-5:
         # Exact: the held effort is the ZOH u_ff on the whole fine grid.
         assert r['du_max'] == 0.0
