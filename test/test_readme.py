@@ -13,11 +13,15 @@
 # limitations under the License.
 
 
-"""The README's scripted-bringup example runs as written."""
+"""The README's examples run as written."""
 
 import os
 import re
+import shlex
+import subprocess
+import time
 
+import numpy as np
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -33,3 +37,65 @@ def test_scripted_bringup_example_runs(domain_id, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(code, 'README.md', 'exec'), {})
     assert os.path.exists(tmp_path / 'runs' / 'mr.json')
+
+
+def _commands(section):
+    """Return the ``ros2 run ff_snap_ros`` lines of a section's bash block."""
+    block = re.search(r'```bash\n(.*?)```', section, re.S).group(1)
+    lines = block.replace('\\\n', ' ').splitlines()
+    return [shlex.split(line)[3:] for line in lines
+            if line.startswith('ros2 run ff_snap_ros ')]
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_jtc_example_runs(ros, executor, sub_env, tmp_path):
+    """The JTC example's commands, as written: messages on the JTC topic."""
+    from ament_index_python.packages import get_package_prefix
+    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.nodes.feedforward_node import JTC_QOS
+    from rosutil import Probe, spin, stop_process
+    from trajectory_msgs.msg import JointTrajectory
+    text = open(os.path.join(REPO, 'README.md')).read()
+    start = text.index('### JointTrajectoryController (effort)')
+    section = text[start:text.index('\n## ', start)]
+    cmds = _commands(section)
+    assert [c[0] for c in cmds] == ['trajectory_node', 'feedforward_node']
+    assert 'joint_trajectory:=/joint_trajectory_controller/joint_trajectory' \
+        in cmds[1]
+    probe = Probe(ros[0])
+    executor.add_node(probe)
+    got = []
+    probe.create_subscription(
+        JointTrajectory, '/joint_trajectory_controller/joint_trajectory',
+        lambda m: got.append((time.time_ns(), m)), JTC_QOS)
+    lib = os.path.join(get_package_prefix('ff_snap_ros'), 'lib',
+                       'ff_snap_ros')
+    procs = []
+    try:
+        for cmd in cmds:
+            log = open(tmp_path / (cmd[0] + '.log'), 'w')
+            procs.append(subprocess.Popen(
+                [os.path.join(lib, cmd[0])] + cmd[1:], env=sub_env,
+                stdout=log, stderr=subprocess.STDOUT))
+        spin(executor, lambda: len(got) >= 40, timeout=60.0)
+    finally:
+        codes = [stop_process(p) for p in procs]
+    assert codes == [0, 0]
+    ts_ns, offset = 5_000_000, 1_000_000
+    ahead = []
+    for t_rx, msg in got:
+        stamp, times, pos, vel, acc, eff = itf.unpack_controller_trajectory(
+            msg, ['joint1', 'joint2'])
+        p = len(times) // 2
+        assert 1 <= p <= 16 and len(times) == 2 * p
+        np.testing.assert_array_equal(times[0::2], np.arange(p) * ts_ns)
+        np.testing.assert_array_equal(times[1::2],
+                                      np.arange(1, p + 1) * ts_ns - 1000)
+        np.testing.assert_array_equal(eff[0::2], eff[1::2])
+        assert (stamp - offset) % ts_ns == 0
+        assert stamp <= t_rx                      # starts in the past
+        ahead.append(stamp + int(times[-1]) - t_rx)
+    # Ends ahead of its arrival (4 samples of lead minus the latency).
+    late = [a for a in ahead if a <= 0]
+    assert len(late) <= len(ahead) // 10, sorted(ahead)[:10]
