@@ -96,6 +96,8 @@ def test_jtc_example_runs(ros, executor, sub_env, tmp_path):
         assert (stamp - offset) % ts_ns == 0
         assert stamp <= t_rx                      # starts in the past
         ahead.append(stamp + int(times[-1]) - t_rx)
-    # Ends ahead of its arrival (4 samples of lead minus the latency).
+    # Ends ahead of its arrival: the newest sample at most 7 ahead (mr's
+    # frame completes one sample after it; preview 8), less the latency.
+    assert max(ahead) <= 8 * ts_ns + offset
     late = [a for a in ahead if a <= 0]
     assert len(late) <= len(ahead) // 10, sorted(ahead)[:10]
