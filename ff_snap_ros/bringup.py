@@ -328,6 +328,7 @@ class Bringup:
         self.context = None
         self.nodes = {}
         self.procs = {}
+        self._cmds = {}
 
     # -- start / stop ----------------------------------------------------------
 
@@ -382,9 +383,25 @@ class Bringup:
                    '__node:=%s' % cfg.name, '--params-file', pfile]
             for a, b in cfg.remaps.items():
                 cmd += ['-r', '%s:=%s' % (a, b)]
-            log = open(os.path.join(self.workdir, cfg.name + '.log'), 'wb')
-            self.procs[cfg.name] = (subprocess.Popen(
-                cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
+            self._cmds[cfg.name] = (cmd, env)
+            self._spawn(cfg.name)
+
+    def _spawn(self, name):
+        cmd, env = self._cmds[name]
+        log = open(os.path.join(self.workdir, name + '.log'), 'ab')
+        self.procs[name] = (subprocess.Popen(
+            cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
+
+    def kill(self, name):
+        """SIGKILL one node's process (a crash, for the restart tests)."""
+        proc, log = self.procs.pop(name)
+        proc.kill()
+        proc.wait()
+        log.close()
+
+    def restart(self, name):
+        """Start a killed node's process again, exactly as before."""
+        self._spawn(name)
 
     def stop(self):
         """Destroy the nodes (flushing the logger) or SIGINT the processes."""
