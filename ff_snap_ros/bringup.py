@@ -386,8 +386,9 @@ class Bringup:
             self._cmds[cfg.name] = (cmd, env)
             self._spawn(cfg.name)
 
-    def _spawn(self, name):
+    def _spawn(self, name, extra=()):
         cmd, env = self._cmds[name]
+        cmd = list(cmd) + list(extra)
         log = open(os.path.join(self.workdir, name + '.log'), 'ab')
         self.procs[name] = (subprocess.Popen(
             cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
@@ -399,9 +400,9 @@ class Bringup:
         proc.wait()
         log.close()
 
-    def restart(self, name):
-        """Start a killed node's process again, exactly as before."""
-        self._spawn(name)
+    def restart(self, name, extra=()):
+        """Start a killed node's process again, as before (plus ``extra``)."""
+        self._spawn(name, extra)
 
     def stop(self):
         """Destroy the nodes (flushing the logger) or SIGINT the processes."""

@@ -28,12 +28,16 @@ from ff_snap_ros.core.errors import ConfigurationError
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
            'drain', 'make_executor', 'matched_endpoints', 'result', 'run', 'spin_until']
 
-#: The loop's own topics: reliable, keep-last 200 and transient-local, so
-#: that no sample of the lockstep loop is lost -- not even one published
-#: before a reader and writer have finished matching (discovery is
-#: asynchronous), which a late reader then still receives.  Readers with the
-#: default (volatile) QoS are compatible with these writers.
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+#: The loop's own topics: reliable, keep-last 1000 and transient-local, so
+#: that no sample of the lockstep loop is lost -- not one published before a
+#: reader and writer have finished matching (discovery is asynchronous),
+#: which a late reader then still receives, nor one a reader outside the
+#: loop (the logger) takes late: the lockstep loop does not wait for it, and
+#: a reliable keep-last writer drops what a reader has not acknowledged once
+#: its history is full (200 was too few: a logger on a loaded 2-core machine
+#: fell more than 200 samples behind after a plant restart).  Readers with
+#: the default (volatile) QoS are compatible with these writers.
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 

@@ -56,6 +56,7 @@ A run's sample 0 is the first period for which both r(t) and y(t) arrived
 after start-up or ``~/reset``; e(t) uses only periods that have both.
 """
 
+import collections
 import os
 import re
 import shutil
@@ -162,6 +163,11 @@ class LoggerNode(LoopNode):
         self.runs = 0
         self.writer = None
         self._ref_epoch = None
+        # The latest messages of each topic, with their epochs: those of a
+        # new plant epoch that came before its first plant message belong
+        # to the new run, not the one it ends.
+        self._recent = collections.defaultdict(lambda: collections.deque(
+            maxlen=self.params['pending_periods']))
         try:
             self._start_run()
         except OSError as exc:
@@ -227,7 +233,7 @@ class LoggerNode(LoopNode):
         self.finished = False
         self.runs += 1
 
-    def _close_run(self, final=True):
+    def _close_run(self, final=True, light=False):
         """
         Write the run's files (bag, NPZ, PNG, JSON last); return the paths.
 
@@ -237,15 +243,20 @@ class LoggerNode(LoopNode):
         on: a new run starts at once); the returned paths are those that
         will be written, the JSON last.  ``final=False`` (``~/save``):
         flush the bag and write the PNG and JSON of the run so far, now;
-        the run goes on.
+        the run goes on.  ``light=True`` (a run cut off by a plant restart,
+        while the next run already streams in): only the bag and the JSON,
+        whose ``complete`` is false; the NPZ and the plot, seconds of CPU
+        that would starve the intake, can be made from the bag later
+        (``bag_to_npz``).
         """
         if self.writer is None:
             return []
         job = dict(writer=self.writer, base=self.base, name=self.run_name,
                    envelope=self.envelope, complete=self.complete,
-                   summary=self.run_summary(final), final=final,
-                   npz=final and self.get_parameter('npz').value,
-                   plot=self.get_parameter('plot').value)
+                   summary=self.run_summary(final and not light),
+                   final=final,
+                   npz=final and not light and self.get_parameter('npz').value,
+                   plot=not light and self.get_parameter('plot').value)
         if not final:
             return self._write_files(job)
         self.writer = None
@@ -315,6 +326,7 @@ class LoggerNode(LoopNode):
             return
         now = self.get_clock().now().nanoseconds
         self.writer.submit(self._subs[topic].topic_name, msg, now)
+        self._recent[topic].append((itf.epoch_of(msg), msg))
 
     def _on_ref_fine(self, msg):
         try:
@@ -339,22 +351,45 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
-        if self.new_epoch('output_fine', msg):
-            # The plant restarted: its old run ends here (the gap is
-            # between the two runs' files) and a new run begins; reference
-            # periods already tagged with the new run are kept.
-            keep = (dict(self.ref) if self._ref_epoch == itf.epoch_of(msg)
-                    else {})
-            self.on_reset()
-            self.ref.update(keep)
+        self._plant_epoch(msg)
         if not self.plausible('output_fine', k):
             return
         self._record('output_fine', msg)
         self.out[k] = vals                     # (N, J)
         self._arrived(k)
 
+    def _plant_epoch(self, msg):
+        """
+        Start a new run when the plant's epoch changes (it restarted).
+
+        Checked on the plant's two topics, ``joint_states`` and
+        ``output_fine``, whichever comes first.  The old run ends there
+        (the gap is between the two runs' files) and is closed lightly;
+        reference periods already tagged with the new epoch are kept.
+        """
+        epoch = itf.epoch_of(msg)
+        if not self.new_epoch('plant', msg):
+            return
+        for what in ('output_fine', 'joint_states'):
+            self._gates.pop(what, None)
+        keep = dict(self.ref) if self._ref_epoch == epoch else {}
+        if not self._discard_if_empty():
+            self._close_run(light=True)
+        self._start_run()
+        self.ref.update(keep)
+        now = self.get_clock().now().nanoseconds
+        for topic, recent in self._recent.items():
+            for ep, old in recent:
+                if ep == epoch:                # recorded in the new run too
+                    self.writer.submit(self._subs[topic].topic_name, old,
+                                       now)
+
     def _on_value(self, msg, topic):
         field = dict(VALUES)[topic]
+        if topic == 'joint_states':
+            self._plant_epoch(msg)
+        else:
+            self.new_epoch(topic, msg)        # its stamps start anew
         try:
             k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
                                            field)
@@ -400,7 +435,9 @@ class LoggerNode(LoopNode):
                                             ref[:1, :1, 2])[0, 0])
         self.envelope.add(rel, rel + self.ts * (1 - 1 / self.substeps), e,
                           phase)
-        if self.samples and self.complete >= self.samples \
+        # The run ends with its last period (periods lost on the way are
+        # counted as gaps, and do not keep the run open forever).
+        if self.samples and self.last - self.first + 1 >= self.samples \
                 and not self.finished:
             self.finished = True
             self._close_run()

@@ -118,7 +118,11 @@ PARAMETERS = ParameterTable(
     Param('samples', 0, 'Run length [samples] (0: forever).', low=0,
           high=2 ** 31 - 1),
     Param('autostart', True, 'Start when effort_command has a publisher '
-          'and joint_states a subscriber.'),
+          'and joint_states at least autostart_readers matched readers, '
+          'once no new one has matched for 1 s.'),
+    Param('autostart_readers', 1, 'Readers of joint_states autostart waits'
+          ' for (the loop has 3: trajectory, feedback, logger).', low=1,
+          high=1000),
     Param('command_transient_local', False, 'Subscribe to effort_command '
           'with transient-local durability.  Off by default: a restarted '
           'plant would take the writer\'s history (stale commands) as its '
@@ -307,6 +311,11 @@ class PlantSimulatorNode(LoopNode):
         self.engine.command(u, now)
 
 
+#: Autostart: the measurement's readers must have stayed the same this long
+#: [s] before the run begins.
+AUTOSTART_SETTLE = 1.0
+
+
 class LockstepEngine:
     """The plant owns /clock and waits for u[k] after publishing y[k]."""
 
@@ -330,6 +339,7 @@ class LockstepEngine:
         self.latencies = collections.deque(maxlen=100000)
         self._t_y = None
         if node.params['autostart']:
+            self._auto_readers, self._auto_since = -1, time.monotonic()
             self._auto = node.create_timer(0.1, self._on_autostart,
                                            clock=self.steady)
 
@@ -338,9 +348,18 @@ class LockstepEngine:
         if self.running or node.steps:
             node.destroy_timer(self._auto)
             return
+        readers = node.pub_y.get_subscription_count()
+        now = time.monotonic()
+        if readers != self._auto_readers:
+            # Matching goes on: wait until no new reader has come for
+            # AUTOSTART_SETTLE, so that no reader misses y[0] (the
+            # measurement triggers are volatile).
+            self._auto_readers, self._auto_since = readers, now
+            return
         if node.count_publishers(node.resolve_topic_name(
                 'effort_command')) > 0 and \
-                node.pub_y.get_subscription_count() > 0:
+                readers >= node.params['autostart_readers'] and \
+                now - self._auto_since >= AUTOSTART_SETTLE:
             node.destroy_timer(self._auto)
             self.begin()
 
