@@ -40,6 +40,7 @@ import numpy as np
 from . import metrics
 from .feedforward import DEFAULT_ORDERS, FeedforwardStream, check_orders
 from .methods import method as _method
+from .ptc import INVERSIONS
 
 __all__ = ['ArrayFeedforward', 'LoopResult', 'reference_samples', 'run',
            'run_method']
@@ -206,7 +207,8 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
         The experiment.
     method : str or Method
         A name in :data:`.methods.METHODS` ('feedback', 'sampled',
-        'sampled_half', 'bd', 'mr').
+        'sampled_half', 'bd', 'mr') or :data:`.methods.OFFLINE` ('ptc':
+        the nominal model's inversion, which ignores theta and orders).
     theta : array_like, shape (J, B), optional
         Default: physical theta of the nominal models.
     orders : sequence of int
@@ -221,10 +223,14 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
     LoopResult
 
     """
-    m = _method(method)
+    m = _method(method, offline=True)
     orders = check_orders(orders)
     if not m.feedforward:
         return run(setup, None, injection=injection, reference=reference)
+    if m.inversion is not None:
+        ff = INVERSIONS[m.inversion](setup.nominal, setup.ts, setup.n_joints)
+        return run(setup, ff, ff_shift=m.shift * setup.ts,
+                   injection=injection, reference=reference)
     theta = setup.theta(orders) if theta is None else theta
     ff = FeedforwardStream(setup.n_joints, setup.ts, theta, orders,
                            m.differentiator)

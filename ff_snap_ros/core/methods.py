@@ -23,14 +23,21 @@ reference shifted in time.  The offline loop (:func:`.loop.run_method`),
 the ROS bringup (``ff_snap_ros.bringup.node_configs``), the demo's table
 and the tuner all look methods up here; to add one, add a row to
 :data:`METHODS`.
+
+:data:`OFFLINE` holds the rows the offline loop runs but the ROS nodes do
+not (yet): model-inversion feedforwards (:data:`.ptc.INVERSIONS`), which
+need the nominal plant model inside feedforward_node.  They are looked up
+with ``method(name, offline=True)``; :data:`METHODS`, :data:`NAMES`, the
+demo, the bringup and the tuner are unchanged by them.
 """
 
 from dataclasses import dataclass
 
 from .differentiators import differentiator as _lookup
 from .errors import ConfigurationError
+from .ptc import INVERSIONS
 
-__all__ = ['Method', 'METHODS', 'NAMES', 'method']
+__all__ = ['ALL_NAMES', 'Method', 'METHODS', 'NAMES', 'OFFLINE', 'method']
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,10 @@ class Method:
     shift : float
         Time shift of the reference the feedforward sees [samples]: the
         half-sample baseline evaluates it at ``(k + 1/2) Ts``.
+    inversion : str or None
+        Registered model inversion (:data:`.ptc.INVERSIONS`) that makes
+        the whole u_ff from the nominal model, with no basis and no theta;
+        exclusive with ``differentiator``.
 
     """
 
@@ -56,16 +67,25 @@ class Method:
     label: str
     differentiator: str = None
     shift: float = 0.0
+    inversion: str = None
 
     def __post_init__(self):
-        """Check that the differentiator is registered."""
+        """Check that the differentiator or inversion is registered."""
         if self.differentiator is not None:
             _lookup(self.differentiator)
+        if self.inversion is not None:
+            if self.differentiator is not None:
+                raise ConfigurationError(
+                    'a method has a differentiator or an inversion, not both')
+            if self.inversion not in INVERSIONS:
+                raise ConfigurationError(
+                    'inversion must be one of %s, got %r'
+                    % (sorted(INVERSIONS), self.inversion))
 
     @property
     def feedforward(self):
         """Return whether the method feeds anything forward."""
-        return self.differentiator is not None
+        return self.differentiator is not None or self.inversion is not None
 
 
 #: The methods of the demo, in the order of its table.
@@ -80,13 +100,29 @@ METHODS = {m.name: m for m in (
 #: Method names, in table order.
 NAMES = tuple(METHODS)
 
+#: Offline-only rows (see the module docstring), after METHODS in tables.
+OFFLINE = {m.name: m for m in (
+    Method('ptc', 'perfect tracking control (PTC)', inversion='ptc'),
+)}
 
-def method(name):
-    """Return the :class:`Method` called ``name`` (or raise, listing all)."""
+#: Every method the offline loop runs, in table order.
+ALL_NAMES = NAMES + tuple(OFFLINE)
+
+
+def method(name, offline=False):
+    """
+    Return the :class:`Method` called ``name`` (or raise, listing all).
+
+    ``offline``: look in :data:`OFFLINE` too (the offline loop's callers).
+    """
     if isinstance(name, Method):
         return name
+    table = dict(METHODS, **OFFLINE) if offline else METHODS
     try:
-        return METHODS[name]
+        return table[name]
     except (KeyError, TypeError):
-        raise ConfigurationError('method must be one of %s, got %r'
-                                 % (list(NAMES), name)) from None
+        hint = ('' if offline or name not in OFFLINE else
+                ' (%r runs in the offline loop only: '
+                'core.loop.run_method)' % name)
+        raise ConfigurationError('method must be one of %s, got %r%s'
+                                 % (list(NAMES), name, hint)) from None

@@ -1,0 +1,323 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Perfect tracking control (PTC): multirate inversion of the nominal plant.
+
+Fujimoto, Hori and Kawamura, IEEE Trans. Ind. Electron. 48(3), 2001, the
+reference the paper's eq. (31) cites.  Where ``xi_mr^n`` inverts the
+ZOH-discretised n-th integrator, PTC inverts the ZOH-discretised *plant*
+``(Phi, Gamma, C)`` of order n, lifted over a frame of n samples (input
+multiplicity n): frame i's n inputs are
+
+``u[i] = B_l^-1 (x_d[i+1] - Phi^n x_d[i])``,
+``B_l = [Phi^(n-1) Gamma, ..., Phi Gamma, Gamma]``,
+
+so a nominal plant that starts at ``x_d[0]`` is at ``x_d[i]`` at every frame
+instant ``t = i n Ts`` exactly (state-exact, not only output-exact).  There
+is no theta: the nominal model is the whole feedforward, which is what the
+comparison with the paper's linearly parameterised basis is about.
+
+The desired state.  ``x_d(t)`` is the state of the nominal plant whose
+output is ``r(t)`` exactly.  With relative degree rho, in normal form
+``[xi; eta] = [Xi; P] x`` the first rho coordinates are ``xi = [r, r',
+..., r^(rho-1)]`` and the zero dynamics ``eta' = A_eta eta + B_eta xi``
+(``P B = 0``: no input) are driven by the reference alone.  Their
+eigenvalues are the zeros of G(s): PTC needs them stable (minimum phase),
+and refuses a model that is not.  ``eta`` is propagated sample by sample
+with the exact map of the augmented system ``[eta; w]``, ``w = [r, ...,
+r'''']``, ``w' = S w`` (matrix exponential): exact for a reference that is
+one quartic over each sample, i.e. whose snap changes only at sample
+instants (a planner run with ``quantize``).  Otherwise only the sample in
+which the snap switches is approximated, and only in ``eta``: ``C x_d = r``
+and ``xi`` stay exact at every frame instant whatever the reference.
+
+Streaming.  :class:`PtcStream` has the interface of
+:class:`.feedforward.FeedforwardStream` (``push(x) -> (first, u_ff)``,
+``preview``): one frame of preview, n outputs per frame boundary, like
+``xi_mr^n``.  It needs the nominal model, which the
+:class:`.differentiators.Differentiator` interface ``(n, ts)`` does not
+carry, and it has no basis for a theta, so it is a feedforward of its own
+kind (:data:`INVERSIONS`, a row of :data:`.methods.OFFLINE`), not a
+differentiator.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm, null_space
+
+from .checks import integer, number
+from .differentiators import lift
+from .errors import ConfigurationError
+from .plant import discretize
+
+__all__ = ['INVERSIONS', 'PtcDesign', 'PtcStream', 'ptc_design',
+           'ptc_feedforward']
+
+#: Reference derivatives a sample carries: r, r', r'', r''', r''''.
+_WIDTH = 5
+
+
+def _relative_degree(a, b, c):
+    """Return rho: the first j with ``C A^(j-1) B != 0`` (relative test)."""
+    n = a.shape[0]
+    scale = np.linalg.norm(c) * np.linalg.norm(b)
+    ak = np.eye(n)
+    for j in range(1, n + 1):
+        markov = c @ ak @ b
+        if abs(markov) > 1e-9 * scale * max(np.linalg.norm(ak), 1.0):
+            return j, float(markov)
+        ak = ak @ a
+    raise ConfigurationError('G(s) = 0: the model has no path from u to y')
+
+
+@dataclass(frozen=True)
+class PtcDesign:
+    """
+    Precomputed PTC of one nominal model at one Ts.
+
+    Attributes
+    ----------
+    n : int
+        Plant order and frame length [samples].
+    ts : float
+        Sampling time [s].
+    rho : int
+        Relative degree.
+    t_normal : ndarray, shape (n, n)
+        ``x = T [xi; eta]``.
+    eta_map, w_map : ndarray
+        ``eta[k+1] = eta_map eta[k] + w_map w[k]`` over one sample.
+    a_lift : ndarray, shape (n, n)
+        ``Phi^n``.
+    b_lift_inv : ndarray, shape (n, n)
+        ``B_l^-1``.
+    rest : ndarray, shape (n,)
+        The rest state at position 1 (the start is at rest: ``r0 rest``).
+    zeros : ndarray
+        Eigenvalues of the zero dynamics (the zeros of G) [rad/s].
+
+    """
+
+    n: int
+    ts: float
+    rho: int
+    t_normal: np.ndarray
+    p_eta: np.ndarray
+    eta_map: np.ndarray
+    w_map: np.ndarray
+    a_lift: np.ndarray
+    b_lift: np.ndarray
+    b_lift_inv: np.ndarray
+    rest: np.ndarray
+    zeros: np.ndarray
+
+    def desired(self, w, eta):
+        """Desired states ``T [xi; eta]`` from samples w (..., 5), eta."""
+        xi = w[..., :self.rho]
+        return np.concatenate([xi, eta], axis=-1) @ self.t_normal.T
+
+    def frame(self, x_prev, x_next):
+        """Frame inputs ``B_l^-1 (x_next - Phi^n x_prev)``, shape (..., n)."""
+        return (x_next - x_prev @ self.a_lift.T) @ self.b_lift_inv.T
+
+
+def ptc_design(model, ts):
+    """
+    Design PTC for a nominal model (any :class:`.plant.PlantModel`).
+
+    Raises
+    ------
+    ConfigurationError
+        The model is not minimum phase (unstable zero dynamics: an exact
+        inverse would grow without bound) or its relative degree exceeds
+        the five derivatives a reference sample carries.
+
+    """
+    ts = number('ts', ts, positive=True)
+    a, b, c = (np.asarray(v, dtype=float) for v in model.state_space())
+    n = a.shape[0]
+    rho, _ = _relative_degree(a, b, c)
+    if rho > _WIDTH:
+        raise ConfigurationError(
+            'PTC needs relative degree <= %d (r .. r\'\'\'\'), got %d'
+            % (_WIDTH, rho))
+    xi_rows = np.array([c @ np.linalg.matrix_power(a, j) for j in range(rho)])
+    if rho < n:
+        # eta: coordinates with P b = 0, completing the first rho - 1 rows
+        # of Xi (which are orthogonal to b too) to an invertible map.
+        perp = null_space(b[None, :])                    # (n, n-1)
+        inner = xi_rows[:rho - 1] @ perp                 # (rho-1, n-1)
+        comp = null_space(inner) if rho > 1 else np.eye(n - 1)
+        p_eta = (perp @ comp).T                          # (n-rho, n)
+    else:
+        p_eta = np.zeros((0, n))
+    t_inv = np.vstack([xi_rows, p_eta])
+    t_normal = np.linalg.inv(t_inv)
+    ne = n - rho
+    a_eta = p_eta @ a @ t_normal[:, rho:]
+    b_eta = p_eta @ a @ t_normal[:, :rho]
+    zeros = np.linalg.eigvals(a_eta) if ne else np.zeros(0)
+    if ne and not np.all(zeros.real < 0):
+        raise ConfigurationError(
+            'PTC needs a minimum-phase model: the zero dynamics have '
+            'eigenvalues %s (zeros of G(s) with Re >= 0)'
+            % np.array2string(zeros[zeros.real >= 0], precision=4))
+    aug = np.zeros((ne + _WIDTH, ne + _WIDTH))
+    aug[:ne, :ne] = a_eta
+    aug[:ne, ne:ne + rho] = b_eta
+    aug[ne:, ne:] = np.eye(_WIDTH, k=1)                   # w' = S w
+    e = expm(aug * ts)
+    phi, gam, _ = discretize(model, ts)
+    a_l, b_l, _, _ = lift(phi, gam, c, 0.0, n)
+    return PtcDesign(n=n, ts=ts, rho=rho, t_normal=t_normal, p_eta=p_eta,
+                     eta_map=e[:ne, :ne].copy(), w_map=e[:ne, ne:].copy(),
+                     a_lift=a_l, b_lift=b_l, b_lift_inv=np.linalg.inv(b_l),
+                     rest=np.asarray(model.rest_state(1.0), dtype=float),
+                     zeros=zeros)
+
+
+class PtcStream:
+    """
+    Streaming PTC for J joints with one nominal model.
+
+    Push one reference sample ``[r, ..., r'''']`` per control period; when
+    the sample at a frame boundary ``n (i+1)`` arrives, the n inputs of
+    frame i are returned together (preview: one frame).  Before sample 0
+    the reference is at rest there (the plant starts at its rest state).
+
+    Parameters
+    ----------
+    model : PlantModel
+        The nominal model.
+    ts : float
+        Sampling time [s].
+    n_joints : int
+        Number of joints J (independent, same model).
+    keep_states : bool
+        Keep the desired state of every frame instant in :attr:`states`
+        (for tests and analysis; memory grows with the run).
+
+    """
+
+    def __init__(self, model, ts, n_joints=1, keep_states=False):
+        self.design = ptc_design(model, ts)
+        self.n_joints = integer('n_joints', n_joints)
+        self.preview = self.design.n
+        self.frame = self.design.n
+        self.superframe = self.design.n
+        self.width = _WIDTH
+        self.received = 0
+        self.emitted = 0
+        self._eta = None
+        self._prev = None
+        self.keep_states = bool(keep_states)
+        #: Desired states at the frame instants so far, (J, n) each.
+        self.states = []
+        self._empty = np.zeros((self.n_joints, 0))
+
+    def push(self, x):
+        """
+        Consume the reference sample ``k = received``.
+
+        Parameters
+        ----------
+        x : array_like, shape (J, 5) (or (5,) for one joint)
+            The reference state at ``k Ts``: r and its first four
+            derivatives.
+
+        Returns
+        -------
+        first : int
+            Index of the first newly available output.
+        u_ff : ndarray, shape (J, c)
+            ``c`` is 0 or n: the inputs of the frame just defined.
+
+        """
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 1 and self.n_joints == 1:
+            x = x[None]
+        if x.shape[0] != self.n_joints or x.ndim != 2 \
+                or x.shape[1] < _WIDTH:
+            raise ConfigurationError(
+                'reference sample must have shape (%d, >=%d), got %s'
+                % (self.n_joints, _WIDTH, x.shape))
+        w = x[:, :_WIDTH]
+        if not np.all(np.isfinite(w)):
+            raise ConfigurationError(
+                'reference sample %d contains non-finite values'
+                % self.received)
+        d = self.design
+        k = self.received
+        self.received += 1
+        if k == 0:
+            rest = w[:, :1] * d.rest
+            self._eta = rest @ d.p_eta.T
+        out = self._empty
+        first = self.emitted
+        if k % d.n == 0:
+            xd = d.desired(w, self._eta)
+            if k == 0:
+                # The rest state itself (exact), not T [xi; eta] rounded.
+                xd = w[:, :1] * d.rest if not np.any(w[:, 1:]) else xd
+            else:
+                out = d.frame(self._prev, xd)
+                self.emitted += d.n
+            self._prev = xd
+            if self.keep_states:
+                self.states.append(xd.copy())
+        self._eta = self._eta @ d.eta_map.T + w @ d.w_map.T
+        return first, out
+
+
+def ptc_feedforward(model, ts, x):
+    """
+    Batch PTC over a whole reference (the stream, run to the end).
+
+    Parameters
+    ----------
+    model : PlantModel
+        Nominal model.
+    ts : float
+        Sampling time [s].
+    x : array_like, shape (J, K, 5)
+        Reference samples; samples beyond K (to close the last frame) are
+        the rest state at the last position.
+
+    Returns
+    -------
+    u_ff : ndarray, shape (J, K)
+    states : ndarray, shape (J, F, n)
+        Desired states at the frame instants ``0, n, 2n, ...``.
+
+    """
+    x = np.asarray(x, dtype=float)
+    jj, kk = x.shape[0], x.shape[1]
+    s = PtcStream(model, ts, jj, keep_states=True)
+    rest = np.zeros((jj, _WIDTH))
+    rest[:, 0] = x[:, -1, 0]
+    u = []
+    k = 0
+    while s.emitted < kk:
+        _, vals = s.push(x[:, k] if k < kk else rest)
+        k += 1
+        if vals.shape[1]:
+            u.append(vals.copy())
+    return (np.concatenate(u, axis=1)[:, :kk],
+            np.stack(s.states, axis=1))
+
+
+#: Model-inversion feedforwards: name -> factory(model, ts, n_joints).
+INVERSIONS = {'ptc': PtcStream}
