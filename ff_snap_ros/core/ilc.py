@@ -59,8 +59,8 @@ import numpy as np
 
 from .errors import ConfigurationError
 
-__all__ = ['Learner', 'divergence_check', 'lower_bound', 'model_gradient',
-           'trial_error']
+__all__ = ['Learner', 'converged', 'divergence_check', 'lower_bound',
+           'model_gradient', 'trial_error']
 
 
 def trial_error(result, on_sample=False):
@@ -233,7 +233,7 @@ def divergence_check(iteration):
 
 
 def model_gradient(setup, orders, differentiator, on_sample=False,
-                   injection_run=None):
+                   injection_run=None, reference=None):
     """
     Model-based G = J Psi from the nominal closed loop.
 
@@ -256,6 +256,9 @@ def model_gradient(setup, orders, differentiator, on_sample=False,
     injection_run : callable, optional
         ``f(setup, b) -> e`` running the injection trial of basis b
         (default: the offline loop on the nominal model).
+    reference : optional
+        Another reference than the setup's for the basis functions (see
+        :func:`ff_snap_ros.core.loop.run`).
 
     Returns
     -------
@@ -274,7 +277,8 @@ def model_gradient(setup, orders, differentiator, on_sample=False,
             theta = np.zeros((jj, b_count))
             theta[:, b] = 1.0
             res = loop.run_method(nominal, differentiator, theta=theta,
-                                  orders=orders, injection=True)
+                                  orders=orders, injection=True,
+                                  reference=reference)
             e = trial_error(res, on_sample)
         else:
             e = injection_run(nominal, b)
@@ -300,7 +304,7 @@ def nominal_setup(setup):
                                frequency_scale=(), options=PlantOptions())
 
 
-def lower_bound(setup, on_sample=False, plant='nominal'):
+def lower_bound(setup, on_sample=False, plant='nominal', reference=None):
     """
     Least error of any feedforward: one free u_ff value per sample.
 
@@ -319,6 +323,9 @@ def lower_bound(setup, on_sample=False, plant='nominal'):
     plant : {'nominal', 'true'}
         Whose loop: the nominal model's (what a user can compute) or the
         simulated true plant's (the bound of the loop the trials run on).
+    reference : optional
+        Another reference than the setup's (see
+        :func:`ff_snap_ros.core.loop.run`).
 
     Returns
     -------
@@ -334,7 +341,7 @@ def lower_bound(setup, on_sample=False, plant='nominal'):
             % (plant,))
     nominal = nominal_setup(setup) if plant == 'nominal' else setup
     kk, n = setup.samples, setup.substeps
-    e0 = loop.run(nominal).e_fine
+    e0 = loop.run(nominal, reference=reference).e_fine
     imp = np.zeros((setup.n_joints, kk))
     imp[:, 0] = 1.0
     h = -loop.run(nominal, loop.ArrayFeedforward(imp),
@@ -353,3 +360,39 @@ def lower_bound(setup, on_sample=False, plant='nominal'):
         u_star[j] = u
         e_star[j] = e0[j] - jm @ u
     return u_star, e_star
+
+
+def converged(setup, orders, differentiator, on_sample=False,
+              reference=None, plant='true'):
+    """
+    Where norm-optimal ILC converges (We = 1, Wt = 0), without iterating.
+
+    The fixed point ``(G' G)^-1 G' e_0`` with the exact gradient of the
+    loop the trials run on (``plant='true'``: the data-driven gradient of
+    the simulated plant, mismatch included) or of the nominal model.
+
+    Returns
+    -------
+    theta : ndarray, shape (J, B)
+    gradient : ndarray, shape (J M, J B)
+
+    """
+    from . import loop
+    if plant not in ('nominal', 'true'):
+        raise ConfigurationError(
+            "plant must be 'nominal' or 'true', got %r" % (plant,))
+    base = nominal_setup(setup)
+    if plant == 'true':
+        base = setup
+
+    def injection(_, b):
+        theta = np.zeros((setup.n_joints, len(orders)))
+        theta[:, b] = 1.0
+        return trial_error(loop.run_method(
+            base, differentiator, theta=theta, orders=orders,
+            injection=True, reference=reference), on_sample)
+    g = model_gradient(setup, orders, differentiator, on_sample,
+                       injection_run=injection)
+    e0 = trial_error(loop.run(base, reference=reference), on_sample)
+    theta = Learner(g).optimum(e0)
+    return theta.reshape(setup.n_joints, len(orders)), g
