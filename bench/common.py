@@ -46,3 +46,37 @@ def best_of(fn, repeat=5, number=1):
             fn()
         times.append((time.perf_counter() - t0) / number)
     return statistics.median(times), min(times)
+
+
+def md_table(head, rows):
+    """Return a markdown table: a header and rows of strings or numbers."""
+    def cell(v):
+        return '%.3g' % v if isinstance(v, float) else str(v)
+    lines = ['| ' + ' | '.join(head) + ' |',
+             '|' + '---|' * len(head)]
+    lines += ['| ' + ' | '.join(cell(v) for v in r) + ' |' for r in rows]
+    return '\n'.join(lines)
+
+
+def error_figures(result):
+    """
+    RMS and max of e(t) of one offline run, overall and per phase.
+
+    Keys: ``rms``, ``max``, ``rms_on_sample``, ``rms_intersample``,
+    ``rms_<phase>`` and ``max_<phase>`` for the phases of
+    ``ff_snap_ros.core.metrics.PHASES`` (settling: after the moves, the
+    residual vibration), all joints together.
+    """
+    import numpy as np
+    from ff_snap_ros.core import metrics
+    e = result.e_fine
+    labels = result.labels()
+    s = result.summary()['all']
+    out = dict(s)
+    for code, name in enumerate(metrics.PHASES):
+        sel = e[labels == code]
+        out['rms_' + name] = float(np.sqrt(np.mean(sel ** 2))) \
+            if sel.size else float('nan')
+        out['max_' + name] = float(np.max(np.abs(sel))) \
+            if sel.size else float('nan')
+    return out
