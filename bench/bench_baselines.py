@@ -70,6 +70,29 @@ def demo_table(setup):
     return rows
 
 
+def claims_table(setup):
+    """
+    Return the paper's qualitative claims as numbers, per phase.
+
+    Rigid body: RMS e(t) while r'' != 0 (the acceleration phases).
+    Resonance: RMS and max e(t) at rest after the moves (the residual
+    vibration), and the share of it the snap basis removes.  bd and mr,
+    with and without the snap basis, physical and converged-ILC theta.
+    """
+    rows = []
+    for orders in ((1, 2), (1, 2, 4)):
+        for name in ('bd', 'mr'):
+            for theta in ('physical', 'ILC'):
+                th = None
+                if theta == 'ILC':
+                    th, _ = ilc.converged(setup, orders, name)
+                fig = error_figures(loop.run_method(
+                    setup, name, theta=th, orders=orders))
+                rows.append(dict(differentiator=name, orders=list(orders),
+                                 theta=theta, **fig))
+    return rows
+
+
 def mismatch_table(setup):
     """RMS e(t) per method and mismatch case."""
     cases = {'nominal': (1.0, 1.0), 'mass +20 %': (1.2, 1.0),
@@ -139,6 +162,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     setup = experiment.paper_setup()
     res = dict(machine=machine(), demo=demo_table(setup),
+               claims=claims_table(setup),
                mismatch=mismatch_table(setup), jerk=jerk_table(setup))
     print(machine(), '\n')
     d = res['demo']
@@ -150,6 +174,12 @@ def main(argv=None):
         + ['%.0f' % (d[m]['rms'] / d['lower_bound']['rms'])]
         for m in methods.ALL_NAMES]))
     print('\nfree u_ff lower bound: RMS %.3g\n' % d['lower_bound']['rms'])
+    print('## The paper\'s claims per phase (RMS e(t) [rad])\n')
+    keys = ('rms', 'rms_acceleration', 'rms_settling', 'max_settling')
+    print(md_table(['feedforward', 'theta'] + list(keys), [
+        ['%s %s' % (r['differentiator'], tuple(r['orders'])), r['theta']]
+        + [_fmt(r[k]) for k in keys] for r in res['claims']]))
+    print()
     mm = res['mismatch']
     cols = [c for c in mm['nominal'] if not c.endswith('value')]
     print('## Model mismatch (RMS e(t) [rad]; nominal model unchanged)\n')

@@ -28,6 +28,7 @@ from ff_snap_ros.core import baselines
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import ilc
 from ff_snap_ros.core import loop
+from ff_snap_ros.core import transfer
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.plant import ModalModel, snap_coefficient
 import numpy as np
@@ -117,3 +118,18 @@ def test_several_modes_snap_basis_helps_and_bound_holds():
                                       orders=orders).summary()['all']['rms']
         assert rms[orders] >= bound
     assert rms[(1, 2, 4)] < rms[(1, 2)] / 5
+
+
+def test_offline_transfer_hook():
+    """Check that mr's theta from the paper's move holds on unseen ones."""
+    s = experiment.paper_setup()
+    family = dict(transfer.move_family(s))
+    assert len(family) >= 8
+    assert family['two joints (1, -0.6)'].n_joints == 2
+    theta, rows = transfer.transfer(
+        s, [(n, family[n]) for n in ('-0.1 rad', 'two joints (1, -0.6)')],
+        'mr')
+    assert theta[1] == pytest.approx(4e-4, rel=1e-3)
+    for row in rows:
+        assert row['lower_bound'] <= row['own'] <= row['transferred']
+        assert row['transferred'] < 1.5 * row['own'], row
