@@ -37,9 +37,9 @@ import pytest
 from scipy.linalg import expm
 
 
-def _short(**move):
-    return experiment.paper_setup(samples=80, move=dict(
-        moves=(0.05,), **move))
+def _short(samples=80, **move):
+    return experiment.paper_setup(samples=samples, move=dict(
+        dict(moves=(0.05,)), **move))
 
 
 @pytest.mark.parametrize('quantize', [False, True])
@@ -61,20 +61,10 @@ def test_state_exact_at_frame_instants_on_the_nominal_plant(quantize):
     assert worst < 1e-12, worst
 
 
-def test_desired_state_follows_the_zero_dynamics():
-    """
-    Check the mode q of the paper's plant: 2 zeta w q' + w^2 q = -r''.
-
-    Independently of the stream's sample-by-sample map: the ODE solved
-    exactly piece by piece between the reference's true snap switches
-    (which fall between samples here), by the matrix exponential.
-    """
-    s = _short()
-    x = loop.reference_samples(s.reference, s.ts, s.samples)
-    _, states = ptc.ptc_feedforward(s.nominal, s.ts, x)
-    z, w = s.nominal.zeta[0], s.nominal.omega[0]
-    frames = np.arange(states.shape[1]) * 4 * s.ts
-    seq = s.reference.sequences[0]
+def _exact_q(setup, frames):
+    """Mode q at the frame instants, solved piece by piece (expm)."""
+    z, w = setup.nominal.zeta[0], setup.nominal.omega[0]
+    seq = setup.reference.sequences[0]
     cuts = np.union1d(seq.breakpoints, frames)
     cuts = cuts[(cuts >= 0) & (cuts <= frames[-1])]
     aug = np.zeros((6, 6))
@@ -89,10 +79,37 @@ def test_desired_state_follows_the_zero_dynamics():
         q = float((expm(aug * (t_next - t)) @ st)[0])
         t = t_next
     got.append(q)
-    ours = states[0, :, 2]
-    assert np.max(np.abs(ours)) > 1e-5
-    np.testing.assert_allclose(ours, got, rtol=0,
-                               atol=1e-9 * np.max(np.abs(ours)))
+    return np.array(got)
+
+
+@pytest.mark.parametrize('move', [
+    dict(moves=(0.05,)),                # switches on the sample grid
+    dict(moves=(0.1,), v=0.2, samples=0),   # switches inside samples
+])
+def test_desired_state_follows_the_zero_dynamics(move):
+    """
+    Check the mode q of the paper's plant: 2 zeta w q' + w^2 q = -r''.
+
+    Independently of the stream: the ODE solved exactly piece by piece
+    between the reference's true snap switches.  With the reference the
+    stream is exact; from samples alone only when the snap switches on
+    sample instants (the fast zero carries a switch inside a sample to
+    the next frame instant: 29 % of q's peak for the second move).
+    """
+    s = _short(**move)
+    x = loop.reference_samples(s.reference, s.ts, s.samples)
+    _, exact = ptc.ptc_feedforward(s.nominal, s.ts, x, s.reference)
+    _, samples = ptc.ptc_feedforward(s.nominal, s.ts, x)
+    want = _exact_q(s, np.arange(exact.shape[1]) * 4 * s.ts)
+    peak = np.max(np.abs(want))
+    assert peak > 1e-5
+    np.testing.assert_allclose(exact[0, :, 2], want, rtol=0,
+                               atol=1e-9 * peak)
+    off = np.max(np.abs(samples[0, :, 2] - want)) / peak
+    if 'v' in move:
+        assert off > 0.1, off
+    else:
+        assert off < 1e-9
 
 
 def test_on_a_rigid_body_ptc_is_m_times_xi_mr2():

@@ -228,7 +228,11 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
     if not m.feedforward:
         return run(setup, None, injection=injection, reference=reference)
     if m.inversion is not None:
-        ff = INVERSIONS[m.inversion](setup.nominal, setup.ts, setup.n_joints)
+        # The inversion integrates its desired state along the reference
+        # itself (exact between samples), not only its samples.
+        planned = setup.reference if reference is None else reference
+        ff = INVERSIONS[m.inversion](setup.nominal, setup.ts,
+                                     setup.n_joints, reference=planned)
         return run(setup, ff, ff_shift=m.shift * setup.ts,
                    injection=injection, reference=reference)
     theta = setup.theta(orders) if theta is None else theta

@@ -35,13 +35,17 @@ output is ``r(t)`` exactly.  With relative degree rho, in normal form
 ..., r^(rho-1)]`` and the zero dynamics ``eta' = A_eta eta + B_eta xi``
 (``P B = 0``: no input) are driven by the reference alone.  Their
 eigenvalues are the zeros of G(s): PTC needs them stable (minimum phase),
-and refuses a model that is not.  ``eta`` is propagated sample by sample
-with the exact map of the augmented system ``[eta; w]``, ``w = [r, ...,
-r'''']``, ``w' = S w`` (matrix exponential): exact for a reference that is
-one quartic over each sample, i.e. whose snap changes only at sample
-instants (a planner run with ``quantize``).  Otherwise only the sample in
-which the snap switches is approximated, and only in ``eta``: ``C x_d = r``
-and ``xi`` stay exact at every frame instant whatever the reference.
+and refuses a model that is not.  ``eta`` is propagated with the exact map
+of the augmented system ``[eta; w]``, ``w = [r, ..., r'''']``, ``w' = S w``
+(matrix exponential), over each piece of constant snap.  Given the
+reference itself (``reference=``, what the offline loop does) the pieces
+are cut at its true snap switches and ``x_d`` is exact.  From the samples
+alone each sample is taken as one quartic: exact when the snap switches
+only at sample instants (the paper's move; a planner run with
+``quantize``), otherwise wrong in ``eta`` after a switch inside a sample,
+and the paper's plant has a fast zero (-16965 rad/s, 59 us), so the error
+is still there at a frame instant that follows soon after.  ``C x_d = r``
+and ``xi`` stay exact at every frame instant either way.
 
 Streaming.  :class:`PtcStream` has the interface of
 :class:`.feedforward.FeedforwardStream` (``push(x) -> (first, u_ff)``,
@@ -123,6 +127,15 @@ class PtcDesign:
     b_lift_inv: np.ndarray
     rest: np.ndarray
     zeros: np.ndarray
+    augmented: np.ndarray
+
+    def eta_step(self, eta, w, h):
+        """Propagate eta over ``h`` seconds from samples w (exact map)."""
+        if h == self.ts:
+            return eta @ self.eta_map.T + w @ self.w_map.T
+        e = expm(self.augmented * h)
+        ne = self.eta_map.shape[0]
+        return eta @ e[:ne, :ne].T + w @ e[:ne, ne:].T
 
     def desired(self, w, eta):
         """Desired states ``T [xi; eta]`` from samples w (..., 5), eta."""
@@ -186,7 +199,7 @@ def ptc_design(model, ts):
                      eta_map=e[:ne, :ne].copy(), w_map=e[:ne, ne:].copy(),
                      a_lift=a_l, b_lift=b_l, b_lift_inv=np.linalg.inv(b_l),
                      rest=np.asarray(model.rest_state(1.0), dtype=float),
-                     zeros=zeros)
+                     zeros=zeros, augmented=aug)
 
 
 class PtcStream:
@@ -209,10 +222,21 @@ class PtcStream:
     keep_states : bool
         Keep the desired state of every frame instant in :attr:`states`
         (for tests and analysis; memory grows with the run).
+    reference : optional
+        The continuous-time reference the samples come from (its
+        ``sequences[j]`` with ``breakpoints`` and ``evaluate``, as
+        :class:`.trajectory.MultiJointReference`): eta is then integrated
+        piece by piece between the true snap switches, exact whatever the
+        switch instants.  Without it, from the samples alone, a snap
+        switch inside a sample is not seen, and because this plant's zero
+        dynamics are fast (59 us) that error reaches the desired state
+        when the switch falls just before a frame instant (measured in
+        ``test_ptc``).
 
     """
 
-    def __init__(self, model, ts, n_joints=1, keep_states=False):
+    def __init__(self, model, ts, n_joints=1, keep_states=False,
+                 reference=None):
         self.design = ptc_design(model, ts)
         self.n_joints = integer('n_joints', n_joints)
         self.preview = self.design.n
@@ -224,6 +248,13 @@ class PtcStream:
         self._eta = None
         self._prev = None
         self.keep_states = bool(keep_states)
+        self._seqs = None
+        if reference is not None:
+            self._seqs = list(reference.sequences)
+            if len(self._seqs) != self.n_joints:
+                raise ConfigurationError(
+                    'reference has %d joints, the stream %d'
+                    % (len(self._seqs), self.n_joints))
         #: Desired states at the frame instants so far, (J, n) each.
         self.states = []
         self._empty = np.zeros((self.n_joints, 0))
@@ -278,11 +309,34 @@ class PtcStream:
             self._prev = xd
             if self.keep_states:
                 self.states.append(xd.copy())
-        self._eta = self._eta @ d.eta_map.T + w @ d.w_map.T
+        if self._seqs is None or not self._eta.shape[1]:
+            self._eta = d.eta_step(self._eta, w, d.ts)
+        else:
+            self._eta = self._exact_eta(k, w)
         return first, out
 
 
-def ptc_feedforward(model, ts, x):
+    def _exact_eta(self, k, w):
+        """Eta at (k+1) Ts, piece by piece between the true switches."""
+        d = self.design
+        t0, t1 = k * d.ts, (k + 1) * d.ts
+        out = np.empty_like(self._eta)
+        for j, seq in enumerate(self._seqs):
+            bp = np.asarray(seq.breakpoints)
+            cuts = bp[(bp > t0) & (bp < t1)]
+            eta, wj, t = self._eta[j], w[j], t0
+            if not cuts.size:
+                out[j] = d.eta_step(eta, wj, d.ts)
+                continue
+            for c in cuts:
+                eta = d.eta_step(eta, wj, c - t)
+                t = c
+                wj = seq.evaluate(np.array([t]))[0]
+            out[j] = d.eta_step(eta, wj, t1 - t)
+        return out
+
+
+def ptc_feedforward(model, ts, x, reference=None):
     """
     Batch PTC over a whole reference (the stream, run to the end).
 
@@ -301,11 +355,13 @@ def ptc_feedforward(model, ts, x):
     u_ff : ndarray, shape (J, K)
     states : ndarray, shape (J, F, n)
         Desired states at the frame instants ``0, n, 2n, ...``.
+    reference : optional
+        The reference the samples come from (see :class:`PtcStream`).
 
     """
     x = np.asarray(x, dtype=float)
     jj, kk = x.shape[0], x.shape[1]
-    s = PtcStream(model, ts, jj, keep_states=True)
+    s = PtcStream(model, ts, jj, keep_states=True, reference=reference)
     rest = np.zeros((jj, _WIDTH))
     rest[:, 0] = x[:, -1, 0]
     u = []
