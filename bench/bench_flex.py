@@ -32,6 +32,7 @@ import sys
 sys.path.insert(0, os.path.dirname(__file__))
 from common import machine, md_table  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
+from ff_snap_ros.core import loop  # noqa: E402
 from ff_snap_ros.core import transfer  # noqa: E402
 
 METHODS = ('bd', 'mr', 'sampled_half')
@@ -58,6 +59,13 @@ def main(argv=None):
               '%.2f' % (r['transferred'] / r['own'])
               if not math.isnan(r['own']) else 'n/a (%s)' % r['note'],
               r['lower_bound']] for r in rows]))
+    rows = []
+    for name, member in family:
+        rows.append([name, member.samples, float(loop.run_method(
+            member, 'ptc').summary()['all']['rms'])])
+    res['ptc'] = rows
+    print('\n### ptc (the nominal model, no theta to transfer)\n')
+    print(md_table(['move', 'samples', 'RMS e(t)'], rows))
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(res, f, indent=1)

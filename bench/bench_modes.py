@@ -50,6 +50,7 @@ from common import machine, md_table  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import ilc  # noqa: E402
 from ff_snap_ros.core import loop  # noqa: E402
+from ff_snap_ros.core.errors import ConfigurationError  # noqa: E402
 from ff_snap_ros.core.plant import ModalModel  # noqa: E402
 
 HZ = 2 * math.pi
@@ -80,6 +81,11 @@ def plant_rows(model):
     out = dict(lower_bound=bound, feedback=_rms(loop.run(setup)),
                physical_mr_124=_rms(loop.run_method(setup, 'mr')),
                physical_theta=setup.theta()[0].tolist(), bases={})
+    try:
+        out['ptc'] = _rms(loop.run_method(setup, 'ptc'))
+        out['ptc_note'] = ''
+    except ConfigurationError as exc:
+        out['ptc'], out['ptc_note'] = float('nan'), str(exc)
     for diff, orders in BASES:
         th, _ = ilc.converged(setup, orders, diff)
         rms = _rms(loop.run_method(setup, diff, theta=th, orders=orders))
@@ -110,10 +116,19 @@ def main(argv=None):
         rows.append([key] + ['%.3g (%.1fx)' % (
             res['plants'][n]['bases'][key]['rms'],
             res['plants'][n]['bases'][key]['ratio']) for n in names])
+    rows.append(['PTC (nominal model, no theta)'] + [
+        '%.3g (%.1fx)' % (res['plants'][n]['ptc'],
+                          res['plants'][n]['ptc']
+                          / res['plants'][n]['lower_bound'])
+        if res['plants'][n]['ptc'] == res['plants'][n]['ptc']
+        else 'refused: not minimum phase' for n in names])
     rows.append(['free u_ff lower bound'] + [
         '%.3g' % res['plants'][n]['lower_bound'] for n in names])
     print('RMS e(t) [rad] (ratio to the free-u_ff lower bound)\n')
     print(md_table(head, rows))
+    for n in names:
+        if res['plants'][n]['ptc_note']:
+            print('\nPTC on %s: %s' % (n, res['plants'][n]['ptc_note']))
     if args.json:
         with open(args.json, 'w') as f:
             json.dump(res, f, indent=1)
