@@ -315,7 +315,6 @@ class PtcStream:
             self._eta = self._exact_eta(k, w)
         return first, out
 
-
     def _exact_eta(self, k, w):
         """Eta at (k+1) Ts, piece by piece between the true switches."""
         d = self.design
@@ -349,14 +348,14 @@ def ptc_feedforward(model, ts, x, reference=None):
     x : array_like, shape (J, K, 5)
         Reference samples; samples beyond K (to close the last frame) are
         the rest state at the last position.
+    reference : optional
+        The reference the samples come from (see :class:`PtcStream`).
 
     Returns
     -------
     u_ff : ndarray, shape (J, K)
     states : ndarray, shape (J, F, n)
         Desired states at the frame instants ``0, n, 2n, ...``.
-    reference : optional
-        The reference the samples come from (see :class:`PtcStream`).
 
     """
     x = np.asarray(x, dtype=float)
