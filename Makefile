@@ -6,7 +6,8 @@ ENV := set +u; source .venv/bin/activate; source _ws/install/setup.bash; set -u;
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: setup demo demo-processes test bench bench-realtime tune lock clean
+.PHONY: setup demo demo-processes test bench bench-realtime evidence tune lock \
+	clean
 
 setup:
 	bash tools/bootstrap.sh
@@ -40,6 +41,13 @@ bench: setup
 BENCH_RT_ARGS ?=
 bench-realtime: setup
 	$(ENV) python bench/bench_realtime.py $(BENCH_RT_ARGS)
+
+# The tables of docs/evidence.md (issue 15), offline, about a minute:
+# printed as markdown and recorded with the machine and date in bench/*.json.
+evidence: setup
+	$(ENV) python bench/bench_baselines.py --json bench/baselines_results.json
+	$(ENV) python bench/bench_modes.py --json bench/modes_results.json
+	$(ENV) python bench/bench_flex.py --json bench/flex_results.json
 
 # Regenerate requirements/jazzy.lock from requirements/jazzy.in.
 lock:

@@ -12,4 +12,9 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Pure numerics of ff_snap_ros: numpy and scipy only, never rclpy."""
+"""
+Pure numerics of ff_snap_ros: numpy and scipy only, never rclpy.
+
+One exception, imported only when called: ruckig, which
+:func:`.baselines.jerk_limited` needs for its benchmark baseline.
+"""
