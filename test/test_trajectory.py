@@ -14,7 +14,9 @@
 
 """Tests of the snap-limited planner and its exact evaluation."""
 
+import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -337,3 +339,28 @@ def test_touch_newton_agrees_with_nested_roots(monkeypatch):
     assert safe.structure == 'touch'
     assert abs(safe.duration - fast.duration) <= 1e-12 * fast.duration
     np.testing.assert_allclose(safe.durations, fast.durations, rtol=1e-9)
+
+
+def test_recorded_sweep_of_1000_cases_still_holds():
+    """
+    The 1000-case LP sweep, recorded, checked against today's planner.
+
+    ``bench/verify_planner_optimality.py`` ran the independent LP on 1000
+    random cases (distances 1e-6..10, each bound over four decades; 20 min
+    on two cores) and recorded each case's certified LP duration.  Here the
+    planner plans every case again: the same duration as recorded (so the
+    record is of this planner) and never more than 0.5 % above the LP's.
+    """
+    path = os.path.join(os.path.dirname(__file__), '..', 'bench',
+                        'planner_optimality_1000.json')
+    with open(path) as f:
+        record = json.load(f)
+    rows = record['rows']
+    assert len(rows) >= 1000
+    worst = -1.0
+    for row in rows:
+        prof = tr.plan(row['p'], *row['bounds'])
+        assert prof.duration == pytest.approx(row['T_plan'], rel=1e-9)
+        assert prof.duration <= row['T_lp'] * 1.005, row
+        worst = max(worst, prof.duration / row['T_lp'] - 1)
+    assert worst < 0.001
