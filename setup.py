@@ -30,6 +30,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config',
             glob('config/*.yaml') + glob('config/*.xml')),
+        ('share/' + package_name + '/config/paper', glob('config/paper/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

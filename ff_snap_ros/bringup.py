@@ -192,7 +192,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     plant = dict(common, substeps=setup.substeps,
                  mode='realtime' if realtime else 'lockstep',
                  input_timeout=float(timeout), samples=int(setup.samples),
-                 autostart=False, command_transient_local=not realtime,
+                 autostart=False, command_transient_local=False,
                  mass_scale=list(setup.mass_scale),
                  frequency_scale=list(setup.frequency_scale),
                  initial_position=list(setup.start),
@@ -352,6 +352,7 @@ class Bringup:
         self.context = None
         self.nodes = {}
         self.procs = {}
+        self._cmds = {}
 
     # -- start / stop ----------------------------------------------------------
 
@@ -413,10 +414,15 @@ class Bringup:
                     node_env.pop(key, None)
                 else:
                     node_env[key] = str(value)
-            log = open(os.path.join(self.workdir, cfg.name + '.log'), 'wb')
-            self.procs[cfg.name] = (subprocess.Popen(
-                cmd, env=node_env, stdout=log, stderr=subprocess.STDOUT),
-                log)
+            self._cmds[cfg.name] = (cmd, node_env)
+            self._spawn(cfg.name)
+
+    def _spawn(self, name, extra=()):
+        cmd, env = self._cmds[name]
+        cmd = list(cmd) + list(extra)
+        log = open(os.path.join(self.workdir, name + '.log'), 'ab')
+        self.procs[name] = (subprocess.Popen(
+            cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
 
     def stop(self):
         """Destroy the nodes (flushing the logger) or SIGINT the processes."""

@@ -47,12 +47,31 @@ effort command (std_msgs/Float64MultiArray)
     one value per joint in the configured joint order, empty layout: what
     ros2_control's ``effort_controllers/JointGroupEffortController`` (a
     forward command controller) accepts on ``~/commands``.
+joint command (sensor_msgs/JointState)
+    what ros2_control's ``joint_state_topic_hardware_interface`` publishes
+    for joints whose one command interface is effort: ``name`` = the
+    joints of the ``<ros2_control>`` tag in its order, ``effort[i]`` for
+    ``name[i]``, ``position`` and ``velocity`` empty, ``header.stamp`` =
+    the sender's ``now()`` (not on the sample grid).
+hardware state (sensor_msgs/JointState)
+    what that interface reads back: ``header.stamp = k Ts``, ``name``, and
+    each field it is given (of position, velocity, effort) with one finite
+    value per name; the fields not given are empty.
+controller trajectory (trajectory_msgs/JointTrajectory)
+    what a ros2_control ``joint_trajectory_controller`` takes on
+    ``~/joint_trajectory``: ``header.stamp`` the start; ``joint_names``;
+    per point ``time_from_start`` (strictly increasing), J ``positions``,
+    ``velocities``, ``accelerations`` and J ``effort`` (the feedforward's
+    point spacing: :func:`ff_snap_ros.core.jtc.zoh_points`).
 """
 
 import math
+import uuid
 
-import numpy as np
+from action_msgs.msg import GoalStatus, GoalStatusArray
 from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+import numpy as np
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -60,14 +79,19 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
-    'FinePacker', 'InterfaceError', 'duration_ns', 'index_of', 'name_permutation',
-    'pack_command',
-    'pack_fine', 'pack_joint_values', 'pack_reference', 'period_ns',
-    'stamp_ns', 'to_time', 'unpack_command', 'unpack_fine',
-    'unpack_joint_values', 'unpack_reference',
+    'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_of', 'index_of',
+    'name_permutation', 'set_epoch',
+    'pack_command', 'pack_controller_trajectory',
+    'pack_fine', 'pack_hardware_state', 'pack_joint_values', 'pack_reference', 'period_ns',
+    'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
+    'unpack_fine',
+    'unpack_joint_command', 'unpack_joint_values', 'unpack_reference',
 ]
 
 STATE_WIDTH = 5  # r, r', r'', r''', r''''
+
+#: The JointState fields a hardware state may fill, in message order.
+STATE_FIELDS = ('position', 'velocity', 'effort')
 
 
 def period_ns(seconds, name='ts'):
@@ -106,6 +130,17 @@ def to_time(ns):
 def _to_duration(ns):
     ns = int(ns)
     return Duration(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def epoch_of(msg):
+    """Return a loop message's epoch id (``header.frame_id``; '' if none)."""
+    return msg.header.frame_id
+
+
+def set_epoch(msg, epoch):
+    """Tag a packed loop message with its epoch id; return it."""
+    msg.header.frame_id = epoch
+    return msg
 
 
 def index_of(ns, step_ns):
@@ -215,6 +250,118 @@ def unpack_reference(msg, names, ts_ns):
     if perm is not None:
         out = out[:, perm, :]
     return k0, out
+
+
+# -- runtime goals -------------------------------------------------------------
+
+#: GoalStatus values of each goal state (action_msgs/GoalStatus).  A
+#: rejected goal never runs; it is listed as ABORTED, and its event says
+#: 'rejected' with the reason.  A preempted goal is CANCELED.
+GOAL_STATUS = {
+    'accepted': GoalStatus.STATUS_ACCEPTED,
+    'executing': GoalStatus.STATUS_EXECUTING,
+    'succeeded': GoalStatus.STATUS_SUCCEEDED,
+    'preempted': GoalStatus.STATUS_CANCELED,
+    'aborted': GoalStatus.STATUS_ABORTED,
+    'rejected': GoalStatus.STATUS_ABORTED,
+}
+
+
+def goal_id_of(msg):
+    """
+    Return the goal id: ``header.frame_id`` if a UUID, else a new one.
+
+    Returns ``(16 bytes, given)``; a client that wants to follow its goal
+    in ``goal_status`` puts its own UUID (text form) in ``frame_id``.
+    """
+    try:
+        return uuid.UUID(msg.header.frame_id).bytes, True
+    except (ValueError, AttributeError, TypeError):
+        return uuid.uuid4().bytes, False
+
+
+def unpack_goal(msg, names, max_points):
+    """
+    Validate a goal (JointTrajectory) and return its targets.
+
+    ``joint_names`` in any order, a subset of ``names`` (the others hold);
+    each point's ``positions`` are the targets, ``time_from_start`` the
+    earliest arrival.  Velocities, accelerations and efforts are ignored.
+
+    Returns
+    -------
+    targets : ndarray, shape (P, J)
+        In ``names`` order; NaN where the joint is not named.
+    earliest : ndarray, shape (P,)
+        [s].
+    ignored : bool
+        Whether a point carried velocities, accelerations or efforts.
+
+    """
+    given = list(msg.joint_names)
+    if not given:
+        raise InterfaceError('goal names no joints')
+    if len(set(given)) != len(given):
+        raise InterfaceError('goal names a joint twice: %s' % given)
+    unknown = [n for n in given if n not in names]
+    if unknown:
+        raise InterfaceError('goal names unknown joints %s (configured: %s)'
+                             % (unknown, list(names)))
+    count = len(msg.points)
+    if count == 0:
+        raise InterfaceError('goal has no points')
+    if count > max_points:
+        raise InterfaceError('goal has %d points; at most %d'
+                             % (count, max_points))
+    cols = [list(names).index(n) for n in given]
+    targets = np.full((count, len(names)), np.nan)
+    earliest = np.empty(count)
+    ignored = False
+    for p, pt in enumerate(msg.points):
+        if len(pt.positions) != len(given):
+            raise InterfaceError('goal point %d has %d positions for %d '
+                                 'joints' % (p, len(pt.positions),
+                                             len(given)))
+        targets[p, cols] = _finite(pt.positions, 'goal point %d' % p)
+        ns = duration_ns(pt.time_from_start)
+        if ns < 0:
+            raise InterfaceError('goal point %d: negative time_from_start'
+                                 % p)
+        earliest[p] = ns * 1e-9
+        ignored |= bool(len(pt.velocities) or len(pt.accelerations)
+                        or len(pt.effort))
+    return targets, earliest, ignored
+
+
+def pack_goal_status(records, stamp_of):
+    """Pack goal records (``core.goals.GoalRecord``) as a GoalStatusArray."""
+    msg = GoalStatusArray()
+    out = []
+    for rec in records:
+        st = GoalStatus()
+        st.goal_info.goal_id.uuid = list(rec.goal_id)
+        st.goal_info.stamp = to_time(stamp_of(rec))
+        st.status = GOAL_STATUS[rec.state]
+        out.append(st)
+    msg.status_list = out
+    return msg
+
+
+def pack_goal_event(rec, node, values):
+    """
+    Pack one goal's change as a DiagnosticStatus: id, state and timing.
+
+    ``name`` is the goal id (UUID text), ``message`` the state and reason,
+    ``values`` the figures (switch sample, planned end time, method, ...).
+    """
+    st = DiagnosticStatus()
+    st.level = (DiagnosticStatus.WARN if rec.state in ('rejected', 'aborted')
+                else DiagnosticStatus.OK)
+    st.name = str(uuid.UUID(bytes=bytes(rec.goal_id)))
+    st.message = rec.state + (': ' + rec.reason if rec.reason else '')
+    st.hardware_id = node
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return st
 
 
 # -- fine grid -----------------------------------------------------------------
@@ -373,3 +520,152 @@ def unpack_command(msg, joints):
         raise InterfaceError('effort command must have %d values (one per '
                              'joint), got %d' % (joints, len(msg.data)))
     return _finite(msg.data, 'effort command')
+
+
+# -- topic-based hardware (ros2_control joint_state_topic_hardware_interface) --
+
+def pack_hardware_state(names, index, ts_ns, values):
+    """
+    Pack the state a topic-based hardware interface reads, at sample k.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names, J.
+    index : int
+        Sample k (``header.stamp = k Ts``).
+    ts_ns : int
+        Control period [ns].
+    values : mapping
+        ``{field: (J,) values}`` for fields of :data:`STATE_FIELDS`; the
+        interface reads every non-empty field by index, so each has J
+        values and the fields not given stay empty.
+
+    """
+    msg = JointState()
+    msg.header.stamp = to_time(index * ts_ns)
+    msg.name = list(names)
+    for field, vals in values.items():
+        if field not in STATE_FIELDS:
+            raise InterfaceError('state field must be one of %s, got %r'
+                                 % (list(STATE_FIELDS), field))
+        vals = np.asarray(vals, dtype=float).reshape(-1)
+        if vals.size != len(msg.name):
+            raise InterfaceError('%s must have %d values, got %d'
+                                 % (field, len(msg.name), vals.size))
+        setattr(msg, field, _finite(vals, field).tolist())
+    return msg
+
+
+def unpack_joint_command(msg, names):
+    """
+    Validate a topic-based hardware command: ``(stamp_ns, efforts)``.
+
+    ``efforts`` (J,) is in ``names`` order, or None when every effort is
+    NaN: command interfaces that no controller has written yet
+    (ros2_control starts them at NaN, and the interface publishes them).
+
+    Raises
+    ------
+    InterfaceError
+        Unknown, missing or repeated names; position or velocity commands;
+        not one effort per name; some efforts non-finite.
+
+    """
+    perm = name_permutation(msg.name, names)
+    if len(msg.position) or len(msg.velocity):
+        raise InterfaceError(
+            'only effort commands are simulated, got %d position and %d '
+            'velocity values (give every joint one command interface, '
+            'effort)' % (len(msg.position), len(msg.velocity)))
+    if len(msg.effort) != len(msg.name):
+        raise InterfaceError('expected %d effort values (one per name), got'
+                             ' %d' % (len(msg.name), len(msg.effort)))
+    effort = np.asarray(msg.effort, dtype=float)
+    stamp = stamp_ns(msg.header.stamp)
+    if np.all(np.isnan(effort)):
+        return stamp, None
+    effort = _finite(effort, 'effort command')
+    if perm is not None:
+        effort = effort[perm]
+    return stamp, effort
+
+
+# -- controller trajectory (JointTrajectoryController) ---------------------------
+
+def pack_controller_trajectory(names, stamp, times_ns, positions, velocities,
+                               accelerations, effort):
+    """
+    Pack points for a JointTrajectoryController.
+
+    Parameters
+    ----------
+    names : sequence of str
+        Joint names, J.
+    stamp : int
+        ``header.stamp`` [ns].
+    times_ns : sequence of int, shape (P,)
+        ``time_from_start`` of each point [ns].
+    positions, velocities, accelerations, effort : ndarray, shape (P, J)
+        The fields of each point, per joint.
+
+    """
+    msg = JointTrajectory()
+    msg.header.stamp = to_time(stamp)
+    msg.joint_names = list(names)
+    fields = [np.asarray(a, dtype=float) for a in
+              (positions, velocities, accelerations, effort)]
+    pts = []
+    for p, t in enumerate(times_ns):
+        pt = JointTrajectoryPoint()
+        pt.positions = fields[0][p].tolist()
+        pt.velocities = fields[1][p].tolist()
+        pt.accelerations = fields[2][p].tolist()
+        pt.effort = fields[3][p].tolist()
+        pt.time_from_start = _to_duration(t)
+        pts.append(pt)
+    msg.points = pts
+    return msg
+
+
+def unpack_controller_trajectory(msg, names):
+    """
+    Validate a controller trajectory.
+
+    Returns
+    -------
+    stamp : int
+        ``header.stamp`` [ns].
+    times_ns : ndarray of int, shape (P,)
+    positions, velocities, accelerations, effort : ndarray, shape (P, J)
+        In the order of ``names``.
+
+    Raises
+    ------
+    InterfaceError
+        Unknown or missing joints, no points, times not strictly
+        increasing, a field without one value per joint, non-finite values.
+
+    """
+    perm = name_permutation(msg.joint_names, names)
+    j = len(names)
+    if not msg.points:
+        raise InterfaceError('controller trajectory has no points')
+    times = np.array([duration_ns(pt.time_from_start) for pt in msg.points],
+                     dtype=np.int64)
+    if np.any(np.diff(times) <= 0):
+        raise InterfaceError('time_from_start must be strictly increasing')
+    out = np.empty((4, len(msg.points), j))
+    for p, pt in enumerate(msg.points):
+        for f, name in enumerate(('positions', 'velocities',
+                                  'accelerations', 'effort')):
+            got = getattr(pt, name)
+            if len(got) != j:
+                raise InterfaceError('point %d: expected %d %s, got %d'
+                                     % (p, j, name, len(got)))
+            out[f, p] = got
+    _finite(out, 'controller trajectory')
+    if perm is not None:
+        out = out[:, :, perm]
+    return (stamp_ns(msg.header.stamp), times, out[0], out[1], out[2],
+            out[3])
