@@ -6,8 +6,8 @@ ENV := set +u; source .venv/bin/activate; source _ws/install/setup.bash; set -u;
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: setup demo demo-processes test bench bench-realtime evidence tune lock \
-	clean
+.PHONY: setup demo demo-processes test bench bench-realtime bench-twohosts \
+	evidence tune lock clean
 
 setup:
 	bash tools/bootstrap.sh
@@ -41,6 +41,13 @@ bench: setup
 BENCH_RT_ARGS ?=
 bench-realtime: setup
 	$(ENV) python bench/bench_realtime.py $(BENCH_RT_ARGS)
+
+# The loop with the plant across a lossy veth link between two network
+# namespaces (root; about 10 minutes, most of it Fast DDS's default timing
+# at 20 % loss: BENCH_2H_ARGS=--no-default skips that); docs/benchmarks.md.
+BENCH_2H_ARGS ?=
+bench-twohosts: setup
+	$(ENV) python bench/bench_twohosts.py $(BENCH_2H_ARGS)
 
 # The tables of docs/evidence.md (issue 15), offline, about a minute:
 # printed as markdown and recorded with the machine and date in bench/*.json.
