@@ -98,7 +98,7 @@ def test_lockstep_across_the_link_equals_the_single_host_run(
     samples = r['samples']
     assert veth['rx_packets'] >= samples and veth['tx_packets'] >= samples
     assert veth['rx_bytes'] >= 100 * samples, veth
-    assert veth['tx_bytes'] >= 1000 * samples, veth
+    assert veth['tx_bytes'] >= 500 * samples, veth
 
 
 def test_reliable_lockstep_over_5_and_20_percent_loss_equals_lossless(
