@@ -424,6 +424,17 @@ class Bringup:
         self.procs[name] = (subprocess.Popen(
             cmd, env=env, stdout=log, stderr=subprocess.STDOUT), log)
 
+    def kill(self, name):
+        """SIGKILL one node's process (a crash, for the restart tests)."""
+        proc, log = self.procs.pop(name)
+        proc.kill()
+        proc.wait()
+        log.close()
+
+    def restart(self, name, extra=()):
+        """Start a killed node's process again, as before (plus ``extra``)."""
+        self._spawn(name, extra)
+
     def stop(self):
         """Destroy the nodes (flushing the logger) or SIGINT the processes."""
         for name, node in self.nodes.items():
