@@ -89,27 +89,34 @@ def test_paper_params_files_are_current():
                 '%s is stale: run tools/generate.py' % rel
 
 
-@pytest.mark.ros
-def test_paper_node_files_reach_renamed_nodes_in_a_namespace(
-        ros, tmp_path, monkeypatch):
-    """config/paper/<node>.yaml (/**) reaches -r __node:=x -r __ns:=/y."""
-    monkeypatch.chdir(tmp_path)       # the logger's default output_dir
+def _check_paper_file(ctx, file_of, remaps, fqn):
+    """Start every node of the paper loop from its file, check its values."""
     from ff_snap_ros.core import experiment
-    ctx, _ = ros
     setup = experiment.paper_setup()
     for cfg in bringup.node_configs(setup, 'mr'):
-        path = os.path.join(REPO, 'config', 'paper', cfg.exe + '.yaml')
-        node = cfg.kind.node_class()(context=ctx, cli_args=[
-            '--ros-args', '--params-file', path, '-r', '__node:=renamed',
-            '-r', '__ns:=/robot1'])
+        args = ['--ros-args', '--params-file', file_of(cfg)]
+        for r in remaps:
+            args += ['-r', r]
+        node = cfg.kind.node_class()(context=ctx, cli_args=args)
         try:
-            assert node.get_fully_qualified_name() == '/robot1/renamed'
+            assert node.get_fully_qualified_name() == fqn(cfg)
             for name, value in cfg.params.items():
                 if (cfg.exe, name) == ('plant_simulator_node', 'autostart'):
                     value = True           # the file's one difference
                 assert node.params[name] == value, (cfg.name, name)
         finally:
             node.destroy_node()
+
+
+@pytest.mark.ros
+def test_paper_node_files_reach_renamed_nodes_in_a_namespace(
+        ros, tmp_path, monkeypatch):
+    """config/paper/<node>.yaml (/**) reaches -r __node:=x -r __ns:=/y."""
+    monkeypatch.chdir(tmp_path)       # the logger's default output_dir
+    _check_paper_file(
+        ros[0], lambda c: os.path.join(REPO, 'config', 'paper',
+                                       c.exe + '.yaml'),
+        ['__node:=renamed', '__ns:=/robot1'], lambda c: '/robot1/renamed')
 
 
 @pytest.mark.ros
@@ -117,21 +124,9 @@ def test_paper_params_file_loads_into_every_node_in_a_namespace(
         ros, tmp_path, monkeypatch):
     """Each node reads its /**/<name> section, even in a namespace."""
     monkeypatch.chdir(tmp_path)       # the logger's default output_dir
-    from ff_snap_ros.core import experiment
-    ctx, _ = ros
     path = os.path.join(REPO, 'config', 'paper_lockstep.yaml')
-    setup = experiment.paper_setup()
-    for cfg in bringup.node_configs(setup, 'mr'):
-        node = cfg.kind.node_class()(context=ctx, cli_args=[
-            '--ros-args', '--params-file', path, '-r', '__ns:=/robot1'])
-        try:
-            assert node.get_namespace() == '/robot1'
-            for name, value in cfg.params.items():
-                if (cfg.exe, name) == ('plant_simulator_node', 'autostart'):
-                    value = True           # the file's one difference
-                assert node.params[name] == value, (cfg.name, name)
-        finally:
-            node.destroy_node()
+    _check_paper_file(ros[0], lambda c: path, ['__ns:=/robot1'],
+                      lambda c: '/robot1/' + c.name)
 
 
 def _get_all(executor, probe, name):

@@ -183,13 +183,7 @@ def _pieces(start, moves):
 
 def _end(segs):
     """State ``(r, r', r'', r''')`` after segments ``(snap, duration)``."""
-    x = v = a = jk = 0.0
-    for s, h in segs:
-        x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
-        v += h * (a + h * (jk / 2 + h * s / 6))
-        a += h * (jk + h * s / 2)
-        jk += h * s
-    return x, v, a, jk
+    return _end_from((0.0, 0.0, 0.0, 0.0), segs)
 
 
 def _clean(segs):
