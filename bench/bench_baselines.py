@@ -39,14 +39,13 @@ machine and date.
 
 import argparse
 import dataclasses
-import json
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import error_figures, machine, md_table  # noqa: E402
+from common import error_figures, machine, md_table, write_json  # noqa: E402
 from ff_snap_ros.core import baselines  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import ilc  # noqa: E402
@@ -194,9 +193,7 @@ def main(argv=None):
          r['theta']] + [_fmt(r.get(k, '')) for k in keys]
         for r in jt['rows']]))
     if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(res, f, indent=1)
-        print('\nwrote', args.json)
+        write_json(args.json, res)
 
 
 if __name__ == '__main__':

@@ -24,13 +24,12 @@ the machine and date.
 """
 
 import argparse
-import json
 import math
 import os
 import sys
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, md_table  # noqa: E402
+from common import machine, md_table, write_json  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import loop  # noqa: E402
 from ff_snap_ros.core import transfer  # noqa: E402
@@ -67,9 +66,7 @@ def main(argv=None):
     print('\n### ptc (the nominal model, no theta to transfer)\n')
     print(md_table(['move', 'samples', 'RMS e(t)'], rows))
     if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(res, f, indent=1)
-        print('\nwrote', args.json)
+        write_json(args.json, res)
 
 
 if __name__ == '__main__':

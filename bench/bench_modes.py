@@ -38,7 +38,6 @@ piecewise constant, five columns r .. r''''):
 """
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -46,7 +45,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, md_table  # noqa: E402
+from common import machine, md_table, write_json  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import ilc  # noqa: E402
 from ff_snap_ros.core import loop  # noqa: E402
@@ -130,9 +129,7 @@ def main(argv=None):
         if res['plants'][n]['ptc_note']:
             print('\nPTC on %s: %s' % (n, res['plants'][n]['ptc_note']))
     if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(res, f, indent=1)
-        print('\nwrote', args.json)
+        write_json(args.json, res)
 
 
 if __name__ == '__main__':

@@ -80,3 +80,11 @@ def error_figures(result):
         out['max_' + name] = float(np.max(np.abs(sel))) \
             if sel.size else float('nan')
     return out
+
+
+def write_json(path, result):
+    """Write a benchmark's result to ``path`` (its ``--json``), and say so."""
+    import json
+    with open(path, 'w') as f:
+        json.dump(result, f, indent=1)
+    print('\nwrote', path)
