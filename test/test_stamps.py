@@ -47,6 +47,16 @@ def test_scattered_far_stamps_never_confirm():
     assert g.last == 0
 
 
+def test_a_repeated_far_stamp_never_confirms_itself():
+    """One bogus message sent three times is no stream: never followed."""
+    g = StampGate(ahead=10, behind=5, confirm=3)
+    g.check(0)
+    for _ in range(5):
+        assert g.check(10 ** 6) is not None
+    assert g.last == 0 and g.jumps == 0
+    assert g.check(1) is None
+
+
 def test_arrival_stamps_are_checked_against_the_arrival_instant():
     c = ArrivalStampCheck(window_ns=10 ** 9)
     now = 1_700_000_000 * 10 ** 9 + 123

@@ -22,8 +22,10 @@ index it is at.  A message whose index lies within ``[last - behind, last
 stamped 10^6 samples ahead (or at 2^31 s) would otherwise move the node's
 notion of "now" there and freeze it, or make it allocate the samples in
 between -- unless ``confirm`` consecutive messages agree on the new place
-(each within ``ahead`` after the previous): then the stream has really
-moved (a node restarted, a new run's indices), and the gate follows it.
+(each later than the previous, by at most ``ahead``): then the stream has
+really moved (a node restarted, a new run's indices), and the gate follows
+it.  A message repeated (a stuck or replaying publisher) never confirms
+itself.
 
 Stamps off the grid.  A command stamped with its sender's own ``now()``
 (ros2_control's topic-based hardware interface) takes effect when it
@@ -78,7 +80,7 @@ class StampGate:
             self._candidates = []
             return None
         c = self._candidates
-        if c and 0 <= k - c[-1] <= self.ahead:
+        if c and 0 < k - c[-1] <= self.ahead:
             c.append(k)
         else:
             self._candidates = c = [k]
