@@ -38,6 +38,7 @@ The base of the loop's nodes: what every node of the loop shares.
 
 import collections
 import json
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -111,6 +112,7 @@ class LoopNode(Node):
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()
+        self._warned = {}            # what -> last warning [s, monotonic]
         self._gates = {}
         self.deadlines = DeadlineMonitor(self.ts)
         self.create_service(Trigger, '~/reset', self._on_reset_service)
@@ -144,12 +146,19 @@ class LoopNode(Node):
         """
         Refuse one bad input: count it under ``what`` and say why.
 
-        The warning is throttled to once a second, so a stream of bad
-        messages cannot flood the log; the node keeps its last valid data.
+        The warning is throttled to once a second per input, so a stream
+        of bad messages cannot flood the log; the node keeps its last
+        valid data.  The throttle is checked here, before the logger is
+        called: rclpy's own throttle first looks up the caller's source
+        line (about 0.5 ms a call), which made a flood of 10 000 bad
+        messages cost the node's executor seconds.
         """
         self.counters[what] += 1
-        self.get_logger().warn('%s rejected: %s' % (what, reason),
-                               throttle_duration_sec=1.0)
+        now = time.monotonic()
+        last = self._warned.get(what)
+        if last is None or now - last >= 1.0:
+            self._warned[what] = now
+            self.get_logger().warn('%s rejected: %s' % (what, reason))
 
     def on_reset(self):
         """Return to the initial state; return a message for the reply."""
