@@ -37,7 +37,9 @@ way, at once, instead of stalling the loop).  If y[k+1] arrives while
 sample k still waits, the plant has moved on (it held its input): sample k
 is dropped
 (``dropped``), because a command sent now would be taken for k+1.  A
-repeated or older measurement is ignored.  Nothing raises in a callback.
+repeated or older measurement, an r[k] or u_ff[k] for a sample already
+served, and one already held with the same values are replays: rejected
+and counted, never stored.  Nothing raises in a callback.
 """
 
 import time
@@ -69,6 +71,10 @@ PARAMETERS = ParameterTable(
     Param('position_limit', 1e6, 'Largest plausible |y| and |r| [unit]: a '
           'measurement or reference beyond it is rejected before it can '
           'reach the controller state.', low=0.0, high=1e15),
+    Param('derivative_limit', 1e15, "Largest plausible |r'| ... |r''''| of"
+          ' a reference [unit/s^n]: a reference beyond it is rejected (1e15 '
+          'is the largest bound trajectory_node plans with).', low=0.0,
+          high=1e18),
 )
 
 
@@ -140,10 +146,23 @@ class FeedbackNode(LoopNode):
             return
         if not self.plausible('reference', k0, states.shape[0]):
             return
-        if not self.within('reference', states[:, :, 0], 'position_limit'):
+        if not self.within('reference', states[:, :, 0], 'position_limit') \
+                or not self.within('reference', states[:, :, 1:],
+                                   'derivative_limit'):
+            return
+        # Samples already served, or already held with these values, are
+        # a replay: counted, never stored (a newer r for a sample still
+        # waiting, as after trajectory_node's ~/reset, replaces it).
+        new = [p for p in range(states.shape[0])
+               if (self.last_k is None or k0 + p > self.last_k)
+               and not np.array_equal(self.r.get(k0 + p), states[p, :, 0])]
+        if not new:
+            self.reject('reference', 'repeated or old samples %d..%d '
+                        '(served up to %s): ignored'
+                        % (k0, k0 + states.shape[0] - 1, self.last_k))
             return
         self._started['reference'] = True
-        for p in range(states.shape[0]):
+        for p in new:
             self.r[k0 + p] = states[p, :, 0].copy()
         self._trim(self.r)
         self._try()
@@ -158,6 +177,11 @@ class FeedbackNode(LoopNode):
         if not self.plausible('feedforward', k):
             return
         if not self.within('feedforward', u, 'max_effort'):
+            return
+        if (self.last_k is not None and k <= self.last_k) or \
+                np.array_equal(self.u_ff.get(k), u):
+            self.reject('feedforward', 'repeated or old sample %d (served '
+                        'up to %s): ignored' % (k, self.last_k))
             return
         self._started['feedforward'] = True
         self.u_ff[k] = u
