@@ -46,6 +46,12 @@ takes effect at the next super-frame boundary (the least common multiple
 of the mr frame lengths: 4 for the default basis), so no mr frame mixes
 two thetas.
 
+Bad input.  A reference beyond ``position_limit`` (|r|) or
+``derivative_limit`` (|r'| ... |r''''|) is rejected before it reaches the
+stream, as is one that brings no sample not yet received (a replay or a
+stale message: it never restarts the stream).  Each is counted under
+``rejected.reference``.
+
 Late input.  When the timer finds ``u_ff[k]`` undefined (its reference has
 not arrived), the node publishes zeros for that sample (feedback only),
 counts it in ``late``, and warns at most once a second.
@@ -90,6 +96,13 @@ PARAMETERS = ParameterTable(
           'paper), not a differentiator output.'),
     Param('timed_output', True, 'Publish feedforward (Float64MultiArray) by'
           ' a timer at each sample of the ROS clock.'),
+    Param('position_limit', 1e6, 'Largest plausible |r| [unit]: a '
+          'reference beyond it is rejected before it reaches the stream.',
+          low=0.0, high=1e15),
+    Param('derivative_limit', 1e15, "Largest plausible |r'| ... |r''''| of"
+          ' a reference [unit/s^n]: a reference beyond it is rejected (1e15 '
+          'is the largest bound trajectory_node plans with).', low=0.0,
+          high=1e18),
     MODEL,
     Param('theta', _physical_theta, 'theta, flat joint-major (J x B); '
           'default: the physical theta of the model.* parameters.',
@@ -198,6 +211,20 @@ class FeedforwardNode(LoopNode):
             self.reject('reference', exc)
             return
         if not self.plausible('reference', k0, states.shape[0]):
+            return
+        if not self.within('reference', states[:, :, 0], 'position_limit') \
+                or not self.within('reference', states[:, :, 1:],
+                                   'derivative_limit'):
+            return
+        ff = self.ff
+        if ff.start is not None and \
+                k0 + states.shape[0] <= ff.start + ff.stream.received:
+            # Nothing new: a replay, or a stale message; never a restart
+            # (a new reference always brings samples not yet received).
+            self.reject('reference', 'repeated or old samples %d..%d '
+                        '(received up to %d): ignored'
+                        % (k0, k0 + states.shape[0] - 1,
+                           ff.start + ff.stream.received - 1))
             return
         t0 = time.perf_counter()
         emitted, restart = self.ff.push(k0, states)
