@@ -36,12 +36,15 @@ absolute positions; unnamed joints hold their current targets.  A goal
 during a move preempts it, C^3 at the switch and within the bounds
 (:mod:`ff_snap_ros.core.goals`).  The reference stays one continuous
 stream: nothing downstream restarts.  ``~/reset`` aborts the goals and
-restarts the planned ``moves``.
+restarts the planned ``moves``.  A goal whose arrival or motion would end
+more than ``MAX_DURATION`` after its switch is rejected, as a planned
+reference that long is.
 
 Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
 (wall time, or sim time with ``use_sim_time``); the reference starts at the
 first tick.  ``sync:=measurement``: each measurement y[k] triggers sample k;
-the first after start-up or ``~/reset`` starts the reference.  Either way,
+the first after start-up or ``~/reset`` starts the reference; a repeated or
+older one is rejected and counted (only its stamp is read).  Either way,
 when sample k is due the node has published every sample up to
 ``k + preview`` and the fine grid of period k.
 
@@ -132,6 +135,24 @@ MAX_MOVES = 100000
 MAX_DURATION = 1e6
 
 
+#: The goal targets' limits (changeable, checked at every change).
+LIMITS = ('position_min', 'position_max')
+
+
+def check_limits(values, joints):
+    """
+    Check ``position_min`` and ``position_max``: one entry per joint.
+
+    A list of another length would only fail when a goal is checked
+    against it (an exception in the tick), so it is refused when set.
+    """
+    for name in LIMITS:
+        if len(values[name]) != len(joints):
+            raise ConfigurationError(
+                '%s must have one entry per joint (%d), got %d'
+                % (name, len(joints), len(values[name])))
+
+
 def reference_from(values, ts):
     """
     Plan the reference from the node's parameter values (or raise).
@@ -182,6 +203,7 @@ class TrajectoryNode(LoopNode):
         if self.sync not in SYNCS:
             raise ConfigurationError('sync must be one of %s, got %r'
                                      % (SYNCS, self.sync))
+        check_limits(p, self.joints)
         self.base = reference_from(p, self.ts)
         self.reference = gl.GoalReference(self.base)
         self._next_reference = None
@@ -234,19 +256,29 @@ class TrajectoryNode(LoopNode):
         return values
 
     def _on_set(self, params):
-        if not any(p.name in PLAN_PARAMS for p in params):
+        names = {p.name for p in params}
+        if not names & set(PLAN_PARAMS + LIMITS):
             return result(True)
         try:
             # The table's ranges first (rclpy checks no list elements).
             PARAMETERS.check({p.name: p.value for p in params
-                              if p.name in PLAN_PARAMS})
-            ref = reference_from(self._plan_values(params), self.ts)
+                              if p.name in PLAN_PARAMS + LIMITS})
+            if names & set(LIMITS):
+                limits = {n: self.get_parameter(n).value for n in LIMITS}
+                limits.update((p.name, p.value) for p in params
+                              if p.name in LIMITS)
+                check_limits(limits, self.joints)
+            ref = None
+            if names & set(PLAN_PARAMS):
+                ref = reference_from(self._plan_values(params), self.ts)
         except (ValueError, TypeError) as exc:
             self.get_logger().warn('parameter change rejected: %s' % exc)
             return result(False, str(exc))
-        self._next_reference = ref
-        self.get_logger().info('new reference accepted (%.3f s); it starts '
-                               'at the next ~/reset' % ref.duration)
+        if ref is not None:
+            self._next_reference = ref
+            self.get_logger().info('new reference accepted (%.3f s); it '
+                                   'starts at the next ~/reset'
+                                   % ref.duration)
         return result(True)
 
     def on_reset(self):
@@ -320,6 +352,10 @@ class TrajectoryNode(LoopNode):
         try:
             targets, earliest, ignored = itf.unpack_goal(
                 msg, self.joints, gl.MAX_POINTS)
+            if earliest.max() > MAX_DURATION:
+                raise GoalRejected('goal arrives %.3g s after the switch; at '
+                                   'most %.3g s' % (earliest.max(),
+                                                    MAX_DURATION))
             goal = gl.Goal(targets, earliest)
             if self.goals.known(gid) or any(g == gid for g, _ in
                                             self._pending):
@@ -374,6 +410,12 @@ class TrajectoryNode(LoopNode):
                                 ts=self.ts, quantize=p['quantize'])
         except GoalRejected as exc:
             self._reject_goal(gid, str(exc))
+            return
+        if not plan.end - plan.switch <= MAX_DURATION:
+            # As for the planned reference: a target out of all proportion
+            # to the bounds would leave the reference moving for ever.
+            self._reject_goal(gid, 'the motion lasts %.3g s; at most %.3g s'
+                              % (plan.end - plan.switch, MAX_DURATION))
             return
         planning = time.perf_counter() - t0
         # Nothing before the first instant still to evaluate is needed.
@@ -431,6 +473,10 @@ class TrajectoryNode(LoopNode):
             self.reject('measurement', exc)
             return
         if not self.plausible('measurement', k):
+            return
+        if self.last_tick is not None and k <= self.last_tick:
+            self.reject('measurement', 'repeated or old sample %d (at %d): '
+                        'ignored' % (k, self.last_tick))
             return
         t0 = time.perf_counter()
         self.tick(k)
