@@ -54,6 +54,12 @@ the PNG and JSON of the run so far.  A run never overwrites another: if
 
 A run's sample 0 is the first period for which both r(t) and y(t) arrived
 after start-up or ``~/reset``; e(t) uses only periods that have both.
+
+Bad input is rejected before it is recorded, and counted per topic: a
+layout error, a stamp off the grid or far from its stream, a value beyond
+``position_limit`` (r, y), ``derivative_limit`` (r', r'') or
+``max_effort`` (u_ff, u), and a repeated or older sample of a topic (a
+replay would count, or overwrite, a period twice).
 """
 
 import os
@@ -91,6 +97,15 @@ PARAMETERS = ParameterTable(
     Param('pending_periods', 2000, 'Periods kept while waiting for their '
           'other half (r or y); older ones are dropped and counted.',
           low=1, high=1000000),
+    Param('position_limit', 1e15, 'Largest plausible |r| and |y| [unit] '
+          '(fine grids, joint_states): a message beyond it is rejected, so '
+          "the run's sums stay finite.", low=0.0, high=1e18),
+    Param('derivative_limit', 1e15, "Largest plausible |r'|, |r''| of "
+          'reference_fine [unit/s^n]: a message beyond it is rejected.',
+          low=0.0, high=1e18),
+    Param('max_effort', 1e12, 'Largest plausible |u_ff| and |u| [N] '
+          '(feedforward_stamped, effort_command_stamped): a message beyond '
+          'it is rejected.', low=0.0, high=1e18),
 )
 
 #: The stamped per-sample inputs: topic, JointState field.
@@ -218,6 +233,7 @@ class LoggerNode(LoopNode):
         self._peak = np.zeros(self._j)
         self.envelope = metrics.Envelope(self._j)
         self.ref, self.out = {}, {}     # pending halves: k -> values
+        self._last = {}                 # topic -> last sample taken
         self.first = None
         self.last = None
         self.complete = 0
@@ -322,7 +338,11 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
             return
-        if not self.plausible('reference_fine', k):
+        if not self.plausible('reference_fine', k) or not self.within(
+                'reference_fine', vals[:, :, 0], 'position_limit') or \
+                not self.within('reference_fine', vals[:, :, 1:],
+                                'derivative_limit') or \
+                not self._fresh('reference_fine', k):
             return
         self._record('reference_fine', msg)
         self.ref[k] = vals                     # (N, J, 3)
@@ -335,7 +355,9 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
-        if not self.plausible('output_fine', k):
+        if not self.plausible('output_fine', k) or not self.within(
+                'output_fine', vals, 'position_limit') or \
+                not self._fresh('output_fine', k):
             return
         self._record('output_fine', msg)
         self.out[k] = vals                     # (N, J)
@@ -344,14 +366,32 @@ class LoggerNode(LoopNode):
     def _on_value(self, msg, topic):
         field = dict(VALUES)[topic]
         try:
-            k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
-                                           field)
+            k, vals = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
+                                              field)
         except itf.InterfaceError as exc:
             self.reject(topic, exc)
             return
-        if not self.plausible(topic, k):
+        limit = 'max_effort' if field == 'effort' else 'position_limit'
+        if not self.plausible(topic, k) or not self.within(
+                topic, vals, limit) or not self._fresh(topic, k):
             return
         self._record(topic, msg)
+
+    def _fresh(self, topic, k):
+        """
+        Return whether sample k is newer than the last one taken on topic.
+
+        Each input is one in-order stream: a repeated or older sample is a
+        replay, and recording it would count (or overwrite) a period
+        twice.  It is rejected and counted instead.
+        """
+        last = self._last.get(topic)
+        if last is not None and k <= last:
+            self.reject(topic, 'repeated or old sample %d (at %d): ignored'
+                        % (k, last))
+            return False
+        self._last[topic] = k
+        return True
 
     def _arrived(self, k):
         if self.writer is None:
