@@ -60,7 +60,9 @@ of ``state_interfaces``, each with one finite value per joint (position =
 y[k] as measured, velocity = y'(k Ts), effort = the input held at k Ts).
 A command acts from its arrival; its stamp (the controller's ``now()``,
 not on the grid) only has to lie within ``stamp_window`` samples of the
-arrival and not be older than the last one accepted (zero: "now").  A
+arrival and not be older than the last one accepted (zero: "now"); the
+last accepted message again (same stamp, same efforts) is a replay and is
+refused.  A
 command whose efforts are all NaN (command interfaces no controller has
 written yet) is counted in ``commands_unset`` and changes nothing.  The
 Float64MultiArray ``effort_command`` is not read in this mode.
@@ -220,6 +222,7 @@ class PlantSimulatorNode(LoopNode):
         self.state_fields = [f for f in itf.STATE_FIELDS if f in fields]
         self.arrivals = ArrivalStampCheck(p['stamp_window'] * self.ts_ns)
         self.commands_unset = 0
+        self._hw_last = None         # (stamp, efforts) last accepted
         try:
             self.pub_hw = self.create_publisher(
                 JointState, p['joint_states_topic'], HARDWARE_STATE_QOS)
@@ -290,6 +293,14 @@ class PlantSimulatorNode(LoopNode):
             return
         if u is not None and not self.within('command', u, 'max_effort'):
             return
+        if u is not None and stamp and self._hw_last is not None and \
+                stamp == self._hw_last[0] and (u == self._hw_last[1]).all():
+            # The same message again (a replay): it would change nothing
+            # but the record of input events.  An equal stamp with new
+            # efforts is a newer command on a coarse clock, and is taken.
+            self.reject('command', 'repeated command (the stamp and efforts'
+                        ' of the last accepted one)' + keep)
+            return
         reason = self.arrivals.check(stamp, now)
         if reason is not None:
             self.reject('command', reason + keep)
@@ -302,6 +313,7 @@ class PlantSimulatorNode(LoopNode):
                     ' controller has written the command interfaces); '
                     'holding the last input')
             return
+        self._hw_last = (stamp, u)
         self.engine.command(u, now)
 
 
