@@ -25,6 +25,12 @@ fi
 stamp=$venv/.ff_snap_ros_lock.sha256
 want=$(sha256sum "$lock" | cut -d' ' -f1)
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  if [ -L "$venv" ]; then
+    # venv --clear would empty the link's target, another tree's venv.
+    echo "bootstrap: $venv is a symlink to a venv built from another lock;" >&2
+    echo "refusing to rebuild it.  Remove the link, or set FF_VENV." >&2
+    exit 2
+  fi
   echo "bootstrap: creating $venv from $lock" >&2
   "$python" -m venv --clear "$venv"
   "$venv/bin/python" -m pip install --quiet --no-deps --require-hashes \
