@@ -640,9 +640,9 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                       None))
     ref, arrive = superposed(old_end)
     queue.append((arrive, 4, 'after', old_end, ref))
-    stop_ref, stop_arrive = _stop_then_move(old, delta, t_s, earliest, bounds,
-                                            grid)
-    queue.append((stop_arrive, 1, 'stop', t_s, stop_ref))
+    # The stop's arrival is known only once its move is planned: it waits
+    # in line at a lower bound (the stops alone) until its turn comes.
+    queue.append((t_s + _stop_time(old, t_s, bounds), 1, 'stop', t_s, None))
     queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
                   None))
     queue.sort(key=lambda c: (c[0], c[1]))
@@ -655,11 +655,15 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
             if method == 'deferred':
                 ref, arrive = superposed(t_q)
             else:
-                head = _headroom(old, delta, t_s, bounds)
-                if head is None:
-                    continue
-                ref, arrive = superposed(t_s, tr.plan(delta[lead_ix], *head,
-                                                      **grid))
+                if method == 'stop':
+                    ref, arrive = _stop_then_move(old, delta, t_s, earliest,
+                                                  bounds, grid)
+                else:
+                    head = _headroom(old, delta, t_s, bounds)
+                    if head is None:
+                        continue
+                    ref, arrive = superposed(t_s, tr.plan(
+                        delta[lead_ix], *head, **grid))
                 if queue and arrive > queue[0][0]:
                     # Its true arrival is later: back in line.
                     queue.append((arrive, rank, method, t_q, ref))
@@ -670,6 +674,12 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                         limits)[0]:
             return ref, t_q, arrive, method, tried
     raise GoalRejected('no feasible first move')        # not reached
+
+
+def _stop_time(old, t_s, bounds):
+    """Duration of the slowest joint's stop from its state at ``t_s``."""
+    x = old.evaluate(np.array([t_s]))[:, 0, :]
+    return max(tr.stop(x[jj, 1:4], *bounds).duration for jj in range(len(x)))
 
 
 def arrive_floor(t_s, lead, earliest):
