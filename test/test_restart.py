@@ -125,3 +125,39 @@ def test_kill_and_restart_a_node_mid_run(victim, domain_id, tmp_path):
         assert os.path.exists(os.path.join(str(tmp_path), 'mr.json'))
     else:
         assert len(set(epochs)) == 1
+
+
+@pytest.mark.parametrize('victim', ['feedback_node', 'feedforward_node'])
+def test_kill_and_restart_in_real_time(victim, domain_id, tmp_path):
+    """
+    Real time: while a node is down the loop falls back, then resumes.
+
+    Killed feedback: the plant holds its last input; killed feedforward:
+    feedback runs without u_ff (both counted).  The restarted node acts
+    only on live samples: its commands (or u_ff) start after the kill and
+    never go back in time.
+    """
+    setup = experiment.paper_setup(move=dict(repeat=30))
+    cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
+                                realtime=True)
+    with bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
+                         workdir=str(tmp_path / 'work')) as b:
+        mon = Monitor(b.context)
+        b.executor.add_node(mon)
+        b.wait_for_graph(timeout=60.0)
+        b.call('/plant_simulator_node/reset')
+        b.reset()
+        assert b.spin_until(lambda: len(mon.commands) > 200, 30.0)
+        b.kill(victim)
+        b.spin_until(lambda: False, 1.0)
+        at_kill = max(k for _, k in mon.commands)
+        n = len(mon.commands)
+        b.restart(victim)
+        assert b.spin_until(lambda: len(mon.commands) > n + 200, 60.0), \
+            'the loop did not resume'
+        b.check_processes()
+    no_command_goes_back(mon.commands)
+    if victim == 'feedback_node':
+        # The new process's first command is for a live sample.
+        first = mon.commands[n][1]
+        assert first > at_kill + 100          # a second (and more) later
