@@ -52,20 +52,23 @@ LOSSES = (0, 5, 20)
 def _lockstep(link, losses, runs, repeat, profile, domain_id):
     rows = {}
     for loss in losses:
-        walls, worst, dropped, rtt, veth = [], 0.0, [], [], []
+        walls, worst, dropped, rtt, veth, missing = [], 0.0, [], [], [], []
         for _ in range(runs):
             r = twohosts.run_across(
                 link, tempfile.mkdtemp(prefix='bench_2h_'), domain_id,
                 loss=loss, repeat=repeat, profile=profile, timeout=3600.0)
             print(twohosts.describe(r), file=sys.stderr)
             walls.append(r['wall_s'])
-            worst = max(worst, max(twohosts.offline_difference(r).values()))
+            off = twohosts.offline_difference(r)
+            worst = max(worst, max(off['difference'].values()))
+            missing.append({k: v for k, v in off['missing'].items() if v})
             dropped.append(r['dropped']['in'] + r['dropped']['out'])
             rtt.append(r['round_trip_median_us'])
             veth.append(r['veth']['robot'])
         rows[loss] = {'samples': r['samples'], 'wall_s': walls,
                       'wall_median_s': statistics.median(walls),
                       'offline_difference': worst,
+                      'not_in_record': missing,
                       'dropped_packets': dropped,
                       'round_trip_median_us': rtt, 'veth_robot': veth}
     base = rows[losses[0]]['wall_median_s'] if losses[0] == 0 else None

@@ -81,9 +81,20 @@ def run(link, path, domain_id, **kw):
 
 
 def assert_equal_to_single_host(r):
-    assert max(r['offline'].values()) <= 1e-9, r['offline']
+    off = r['offline']
+    assert max(off['difference'].values()) <= 1e-9, off
     plant = r['diagnostics']['/plant_simulator_node']
     assert plant['missed_inputs'] == '0'
+    # y(t) and e(t) are complete.  Under loss the measurement of one of
+    # the last samples (or the command that waits for it) can still be on
+    # its way when the logger has every period's fine grid and closes the
+    # run: it arrives after the run, is counted in after_run and is NaN in
+    # the record.  Nowhere else.
+    assert not off['missing']['y_fine'] and not off['missing']['e_fine']
+    late = [k for key in ('y', 'u', 'u_ff') for k in off['missing'][key]]
+    assert all(k >= r['samples'] - 3 for k in late), off['missing']
+    logger = r['summaries']['logger_node']
+    assert int(re.search(r'after_run (\d+)', logger).group(1)) >= len(late)
 
 
 def test_lockstep_across_the_link_equals_the_single_host_run(
@@ -139,3 +150,21 @@ def test_realtime_over_20_percent_loss_counts_its_late_samples(
     for name, summary in r['summaries'].items():
         assert re.search(r'\d+ samples, \d+ missed', summary), (name,
                                                                 summary)
+
+
+def test_difference_separates_what_the_record_lacks():
+    """A NaN of the record is reported missing (by sample), not a diff."""
+    import numpy as np
+    k = np.arange(4)
+    ref = {'k': k, 'y': np.ones((1, 4)), 'u': np.ones((1, 4)),
+           'u_ff': np.ones((1, 4)), 'y_fine': np.ones((1, 8)),
+           'e_fine': np.ones((1, 8))}
+    rec = {key: np.array(v, dtype=float) for key, v in ref.items()}
+    rec['y'][0, 3] = np.nan
+    rec['y_fine'][0, 2] = np.nan                   # sample 1 of 2 points
+    rec['u'][0, 0] = 1.5
+    diff, missing = twohosts.difference(rec, ref)
+    assert missing == {'y': [3], 'u': [], 'u_ff': [], 'y_fine': [1],
+                       'e_fine': []}
+    assert diff == {'y': 0.0, 'u': 0.5, 'u_ff': 0.0, 'y_fine': 0.0,
+                    'e_fine': 0.0}

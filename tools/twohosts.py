@@ -482,39 +482,46 @@ def difference(a, b):
     Return the largest difference of two runs, relative to the peak.
 
     ``a``, ``b``: run records (:func:`ff_snap_ros.records.load_run`) or
-    :class:`ff_snap_ros.core.loop.LoopResult`; per array of
-    :data:`COMPARED`, max |a - b| / max |b|.
+    :class:`ff_snap_ros.core.loop.LoopResult`.  Returns ``(diff,
+    missing)``: per array of :data:`COMPARED`, max |a - b| / max |b| over
+    the entries ``a`` has, and the sample indices k where ``a`` has none
+    (a record's NaN: the logger never received that value).
     """
-    out = {}
+    diff, missing = {}, {}
     for key in COMPARED:
         x = np.asarray(a[key] if isinstance(a, dict) else getattr(a, key))
         y = np.asarray(b[key] if isinstance(b, dict) else getattr(b, key))
         if x.shape != y.shape:
-            out[key] = math.inf
+            diff[key] = math.inf
             continue
+        gone = np.isnan(x) & ~np.isnan(y)
+        per_sample = x.shape[-1] // max(len(np.asarray(
+            a['k'] if isinstance(a, dict) else a.t)), 1)
+        missing[key] = sorted({int(i) // max(per_sample, 1)
+                               for i in np.nonzero(gone)[-1]})
         peak = max(float(np.max(np.abs(y))), 1e-300)
-        out[key] = float(np.max(np.abs(x - y))) / peak
-    return out
+        diff[key] = float(np.max(np.abs(np.where(gone, y, x) - y))) / peak
+    return diff, missing
 
 
 def offline_difference(result):
     """
     Compare a lockstep run's record with the offline loop of its setup.
 
-    Returns :func:`difference` per array and ``summary``, the largest
-    relative difference of every metric of e(t)
-    (:func:`ff_snap_ros.cli.max_relative_difference`).
+    Returns ``{'difference': ..., 'missing': ...}`` of :func:`difference`,
+    the difference with ``summary``: the largest relative difference of
+    every metric of e(t) (:func:`ff_snap_ros.cli.max_relative_difference`).
     """
     from ff_snap_ros import cli, records
     from ff_snap_ros.core import loop, metrics
     spec = result['spec']
     rec = records.load_run(result['record'])
     res = loop.run_method(make_setup(spec), spec['method'])
-    out = difference(rec, res)
+    diff, missing = difference(rec, res)
     ros = metrics.summarize(rec['t_fine'], rec['e_fine'],
                             int(rec['substeps']), rec['phase'])
-    out['summary'] = cli.max_relative_difference(ros, res.summary())
-    return out
+    diff['summary'] = cli.max_relative_difference(ros, res.summary())
+    return {'difference': diff, 'missing': missing}
 
 
 def _arrival_figures(arrivals, ts_ns):
@@ -643,7 +650,10 @@ def describe(r):
                r['robot_lo']['rx_bytes'] + r['robot_lo']['tx_bytes'],
                r['dropped']['in'], r['dropped']['out']))
     if 'offline' in r:
-        line += '; vs offline %.1e' % max(r['offline'].values())
+        line += '; vs offline %.1e' % max(r['offline']['difference'].values())
+        gone = {k: v for k, v in r['offline']['missing'].items() if v}
+        if gone:
+            line += ' (not in the record: %s)' % gone
     if r['spec']['realtime']:
         plant = r['counted'].get('/' + PLANT, {})
         line += ('; plant inputs %s, late %s, periods without input %s, '
