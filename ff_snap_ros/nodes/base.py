@@ -44,6 +44,7 @@ import uuid
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
@@ -364,7 +365,11 @@ class PhaseLockedTimer:
         self._oneshot.reset()
 
     def _first(self):
-        self._oneshot.cancel()
+        try:
+            self._oneshot.cancel()
+        except InvalidHandle:
+            # The node was destroyed while this firing was already queued.
+            return
         self.alignments += 1
         self._last_align = self._now()
         self._timer.reset()
