@@ -72,7 +72,7 @@ from .errors import GoalRejected
 
 __all__ = ['Goal', 'GoalPlan', 'GoalRecord', 'GoalReference', 'GoalTracker',
            'MAX_POINTS', 'STATES', 'ScaledLayer', 'Spliced', 'check_bounds',
-           'plan_goal', 'replay']
+           'plan_goal', 'replay', 'uuid_text']
 
 #: Most points of one goal (bounds the cost of planning before any work).
 MAX_POINTS = 1000
@@ -580,10 +580,15 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
                     targets=targets, method=method, candidates=tried)
 
 
-def _stop_then_move(old, delta, t_s, earliest, bounds, grid):
+def _stops(old, t_s, bounds):
+    """Every joint's state at ``t_s`` (J, 5) and its snap-limited stop."""
+    x = old.evaluate(np.array([t_s]))[:, 0, :]
+    return x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
+
+
+def _stop_then_move(old, delta, t_s, earliest, bounds, grid, stopped):
     """Candidate: every joint stops (snap-limited), then all move together."""
-    x = old.evaluate(np.array([t_s]))[:, 0, :]              # (J, 5)
-    stops = [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
+    x, stops = stopped
     t_stop = max(p.duration for p in stops)
     rest = x[:, 0] + np.array([p.distance for p in stops])
     profs = tr.plan_phase_synchronized(
@@ -594,16 +599,6 @@ def _stop_then_move(old, delta, t_s, earliest, bounds, grid):
             for jj in range(len(x))]
     tail = GoalReference(tr.MultiJointReference(seqs))
     return Spliced(old, t_s, tail), t_s + t_stop + profs[0].duration
-
-
-def _synced(lead, delta, least):
-    """Phase-synchronised profiles from the lead joint's planned profile."""
-    if least is not None and least > lead.duration:
-        lead = tr._stretched(lead, float(least))
-    big = float(np.max(np.abs(delta))) if len(delta) else 0.0
-    if big == 0.0:
-        return [lead] * len(delta)
-    return [tr.scaled(lead, p) for p in delta]
 
 
 def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
@@ -642,7 +637,9 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     queue.append((arrive, 4, 'after', old_end, ref))
     # The stop's arrival is known only once its move is planned: it waits
     # in line at a lower bound (the stops alone) until its turn comes.
-    queue.append((t_s + _stop_time(old, t_s, bounds), 1, 'stop', t_s, None))
+    stopped = _stops(old, t_s, bounds)
+    queue.append((t_s + max(p.duration for p in stopped[1]), 1, 'stop', t_s,
+                  None))
     queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
                   None))
     queue.sort(key=lambda c: (c[0], c[1]))
@@ -657,7 +654,7 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
             else:
                 if method == 'stop':
                     ref, arrive = _stop_then_move(old, delta, t_s, earliest,
-                                                  bounds, grid)
+                                                  bounds, grid, stopped)
                 else:
                     head = _headroom(old, delta, t_s, bounds)
                     if head is None:
@@ -674,12 +671,6 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                         limits)[0]:
             return ref, t_q, arrive, method, tried
     raise GoalRejected('no feasible first move')        # not reached
-
-
-def _stop_time(old, t_s, bounds):
-    """Duration of the slowest joint's stop from its state at ``t_s``."""
-    x = old.evaluate(np.array([t_s]))[:, 0, :]
-    return max(tr.stop(x[jj, 1:4], *bounds).duration for jj in range(len(x)))
 
 
 def arrive_floor(t_s, lead, earliest):
@@ -792,7 +783,7 @@ class GoalTracker:
         for rec in self.records:
             if rec.state in ACTIVE:
                 rec.state = 'preempted'
-                rec.reason = 'replaced by %s' % _uuid_text(goal_id)
+                rec.reason = 'replaced by %s' % uuid_text(goal_id)
                 changed.append(rec)
         changed.append(self._add(GoalRecord(
             goal_id, received, 'accepted', switch=plan.switch,
@@ -823,5 +814,6 @@ class GoalTracker:
         return changed
 
 
-def _uuid_text(goal_id):
+def uuid_text(goal_id):
+    """Return a goal id (16 bytes) as UUID text."""
     return str(uuid.UUID(bytes=bytes(goal_id)))

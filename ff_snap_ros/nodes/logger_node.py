@@ -109,6 +109,10 @@ PARAMETERS = ParameterTable(
           'it is rejected.', low=0.0, high=1e18),
 )
 
+#: After a run's last period, how long the logger waits for the values of
+#: its last samples still on their way (a lossy link repairs them) [s].
+CLOSE_GRACE = 1.0
+
 #: The stamped per-sample inputs: topic, JointState field.
 VALUES = (('joint_states', 'position'),
           ('feedforward_stamped', 'effort'),
@@ -178,6 +182,7 @@ class LoggerNode(LoopNode):
         self.runs = 0
         self.writer = None
         self._ref_epoch = None
+        self._grace = None
         # The latest messages of each topic, with their epochs: those of a
         # new plant epoch that came before its first plant message belong
         # to the new run, not the one it ends.
@@ -423,6 +428,8 @@ class LoggerNode(LoopNode):
                 topic, vals, limit) or not self._fresh(topic, k):
             return
         self._record(topic, msg)
+        if self.finished and self.writer is not None and self._values_in():
+            self._end_run()                   # the last value came in
 
     def _fresh(self, topic, k):
         """
@@ -480,6 +487,25 @@ class LoggerNode(LoopNode):
         if self.samples and self.last - self.first + 1 >= self.samples \
                 and not self.finished:
             self.finished = True
+            if self._values_in():
+                self._end_run()
+            else:
+                # A value of the last samples may still be in repair (a
+                # lossy link): wait for it a little, not forever.
+                self._grace = self.create_timer(CLOSE_GRACE, self._end_run,
+                                                clock=self._steady)
+
+    def _values_in(self):
+        """Whether every per-sample value up to the last period is in."""
+        return all(self._last.get(t, -1) >= self.last
+                   for t, _ in VALUES if t in self._subs)
+
+    def _end_run(self):
+        """Close the finished run (now, or when its grace has run out)."""
+        if self._grace is not None:
+            self.destroy_timer(self._grace)
+            self._grace = None
+        if self.writer is not None:
             self._close_run()
             self.writer = None
 

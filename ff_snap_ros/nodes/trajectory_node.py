@@ -433,7 +433,7 @@ class TrajectoryNode(LoopNode):
                             plan=plan, k_rel=k_rel, planning=planning)
         self.get_logger().info(
             'goal %s accepted: %s, switch at sample %d, arrival in %.3f s'
-            % (gl._uuid_text(gid), plan.method, self.epoch + k_rel,
+            % (gl.uuid_text(gid), plan.method, self.epoch + k_rel,
                plan.end - plan.switch))
 
     def _publish_goals(self, changed, plan=None, k_rel=None, planning=None):
