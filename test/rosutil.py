@@ -75,3 +75,14 @@ def stop_process(proc, timeout=15.0, sig=subprocess.signal.SIGINT):
     if proc.poll() is None:
         proc.kill()
     return proc.wait()
+
+
+def plant_exit(params, sub_env, tmp_path):
+    """Start plant_simulator_node from a params file; return the process."""
+    from ff_snap_ros import bringup
+    pfile = bringup.write_params_file(tmp_path / 'p.yaml',
+                                      'plant_simulator_node', params)
+    return subprocess.run([bringup.executable('plant_simulator_node'),
+                           '--ros-args', '--params-file', str(pfile)],
+                          env=sub_env, capture_output=True, text=True,
+                          timeout=60)

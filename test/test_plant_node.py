@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from rosutil import Probe, spin, spin_for, stop_process
+from rosutil import plant_exit, Probe, spin, spin_for, stop_process
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -216,13 +216,7 @@ def test_subprocess_matches_offline(ros, executor, sub_env, tmp_path):
     (dict(mode='warp'), 'mode must be'),
 ])
 def test_bad_parameters_exit_nonzero(bad, reason, sub_env, tmp_path):
-    pfile = bringup.write_params_file(tmp_path / 'p.yaml',
-                                      'plant_simulator_node',
-                                      dict(PARAMS, **bad))
-    proc = subprocess.run([bringup.executable('plant_simulator_node'),
-                           '--ros-args', '--params-file', str(pfile)],
-                          env=sub_env, capture_output=True, text=True,
-                          timeout=60)
+    proc = plant_exit(dict(PARAMS, **bad), sub_env, tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert reason in proc.stderr
 

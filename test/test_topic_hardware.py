@@ -39,7 +39,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
                        QoSProfile, ReliabilityPolicy)
-from rosutil import Probe, spin, spin_for, stop_process
+from rosutil import plant_exit, Probe, spin, spin_for, stop_process
 from sensor_msgs.msg import JointState
 
 pytestmark = pytest.mark.ros
@@ -316,12 +316,6 @@ def test_readme_example_runs_with_the_plugin_defaults(ros, executor,
     (dict(joint_states_topic='/robot joint states'), 'Invalid topic name'),
 ])
 def test_bad_topic_based_parameters_exit_2(bad, reason, sub_env, tmp_path):
-    pfile = bringup.write_params_file(tmp_path / 'p.yaml',
-                                      'plant_simulator_node',
-                                      dict(PARAMS, **bad))
-    proc = subprocess.run([bringup.executable('plant_simulator_node'),
-                           '--ros-args', '--params-file', str(pfile)],
-                          env=sub_env, capture_output=True, text=True,
-                          timeout=60)
+    proc = plant_exit(dict(PARAMS, **bad), sub_env, tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert reason in proc.stderr and 'Traceback' not in proc.stderr

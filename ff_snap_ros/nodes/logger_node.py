@@ -183,9 +183,9 @@ class LoggerNode(LoopNode):
         self.writer = None
         self._ref_epoch = None
         self._grace = None
-        # The latest messages of each topic, with their epochs: those of a
-        # new plant epoch that came before its first plant message belong
-        # to the new run, not the one it ends.
+        # The latest messages of each topic not of the plant's epoch: those
+        # of a new plant epoch that came before its first plant message
+        # belong to the new run, not the one it ends.
         self._recent = collections.defaultdict(lambda: collections.deque(
             maxlen=self.params['pending_periods']))
         try:
@@ -347,7 +347,11 @@ class LoggerNode(LoopNode):
             return
         now = self.get_clock().now().nanoseconds
         self.writer.submit(self._subs[topic].topic_name, msg, now)
-        self._recent[topic].append((itf.epoch_of(msg), msg))
+        epoch = itf.epoch_of(msg)
+        if epoch != self._epochs.get('plant'):
+            # Only a message of another epoch than the plant's can belong
+            # to a run that has not begun yet (_plant_epoch).
+            self._recent[topic].append((epoch, msg))
 
     def _on_ref_fine(self, msg):
         try:
