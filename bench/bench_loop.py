@@ -13,14 +13,24 @@
 # limitations under the License.
 
 """
-The lockstep ROS loop: speed, per-node compute, latency, where time goes.
+The lockstep ROS loop against the offline loop: speed, where time goes.
 
-Needs the colcon install (``make bench`` sources it).  In one process the
-callbacks are timed by wrapping them; as processes, the speed and the
-plant's y -> u round trip (from its log) are measured.
+Needs the colcon install (``make bench`` sources it).  One run measures,
+side by side on the same machine and move: the offline loop
+(``core.loop.run_method``) and the ROS loop in one process and as one
+process per node, each with the compact fine-grid layout (the default:
+``Float64MultiArray``, ``fine_batch`` periods a message) and with the
+self-describing one (``JointTrajectory``, one period a message, the layout
+before 2026-12-15).  Speeds are simulated seconds per wall second
+(``rt_factor``); the ratios to the offline loop are what to compare across
+machines.  In one process the callbacks are timed by wrapping them.
+``--json`` prints one JSON object instead of markdown (``--out PATH``
+also writes it there).
 """
 
+import argparse
 import collections
+import json
 import os
 import re
 import shutil
@@ -29,13 +39,18 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine  # noqa: E402
+from common import machine, md_table  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
-from ff_snap_ros.core import experiment  # noqa: E402
+from ff_snap_ros.core import experiment, loop, paper  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.publisher import Publisher  # noqa: E402
 
 SPENT = collections.defaultdict(float)
+#: The layouts compared: name -> (fine_layout, fine_batch).
+LAYOUTS = {'compact': ('compact', paper.FINE_BATCH),
+           'trajectory': ('trajectory', 1)}
+#: The targets of issue 14: ROS speed / offline speed.
+TARGETS = {'in_process': 1 / 10, 'processes': 1 / 20}
 
 
 def instrument():
@@ -56,13 +71,33 @@ def instrument():
     def timed_publish(self, msg):
         t0 = time.perf_counter()
         publish(self, msg)
-        SPENT['  (publish %s)' % self.topic_name] += time.perf_counter() - t0
+        SPENT['(publish %s)' % self.topic_name] += time.perf_counter() - t0
     Publisher.publish = timed_publish
 
 
-def run(setup, processes, domain_id, executor='events'):
+def offline(setup, method='mr', repeat=3):
+    """Return the offline loop's speed [simulated s / wall s], best of 3."""
+    best = float('inf')
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        loop.run_method(setup, method)
+        best = min(best, time.perf_counter() - t0)
+    return setup.samples * setup.ts / best
+
+
+def run(setup, processes, domain_id, layout='compact', executor='events',
+        method='mr'):
+    """
+    Run the lockstep ROS loop once; return its figures (a dict).
+
+    ``rt_factor`` (simulated s / wall s), ``us_per_sample`` and the median
+    y -> u round trip of the plant [us].
+    """
     out = tempfile.mkdtemp()
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=out)
+    fine_layout, fine_batch = LAYOUTS[layout]
+    cfgs = bringup.node_configs(setup, method, output_dir=out,
+                                fine_layout=fine_layout,
+                                fine_batch=fine_batch)
     for c in cfgs:          # write the run after the timed part, not in it
         if c.exe == 'logger_node':
             c.params['samples'] = 0
@@ -72,8 +107,9 @@ def run(setup, processes, domain_id, executor='events'):
         b.reset()
         SPENT.clear()
         wall = b.run(setup.samples)
+        spent = dict(SPENT)
         b.spin_until(lambda: False, 0.5)      # the last messages
-        b.call('/logger_node/save', timeout=60)
+        b.call('/logger_node/save', timeout=120)
         lat = None
         if not processes:
             lat = sorted(b.nodes['plant_simulator_node'].engine.latencies)
@@ -84,43 +120,144 @@ def run(setup, processes, domain_id, executor='events'):
         m = re.findall(r'round trip (\d+) us', text)
         lat = float(m[-1]) if m else float('nan')
     shutil.rmtree(out, ignore_errors=True)
-    return setup.samples * setup.ts / wall, wall / setup.samples * 1e6, lat
+    res = dict(rt_factor=setup.samples * setup.ts / wall,
+               us_per_sample=wall / setup.samples * 1e6, round_trip_us=lat)
+    if spent:
+        res['breakdown_us_per_sample'] = {
+            k: v / setup.samples * 1e6
+            for k, v in sorted(spent.items(), key=lambda kv: -kv[1])}
+    return res
 
 
-def main():
-    """Print the loop benchmark (markdown)."""
-    setup = experiment.paper_setup(move=dict(repeat=5))
-    print('Lockstep closed loop (5 nodes, mr, %d samples = %.2f s '
-          'simulated)  \n%s\n' % (setup.samples, setup.samples * setup.ts,
-                                  machine()))
-    print('| configuration | sim s / wall s | wall per sample [us] | '
-          'median y -> u round trip [us] |')
-    print('|---|---|---|---|')
-    rows = [('one process, EventsExecutor', False, 'events'),
-            ('one process, SingleThreadedExecutor', False, 'single'),
-            ('one process per node (EventsExecutor)', True, 'events')]
-    spent = None
-    for i, (name, proc, ex) in enumerate(rows):
-        if not proc and spent is None:
-            instrument()
-        speed, per, lat = run(setup, proc, 150 + i, ex)
-        if not proc and ex == 'events':
-            spent = dict(SPENT)
-            per_events = per
-        print('| %s | %.2f | %.0f | %.0f |' % (name, speed, per, lat))
-    print('\nWhere the time goes, one process, EventsExecutor, per sample '
-          '(callbacks include the publishes they make):\n')
-    print('| callback or publish | us per sample |')
-    print('|---|---|')
-    total = 0.0
-    for key, v in sorted(spent.items(), key=lambda kv: -kv[1]):
-        us = v / setup.samples * 1e6
-        if not key.startswith('  '):
-            total += us
-        print('| %s | %.1f |' % (key.strip(), us))
-    print('| **all callbacks** | %.0f of %.0f |' % (total, per_events))
-    print('| **executor, DDS, message conversion** | %.0f |'
-          % (per_events - total))
+def ilc_trial(domain, layout, trials=3):
+    """Median wall time of one ILC trial of the paper move over ROS [s]."""
+    import statistics
+    from ff_snap_ros import tuner
+    setup = experiment.paper_setup()
+    theta = setup.theta()
+    fine_layout, fine_batch = LAYOUTS[layout]
+    times = []
+    with tempfile.TemporaryDirectory() as out:
+        with tuner.RosTrials(setup, 'mr', out=out, domain_id=domain,
+                             fine_layout=fine_layout,
+                             fine_batch=fine_batch) as ros:
+            for _ in range(trials):
+                t0 = time.perf_counter()
+                ros.run(theta)
+                times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def offline_trial(trials=3):
+    """Median wall time of one offline ILC trial of the paper move [s]."""
+    import statistics
+    setup = experiment.paper_setup()
+    theta = setup.theta()
+    times = []
+    for _ in range(trials):
+        t0 = time.perf_counter()
+        loop.run_method(setup, 'mr', theta=theta)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def measure(setup, domain=150):
+    """Every configuration, side by side; return the JSON object."""
+    res = dict(machine=machine(), samples=setup.samples,
+               simulated_s=setup.samples * setup.ts, method='mr',
+               offline_rt_factor=offline(setup), layouts={})
+    instrument()
+    for i, layout in enumerate(LAYOUTS):
+        res['layouts'][layout] = dict(
+            fine_layout=LAYOUTS[layout][0], fine_batch=LAYOUTS[layout][1],
+            in_process=run(setup, False, domain + 3 * i, layout),
+            in_process_single=run(setup, False, domain + 3 * i + 1, layout,
+                                  'single'),
+            processes=run(setup, True, domain + 3 * i + 2, layout))
+    res['ilc_trial_s'] = dict(
+        offline=offline_trial(),
+        **{'ros_in_process_%s' % layout: ilc_trial(domain + 10 + i, layout)
+           for i, layout in enumerate(LAYOUTS)})
+    new = res['layouts']['compact']
+    res['in_process_rt_factor'] = new['in_process']['rt_factor']
+    res['processes_rt_factor'] = new['processes']['rt_factor']
+    res['breakdown_us_per_sample'] = new['in_process'][
+        'breakdown_us_per_sample']
+    for key, target in TARGETS.items():
+        got = res['%s_rt_factor' % key] / res['offline_rt_factor']
+        res['%s_over_offline' % key] = got
+        res['%s_target' % key] = target
+        res['%s_target_met' % key] = got >= target
+    return res
+
+
+def markdown(res):
+    """Print the results as markdown."""
+    print('Lockstep closed loop (5 nodes, %s, %d samples = %.2f s simulated)'
+          '  \n%s\n' % (res['method'], res['samples'], res['simulated_s'],
+                        res['machine']))
+    off = res['offline_rt_factor']
+    rows = [['offline loop (core.loop.run_method)', '%.1f' % off, '', '',
+             '1']]
+    for layout, r in res['layouts'].items():
+        for key, label in (('in_process', 'one process, EventsExecutor'),
+                           ('in_process_single',
+                            'one process, SingleThreadedExecutor'),
+                           ('processes', 'one process per node')):
+            x = r[key]
+            name = '%s, %s (batch %d)' % (label, layout, r['fine_batch'])
+            rows.append([name,
+                         '%.2f' % x['rt_factor'],
+                         '%.0f' % x['us_per_sample'],
+                         '%.0f' % x['round_trip_us'],
+                         '1/%.1f' % (off / x['rt_factor'])])
+    print(md_table(['configuration', 'sim s / wall s', 'wall per sample '
+                    '[us]', 'median y -> u round trip [us]',
+                    'speed / offline'], rows))
+    print('\nTargets (issue 14): in one process >= 1/10 of offline: %s '
+          '(1/%.1f); as processes >= 1/20: %s (1/%.1f).'
+          % ('met' if res['in_process_target_met'] else 'NOT met',
+             1 / res['in_process_over_offline'],
+             'met' if res['processes_target_met'] else 'NOT met',
+             1 / res['processes_over_offline']))
+    t = res['ilc_trial_s']
+    print('\nOne ILC trial of the paper move (%d samples; the run, its bag,'
+          ' NPZ and summary): offline %.2f s; over ROS in one process %s.'
+          % (experiment.paper_setup().samples, t['offline'], ', '.join(
+              '%s layout %.2f s' % (k.rsplit('_', 1)[-1], v)
+              for k, v in t.items() if k != 'offline')))
+    for layout, r in res['layouts'].items():
+        spent = r['in_process']['breakdown_us_per_sample']
+        per = r['in_process']['us_per_sample']
+        print('\nWhere the time goes, one process, EventsExecutor, %s, per '
+              'sample (callbacks include the publishes they make):\n'
+              % layout)
+        total = sum(v for k, v in spent.items() if not k.startswith('('))
+        rows = [[k, '%.1f' % v] for k, v in spent.items()]
+        rows += [['**all callbacks**', '%.0f of %.0f' % (total, per)],
+                 ['**executor, DDS, message conversion**',
+                  '%.0f' % (per - total)]]
+        print(md_table(['callback or publish', 'us per sample'], rows))
+
+
+def main(argv=None):
+    """Measure; print markdown, or JSON with --json."""
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    p.add_argument('--json', action='store_true',
+                   help='print one JSON object')
+    p.add_argument('--out', help='also write the JSON object here')
+    p.add_argument('--repeat', type=int, default=5,
+                   help='repeats of the paper move (default 5)')
+    args = p.parse_args(argv)
+    setup = experiment.paper_setup(move=dict(repeat=args.repeat))
+    res = measure(setup)
+    if args.out:
+        with open(args.out, 'w') as f:
+            json.dump(res, f, indent=1)
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        markdown(res)
 
 
 if __name__ == '__main__':

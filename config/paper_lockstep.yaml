@@ -14,6 +14,8 @@
     joints: ['joint1']
     ts: 0.005
     substeps: 20
+    fine_layout: 'compact'
+    fine_batch: 8
     preview: 8
     sync: 'measurement'
     moves: [0.05, -0.05]
@@ -30,6 +32,8 @@
     joints: ['joint1']
     ts: 0.005
     substeps: 20
+    fine_layout: 'compact'
+    fine_batch: 8
     mode: 'lockstep'
     input_timeout: 10.0
     samples: 186
@@ -68,6 +72,8 @@
     joints: ['joint1']
     ts: 0.005
     substeps: 20
+    fine_layout: 'compact'
+    fine_batch: 8
     output_dir: 'ff_snap_ros_runs'
     run_name: 'mr'
     samples: 186

@@ -137,7 +137,8 @@ class NodeConfig:
 def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
-                 realtime=False):
+                 realtime=False, fine_layout='compact',
+                 fine_batch=paper.FINE_BATCH):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -171,6 +172,9 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         their arrival; volatile commands), feedback_node without waiting
         (``input_timeout`` 0); the logger still closes the run after
         ``setup.samples`` periods.
+    fine_layout, fine_batch : str, int
+        The fine-grid topics' layout and periods per message, for the three
+        nodes that write or read them (docs/interfaces.md).
 
     Returns
     -------
@@ -184,12 +188,14 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         raise ConfigurationError('an injection trial needs a feedforward '
                                  'method')
     common = dict(joints=list(setup.joints), ts=setup.ts)
-    traj = dict(common, substeps=setup.substeps,
+    fine = dict(substeps=setup.substeps, fine_layout=fine_layout,
+                fine_batch=int(fine_batch))
+    traj = dict(common, **fine,
                 sync='timer' if realtime else 'measurement',
                 preview=int(preview), scale=list(setup.scale),
                 start=list(setup.start), **setup.move)
     _per_joint(traj, ('scale', 'start'))
-    plant = dict(common, substeps=setup.substeps,
+    plant = dict(common, **fine,
                  mode='realtime' if realtime else 'lockstep',
                  input_timeout=float(timeout), samples=int(setup.samples),
                  autostart=False, command_transient_local=False,
@@ -211,7 +217,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         # lifted for it alone.
         plant['max_effort'] = fb['max_effort'] = 1e12
         fb['position_limit'] = 1e15
-    logger = dict(common, substeps=setup.substeps, output_dir=output_dir,
+    logger = dict(common, **fine, output_dir=output_dir,
                   run_name=run_name or m.name, samples=int(setup.samples),
                   npz=not realtime)
     if injection:

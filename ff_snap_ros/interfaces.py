@@ -34,10 +34,22 @@ reference (trajectory_msgs/JointTrajectory)
     ``velocities = r'``, ``accelerations = r''`` (per joint) and
     ``effort = [r'''_1 .. r'''_J, r''''_1 .. r''''_J]`` (2J values: jerk
     then snap; a length that no trajectory controller accepts as efforts).
-fine grid (trajectory_msgs/JointTrajectory)
-    ``reference_fine`` (exact r(t)) and ``output_fine`` (true y(t)):
-    ``header.stamp = k Ts``; ``points[i].time_from_start = i h``,
-    ``positions`` = the value of each joint at ``k Ts + i h``.
+fine grid: ``reference_fine`` (exact r(t), r', r''), ``output_fine`` (true
+    y(t)) and the logger's ``tracking_error`` (e(t)), in one of two layouts
+    (``fine_layout``); a message carries P >= 1 whole consecutive periods
+    (``fine_batch``), point ``i`` of it at ``k0 Ts + i h``.
+fine grid, compact (std_msgs/Float64MultiArray; the default)
+    ``layout.dim`` = [``sample`` (size P), ``point`` (N), ``joint:<name>,..``
+    (J), ``field:position[,velocity,acceleration]`` (d)], outermost first,
+    each ``stride`` the product of the sizes from it inwards;
+    ``layout.data_offset = 3`` and ``data[0:3]`` = [k0, Ts in ns, epoch as
+    a number (the 12 hexadecimal digits of the writer's epoch id; 0 for
+    none)]; then the P N J d values, row-major.  One buffer per message.
+fine grid, trajectory (trajectory_msgs/JointTrajectory; self-describing)
+    ``header.stamp = k0 Ts``, ``header.frame_id`` = epoch;
+    ``points[i].time_from_start = i h`` (i < P N), ``positions`` = the
+    value of each joint, and for ``reference_fine`` ``velocities`` = r',
+    ``accelerations`` = r''.
 measurement (sensor_msgs/JointState)
     ``header.stamp = k Ts``; ``name``; ``position = y[k]``.
 stamped effort (sensor_msgs/JointState)
@@ -65,7 +77,9 @@ controller trajectory (trajectory_msgs/JointTrajectory)
     point spacing: :func:`ff_snap_ros.core.jtc.zoh_points`).
 """
 
+import array
 import math
+import re
 import uuid
 
 from action_msgs.msg import GoalStatus, GoalStatusArray
@@ -73,14 +87,15 @@ from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 import numpy as np
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
-    'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_of', 'index_of',
-    'name_permutation', 'set_epoch',
+    'COMPACT_HEADER', 'FINE_FIELDS', 'FINE_TYPE_NAMES', 'FINE_TYPES',
+    'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_of', 'fine_layout',
+    'fine_periods', 'index_of', 'name_permutation', 'set_epoch',
     'pack_command', 'pack_controller_trajectory',
     'pack_fine', 'pack_hardware_state', 'pack_joint_values', 'pack_reference', 'period_ns',
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
@@ -133,13 +148,30 @@ def _to_duration(ns):
 
 
 def epoch_of(msg):
-    """Return a loop message's epoch id (``header.frame_id``; '' if none)."""
+    """
+    Return a loop message's epoch id ('' if none).
+
+    ``header.frame_id``; a compact fine-grid message carries it in its
+    header values (:data:`COMPACT_HEADER`).
+    """
+    if isinstance(msg, Float64MultiArray):
+        data = msg.data
+        if len(data) < COMPACT_HEADER:
+            return ''
+        number = data[2]
+        if not (math.isfinite(number) and number == int(number) and
+                0 <= number < 16 ** _EPOCH_DIGITS):
+            return ''                  # unpack_fine refuses the message
+        return _epoch_text(number)
     return msg.header.frame_id
 
 
 def set_epoch(msg, epoch):
     """Tag a packed loop message with its epoch id; return it."""
-    msg.header.frame_id = epoch
+    if isinstance(msg, Float64MultiArray):
+        msg.data[2] = _epoch_number(epoch)
+    else:
+        msg.header.frame_id = epoch
     return msg
 
 
@@ -366,29 +398,107 @@ def pack_goal_event(rec, node, values):
 
 # -- fine grid -----------------------------------------------------------------
 
-def pack_fine(names, index, ts_ns, h_ns, values):
+#: Fine-grid layouts: the message type of each (``fine_layout``).
+FINE_TYPES = {'compact': Float64MultiArray, 'trajectory': JointTrajectory}
+#: Their rosbag2 type names.
+FINE_TYPE_NAMES = {'compact': 'std_msgs/msg/Float64MultiArray',
+                   'trajectory': 'trajectory_msgs/msg/JointTrajectory'}
+#: Field names of the compact layout's innermost dimension, in order.
+FINE_FIELDS = ('position', 'velocity', 'acceleration')
+#: The compact layout's header: k0, Ts [ns], epoch (``layout.data_offset``).
+COMPACT_HEADER = 3
+_EXACT = 2 ** 53                 # integers a float64 holds exactly
+_EPOCH_DIGITS = 12               # hexadecimal digits of an epoch id
+_EPOCH_ID = re.compile('[0-9a-f]{%d}' % _EPOCH_DIGITS)
+
+
+def fine_layout(name):
+    """Return a fine-grid layout name, or raise ``ValueError``."""
+    if name not in FINE_TYPES:
+        raise ValueError('fine_layout must be one of %s, got %r'
+                         % (sorted(FINE_TYPES), name))
+    return name
+
+
+def _epoch_number(epoch):
+    if not epoch:
+        return 0.0
+    try:
+        if not _EPOCH_ID.fullmatch(epoch):
+            raise ValueError
+        return float(int(epoch, 16))
+    except (TypeError, ValueError):
+        raise ValueError('a compact fine-grid message carries an epoch id of'
+                         ' %d lower-case hexadecimal digits (or none), got %r'
+                         % (_EPOCH_DIGITS, epoch)) from None
+
+
+def _epoch_text(number):
+    number = int(number)
+    return '%012x' % number if number else ''
+
+
+def _compact_labels(names, fields):
+    return ('sample', 'point', 'joint:' + ','.join(names),
+            'field:' + ','.join(FINE_FIELDS[:fields]))
+
+
+def pack_fine(names, index, ts_ns, h_ns, values, layout='trajectory',
+              epoch=''):
     """
-    Fine-grid values of one control period as a JointTrajectory.
+    Fine-grid values of one or more whole periods as one message.
 
     Parameters
     ----------
     names : sequence of str
         Joint names, J.
     index : int
-        Control sample k.
+        Control sample k0 of the first period.
     ts_ns, h_ns : int
         Control period and fine step [ns].
-    values : ndarray, shape (N, J)
-        Value of each joint at each fine point.
+    values : ndarray, shape (P N, J) or (P N, J, d), d <= 3
+        Positions (and velocities, accelerations) of each joint at each
+        fine point of P consecutive periods.
+    layout : {'trajectory', 'compact'}
+        The message type (module docstring, ``fine grid``).
+    epoch : str
+        The epoch id (``header.frame_id``; in the compact header).
 
     """
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 2:
+        values = values[:, :, None]
+    n_pts, j, d = values.shape
+    n = ts_ns // h_ns
+    if n_pts % n or not n_pts or j != len(names) or not 1 <= d <= 3:
+        raise ValueError('fine values must have shape (P %d, %d[, <=3]), got'
+                         ' %s' % (n, len(names), values.shape))
+    if fine_layout(layout) == 'compact':
+        periods = n_pts // n
+        msg = Float64MultiArray()
+        sizes = (periods, n, j, d)
+        strides = (periods * n * j * d, n * j * d, j * d, d)
+        msg.layout.dim = [MultiArrayDimension(label=lab, size=s, stride=st)
+                          for lab, s, st in zip(_compact_labels(names, d),
+                                                sizes, strides)]
+        msg.layout.data_offset = COMPACT_HEADER
+        flat = np.empty(COMPACT_HEADER + values.size)
+        flat[0] = int(index)
+        flat[1] = int(ts_ns)
+        flat[2] = _epoch_number(epoch)
+        flat[COMPACT_HEADER:] = values.reshape(-1)
+        msg.data = array.array('d', flat.tobytes())
+        return msg
     msg = JointTrajectory()
-    msg.header.stamp = to_time(index * ts_ns)
+    msg.header.stamp = to_time(int(index) * ts_ns)
+    msg.header.frame_id = epoch
     msg.joint_names = list(names)
     pts = []
-    for i, row in enumerate(np.asarray(values, dtype=float)):
+    fields = ('positions', 'velocities', 'accelerations')[:d]
+    for i, row in enumerate(values):
         pt = JointTrajectoryPoint()
-        pt.positions = row.tolist()
+        for c, name in enumerate(fields):
+            setattr(pt, name, row[:, c].tolist())
         pt.time_from_start = _to_duration(i * h_ns)
         pts.append(pt)
     msg.points = pts
@@ -397,49 +507,100 @@ def pack_fine(names, index, ts_ns, h_ns, values):
 
 class FinePacker:
     """
-    Reusable fine-grid message for one publisher (the hot path).
+    The fine-grid stream of one publisher: whole periods, ``batch`` a message.
 
-    Equivalent to :func:`pack_fine`, but the N points (and their
-    ``time_from_start``) are built once; each call only writes the values.
-    The returned message is reused: publish it before the next call.
+    :meth:`add` takes one period at a time and returns the messages that
+    are complete (a list, usually empty or one): ``batch`` consecutive
+    periods of one epoch per message.  A period that does not follow the
+    last one, or of another epoch, first closes the pending message.
+    :meth:`flush` returns the pending periods as a last, shorter message
+    (at the end of a run).
     """
 
-    def __init__(self, names, ts_ns, h_ns, substeps):
-        self.ts_ns = int(ts_ns)
-        self.msg = pack_fine(names, 0, ts_ns, h_ns,
-                             np.zeros((substeps, len(names))))
+    def __init__(self, names, ts_ns, h_ns, substeps, layout='trajectory',
+                 batch=1):
+        self.names = list(names)
+        self.ts_ns, self.h_ns = int(ts_ns), int(h_ns)
+        self.substeps = int(substeps)
+        self.layout = fine_layout(layout)
+        if int(batch) < 1:
+            raise ValueError('fine_batch must be >= 1, got %r' % (batch,))
+        self.batch = int(batch)
+        self._rows = []
+        self._first = None
+        self._epoch = ''
 
-    def pack(self, index, values):
+    def pack(self, index, values, epoch=''):
+        """Return one message of whole periods from ``index`` (no batching)."""
+        return pack_fine(self.names, index, self.ts_ns, self.h_ns, values,
+                         self.layout, epoch)
+
+    @property
+    def pending(self):
+        """Return the number of periods waiting for their message."""
+        return len(self._rows)
+
+    def add(self, index, values, epoch=''):
         """
-        Fill the message for period ``index``.
+        Take period ``index``: values (N, J) or (N, J, d); return messages.
 
-        ``values`` has shape (N, J) (positions) or (N, J, d) with d <= 3
-        (positions, velocities, accelerations).
+        The values are copied.
         """
-        msg = self.msg
-        ns = int(index) * self.ts_ns
-        msg.header.stamp.sec = ns // 1_000_000_000
-        msg.header.stamp.nanosec = ns % 1_000_000_000
-        values = np.asarray(values, dtype=float)
-        if values.ndim == 2:
-            values = values[:, :, None]
-        for pt, row in zip(msg.points, values):
-            pt.positions = row[:, 0].tolist()
-            if values.shape[2] > 1:
-                pt.velocities = row[:, 1].tolist()
-            if values.shape[2] > 2:
-                pt.accelerations = row[:, 2].tolist()
-        return msg
+        out = []
+        if self._rows and (index != self._first + len(self._rows) or
+                           epoch != self._epoch):
+            out = self.flush()
+        if not self._rows:
+            self._first, self._epoch = int(index), epoch
+        self._rows.append(np.array(values, dtype=float))
+        if len(self._rows) >= self.batch:
+            out += self.flush()
+        return out
+
+    def flush(self):
+        """Return the pending periods as one message (a list of 0 or 1)."""
+        if not self._rows:
+            return []
+        values = np.concatenate(self._rows) if len(self._rows) > 1 \
+            else self._rows[0]
+        msg = pack_fine(self.names, self._first, self.ts_ns, self.h_ns,
+                        values, self.layout, self._epoch)
+        self._rows = []
+        return [msg]
 
 
-def unpack_fine(msg, names, ts_ns, h_ns, derivatives=1):
+def fine_periods(msg, substeps):
     """
-    Validate a fine-grid message.
+    Return how many periods a fine-grid message says it carries.
+
+    Read from the message's sizes alone, before any value is converted:
+    the bounded-cost check of a consumer (:func:`unpack_fine`'s
+    ``max_periods``).  Raises ``InterfaceError`` for a message of neither
+    layout's shape.
+    """
+    if isinstance(msg, JointTrajectory):
+        n_pts = len(msg.points)
+    else:
+        dims = msg.layout.dim
+        if len(dims) != 4:
+            raise InterfaceError('compact fine-grid message must have 4 '
+                                 'dimensions (sample, point, joint, field),'
+                                 ' got %d' % len(dims))
+        return int(dims[0].size)
+    if n_pts % substeps:
+        raise InterfaceError('fine message must have a multiple of %d '
+                             'points, got %d' % (substeps, n_pts))
+    return n_pts // substeps
+
+
+def unpack_fine(msg, names, ts_ns, h_ns, derivatives=1, max_periods=None):
+    """
+    Validate a fine-grid message of either layout.
 
     Parameters
     ----------
-    msg : JointTrajectory
-        The message.
+    msg : JointTrajectory or Float64MultiArray
+        The message (``trajectory`` or ``compact`` layout).
     names : sequence of str
         Configured joint names, J.
     ts_ns, h_ns : int
@@ -447,23 +608,87 @@ def unpack_fine(msg, names, ts_ns, h_ns, derivatives=1):
     derivatives : {1, 2, 3}
         How many of positions, velocities, accelerations each point must
         carry (``reference_fine`` carries r, r', r'').
+    max_periods : int, optional
+        The most periods a message may carry: checked before any value is
+        converted.
 
     Returns
     -------
     k : int
-    values : ndarray, shape (N, J) for ``derivatives=1``, else (N, J, d)
-        In the order of ``names``.
+        Sample index of the first period.
+    values : ndarray, shape (P N, J) for ``derivatives=1``, else (P N, J, d)
+        In time order and in the order of ``names``; P = 1 for one period.
 
     """
+    n = ts_ns // h_ns
+    periods = fine_periods(msg, n)
+    if periods < 1:
+        raise InterfaceError('a fine message must carry at least one period,'
+                             ' got none')
+    if max_periods is not None and periods > max_periods:
+        raise InterfaceError('a fine message may carry at most %d periods '
+                             '(stamp_window), got %d' % (max_periods,
+                                                         periods))
+    if isinstance(msg, JointTrajectory):
+        return _unpack_fine_trajectory(msg, names, ts_ns, h_ns, derivatives)
+    return _unpack_fine_compact(msg, names, ts_ns, n, periods, derivatives)
+
+
+def _unpack_fine_compact(msg, names, ts_ns, n, periods, derivatives):
+    dims = msg.layout.dim
+    j = len(names)
+    d = int(dims[3].size)
+    sizes = tuple(int(x.size) for x in dims)
+    strides = tuple(int(x.stride) for x in dims)
+    want = (periods, n, j, d)
+    if sizes != want or strides != (periods * n * j * d, n * j * d, j * d, d) \
+            or not derivatives <= d <= 3:
+        raise InterfaceError('compact fine-grid message: sizes %s and strides'
+                             ' %s do not describe (P, %d points, %d joints, '
+                             '%d to 3 fields)' % (sizes, strides, n, j,
+                                                  derivatives))
+    labels = tuple(x.label for x in dims)
+    expected = _compact_labels(names, d)
+    perm = None
+    if labels != expected:
+        if labels[:2] != expected[:2] or labels[3] != expected[3] or \
+                not labels[2].startswith('joint:'):
+            raise InterfaceError('compact fine-grid labels must be %s, got %s'
+                                 % (list(expected), list(labels)))
+        perm = name_permutation(labels[2][len('joint:'):].split(','), names)
+    if msg.layout.data_offset != COMPACT_HEADER or \
+            len(msg.data) != COMPACT_HEADER + periods * n * j * d:
+        raise InterfaceError('compact fine-grid message must have data_offset'
+                             ' %d and %d values, got %d and %d'
+                             % (COMPACT_HEADER, COMPACT_HEADER
+                                + periods * n * j * d,
+                                msg.layout.data_offset, len(msg.data)))
+    data = np.frombuffer(msg.data, dtype=float) \
+        if isinstance(msg.data, array.array) else np.asarray(msg.data, float)
+    k0, step, epoch = data[:COMPACT_HEADER]
+    if step != ts_ns:
+        raise InterfaceError('compact fine-grid message is for Ts = %r ns, '
+                             'not %d' % (step, ts_ns))
+    if not (math.isfinite(k0) and k0 == int(k0) and abs(k0) < _EXACT and
+            math.isfinite(epoch) and epoch == int(epoch) and
+            0 <= epoch < 16 ** _EPOCH_DIGITS):
+        raise InterfaceError('compact fine-grid header must hold a whole '
+                             'sample index and epoch, got %r, %r'
+                             % (k0, epoch))
+    vals = data[COMPACT_HEADER:].reshape(periods * n, j, d)[:, :, :derivatives]
+    _finite(vals, 'fine-grid values')
+    if perm is not None:
+        vals = vals[:, perm]
+    return int(k0), (vals[:, :, 0] if derivatives == 1 else vals.copy())
+
+
+def _unpack_fine_trajectory(msg, names, ts_ns, h_ns, derivatives):
     perm = name_permutation(msg.joint_names, names)
     k = index_of(stamp_ns(msg.header.stamp), ts_ns)
-    n = len(msg.points)
+    n_pts = len(msg.points)
     j = len(names)
-    if n * h_ns != ts_ns:
-        raise InterfaceError('fine message must have %d points, got %d'
-                             % (ts_ns // h_ns, n))
     fields = ('positions', 'velocities', 'accelerations')[:derivatives]
-    vals = np.empty((n, j, derivatives))
+    vals = np.empty((n_pts, j, derivatives))
     for i, pt in enumerate(msg.points):
         if duration_ns(pt.time_from_start) != i * h_ns:
             raise InterfaceError('point %d: time_from_start must be %d ns'

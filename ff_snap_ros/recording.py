@@ -74,7 +74,8 @@ import numpy as np
 import yaml
 
 __all__ = [
-    'BackgroundWriter', 'BagWriter', 'LOOP_TOPICS', 'bag_to_npz',
+    'BackgroundWriter', 'BagWriter', 'FINE_TOPICS', 'LOOP_TOPICS',
+    'bag_to_npz', 'loop_topics',
     'cdr_clean', 'close_run', 'loop_custom_data', 'main', 'message_class',
     'message_definition', 'qos_to_dicts', 'read_bag_info',
     'read_messages', 'recover', 'type_hash', 'type_name',
@@ -86,10 +87,12 @@ METADATA_VERSION = 9
 DEFINITION_SEPARATOR = '=' * 80 + '\n'
 
 #: The loop's topics as the logger records them (relative names; pass the
-#: resolved names to :meth:`BagWriter.add_topic`).  ``error_fine`` is the
-#: logger's e(t) = r(t) - y(t) in the fine-grid layout; the unstamped
-#: ``Float64MultiArray`` commands may be recorded too, but the NPZ schema
-#: takes u and u_ff from their stamped twins.
+#: resolved names to :meth:`BagWriter.add_topic`), for the
+#: ``fine_layout`` 'trajectory'; :func:`loop_topics` gives them for either
+#: layout.  ``error_fine`` is the logger's e(t) = r(t) - y(t) in the
+#: fine-grid layout; the unstamped ``Float64MultiArray`` commands may be
+#: recorded too, but the NPZ schema takes u and u_ff from their stamped
+#: twins.
 LOOP_TOPICS = {
     'reference_fine': 'trajectory_msgs/msg/JointTrajectory',
     'output_fine': 'trajectory_msgs/msg/JointTrajectory',
@@ -100,6 +103,16 @@ LOOP_TOPICS = {
     'feedforward': 'std_msgs/msg/Float64MultiArray',
     'effort_command': 'std_msgs/msg/Float64MultiArray',
 }
+#: The topics of the fine grid (their type is the ``fine_layout``'s).
+FINE_TOPICS = ('reference_fine', 'output_fine', 'error_fine')
+
+
+def loop_topics(layout):
+    """Return :data:`LOOP_TOPICS` with the fine grids in ``layout``."""
+    from ff_snap_ros import interfaces as itf
+    name = itf.FINE_TYPE_NAMES[itf.fine_layout(layout)]
+    return dict(LOOP_TOPICS, **{t: name for t in FINE_TOPICS})
+
 
 _PRIMITIVES = frozenset((
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16',
@@ -1012,6 +1025,28 @@ def _write_member(zf, name, shape, dtype, blocks):
             f.write(np.ascontiguousarray(b, dtype=dtype).tobytes())
 
 
+def _fine_grid(msg, joints, ts_ns, n):
+    """Joints, Ts [ns] and N from a fine-grid message (no custom_data)."""
+    from ff_snap_ros import interfaces as itf
+    if hasattr(msg, 'layout'):
+        dims = msg.layout.dim
+        if len(dims) != 4 or len(msg.data) < itf.COMPACT_HEADER or \
+                not dims[2].label.startswith('joint:'):
+            raise ValueError('not a compact fine-grid message')
+        return (joints or dims[2].label[len('joint:'):].split(','),
+                ts_ns or int(msg.data[1]), n or int(dims[1].size))
+    joints = joints or list(msg.joint_names)
+    if n is None:
+        raise ValueError('the trajectory layout needs the substeps in the '
+                         'custom_data (a message may carry several periods)')
+    if ts_ns is None:
+        if n < 2 or len(msg.points) < 2:
+            raise ValueError('one point per period: Ts must be in the '
+                             'custom_data')
+        ts_ns = n * itf.duration_ns(msg.points[1].time_from_start)
+    return joints, ts_ns, n
+
+
 def bag_to_npz(bag, npz_path=None, block=4096):
     """
     Convert a recorded run into the NPZ schema of :mod:`ff_snap_ros.records`.
@@ -1055,34 +1090,34 @@ def bag_to_npz(bag, npz_path=None, block=4096):
             if joints is None or ts_ns is None or n is None:
                 if role not in ('reference_fine', 'output_fine'):
                     continue       # the grid is not known yet
-                joints = joints or list(msg.joint_names)
-                n = n or len(msg.points)
-                if ts_ns is None:
-                    if n < 2:
-                        raise ValueError('one point per period: Ts must be'
-                                         ' in the custom_data')
-                    ts_ns = n * itf.duration_ns(msg.points[1].time_from_start)
+                try:
+                    joints, ts_ns, n = _fine_grid(msg, joints, ts_ns, n)
+                except ValueError:
+                    rejected += 1
+                    continue
             j = len(joints)
             h_ns = ts_ns // n
             try:
                 if role in fields:
                     key, field = fields[role]
                     k, v = itf.unpack_joint_values(msg, joints, ts_ns, field)
-                    shape = (j,)
+                    vs, shape = [v], (j,)
                 elif role == 'reference_fine':
                     # r, r', r'' per point: (N, J, 3) -> (N, 3, J).
                     k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns,
                                            derivatives=3)
-                    key, v, shape = role, np.transpose(v, (0, 2, 1)), (n, 3, j)
+                    v = np.transpose(v.reshape(-1, n, j, 3), (0, 1, 3, 2))
+                    key, vs, shape = role, v, (n, 3, j)
                 else:
                     k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns)
-                    key, shape = role, (n, j)
+                    key, vs, shape = role, v.reshape(-1, n, j), (n, j)
             except (itf.InterfaceError, ValueError):
                 rejected += 1
                 continue
             if key not in rows:
                 rows[key] = _Rows(tmp, key, shape)
-            rows[key].append(k, v)
+            for i, v in enumerate(vs):
+                rows[key].append(k + i, v)
         if 'reference_fine' not in rows or 'output_fine' not in rows:
             raise ValueError('%s has no period with both reference_fine and '
                              'output_fine' % bag)

@@ -80,12 +80,15 @@ class RosTrials:
         See :class:`ff_snap_ros.bringup.Bringup`.
     injection : bool
         Data-driven gradient trials (reference at rest for the feedback).
+    **config
+        Further keywords of :func:`ff_snap_ros.bringup.node_configs`
+        (``fine_layout``, ``fine_batch``).
 
     """
 
     def __init__(self, setup, differentiator, orders=ffm.DEFAULT_ORDERS,
                  out='.', processes=False, domain_id=None, executor='events',
-                 injection=False):
+                 injection=False, **config):
         self.setup, self.orders, self.out = setup, tuple(orders), out
         self.trial = 0
         # Run files are never overwritten: injection trials get a name of
@@ -96,7 +99,7 @@ class RosTrials:
         cfgs = bringup.node_configs(setup, differentiator, theta=th,
                                     orders=self.orders, output_dir=out,
                                     run_name=self.prefix,
-                                    injection=injection)
+                                    injection=injection, **config)
         self.bringup = bringup.Bringup(cfgs, processes=processes,
                                        domain_id=domain_id,
                                        executor=executor)

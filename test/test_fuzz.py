@@ -71,6 +71,11 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 pytestmark = pytest.mark.ros
 
+# The fine-grid inputs are fuzzed field by field in the self-describing
+# layout, one period a message; the compact layout's checks are
+# test_interfaces.py::test_compact_fine_validation (and the logger's
+# test_in_process_records_error_and_flushes sends it a broken one).
+PER_PERIOD = dict(fine_layout='trajectory', fine_batch=1)
 TS_NS, H_NS, N = 5_000_000, 250_000, 20
 JOINTS = ['a', 'b']
 NS = ('fuzz', 'clean')
@@ -320,9 +325,9 @@ def fine_cases(derivatives):
         Case('wrong_length', edit(truncate('positions', 1, p=3)),
              'expected 2 positions'),
         Case('missing_points', edit(lambda m, k: m.points.pop()),
-             'must have 20 points'),
+             'multiple of 20 points'),
         Case('empty_points', edit(lambda m, k: setattr(m, 'points', [])),
-             'must have 20 points'),
+             'at least one period'),
         Case('empty_names', edit(names([])), 'do not match'),
         Case('unknown_name', edit(names(['a', 'zz'])), "unknown: ['zz']"),
         Case('duplicate_name', edit(names(['a', 'a'])), 'do not match'),
@@ -775,7 +780,8 @@ class PlantDriver(Driver):
     def __init__(self, ctx, executor):
         twin = Twin(ctx, executor, PlantSimulatorNode, lambda ns: dict(
             joints=JOINTS, autostart=False, input_timeout=30.0,
-            command_transient_local=True, initial_position=[0.0, 0.3]))
+            command_transient_local=True, initial_position=[0.0, 0.3],
+            **PER_PERIOD))
         super().__init__(twin)
         twin.listen(JointState, 'joint_states')
         twin.listen(JointTrajectory, 'output_fine')
@@ -813,7 +819,8 @@ class TrajectoryDriver(Driver):
               'goal': (JointTrajectory, 'goal', GOAL_QOS)}
     PARAMS = dict(joints=JOINTS, moves=[0.02, -0.02], scale=[1.0, -2.0],
                   v=0.5, a=20.0, j=2000.0, d=4e5, dwell=0.02,
-                  start_delay=0.01, sync='measurement', preview=6)
+                  start_delay=0.01, sync='measurement', preview=6,
+                  **PER_PERIOD)
 
     def __init__(self, ctx, executor):
         twin = Twin(ctx, executor, TrajectoryNode, lambda ns: self.PARAMS)
@@ -891,7 +898,7 @@ class LoggerDriver(Driver):
     def __init__(self, ctx, executor, folder):
         twin = Twin(ctx, executor, LoggerNode, lambda ns: dict(
             joints=JOINTS, output_dir=str(folder / ns), run_name='run',
-            plot=False))
+            plot=False, **PER_PERIOD))
         super().__init__(twin)
         twin.listen(JointTrajectory, 'tracking_error')
         twin.listen(JointState, 'tracking_error_rms')

@@ -92,7 +92,7 @@ def test_fine_round_trip_packer_and_derivatives():
     assert k == 4
     np.testing.assert_array_equal(got, vals[:, :, 0])
     packer = itf.FinePacker(NAMES, TS_NS, H_NS, 20)
-    msg = packer.pack(9, vals)
+    (msg,) = packer.add(9, vals)
     k, got = itf.unpack_fine(msg, ['b', 'a'], TS_NS, H_NS, derivatives=3)
     assert k == 9
     np.testing.assert_array_equal(got, vals[:, ::-1, :])
@@ -102,8 +102,59 @@ def test_fine_round_trip_packer_and_derivatives():
         itf.unpack_fine(msg, NAMES, TS_NS, H_NS, derivatives=3)
 
 
+@pytest.mark.parametrize('layout', sorted(itf.FINE_TYPES))
+def test_fine_layouts_carry_the_same_values(layout):
+    """Both layouts, P periods a message: equal values, order, epoch."""
+    vals = np.random.default_rng(3).normal(size=(3 * 20, 2, 3))
+    msg = itf.pack_fine(NAMES, 7, TS_NS, H_NS, vals, layout, 'abcdef012345')
+    assert isinstance(msg, itf.FINE_TYPES[layout])
+    assert itf.fine_periods(msg, 20) == 3
+    assert itf.epoch_of(msg) == 'abcdef012345'
+    k, got = itf.unpack_fine(msg, NAMES, TS_NS, H_NS, derivatives=3)
+    assert k == 7
+    np.testing.assert_array_equal(got, vals)
+    k, got = itf.unpack_fine(msg, ['b', 'a'], TS_NS, H_NS)
+    np.testing.assert_array_equal(got, vals[:, ::-1, 0])
+    with pytest.raises(InterfaceError, match='at most 2 periods'):
+        itf.unpack_fine(msg, NAMES, TS_NS, H_NS, max_periods=2)
+    assert itf.epoch_of(itf.set_epoch(msg, '')) == ''
+
+
+def test_compact_layout_is_labelled():
+    """The compact layout describes itself (docs/interfaces.md)."""
+    msg = itf.pack_fine(NAMES, 5, TS_NS, H_NS, np.zeros((40, 2, 1)),
+                        'compact')
+    dims = [(d.label, d.size, d.stride) for d in msg.layout.dim]
+    assert dims == [('sample', 2, 80), ('point', 20, 40),
+                    ('joint:a,b', 2, 2), ('field:position', 1, 1)]
+    assert msg.layout.data_offset == itf.COMPACT_HEADER
+    assert list(msg.data[:3]) == [5.0, TS_NS, 0.0]
+    with pytest.raises(ValueError, match='12 lower-case'):
+        itf.pack_fine(NAMES, 5, TS_NS, H_NS, np.zeros((20, 2)), 'compact',
+                      'run-1')
+
+
+def test_packer_batches_whole_periods_of_one_epoch():
+    packer = itf.FinePacker(NAMES, TS_NS, H_NS, 20, 'compact', batch=4)
+    one = np.zeros((20, 2))
+    msgs = []
+    for k in range(6):
+        msgs += packer.add(k, one + k, 'a' * 12)
+    msgs += packer.add(9, one + 9, 'a' * 12)       # a gap closes a message
+    msgs += packer.add(10, one, 'b' * 12)          # and so does an epoch
+    msgs += packer.flush()
+    got = [(itf.unpack_fine(m, NAMES, TS_NS, H_NS)[0],
+            itf.fine_periods(m, 20), itf.epoch_of(m)) for m in msgs]
+    assert got == [(0, 4, 'a' * 12), (4, 2, 'a' * 12), (9, 1, 'a' * 12),
+                   (10, 1, 'b' * 12)]
+    k, v = itf.unpack_fine(msgs[1], NAMES, TS_NS, H_NS)
+    np.testing.assert_array_equal(v[:, 0], np.repeat([4.0, 5.0], 20))
+    assert packer.flush() == []
+
+
 @pytest.mark.parametrize('damage,reason', [
-    (lambda m: m.points.pop(), 'must have 20 points'),
+    (lambda m: m.points.pop(), 'multiple of 20 points'),
+    (lambda m: setattr(m, 'points', []), 'at least one period'),
     (lambda m: setattr(m.points[3].time_from_start, 'nanosec', 1),
      'time_from_start'),
     (lambda m: m.points[5].positions.append(0.0), 'expected 2 positions'),
@@ -115,6 +166,31 @@ def test_fine_validation(damage, reason):
     damage(msg)
     with pytest.raises(InterfaceError, match=reason):
         itf.unpack_fine(msg, NAMES, TS_NS, H_NS)
+
+
+def _set(m, i, v):
+    m.data[i] = v
+
+
+@pytest.mark.parametrize('damage,reason', [
+    (lambda m: m.layout.dim.pop(), '4 dimensions'),
+    (lambda m: setattr(m.layout.dim[1], 'size', 19), 'sizes'),
+    (lambda m: setattr(m.layout.dim[0], 'stride', 1), 'strides'),
+    (lambda m: setattr(m.layout.dim[3], 'label', 'field:effort'), 'labels'),
+    (lambda m: setattr(m.layout.dim[2], 'label', 'joint:a,c'),
+     'do not match'),
+    (lambda m: setattr(m.layout, 'data_offset', 0), 'data_offset'),
+    (lambda m: m.data.pop(), 'values'),
+    (lambda m: _set(m, 0, 0.5), 'whole sample index'),
+    (lambda m: _set(m, 1, 1e6), 'Ts'),
+    (lambda m: _set(m, 5, float('nan')), 'non-finite'),
+    (lambda m: setattr(m.layout.dim[0], 'size', 10 ** 9), 'periods'),
+])
+def test_compact_fine_validation(damage, reason):
+    msg = itf.pack_fine(NAMES, 0, TS_NS, H_NS, np.zeros((20, 2)), 'compact')
+    damage(msg)
+    with pytest.raises(InterfaceError, match=reason):
+        itf.unpack_fine(msg, NAMES, TS_NS, H_NS, max_periods=200)
 
 
 def test_joint_values_round_trip_and_validation():

@@ -26,7 +26,7 @@ import pytest
 from rclpy.parameter import Parameter
 from rosutil import Probe, spin, spin_for, stop_process
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
+from std_msgs.msg import Float64MultiArray
 
 pytestmark = pytest.mark.ros
 TS_NS, H_NS, N = 5_000_000, 250_000, 20
@@ -35,13 +35,11 @@ JOINTS = ['a']
 
 def publish_period(probe, k, r, y):
     """Fine r (with r', r'') and y for period k."""
-    ref = itf.pack_fine(JOINTS, k, TS_NS, H_NS, r[:, None])
-    for i, pt in enumerate(ref.points):
-        pt.velocities = [1.0]
-        pt.accelerations = [0.0]
-    probe.pubs['reference_fine'].publish(ref)
-    probe.pubs['output_fine'].publish(itf.pack_fine(JOINTS, k, TS_NS, H_NS,
-                                                    y[:, None]))
+    ref = np.stack([r, np.ones_like(r), np.zeros_like(r)], axis=1)
+    probe.pubs['reference_fine'].publish(itf.pack_fine(
+        JOINTS, k, TS_NS, H_NS, ref[:, None], 'compact'))
+    probe.pubs['output_fine'].publish(itf.pack_fine(
+        JOINTS, k, TS_NS, H_NS, y[:, None], 'compact'))
     probe.pubs['joint_states'].publish(itf.pack_joint_values(
         JOINTS, k, TS_NS, [y[0]]))
 
@@ -49,8 +47,8 @@ def publish_period(probe, k, r, y):
 def setup_probe(ctx, executor):
     probe = Probe(ctx)
     executor.add_node(probe)
-    probe.publisher(JointTrajectory, 'reference_fine')
-    probe.publisher(JointTrajectory, 'output_fine')
+    probe.publisher(Float64MultiArray, 'reference_fine')   # the default
+    probe.publisher(Float64MultiArray, 'output_fine')      # layout
     probe.publisher(JointState, 'joint_states')
     return probe
 
@@ -69,7 +67,7 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
         Parameter('npz', value=True)])
     executor.add_node(node)
     probe = setup_probe(ctx, executor)
-    live = probe.listen(JointTrajectory, 'tracking_error')
+    live = probe.listen(Float64MultiArray, 'tracking_error')
     live_rms = probe.listen(JointState, 'tracking_error_rms')
     spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
          and probe.matched('/reference_fine', subscribers=1)
@@ -77,12 +75,17 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
     for k in range(100, 130):
         publish_period(probe, k, *signal(k))
     # A malformed message is rejected, and nothing recorded is lost.
-    bad = itf.pack_fine(JOINTS, 131, TS_NS, H_NS, np.zeros((N, 1)))
-    bad.points.pop()
+    bad = itf.pack_fine(JOINTS, 131, TS_NS, H_NS, np.zeros((N, 1)),
+                        'compact')
+    bad.data.pop()
     probe.pubs['output_fine'].publish(bad)
-    spin(executor, lambda: node.complete == 30 and node.rejected == 1
-         and len(live_rms) == 30)
+    spin(executor, lambda: node.complete == 30 and node.rejected == 1)
     node.shutdown()
+    # The live error goes out in batches of fine_batch periods, the last
+    # one when the run is written.
+    spin(executor, lambda: sum(itf.fine_periods(m, N) for m in live) == 30
+         and live_rms and itf.stamp_ns(live_rms[-1].header.stamp) == 129
+         * TS_NS)
     data = records.load_run(tmp_path / 'unit.npz')
     assert data['first_index'] == 100 and data['k'].size == 30
     r = np.concatenate([signal(k)[0] for k in range(100, 130)])

@@ -34,9 +34,13 @@ pytestmark = pytest.mark.ros
 TS_NS = 5_000_000
 H_NS = 250_000
 JOINTS = ['x', 'y']
+# These tests read output_fine message by message: the self-describing
+# layout, one period a message (test_lockstep_matches_offline_model runs the
+# default compact batches too).
 PARAMS = dict(joints=JOINTS, autostart=False, samples=0, input_timeout=5.0,
               mass_scale=[1.0, 1.2], frequency_scale=[1.0, 0.9],
-              initial_position=[0.0, 0.3])
+              initial_position=[0.0, 0.3], fine_layout='trajectory',
+              fine_batch=1)
 
 
 def scripted(k):
@@ -93,23 +97,32 @@ def start(executor, probe, name='/plant_simulator_node/start'):
 
 
 def fine_values(msgs):
-    return np.array([itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[1]
-                     for m in msgs])
+    """(periods, N, J) from fine-grid messages of either layout."""
+    if not msgs:
+        return np.zeros((0, TS_NS // H_NS, len(JOINTS)))
+    return np.concatenate([itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[1]
+                           for m in msgs]).reshape(-1, TS_NS // H_NS,
+                                                   len(JOINTS))
 
 
-def test_lockstep_matches_offline_model(ros, executor):
+@pytest.mark.parametrize('layout,batch', [('trajectory', 1), ('compact', 8),
+                                          ('compact', 7)])
+def test_lockstep_matches_offline_model(ros, executor, layout, batch):
     ctx, _ = ros
-    node, probe = bring_up(ctx, executor, dict(PARAMS, samples=120))
+    node, probe = bring_up(ctx, executor, dict(
+        PARAMS, samples=120, fine_layout=layout, fine_batch=batch))
     drv = Driver(probe)
     probe.create_subscription(JointState, 'joint_states', drv, 200)
-    fine = probe.listen(JointTrajectory, 'output_fine')
+    fine = probe.listen(itf.FINE_TYPES[layout], 'output_fine')
     clock = probe.listen(Clock, '/clock', qos=10)
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1)
          and probe.matched('/joint_states', publishers=1))
     start(executor, probe)
-    spin(executor, lambda: len(fine) >= 120, 60)
+    spin(executor, lambda: len(fine_values(fine)) >= 120, 60)
     spin_for(executor, 0.2)
-    assert len(fine) == 120 and not node.engine.running     # the run ended
+    # The run ended, and its last (short) batch went out with it.
+    assert len(fine) == -(-120 // batch) and not node.engine.running
+    assert len(fine_values(fine)) == 120
     ys, expect = offline(120)
     got_y = np.array([drv.y[k] for k in sorted(drv.y)])
     np.testing.assert_allclose(got_y, ys, rtol=0, atol=1e-12 * np.abs(
@@ -238,15 +251,15 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
     ctx, _ = ros
     node, probe = bring_up(ctx, executor, dict(joints=JOINTS,
                                                mode='realtime'))
-    fine = probe.listen(JointTrajectory, 'output_fine')
+    fine = probe.listen(Float64MultiArray, 'output_fine')     # the default
     ys = probe.listen(JointState, 'joint_states')
     pub = probe.publisher(Float64MultiArray, 'effort_command')
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
     spin(executor, lambda: len(ys) >= 3)
     for u in ([0.02, -0.01], [0.0, 0.03], [-0.01, 0.0]):
         pub.publish(itf.pack_command(u))
-        n = len(fine)
-        spin(executor, lambda n=n: len(fine) >= n + 4)
+        n = len(fine_values(fine))
+        spin(executor, lambda n=n: len(fine_values(fine)) >= n + 4)
     pub.publish(itf.pack_command([np.nan, 0.0]))       # rejected
     spin(executor, lambda: node.rejected == 1)
     # Enough measurements whatever the load (a loaded machine skips ticks,
@@ -274,7 +287,7 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
     checked = 0
     for m in fine:
         k, vals = itf.unpack_fine(m, JOINTS, TS_NS, H_NS)
-        for i in range(20):
+        for i in range(len(vals)):
             g = k * TS_NS + i * H_NS
             if g in expect:
                 np.testing.assert_allclose(vals[i], expect[g], rtol=0,

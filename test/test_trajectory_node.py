@@ -32,7 +32,8 @@ pytestmark = pytest.mark.ros
 TS_NS = 5_000_000
 PARAMS = dict(joints=['a', 'b'], moves=[0.02, -0.02], scale=[1.0, -3.0],
               start=[0.1, 0.0], v=0.5, a=20.0, j=2000.0, d=4e5, dwell=0.05,
-              start_delay=0.01, sync='measurement', preview=6)
+              start_delay=0.01, sync='measurement', preview=6,
+              fine_layout='trajectory', fine_batch=1)
 
 
 def planned():
@@ -78,11 +79,15 @@ def check_against_planner(samples, epoch, ref):
     assert np.all(err <= 1e-12), err
 
 
-def test_in_process_samples_match_planner(ros, executor):
+@pytest.mark.parametrize('layout,batch', [('trajectory', 1), ('compact', 4),
+                                          ('compact', 50)])
+def test_in_process_samples_match_planner(ros, executor, layout, batch):
+    """Samples and fine grids exact; every period once, in order."""
     ctx, _ = ros
-    node, probe = bring_up(ctx, executor, PARAMS)
+    node, probe = bring_up(ctx, executor, dict(
+        PARAMS, fine_layout=layout, fine_batch=batch))
     got = probe.listen(JointTrajectory, 'reference')
-    fine = probe.listen(JointTrajectory, 'reference_fine')
+    fine = probe.listen(itf.FINE_TYPES[layout], 'reference_fine')
     probe.publisher(JointState, 'joint_states')
     spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
          and probe.matched('/reference', publishers=1))
@@ -90,12 +95,23 @@ def test_in_process_samples_match_planner(ros, executor):
     samples = received_samples(got)
     assert min(samples) == 1000 and max(samples) == 1059 + 6
     check_against_planner(samples, 1000, planned())
-    # Fine grid: exact r(t) at k Ts + i h.
-    spin(executor, lambda: len(fine) >= 60)
-    k, vals = itf.unpack_fine(fine[10], ['a', 'b'], TS_NS, 250_000)
-    t = (k - 1000) * 0.005 + np.arange(20) * 0.00025
-    np.testing.assert_allclose(vals, planned().evaluate(t)[..., 0].T,
-                               rtol=0, atol=1e-15)
+    # Fine grid: exact r(t) at k Ts + i h, sent ahead in whole batches (at
+    # most preview + 1 periods: a period is final once its sample is out).
+    spin(executor, lambda: len(fine) >= 1)
+    spin_for(executor, 0.2)
+    ks, vals = [], []
+    for m in fine:
+        k, v = itf.unpack_fine(m, ['a', 'b'], TS_NS, 250_000, derivatives=3)
+        p = len(v) // 20
+        assert p <= min(batch, 6 + 1)
+        ks += range(k, k + p)
+        vals.append(v)
+    assert ks == list(range(1000, ks[-1] + 1)) and ks[-1] >= 1059
+    t = (np.array(ks)[:, None] - 1000) * 0.005 + np.arange(20) * 0.00025
+    np.testing.assert_allclose(np.concatenate(vals),
+                               np.transpose(planned().evaluate(t.ravel()),
+                                            (1, 0, 2))[:, :, :3],
+                               rtol=0, atol=1e-12)
 
 
 def test_timer_mode_on_sim_time(ros, executor):

@@ -8,6 +8,8 @@
     joints: ['joint1']
     ts: 0.005
     substeps: 20
+    fine_layout: 'compact'
+    fine_batch: 8
     output_dir: 'ff_snap_ros_runs'
     run_name: 'mr'
     samples: 186

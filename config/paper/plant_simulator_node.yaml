@@ -8,6 +8,8 @@
     joints: ['joint1']
     ts: 0.005
     substeps: 20
+    fine_layout: 'compact'
+    fine_batch: 8
     mode: 'lockstep'
     input_timeout: 10.0
     samples: 186

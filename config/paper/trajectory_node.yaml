@@ -8,6 +8,8 @@
     joints: ['joint1']
     ts: 0.005
     substeps: 20
+    fine_layout: 'compact'
+    fine_batch: 8
     preview: 8
     sync: 'measurement'
     moves: [0.05, -0.05]

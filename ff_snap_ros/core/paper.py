@@ -26,7 +26,7 @@ offline setup) reads these names.
 
 import math
 
-__all__ = ['CONTROLLER', 'MODAL', 'MOVE', 'PREVIEW', 'SUBSTEPS', 'TS']
+__all__ = ['CONTROLLER', 'FINE_BATCH', 'MODAL', 'MOVE', 'PREVIEW', 'SUBSTEPS', 'TS']
 
 #: Control period [s].
 TS = 5e-3
@@ -49,6 +49,11 @@ CONTROLLER = dict(bandwidth=8.0, alpha=3.0, beta=5.0)
 #: Reference samples trajectory_node publishes ahead of the due sample:
 #: twice the highest mr order of the default basis (4).
 PREVIEW = 8
+
+#: Whole periods per fine-grid message (``fine_batch``): the preview, so
+#: trajectory_node sends each batch as soon as it is final; 40 ms of
+#: delay for the logger's live error, an eighth of the messages.
+FINE_BATCH = PREVIEW
 
 #: Runtime goals switch on multiples of this many samples from the
 #: reference's start, so the mr differentiator's lifted frames (n = 2 for

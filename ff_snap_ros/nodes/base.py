@@ -78,6 +78,14 @@ TIMING = (
 FINE = (
     Param('substeps', paper.SUBSTEPS, 'Fine-grid points per period.',
           low=1, high=10000),
+    Param('fine_layout', 'compact', "Fine-grid message layout: 'compact' "
+          "(std_msgs/Float64MultiArray, one buffer) or 'trajectory' "
+          '(trajectory_msgs/JointTrajectory, self-describing); writer and '
+          'readers must agree (docs/interfaces.md).'),
+    Param('fine_batch', paper.FINE_BATCH, 'Whole periods per fine-grid '
+          'message (trajectory_node: at most its preview); the logger sees '
+          'a period up to this many periods later [periods].', low=1,
+          high=1000),
 )
 
 
@@ -111,6 +119,8 @@ class LoopNode(Node):
                 if self.h_ns * self.substeps != self.ts_ns:
                     raise ValueError('ts must be a whole number of substeps '
                                      'ns')
+                self.fine_layout = itf.fine_layout(self.params['fine_layout'])
+                self.fine_type = itf.FINE_TYPES[self.fine_layout]
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()

@@ -17,22 +17,26 @@
 logger_node: records e(t) = r(t) - y(t) on the fine grid, and the loop.
 
 Topics (relative, remappable)
-    ``reference_fine`` (in, JointTrajectory): exact r, r', r'' on the fine
-    grid.
-    ``output_fine`` (in, JointTrajectory): the plant's true y(t).
+    ``reference_fine`` (in, the fine-grid layout ``fine_layout``: by
+    default Float64MultiArray, ``fine_batch`` periods a message): exact r,
+    r', r'' on the fine grid.
+    ``output_fine`` (in, the fine-grid layout): the plant's true y(t).
     ``joint_states`` (in, JointState): y[k].
     ``feedforward_stamped``, ``effort_command_stamped`` (in, JointState
     effort): u_ff[k] and u[k].
-    ``tracking_error`` (out, JointTrajectory, the fine-grid layout): e(t)
-    of each period as soon as it is computed (``positions`` per point).
-    ``tracking_error_rms`` (out, JointState, stamp k Ts): the running RMS
+    ``tracking_error`` (out, the fine-grid layout): e(t), ``fine_batch``
+    periods at a time as they are computed (``fine_layout:=trajectory
+    fine_batch:=1`` for one self-describing JointTrajectory per period);
+    sent only while it has a subscriber.
+    ``tracking_error_rms`` (out, JointState, stamp k Ts, with each
+    ``tracking_error`` message): the running RMS
     of e(t) of the run in ``position`` and the running max |e| in
     ``effort``, per joint (for ``ros2 topic echo``, rqt_plot, PlotJuggler).
 
 Recording.  Every message is streamed, as it arrives, into a rosbag2 bag
 in MCAP storage, ``<output_dir>/<run_name>/`` (``ros2 bag info``,
 Foxglove, PlotJuggler), together with the computed error on
-``error_fine`` (JointTrajectory, the fine-grid layout): the callbacks only
+``error_fine`` (the fine-grid layout): the callbacks only
 queue serialized messages (:class:`ff_snap_ros.recording.BackgroundWriter`
 writes them on its own thread and closes a chunk at least every second,
 so a crash loses at most the last second; a full queue drops and counts,
@@ -71,7 +75,6 @@ import threading
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, recording, records
@@ -159,9 +162,9 @@ class LoggerNode(LoopNode):
         self.add_on_set_parameters_callback(self._on_set)
         self._subs = {}
         self._subs['reference_fine'] = self.create_subscription(
-            JointTrajectory, 'reference_fine', self._on_ref_fine, DATA_QOS)
+            self.fine_type, 'reference_fine', self._on_ref_fine, DATA_QOS)
         self._subs['output_fine'] = self.create_subscription(
-            JointTrajectory, 'output_fine', self._on_out_fine, DATA_QOS)
+            self.fine_type, 'output_fine', self._on_out_fine, DATA_QOS)
         for topic, fld in VALUES:
             self._subs[topic] = self.create_subscription(
                 JointState, topic,
@@ -169,12 +172,13 @@ class LoggerNode(LoopNode):
         self.create_service(Trigger, '~/save', self._on_save)
         # The live error: e(t) of each period as it is computed (the
         # fine-grid layout) and the running RMS and max |e| of the run.
-        self.pub_error = self.create_publisher(JointTrajectory,
+        self.pub_error = self.create_publisher(self.fine_type,
                                                'tracking_error', DATA_QOS)
         self.pub_rms = self.create_publisher(JointState,
                                              'tracking_error_rms', DATA_QOS)
         self._err = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                                   self.substeps)
+                                   self.substeps, self.fine_layout,
+                                   self.params['fine_batch'])
         self.saved = []
         self._closing = []           # threads writing finished runs
         self.received = 0
@@ -233,12 +237,11 @@ class LoggerNode(LoopNode):
         bag = recording.BagWriter(self.base, custom_data=(
             recording.loop_custom_data(self.joints, self.ts_ns,
                                        self.substeps)))
+        types = recording.loop_topics(self.fine_layout)
         for topic, sub in self._subs.items():
-            bag.add_topic(sub.topic_name, recording.LOOP_TOPICS[topic],
-                          DATA_QOS)
+            bag.add_topic(sub.topic_name, types[topic], DATA_QOS)
         self._err_topic = self.resolve_topic_name('error_fine')
-        bag.add_topic(self._err_topic, recording.LOOP_TOPICS['error_fine'],
-                      DATA_QOS)
+        bag.add_topic(self._err_topic, types['error_fine'], DATA_QOS)
         self.writer = recording.BackgroundWriter(bag)
         self.summary = metrics.RunningSummary(self.substeps)
         self._sq = np.zeros(self._j)         # live running RMS and max
@@ -272,6 +275,7 @@ class LoggerNode(LoopNode):
         """
         if self.writer is None:
             return []
+        self._emit_error(self._err.flush())
         job = dict(writer=self.writer, base=self.base, name=self.run_name,
                    envelope=self.envelope, complete=self.complete,
                    summary=self.run_summary(final and not light),
@@ -356,38 +360,48 @@ class LoggerNode(LoopNode):
     def _on_ref_fine(self, msg):
         try:
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
-                                      self.h_ns, derivatives=3)
+                                      self.h_ns, derivatives=3,
+                                      max_periods=self.params['stamp_window'])
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
             return
         if self.new_epoch('reference_fine', msg):
             self.ref.clear()                  # trajectory_node restarted
         self._ref_epoch = itf.epoch_of(msg)
-        if not self.plausible('reference_fine', k) or not self.within(
-                'reference_fine', vals[:, :, 0], 'position_limit') or \
+        periods = len(vals) // self.substeps
+        if not self.plausible('reference_fine', k, periods) or \
+                not self.within('reference_fine', vals[:, :, 0],
+                                'position_limit') or \
                 not self.within('reference_fine', vals[:, :, 1:],
                                 'derivative_limit') or \
-                not self._fresh('reference_fine', k):
+                not self._fresh('reference_fine', k, periods):
             return
         self._record('reference_fine', msg)
-        self.ref[k] = vals                     # (N, J, 3)
-        self._arrived(k)
+        self._take(self.ref, k, vals)          # (N, J, 3) per period
 
     def _on_out_fine(self, msg):
         try:
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
-                                      self.h_ns)
+                                      self.h_ns,
+                                      max_periods=self.params['stamp_window'])
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
         self._plant_epoch(msg)
-        if not self.plausible('output_fine', k) or not self.within(
-                'output_fine', vals, 'position_limit') or \
-                not self._fresh('output_fine', k):
+        periods = len(vals) // self.substeps
+        if not self.plausible('output_fine', k, periods) or \
+                not self.within('output_fine', vals, 'position_limit') or \
+                not self._fresh('output_fine', k, periods):
             return
         self._record('output_fine', msg)
-        self.out[k] = vals                     # (N, J)
-        self._arrived(k)
+        self._take(self.out, k, vals)          # (N, J) per period
+
+    def _take(self, half, k, vals):
+        """Store the periods k, k + 1, .. of one message; pair them."""
+        n = self.substeps
+        for i in range(len(vals) // n):
+            half[k + i] = vals[i * n:(i + 1) * n]
+            self._arrived(k + i)
 
     def _plant_epoch(self, msg):
         """
@@ -435,9 +449,9 @@ class LoggerNode(LoopNode):
         if self.finished and self.writer is not None and self._values_in():
             self._end_run()                   # the last value came in
 
-    def _fresh(self, topic, k):
+    def _fresh(self, topic, k, count=1):
         """
-        Return whether sample k is newer than the last one taken on topic.
+        Return whether samples k .. k + count - 1 are newer than the last.
 
         Each input is one in-order stream: a repeated or older sample is a
         replay, and recording it would count (or overwrite) a period
@@ -448,7 +462,7 @@ class LoggerNode(LoopNode):
             self.reject(topic, 'repeated or old sample %d (at %d): ignored'
                         % (k, last))
             return False
-        self._last[topic] = k
+        self._last[topic] = k + count - 1
         return True
 
     def _arrived(self, k):
@@ -514,14 +528,22 @@ class LoggerNode(LoopNode):
             self.writer = None
 
     def _record_error(self, k, e):
-        msg = self._err.pack(k, e.T)
-        self.writer.submit(self._err_topic, msg,
-                           self.get_clock().now().nanoseconds)
-        self.pub_error.publish(msg)
+        self._emit_error(self._err.add(k, e.T))
+
+    def _emit_error(self, msgs):
+        """Record and publish finished error messages, and the running RMS."""
+        if not msgs or self.writer is None:
+            return
+        now = self.get_clock().now().nanoseconds
+        live = self.pub_error.get_subscription_count() > 0
+        for msg in msgs:
+            self.writer.submit(self._err_topic, msg, now)
+            if live:
+                self.pub_error.publish(msg)
         rms = np.sqrt(self._sq / (self.complete * self.substeps))
-        live = itf.pack_joint_values(self.joints, k, self.ts_ns, rms)
-        live.effort = self._peak.tolist()
-        self.pub_rms.publish(live)
+        msg = itf.pack_joint_values(self.joints, self.last, self.ts_ns, rms)
+        msg.effort = self._peak.tolist()
+        self.pub_rms.publish(msg)
 
     def diagnostic_values(self):
         """Return the recording's figures: periods, drops, queue."""

@@ -22,8 +22,9 @@ Topics (relative, remappable)
     wrong-length command is rejected with a logged reason; the last valid
     input is kept.
     ``joint_states`` (out, JointState): measurement y[k], stamp k Ts.
-    ``output_fine`` (out, JointTrajectory): the true y(t) on the fine grid
-    of each period, for the logger.
+    ``output_fine`` (out, the fine-grid layout ``fine_layout``): the true
+    y(t) on the fine grid, ``fine_batch`` periods a message (the last,
+    shorter one when a run ends), for the logger.
     ``/clock`` (out, rosgraph_msgs/Clock): in lockstep mode only.
 
 Lockstep mode (default, :class:`LockstepEngine`).  The simulator owns
@@ -80,7 +81,6 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import plant as pl
@@ -193,7 +193,7 @@ class PlantSimulatorNode(LoopNode):
         self.plants = plants_from(p)
         self.pub_y = self.create_publisher(JointState, 'joint_states',
                                            DATA_QOS)
-        self.pub_fine = self.create_publisher(JointTrajectory, 'output_fine',
+        self.pub_fine = self.create_publisher(self.fine_type, 'output_fine',
                                               DATA_QOS)
         self.pub_hw = None
         if self.command_interface == 'topic_based':
@@ -204,7 +204,8 @@ class PlantSimulatorNode(LoopNode):
                 DATA_QOS if p['command_transient_local'] else INPUT_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
         self.fine_packer = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                                          self.substeps)
+                                          self.substeps, self.fine_layout,
+                                          p['fine_batch'])
         self.steps = 0
         self.engine = ENGINES[self.mode](self)
         self.get_logger().info('plant: %d joints, %s, %s'
@@ -260,8 +261,17 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_fine(self, k, values):
         """Publish the true output on the fine grid of period k, (N, J)."""
-        self.pub_fine.publish(itf.set_epoch(self.fine_packer.pack(k, values),
-                                            self.session))
+        for msg in self.fine_packer.add(k, values, self.session):
+            self.pub_fine.publish(msg)
+
+    def flush_fine(self):
+        """Publish the periods still waiting for a full batch."""
+        for msg in self.fine_packer.flush():
+            self.pub_fine.publish(msg)
+
+    def on_shutdown(self):
+        """Publish the fine grids still waiting for a full batch."""
+        self.flush_fine()
 
     def _on_start(self, request, response):
         response.success, response.message = self.engine.start()
@@ -398,10 +408,11 @@ class LockstepEngine:
         self._publish_sample()
 
     def stop(self):
-        """End the run (idle)."""
+        """End the run (idle): its last fine grids go out."""
         self.running = False
         self.waiting = False
         self._cancel_timeout()
+        self.node.flush_fine()
 
     def _publish_sample(self):
         clock = ClockMsg()
@@ -500,6 +511,7 @@ class RealtimeEngine:
 
     def reset(self):
         """Serve ``~/reset``: back to the initial state, now."""
+        self.node.flush_fine()
         self.plant.reset()
         return 'plant at rest'
 

@@ -17,8 +17,10 @@ trajectory_node: publishes the snap-limited reference with preview.
 
 Topics (relative, remappable)
     ``reference`` (out, JointTrajectory): samples ``k .. k + preview``.
-    ``reference_fine`` (out, JointTrajectory): exact r, r', r'' on the fine
-    grid of period k (for the logger).
+    ``reference_fine`` (out, the fine-grid layout ``fine_layout``): exact
+    r, r', r'' on the fine grid (for the logger), sent ahead in batches of
+    ``fine_batch`` periods (at most preview + 1: a period is final once its
+    sample is published).
     ``joint_states`` (in, JointState): the measurement, in
     ``sync:=measurement`` mode only (the lockstep handshake).
     ``goal`` (in, JointTrajectory): a runtime goal, the type
@@ -214,7 +216,7 @@ class TrajectoryNode(LoopNode):
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
                                          DATA_QOS)
-        self.pub_fine = self.create_publisher(JointTrajectory,
+        self.pub_fine = self.create_publisher(self.fine_type,
                                               'reference_fine', DATA_QOS)
         self.epoch = None            # index of the reference's t = 0
         self.published = None        # last sample index published
@@ -222,7 +224,9 @@ class TrajectoryNode(LoopNode):
         self._fine_offsets = np.arange(self.substeps) * (self.ts
                                                          / self.substeps)
         self._fine = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                                    self.substeps)
+                                    self.substeps, self.fine_layout,
+                                    p['fine_batch'])
+        self.next_fine = None        # first period whose fine grid is due
         self.create_subscription(JointTrajectory, 'goal', self._on_goal,
                                  GOAL_QOS)
         self.pub_status = self.create_publisher(GoalStatusArray,
@@ -300,6 +304,7 @@ class TrajectoryNode(LoopNode):
         self.epoch = None
         self.published = None
         self.last_tick = None
+        self.next_fine = None
         return 'reference restarts at the next sample'
 
     # -- publishing ----------------------------------------------------------
@@ -318,21 +323,21 @@ class TrajectoryNode(LoopNode):
         return (k - self.epoch) * self.ts + self._fine_offsets
 
     def tick(self, k):
-        """Sample k is due: publish up to k + preview and the fine grid."""
+        """Sample k is due: publish up to k + preview and the fine grids."""
         if self.epoch is None:
             self.epoch = k
             self.published = k - 1
+            self.next_fine = k
         if self.last_tick is not None and k <= self.last_tick:
             return
-        first_fine = k if self.last_tick is None else self.last_tick + 1
         self.last_tick = k
         last = k + self.preview
         first = self.published + 1
-        periods = list(range(max(first_fine, k - 100), k + 1))
+        periods = self._fine_periods(k, max(last, self.published))
         # One exact evaluation for the new samples and the fine grids.
         times = [self.sample_times(first, last)] if last >= first else []
         times += [self.fine_times(kk) for kk in periods]
-        x = self.states(np.concatenate(times))
+        x = self.states(np.concatenate(times)) if times else None
         if last >= first:
             n_new = last - first + 1
             self.pub.publish(itf.set_epoch(itf.pack_reference(
@@ -340,12 +345,32 @@ class TrajectoryNode(LoopNode):
             self.published = last
             x = x[n_new:]
         n = self.substeps
+        msgs = []
         for i, kk in enumerate(periods):
-            self.pub_fine.publish(itf.set_epoch(self._fine.pack(
-                kk, x[i * n:(i + 1) * n, :, :3]), self.run_epoch))
+            msgs += self._fine.add(kk, x[i * n:(i + 1) * n, :, :3],
+                                   self.run_epoch)
+        for msg in msgs + self._fine.flush():
+            self.pub_fine.publish(msg)
         self._publish_goals(self.goals.advance((k - self.epoch) * self.ts))
         while self._pending:
             self._plan(*self._pending.popleft())
+
+    def _fine_periods(self, k, final):
+        """
+        Return the periods whose fine grid goes out at tick k.
+
+        Period p is final once sample p is published (a goal switches at a
+        later sample), so the grids go out ahead, in whole batches; at
+        the latest, period k goes out at its own tick.  After a jump of
+        the timer at most 100 missed periods are sent.
+        """
+        first = max(self.next_fine, k - 100)
+        batch = self._fine.batch
+        end = first - 1 + (final - first + 1) // batch * batch
+        if end < k:
+            end = final
+        self.next_fine = max(self.next_fine, end + 1)
+        return list(range(first, end + 1))
 
     # -- goals -------------------------------------------------------------
 
