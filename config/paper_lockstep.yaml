@@ -17,6 +17,7 @@
     fine_layout: 'compact'
     fine_batch: 8
     preview: 8
+    reference_batch: 8
     sync: 'measurement'
     moves: [0.05, -0.05]
     v: 0.5

@@ -138,7 +138,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
                  realtime=False, fine_layout='compact',
-                 fine_batch=paper.FINE_BATCH):
+                 fine_batch=paper.FINE_BATCH,
+                 reference_batch=paper.FINE_BATCH):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -175,6 +176,10 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     fine_layout, fine_batch : str, int
         The fine-grid topics' layout and periods per message, for the three
         nodes that write or read them (docs/interfaces.md).
+    reference_batch : int
+        trajectory_node's samples per reference message (8: an eighth of
+        the reference messages; a goal then takes effect up to 7 samples
+        later than with 1).
 
     Returns
     -------
@@ -192,7 +197,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                 fine_batch=int(fine_batch))
     traj = dict(common, **fine,
                 sync='timer' if realtime else 'measurement',
-                preview=int(preview), scale=list(setup.scale),
+                preview=int(preview), reference_batch=int(reference_batch),
+                scale=list(setup.scale),
                 start=list(setup.start), **setup.move)
     _per_joint(traj, ('scale', 'start'))
     plant = dict(common, **fine,

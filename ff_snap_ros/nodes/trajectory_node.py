@@ -108,6 +108,10 @@ PARAMETERS = ParameterTable(
     Param('preview', paper.PREVIEW, 'Samples published ahead of the due '
           'sample (>= the highest mr order, 4 by default).', low=0,
           high=1000),
+    Param('reference_batch', 1, 'Samples per reference message: when the '
+          'preview runs short, this many more go out at once (fewer '
+          'messages; a goal takes effect up to this many samples later) '
+          '[samples].', low=1, high=1000),
     Param('time_shift', 0.0, 'Reference evaluated at k Ts + shift [s] '
           '(Ts/2: the half-sample baseline).', low=-1.0, high=1.0),
     Param('sync', 'timer', "'timer' (ROS clock) or 'measurement' (lockstep"
@@ -200,6 +204,7 @@ class TrajectoryNode(LoopNode):
         super().__init__(**kwargs)
         p = self.params
         self.preview = p['preview']
+        self.reference_batch = p['reference_batch']
         self.time_shift = p['time_shift']
         self.sync = p['sync']
         if self.sync not in SYNCS:
@@ -331,8 +336,10 @@ class TrajectoryNode(LoopNode):
         if self.last_tick is not None and k <= self.last_tick:
             return
         self.last_tick = k
-        last = k + self.preview
         first = self.published + 1
+        last = k + self.preview
+        if last >= first:              # the preview runs short: a batch
+            last += self.reference_batch - 1
         periods = self._fine_periods(k, max(last, self.published))
         # One exact evaluation for the new samples and the fine grids.
         times = [self.sample_times(first, last)] if last >= first else []
