@@ -30,6 +30,7 @@ from ff_snap_ros.core import experiment
 from ff_snap_ros.core import loop
 from ff_snap_ros.core import methods
 from ff_snap_ros.core import ptc
+from ff_snap_ros.core import transfer
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.plant import ModalModel, PlantSimulator
 import numpy as np
@@ -92,9 +93,9 @@ def test_desired_state_follows_the_zero_dynamics(move):
 
     Independently of the stream: the ODE solved exactly piece by piece
     between the reference's true snap switches.  With the reference the
-    stream is exact; from samples alone only when the snap switches on
-    sample instants (the fast zero carries a switch inside a sample to
-    the next frame instant: 29 % of q's peak for the second move).
+    stream is exact; from samples alone too, because the switch inside a
+    sample is reconstructed from the two samples around it (taking each
+    sample as one quartic left 29 % of q's peak for the second move).
     """
     s = _short(**move)
     x = loop.reference_samples(s.reference, s.ts, s.samples)
@@ -106,10 +107,31 @@ def test_desired_state_follows_the_zero_dynamics(move):
     np.testing.assert_allclose(exact[0, :, 2], want, rtol=0,
                                atol=1e-9 * peak)
     off = np.max(np.abs(samples[0, :, 2] - want)) / peak
-    if 'v' in move:
-        assert off > 0.1, off
-    else:
-        assert off < 1e-9
+    assert off < 1e-9, off
+
+
+@pytest.mark.parametrize('name', ['tiny 5e-5 rad', 'a, j halved',
+                                  'snap bound x4', 'two joints (1, -0.6)'])
+def test_from_samples_alone_equals_along_the_reference(name):
+    """
+    Check what feedforward_node computes: PTC from the samples alone.
+
+    On the moves of the flexibility family whose snap switches inside
+    samples (one per sample, or several: a pulse shorter than Ts), u_ff
+    equals PTC along the true reference to 1e-9 of its peak.
+    """
+    s = dict(transfer.move_family(experiment.paper_setup()))[name]
+    x = loop.reference_samples(s.reference, s.ts, s.samples)
+    exact, _ = ptc.ptc_feedforward(s.nominal, s.ts, x, s.reference)
+    stream = ptc.PtcStream(s.nominal, s.ts, s.n_joints)
+    got = np.zeros_like(exact)
+    for k in range(s.samples):
+        first, vals = stream.push(x[:, k])
+        got[:, first:first + vals.shape[1]] = vals[:, :s.samples - first]
+    done = stream.emitted
+    assert stream.switches['one'] > 0
+    np.testing.assert_allclose(got[:, :done], exact[:, :done], rtol=0,
+                               atol=1e-9 * np.max(np.abs(exact)))
 
 
 def test_on_a_rigid_body_ptc_is_m_times_xi_mr2():

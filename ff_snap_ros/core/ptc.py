@@ -40,12 +40,22 @@ of the augmented system ``[eta; w]``, ``w = [r, ..., r'''']``, ``w' = S w``
 (matrix exponential), over each piece of constant snap.  Given the
 reference itself (``reference=``, what the offline loop does) the pieces
 are cut at its true snap switches and ``x_d`` is exact.  From the samples
-alone each sample is taken as one quartic: exact when the snap switches
-only at sample instants (the paper's move; a planner run with
-``quantize``), otherwise wrong in ``eta`` after a switch inside a sample,
-and the paper's plant has a fast zero (-16965 rad/s, 59 us), so the error
-is still there at a frame instant that follows soon after.  ``C x_d = r``
-and ``xi`` stay exact at every frame instant either way.
+alone (what feedforward_node receives) the switches inside a sample are
+reconstructed from the two samples that enclose it
+(:meth:`PtcDesign.eta_between`): r .. r''' are continuous and the snap is
+piecewise constant, so when the quartic of sample k does not arrive at
+sample k+1 the snap switched in between, and one switch from ``s[k]`` to
+``s[k+1]`` is at the instant where the jerk of the quartic of sample k
+meets that of sample k+1 (checked on r .. r'' too).  That is exact for
+every sample with at most one switch inside (and any on its instants).  A
+sample with several switches inside (a snap pulse shorter than Ts) is
+integrated along the quartic of its end sample: exact after its last
+switch, and this plant's zero dynamics are fast (-16965 rad/s, 59 us), so
+what comes before is forgotten by ``exp(-delta / 59 us)``, delta the time
+from the last switch to the sample's end.  (Taking each sample as one
+quartic, as before, left 29 % of the mode's peak in the desired state
+after a switch inside a sample.)  ``C x_d = r`` and ``xi`` are exact at
+every frame instant either way.
 
 Streaming.  :class:`PtcStream` has the interface of
 :class:`.feedforward.FeedforwardStream` (``push(x) -> (first, u_ff)``,
@@ -53,11 +63,13 @@ Streaming.  :class:`PtcStream` has the interface of
 ``xi_mr^n``.  It needs the nominal model, which the
 :class:`.differentiators.Differentiator` interface ``(n, ts)`` does not
 carry, and it has no basis for a theta, so it is a feedforward of its own
-kind (:data:`INVERSIONS`, a row of :data:`.methods.OFFLINE`), not a
+kind (:data:`INVERSIONS`, the method ``'ptc'`` of :data:`.methods.METHODS`;
+feedforward_node builds it from its ``model.*`` parameters), not a
 differentiator.
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 from scipy.linalg import expm, null_space
@@ -72,6 +84,18 @@ __all__ = ['INVERSIONS', 'PtcDesign', 'PtcStream', 'ptc_design',
 
 #: Reference derivatives a sample carries: r, r', r'', r''', r''''.
 _WIDTH = 5
+
+#: Relative tolerance of "the quartic of sample k arrives at sample k+1".
+_SAME = 1e-9
+
+
+def _taylor(h):
+    """Return the map of a quartic's ``[r .. r'''']`` over ``h`` seconds."""
+    m = np.zeros((_WIDTH, _WIDTH))
+    for i in range(_WIDTH):
+        for j in range(i, _WIDTH):
+            m[i, j] = h ** (j - i) / math.factorial(j - i)
+    return m
 
 
 def _relative_degree(a, b, c):
@@ -136,6 +160,45 @@ class PtcDesign:
         e = expm(self.augmented * h)
         ne = self.eta_map.shape[0]
         return eta @ e[:ne, :ne].T + w @ e[:ne, ne:].T
+
+    def eta_between(self, eta, w0, w1):
+        """
+        Propagate eta over one sample from its two enclosing samples alone.
+
+        Parameters
+        ----------
+        eta : ndarray, shape (n - rho,)
+            At the first sample.
+        w0, w1 : ndarray, shape (5,)
+            ``[r .. r'''']`` at the sample's start and end.
+
+        Returns
+        -------
+        eta : ndarray, shape (n - rho,)
+            At the end sample.
+        switches : str
+            ``'none'``, ``'one'`` (both exact) or ``'several'`` (along the
+            end sample's quartic; see the module docstring).
+
+        """
+        ts = self.ts
+        scale = np.abs(_taylor(ts)) @ (np.abs(w0) + np.abs(w1))
+        tol = _SAME * scale[:4] + 1e-300
+
+        def same(a, b):
+            return bool(np.all(np.abs(a[:4] - b[:4]) <= tol))
+
+        if same(_taylor(ts) @ w0, w1):
+            return self.eta_step(eta, w0, ts), 'none'
+        if w0[4] != w1[4]:
+            # One switch s0 -> s1 at tau: j1 = j0 + s0 tau + s1 (ts - tau).
+            tau = (w1[3] - w0[3] - w1[4] * ts) / (w0[4] - w1[4])
+            if 0.0 <= tau <= ts:
+                late = _taylor(tau - ts) @ w1
+                if same(_taylor(tau) @ w0, late):
+                    return (self.eta_step(self.eta_step(eta, w0, tau),
+                                          late, ts - tau), 'one')
+        return self.eta_step(eta, _taylor(-ts) @ w1, ts), 'several'
 
     def desired(self, w, eta):
         """Desired states ``T [xi; eta]`` from samples w (..., 5), eta."""
@@ -227,11 +290,10 @@ class PtcStream:
         ``sequences[j]`` with ``breakpoints`` and ``evaluate``, as
         :class:`.trajectory.MultiJointReference`): eta is then integrated
         piece by piece between the true snap switches, exact whatever the
-        switch instants.  Without it, from the samples alone, a snap
-        switch inside a sample is not seen, and because this plant's zero
-        dynamics are fast (59 us) that error reaches the desired state
-        when the switch falls just before a frame instant (measured in
-        ``test_ptc``).
+        switch instants.  Without it (feedforward_node), from the samples
+        alone: the switches inside a sample are reconstructed from its two
+        samples, exact with at most one per sample
+        (:meth:`PtcDesign.eta_between`; counted in :attr:`switches`).
 
     """
 
@@ -257,6 +319,10 @@ class PtcStream:
                     % (len(self._seqs), self.n_joints))
         #: Desired states at the frame instants so far, (J, n) each.
         self.states = []
+        #: Samples (per joint) by the switches reconstructed inside them,
+        #: without ``reference``: 'none', 'one' (exact), 'several'.
+        self.switches = dict(none=0, one=0, several=0)
+        self._w = None
         self._empty = np.zeros((self.n_joints, 0))
 
     def push(self, x):
@@ -296,6 +362,11 @@ class PtcStream:
         if k == 0:
             rest = w[:, :1] * d.rest
             self._eta = rest @ d.p_eta.T
+        elif self._seqs is not None and self._eta.shape[1]:
+            self._eta = self._exact_eta(k - 1, self._w)
+        else:
+            self._eta = self._sampled_eta(self._w, w)
+        self._w = w.copy()
         out = self._empty
         first = self.emitted
         if k % d.n == 0:
@@ -309,11 +380,18 @@ class PtcStream:
             self._prev = xd
             if self.keep_states:
                 self.states.append(xd.copy())
-        if self._seqs is None or not self._eta.shape[1]:
-            self._eta = d.eta_step(self._eta, w, d.ts)
-        else:
-            self._eta = self._exact_eta(k, w)
         return first, out
+
+    def _sampled_eta(self, w0, w1):
+        """Eta at the sample of w1, from the samples w0, w1 alone."""
+        d = self.design
+        if not self._eta.shape[1]:
+            return self._eta
+        out = np.empty_like(self._eta)
+        for j in range(self.n_joints):
+            out[j], kind = d.eta_between(self._eta[j], w0[j], w1[j])
+            self.switches[kind] += 1
+        return out
 
     def _exact_eta(self, k, w):
         """Eta at (k+1) Ts, piece by piece between the true switches."""
