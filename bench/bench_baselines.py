@@ -25,7 +25,7 @@ bound (``core.ilc.lower_bound``: one free feedforward value per sample)
 of the loop it is about.  ``--json PATH`` writes every number with the
 machine and date.
 
-1. The demo's comparison, offline, with PTC as an extra row, and the
+1. The demo's comparison, offline (PTC is its last row), and the
    paper's qualitative claim per phase: acceleration phases (rigid body)
    and after the moves (residual vibration of the resonance).
 2. Sensitivity to model mismatch: the true plant with +20 % mass, -10 %
@@ -61,9 +61,9 @@ def _lb(setup, plant='true', reference=None):
 
 
 def demo_table(setup):
-    """Every method of the offline table (METHODS then OFFLINE)."""
+    """Every method of the offline table (methods.METHODS)."""
     rows = {}
-    for name in methods.ALL_NAMES:
+    for name in methods.NAMES:
         rows[name] = error_figures(loop.run_method(setup, name))
     rows['lower_bound'] = {'rms': _lb(setup)}
     return rows
@@ -171,7 +171,7 @@ def main(argv=None):
     print(md_table(['method'] + list(keys) + ['RMS / lower bound'], [
         [m] + [_fmt(d[m][k]) for k in keys]
         + ['%.0f' % (d[m]['rms'] / d['lower_bound']['rms'])]
-        for m in methods.ALL_NAMES]))
+        for m in methods.NAMES]))
     print('\nfree u_ff lower bound: RMS %.3g\n' % d['lower_bound']['rms'])
     print('## The paper\'s claims per phase (RMS e(t) [rad])\n')
     keys = ('rms', 'rms_acceleration', 'rms_settling', 'max_settling')

@@ -152,7 +152,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     method : str
         A name in :data:`ff_snap_ros.core.methods.METHODS`.
     theta : array_like, shape (J, B), optional
-        Default: physical theta of the nominal model.
+        Default: physical theta of the nominal model (not used by a model
+        inversion, 'ptc', whose feedforward_node gets the nominal model).
     orders : sequence of int
         Basis derivative orders.
     output_dir, run_name : str
@@ -177,7 +178,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     list of NodeConfig
 
     """
-    from ff_snap_ros.nodes import feedback_node, plant_simulator_node
+    from ff_snap_ros.nodes import (feedback_node, feedforward_node,
+                                   plant_simulator_node)
     m = mth.method(method)
     orders = ffm.check_orders(orders)
     if injection and not m.feedforward:
@@ -224,11 +226,16 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
              NodeConfig('feedback_node', 'feedback_node', fb),
              NodeConfig('logger_node', 'logger_node', logger)]
     if m.feedforward:
-        th = setup.theta(orders) if theta is None else np.asarray(theta)
-        th = ffm.check_theta(th, len(setup.joints), len(orders))
-        ff = dict(common, differentiator=m.differentiator,
-                  orders=list(orders), theta=th.reshape(-1).tolist(),
-                  timed_output=False)
+        if m.inversion is not None:
+            # The whole u_ff from the nominal model (no basis, no theta).
+            ff = dict(common, inversion=m.inversion, timed_output=False,
+                      **feedforward_node.MODEL.values_of(setup.nominal))
+        else:
+            th = setup.theta(orders) if theta is None else np.asarray(theta)
+            th = ffm.check_theta(th, len(setup.joints), len(orders))
+            ff = dict(common, differentiator=m.differentiator,
+                      orders=list(orders), theta=th.reshape(-1).tolist(),
+                      timed_output=False)
         remaps = {}
         if m.shift or injection:
             nodes.append(NodeConfig(

@@ -281,7 +281,7 @@ def main(argv=None):
         '\n')[1])
     p.add_argument('--differentiators', nargs='+', default=['bd', 'mr'],
                    choices=[m.name for m in methods.METHODS.values()
-                            if m.feedforward])
+                            if m.learnable])
     p.add_argument('--trials', type=int, default=3)
     p.add_argument('--gradient', choices=('model', 'data'), default='model')
     p.add_argument('--on-sample', action='store_true',

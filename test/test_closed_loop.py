@@ -51,7 +51,11 @@ def check(ros, offline, ratio_min):
 
 
 def test_paper_setup_in_process(domain_id, tmp_path):
-    """The README's figure: mr beats bd by about 104x in RMS e(t)."""
+    """The README's figure: mr beats bd by about 104x in RMS e(t).
+
+    Every method, PTC included (feedforward_node inverting the nominal
+    model from the reference samples), equals the offline loop to 1e-9.
+    """
     setup = experiment.paper_setup()
     ros, offline, recs, _ = cli.compare(setup, methods.NAMES, out=str(
         tmp_path), domain_id=domain_id, progress=False)
@@ -61,13 +65,17 @@ def test_paper_setup_in_process(domain_id, tmp_path):
              ('feedback', 'sampled', 'bd', 'sampled_half', 'mr')]
     assert order == sorted(order, reverse=True)
     assert recs['mr']['e_fine'].shape == (1, setup.samples * 20)
+    assert 'ptc' in ros
+    assert ros['ptc']['all']['rms'] == pytest.approx(
+        ros['mr']['all']['rms'], rel=0.1)
 
 
 def test_two_joints_own_theta_remapped_in_process(domain_id, tmp_path):
     setup, theta = two_joints()
-    ros, offline, _, _ = cli.compare(setup, ('bd', 'mr'), out=str(tmp_path),
-                                     domain_id=domain_id, progress=False,
-                                     theta=theta, remaps=REMAPS)
+    ros, offline, _, _ = cli.compare(setup, ('bd', 'mr', 'ptc'),
+                                     out=str(tmp_path), domain_id=domain_id,
+                                     progress=False, theta=theta,
+                                     remaps=REMAPS)
     check(ros, offline, 10.0)
 
 

@@ -19,6 +19,8 @@ import time
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import jtc
+from ff_snap_ros.core import ptc
+from ff_snap_ros.core.plant import ModalModel
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.feedforward_node import FeedforwardNode, JTC_QOS
 import numpy as np
@@ -84,6 +86,26 @@ def test_stream_over_ros_equals_batch(ros, executor, diff):
     np.testing.assert_allclose(np.array([got[k] for k in ks]).T,
                                batch[:, :len(ks)], rtol=0,
                                atol=1e-12 * np.abs(batch).max())
+
+
+def test_ptc_over_ros_equals_batch_and_has_no_theta(ros, executor):
+    """inversion: ptc of the model.* parameters (the paper's by default)."""
+    ctx, _ = ros
+    node, probe, out, pub = make(ctx, executor, inversion='ptc')
+    x = reference(150)
+    k0 = 7000
+    for i in range(0, 150, 3):
+        pub.publish(itf.pack_reference(JOINTS, k0 + i, TS_NS, x[i:i + 3]))
+    spin(executor, lambda: len(out) >= 150 - 4)
+    got = values(out)
+    batch, _ = ptc.ptc_feedforward(ModalModel(), 0.005,
+                                   np.transpose(x, (1, 0, 2)))
+    ks = sorted(got)
+    assert ks[0] == k0 and node.ff.preview == 4
+    np.testing.assert_array_equal(np.array([got[k] for k in ks]).T,
+                                  batch[:, :len(ks)])
+    res = set_params(node, theta=THETA)[0]
+    assert not res.successful and 'no theta' in res.reason
 
 
 def test_live_theta_validation_and_frame_boundary(ros, executor):

@@ -28,6 +28,7 @@ from ff_snap_ros import bringup
 from ff_snap_ros.core import control as ct
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import plant as pl
+from ff_snap_ros.core import ptc
 from ff_snap_ros.core.errors import ConfigurationError
 import numpy as np
 import pytest
@@ -98,6 +99,25 @@ def test_every_setup_field_reaches_the_nodes(ros, tmp_path, monkeypatch):
     finally:
         for node in nodes.values():
             node.destroy_node()
+
+
+@pytest.mark.ros
+def test_ptc_feedforward_node_gets_the_nominal_model(ros):
+    """Method 'ptc': feedforward_node inverts the Setup's nominal model."""
+    ctx, _ = ros
+    setup = every_field()
+    cfgs = {c.name: c for c in bringup.node_configs(setup, 'ptc')}
+    assert cfgs['feedforward_node'].params['inversion'] == 'ptc'
+    assert cfgs['feedback_node'].params['use_feedforward']
+    node = build(ctx, cfgs['feedforward_node'])
+    try:
+        want = ptc.ptc_design(setup.nominal, setup.ts)
+        got = node.ff.stream.design
+        assert node.inversion == 'ptc' and node.ff.preview == want.n
+        np.testing.assert_array_equal(got.b_lift_inv, want.b_lift_inv)
+        np.testing.assert_array_equal(got.t_normal, want.t_normal)
+    finally:
+        node.destroy_node()
 
 
 def test_configs_are_checked_against_the_node_tables():

@@ -170,12 +170,10 @@ def test_non_minimum_phase_and_bad_samples_are_refused():
         stream.push([np.nan, 0, 0, 0, 0])
 
 
-def test_offline_method_row_and_closed_loop():
-    """PTC is an offline row; on the nominal plant it is as good as mr."""
-    with pytest.raises(ConfigurationError, match='offline loop only'):
-        methods.method('ptc')
-    assert 'ptc' not in methods.NAMES and 'ptc' in methods.ALL_NAMES
-    assert methods.method('ptc', offline=True).feedforward
+def test_method_row_and_closed_loop():
+    """PTC is a method row; on the nominal plant it is as good as mr."""
+    m = methods.method('ptc')
+    assert 'ptc' in methods.NAMES and m.feedforward and not m.learnable
     with pytest.raises(ConfigurationError, match='not both'):
         methods.Method('x', 'x', 'mr', inversion='ptc')
     s = experiment.paper_setup()

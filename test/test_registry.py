@@ -101,7 +101,7 @@ def test_a_new_differentiator_is_one_class_and_one_registry_line(
 
 def test_methods_table():
     assert methods.NAMES == ('feedback', 'sampled', 'sampled_half', 'bd',
-                             'mr')
+                             'mr', 'ptc')
     assert not methods.method('feedback').feedforward
     assert methods.method('sampled_half').shift == 0.5
     assert methods.method('sampled_half').differentiator == 'sampled'

@@ -33,6 +33,7 @@ values are ``theta_v = c`` (viscous friction [N s/m]), ``theta_a = m``
 :func:`physical_theta`.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -40,6 +41,7 @@ import numpy as np
 from .differentiators import differentiator as _lookup, DIFFERENTIATORS
 from .errors import ConfigurationError
 from .plant import snap_coefficient
+from .ptc import INVERSIONS
 
 __all__ = [
     'DEFAULT_ORDERS', 'DIFFERENTIATORS', 'FeedforwardStream',
@@ -343,15 +345,33 @@ class IndexedFeedforward:
         As :class:`FeedforwardStream`.
     history : int
         Recent reference samples kept to detect a changed reference.
+    inversion : str, optional
+        A model inversion of :data:`.ptc.INVERSIONS` ('ptc') instead of
+        the basis: the stream is that inversion of ``model``, and theta,
+        orders, differentiator and sampled_velocity are not used.
+    model : PlantModel, optional
+        The nominal model the inversion inverts (with ``inversion``).
 
     """
 
     def __init__(self, n_joints, ts, theta, orders=DEFAULT_ORDERS,
-                 differentiator='mr', sampled_velocity=True, history=64):
+                 differentiator='mr', sampled_velocity=True, history=64,
+                 inversion=None, model=None):
         self._args = (int(n_joints), float(ts))
         self._kw = dict(orders=orders, differentiator=differentiator,
                         sampled_velocity=sampled_velocity)
         self.history = int(history)
+        self.inversion = inversion or None
+        if self.inversion is not None:
+            if self.inversion not in INVERSIONS:
+                raise ConfigurationError(
+                    'inversion must be one of %s, got %r'
+                    % (sorted(INVERSIONS), inversion))
+            if model is None:
+                raise ConfigurationError('an inversion needs a model')
+            self._inverse = functools.partial(
+                INVERSIONS[self.inversion], model, self._args[1],
+                self._args[0])
         self.theta = check_theta(theta, int(n_joints),
                                  len(check_orders(orders)))
         self.restarts = 0
@@ -359,7 +379,11 @@ class IndexedFeedforward:
 
     def reset(self):
         """Forget the stream; the next batch starts it at its own index."""
-        self.stream = FeedforwardStream(*self._args, self.theta, **self._kw)
+        if self.inversion is not None:
+            self.stream = self._inverse()
+        else:
+            self.stream = FeedforwardStream(*self._args, self.theta,
+                                            **self._kw)
         self.start = None            # absolute index of stream sample 0
         self._seen = {}              # recent reference states by index
 
@@ -375,6 +399,10 @@ class IndexedFeedforward:
 
     def set_theta(self, theta):
         """Schedule theta for the next super-frame boundary (or raise)."""
+        if self.inversion is not None:
+            raise ConfigurationError(
+                '%s has no theta: it inverts the nominal model'
+                % self.inversion)
         theta = check_theta(theta, self._args[0], len(self.stream.orders))
         self.stream.set_theta(theta)
         self.theta = theta

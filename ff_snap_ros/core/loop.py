@@ -207,8 +207,8 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
         The experiment.
     method : str or Method
         A name in :data:`.methods.METHODS` ('feedback', 'sampled',
-        'sampled_half', 'bd', 'mr') or :data:`.methods.OFFLINE` ('ptc':
-        the nominal model's inversion, which ignores theta and orders).
+        'sampled_half', 'bd', 'mr', or 'ptc': the nominal model's
+        inversion, which ignores theta and orders).
     theta : array_like, shape (J, B), optional
         Default: physical theta of the nominal models.
     orders : sequence of int
@@ -223,13 +223,14 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
     LoopResult
 
     """
-    m = _method(method, offline=True)
+    m = _method(method)
     orders = check_orders(orders)
     if not m.feedforward:
         return run(setup, None, injection=injection, reference=reference)
     if m.inversion is not None:
         # The inversion integrates its desired state along the reference
-        # itself (exact between samples), not only its samples.
+        # itself (exact between samples); feedforward_node, which has the
+        # samples only, reconstructs the same (test_ptc, to 1e-9).
         planned = setup.reference if reference is None else reference
         ff = INVERSIONS[m.inversion](setup.nominal, setup.ts,
                                      setup.n_joints, reference=planned)

@@ -16,19 +16,14 @@
 """
 The comparison's methods: one table that every caller reads.
 
-A method is what the loop feeds forward: nothing (feedback only), or the
+A method is what the loop feeds forward: nothing (feedback only), the
 basis functions of one registered differentiator
 (:data:`.differentiators.DIFFERENTIATORS`), optionally evaluated on a
-reference shifted in time.  The offline loop (:func:`.loop.run_method`),
-the ROS bringup (``ff_snap_ros.bringup.node_configs``), the demo's table
-and the tuner all look methods up here; to add one, add a row to
-:data:`METHODS`.
-
-:data:`OFFLINE` holds the rows the offline loop runs but the ROS nodes do
-not (yet): model-inversion feedforwards (:data:`.ptc.INVERSIONS`), which
-need the nominal plant model inside feedforward_node.  They are looked up
-with ``method(name, offline=True)``; :data:`METHODS`, :data:`NAMES`, the
-demo, the bringup and the tuner are unchanged by them.
+reference shifted in time, or a model inversion (:data:`.ptc.INVERSIONS`)
+that makes the whole u_ff from the nominal plant model, with no theta.
+The offline loop (:func:`.loop.run_method`), the ROS bringup
+(``ff_snap_ros.bringup.node_configs``), the demo's table and the tuner all
+look methods up here; to add one, add a row to :data:`METHODS`.
 """
 
 from dataclasses import dataclass
@@ -37,7 +32,7 @@ from .differentiators import differentiator as _lookup
 from .errors import ConfigurationError
 from .ptc import INVERSIONS
 
-__all__ = ['ALL_NAMES', 'Method', 'METHODS', 'NAMES', 'OFFLINE', 'method']
+__all__ = ['Method', 'METHODS', 'NAMES', 'method']
 
 
 @dataclass(frozen=True)
@@ -87,6 +82,11 @@ class Method:
         """Return whether the method feeds anything forward."""
         return self.differentiator is not None or self.inversion is not None
 
+    @property
+    def learnable(self):
+        """Return whether the method has a theta (a basis) to learn."""
+        return self.differentiator is not None
+
 
 #: The methods of the demo, in the order of its table.
 METHODS = {m.name: m for m in (
@@ -95,34 +95,19 @@ METHODS = {m.name: m for m in (
     Method('sampled_half', 'sampled half a sample later', 'sampled', 0.5),
     Method('bd', 'backward differentiator (bd)', 'bd'),
     Method('mr', 'multirate ZOH (mr)', 'mr'),
+    Method('ptc', 'perfect tracking control (PTC)', inversion='ptc'),
 )}
 
 #: Method names, in table order.
 NAMES = tuple(METHODS)
 
-#: Offline-only rows (see the module docstring), after METHODS in tables.
-OFFLINE = {m.name: m for m in (
-    Method('ptc', 'perfect tracking control (PTC)', inversion='ptc'),
-)}
 
-#: Every method the offline loop runs, in table order.
-ALL_NAMES = NAMES + tuple(OFFLINE)
-
-
-def method(name, offline=False):
-    """
-    Return the :class:`Method` called ``name`` (or raise, listing all).
-
-    ``offline``: look in :data:`OFFLINE` too (the offline loop's callers).
-    """
+def method(name):
+    """Return the :class:`Method` called ``name`` (or raise, listing all)."""
     if isinstance(name, Method):
         return name
-    table = dict(METHODS, **OFFLINE) if offline else METHODS
     try:
-        return table[name]
+        return METHODS[name]
     except (KeyError, TypeError):
-        hint = ('' if offline or name not in OFFLINE else
-                ' (%r runs in the offline loop only: '
-                'core.loop.run_method)' % name)
-        raise ConfigurationError('method must be one of %s, got %r%s'
-                                 % (list(NAMES), name, hint)) from None
+        raise ConfigurationError('method must be one of %s, got %r'
+                                 % (list(NAMES), name)) from None

@@ -50,12 +50,17 @@ Topics (relative, remappable)
 
 Computation.  :class:`ff_snap_ros.core.feedforward.IndexedFeedforward`: the
 lifted differentiator coefficients are computed once at start-up; a
-reference sample costs a few small products.  Overlapping preview windows,
+reference sample costs a few small products.  With ``inversion: ptc`` the
+stream is instead perfect tracking control of the nominal model given by
+the ``model.*`` parameters (:class:`ff_snap_ros.core.ptc.PtcStream`, one
+frame of n = model order samples of preview, from the reference samples
+alone); there is no basis and no theta then.  Overlapping preview windows,
 skipped samples and a changed reference are handled there (see its
 docstring); this node only unpacks, pushes and packs.
 
 Live tuning.  ``theta`` (flat, joint-major, J x B; default: the physical
-theta of the ``model.*`` parameters) may be set at run time.  A change is
+theta of the ``model.*`` parameters) may be set at run time (not with an
+``inversion``: it has no theta, and a change is rejected).  A change is
 validated (length, finiteness) in the on-set callback and rejected with a
 reason if bad; an accepted one is applied in the post-set callback and
 takes effect at the next super-frame boundary (the least common multiple
@@ -86,13 +91,15 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import differentiators as dif
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import jtc
+from ff_snap_ros.core import ptc
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.base import LoopNode, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           plant_model_group)
 
-MODEL = plant_model_group('model.', 'the physical theta')
+MODEL = plant_model_group('model.', 'the physical theta and the '
+                          'inversion')
 
 #: joint_trajectory: reliable (as JTC's SystemDefaultsQoS subscription),
 #: volatile, so that a controller started late is not handed trajectories
@@ -116,6 +123,12 @@ PARAMETERS = ParameterTable(
           'one of %s.' % ', '.join(
               '%s (%s)' % (d.name, d.label)
               for d in dif.DIFFERENTIATORS.values())),
+    Param('inversion', '', 'Model inversion that makes the whole u_ff '
+          'from the nominal model.* instead of the basis: empty (none: Psi '
+          'theta), or one of %s (ptc: perfect tracking control, the '
+          'multirate inversion of the model at ts); with one, '
+          'differentiator, orders, sampled_velocity and theta are not used.'
+          % ', '.join(sorted(ptc.INVERSIONS))),
     Param('orders', list(ffm.DEFAULT_ORDERS), 'Basis derivative orders (1 '
           'velocity, 2 acceleration, 3 jerk, 4 snap).', low=1, high=8),
     Param('sampled_velocity', True, "Order 1 is the sampled r'(k Ts) (the "
@@ -168,9 +181,12 @@ class FeedforwardNode(LoopNode):
         self.timed = p['timed_output']
         self.theta = ffm.check_theta(p['theta'], len(self.joints),
                                      len(self.orders))
+        self.inversion = p['inversion'] or None
         self.ff = ffm.IndexedFeedforward(
             len(self.joints), self.ts, self.theta, self.orders,
-            self.differentiator, p['sampled_velocity'])
+            self.differentiator, p['sampled_velocity'],
+            inversion=self.inversion,
+            model=MODEL.build(p) if self.inversion else None)
         if self.ff.width > itf.STATE_WIDTH:
             raise ConfigurationError(
                 "orders %s with %s need %d reference derivatives; the "
@@ -209,10 +225,15 @@ class FeedforwardNode(LoopNode):
         self.values = {}             # k -> u_ff[k] (J,), pending for timer
         self.late = 0
         self.computed = 0
-        self.get_logger().info(
-            'feedforward: %s, orders %s, preview %d, theta %s'
-            % (self.differentiator, list(self.orders), self.ff.preview,
-               self.theta.tolist()))
+        if self.inversion:
+            self.get_logger().info(
+                'feedforward: %s of the nominal %s model, preview %d'
+                % (self.inversion, p['model.type'], self.ff.preview))
+        else:
+            self.get_logger().info(
+                'feedforward: %s, orders %s, preview %d, theta %s'
+                % (self.differentiator, list(self.orders), self.ff.preview,
+                   self.theta.tolist()))
 
     @classmethod
     def endpoints(cls, params):
@@ -239,6 +260,10 @@ class FeedforwardNode(LoopNode):
         for p in params:
             if p.name != 'theta':
                 continue
+            if self.inversion:
+                reason = '%s has no theta to set' % self.inversion
+                self.get_logger().warn('theta rejected: %s' % reason)
+                return result(False, reason)
             try:
                 # Shape and finiteness, then the table's range (rclpy
                 # checks no array elements).
