@@ -7,7 +7,7 @@ PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
 .PHONY: setup demo demo-processes test bench bench-realtime bench-twohosts \
-	evidence tune lock clean
+	evidence flex tune lock clean
 
 setup:
 	bash tools/bootstrap.sh
@@ -55,6 +55,14 @@ evidence: setup
 	$(ENV) python bench/bench_baselines.py --json bench/baselines_results.json
 	$(ENV) python bench/bench_modes.py --json bench/modes_results.json
 	$(ENV) python bench/bench_flex.py --json bench/flex_results.json
+
+# Task flexibility through the ROS loop (docs/evidence.md section 5): theta
+# learned by ILC over ROS on the paper's move, run unchanged on 9 unseen
+# moves (bd, mr, sampled half; PTC), about 3 minutes; tables printed,
+# out/flex/flex_<method>.png, every number in bench/flex_ros_results.json.
+FLEX_ARGS ?=
+flex: setup
+	$(ENV) python bench/bench_flex_ros.py --json bench/flex_ros_results.json --out out/flex $(FLEX_ARGS)
 
 # Regenerate requirements/jazzy.lock from requirements/jazzy.in.
 lock:

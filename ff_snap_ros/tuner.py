@@ -131,11 +131,14 @@ class RosTrials:
         One trial with ``theta`` (flat, joint-major); returns the record.
 
         The record is the logger's run file as arrays (schema in
-        :mod:`ff_snap_ros.records`).
+        :mod:`ff_snap_ros.records`).  ``theta=None`` leaves
+        feedforward_node's theta as it is (a model inversion has none).
         """
         name = '%s_%03d' % (self.prefix, self.trial)
         self.trial += 1
-        self._set(self.params, theta=[float(v) for v in np.ravel(theta)])
+        if theta is not None:
+            self._set(self.params,
+                      theta=[float(v) for v in np.ravel(theta)])
         records.remove_run(self.out, name)
         self._set(self.logger_params, run_name=name)
         b = self.bringup

@@ -51,7 +51,8 @@ def check(ros, offline, ratio_min):
 
 
 def test_paper_setup_in_process(domain_id, tmp_path):
-    """The README's figure: mr beats bd by about 104x in RMS e(t).
+    """
+    Check the README's figure: mr beats bd by about 104x in RMS e(t).
 
     Every method, PTC included (feedforward_node inverting the nominal
     model from the reference samples), equals the offline loop to 1e-9.
