@@ -31,13 +31,13 @@ The ROS glue of :mod:`ff_snap_ros.core.transfer`, beside
 uses: one bringup per move and method, its runs differing in theta only.
 """
 
-import math
 import os
 import re
 
 import numpy as np
 
 from ff_snap_ros import records
+from ff_snap_ros.cli import max_relative_difference
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import ilc, loop, methods, metrics
 from ff_snap_ros.core.errors import ConfigurationError
@@ -50,17 +50,6 @@ def _summary(rec):
     """Metrics of a logger record (all joints)."""
     return metrics.summarize(rec['t_fine'], rec['e_fine'],
                              int(rec['substeps']), rec['phase'])
-
-
-def _worst(a, b):
-    """Largest relative difference of all metrics of all joints."""
-    worst = 0.0
-    for ja, jb in zip(a['joints'], b['joints']):
-        for key, va in ja.items():
-            vb = jb[key]
-            if not (math.isnan(va) and math.isnan(vb)):
-                worst = max(worst, abs(va - vb) / max(abs(vb), 1e-300))
-    return worst
 
 
 def _slug(name):
@@ -101,7 +90,7 @@ def run_member(member, method, thetas, out, orders=ffm.DEFAULT_ORDERS,
             off = loop.run_method(member, method, theta=th,
                                   orders=orders).summary()
             got.append(dict(rms=float(ros['all']['rms']),
-                            ros_vs_offline=_worst(ros, off)))
+                            ros_vs_offline=max_relative_difference(ros, off)))
     return got
 
 
