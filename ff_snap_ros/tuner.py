@@ -134,11 +134,14 @@ class RosTrials:
         One trial with ``theta`` (flat, joint-major); returns the record.
 
         The record is the logger's run file as arrays (schema in
-        :mod:`ff_snap_ros.records`).
+        :mod:`ff_snap_ros.records`).  ``theta=None`` leaves
+        feedforward_node's theta as it is (a model inversion has none).
         """
         name = '%s_%03d' % (self.prefix, self.trial)
         self.trial += 1
-        self._set(self.params, theta=[float(v) for v in np.ravel(theta)])
+        if theta is not None:
+            self._set(self.params,
+                      theta=[float(v) for v in np.ravel(theta)])
         records.remove_run(self.out, name)
         self._set(self.logger_params, run_name=name)
         b = self.bringup
@@ -284,7 +287,7 @@ def main(argv=None):
         '\n')[1])
     p.add_argument('--differentiators', nargs='+', default=['bd', 'mr'],
                    choices=[m.name for m in methods.METHODS.values()
-                            if m.feedforward])
+                            if m.learnable])
     p.add_argument('--trials', type=int, default=3)
     p.add_argument('--gradient', choices=('model', 'data'), default='model')
     p.add_argument('--on-sample', action='store_true',
