@@ -129,6 +129,55 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
     return res
 
 
+def floor(domain, samples=2000):
+    """
+    The rclpy floor: two nodes in one process ping-pong a JointState.
+
+    Per sample one message each way and nothing else (no numerics, no
+    checks): what one delivery costs here [us per message], the price of
+    every message the loop sends per sample.
+    """
+    import rclpy
+    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.nodes.common import DATA_QOS, make_executor, spin_until
+    from sensor_msgs.msg import JointState
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        a = Node('floor_a', context=ctx)
+        b = Node('floor_b', context=ctx)
+        pub_a = a.create_publisher(JointState, 'ping', DATA_QOS)
+        pub_b = b.create_publisher(JointState, 'pong', DATA_QOS)
+        count = [0]
+
+        def on_ping(msg):
+            pub_b.publish(msg)
+
+        def on_pong(msg):
+            count[0] += 1
+            if count[0] < samples:
+                pub_a.publish(itf.pack_joint_values(['joint1'], count[0],
+                                                    5_000_000, [0.0]))
+        b.create_subscription(JointState, 'ping', on_ping, DATA_QOS)
+        a.create_subscription(JointState, 'pong', on_pong, DATA_QOS)
+        ex = make_executor('events', context=ctx)
+        ex.add_node(a)
+        ex.add_node(b)
+        spin_until(ex, lambda: pub_a.get_subscription_count() and
+                   pub_b.get_subscription_count(), 30)
+        spin_until(ex, lambda: False, 0.5)
+        t0 = time.perf_counter()
+        pub_a.publish(itf.pack_joint_values(['joint1'], 0, 5_000_000, [0.0]))
+        spin_until(ex, lambda: count[0] >= samples, 120)
+        wall = time.perf_counter() - t0
+        ex.shutdown()
+        a.destroy_node()
+        b.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+    return wall / (2 * count[0]) * 1e6
+
+
 def ilc_trial(domain, layout, trials=3):
     """Median wall time of one ILC trial of the paper move over ROS [s]."""
     import statistics
@@ -165,7 +214,8 @@ def measure(setup, domain=150):
     """Every configuration, side by side; return the JSON object."""
     res = dict(machine=machine(), samples=setup.samples,
                simulated_s=setup.samples * setup.ts, method='mr',
-               offline_rt_factor=offline(setup), layouts={})
+               offline_rt_factor=offline(setup),
+               floor_us_per_message=floor(domain + 20), layouts={})
     instrument()
     for i, layout in enumerate(LAYOUTS):
         res['layouts'][layout] = dict(
@@ -220,6 +270,10 @@ def markdown(res):
              1 / res['in_process_over_offline'],
              'met' if res['processes_target_met'] else 'NOT met',
              1 / res['processes_over_offline']))
+    print('\nThe rclpy floor here: one JointState delivered between two nodes'
+          ' in one process costs %.0f us (publish, DDS, take, callback; a '
+          'bare ping-pong); the loop sends %s messages per sample.'
+          % (res['floor_us_per_message'], 'about 10'))
     t = res['ilc_trial_s']
     print('\nOne ILC trial of the paper move (%d samples; the run, its bag,'
           ' NPZ and summary): offline %.2f s; over ROS in one process %s.'
