@@ -46,9 +46,10 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.publisher import Publisher  # noqa: E402
 
 SPENT = collections.defaultdict(float)
-#: The layouts compared: name -> (fine_layout, fine_batch).
-LAYOUTS = {'compact': ('compact', paper.FINE_BATCH),
-           'trajectory': ('trajectory', 1)}
+#: The layouts compared: name -> (fine_layout, fine_batch,
+#: reference_batch); 'trajectory' is the loop before 2026-12-15.
+LAYOUTS = {'compact': ('compact', paper.FINE_BATCH, paper.FINE_BATCH),
+           'trajectory': ('trajectory', 1, 1)}
 #: The targets of issue 14: ROS speed / offline speed.
 TARGETS = {'in_process': 1 / 10, 'processes': 1 / 20}
 
@@ -94,10 +95,11 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
     y -> u round trip of the plant [us].
     """
     out = tempfile.mkdtemp()
-    fine_layout, fine_batch = LAYOUTS[layout]
+    fine_layout, fine_batch, reference_batch = LAYOUTS[layout]
     cfgs = bringup.node_configs(setup, method, output_dir=out,
                                 fine_layout=fine_layout,
-                                fine_batch=fine_batch)
+                                fine_batch=fine_batch,
+                                reference_batch=reference_batch)
     for c in cfgs:          # write the run after the timed part, not in it
         if c.exe == 'logger_node':
             c.params['samples'] = 0
@@ -184,12 +186,12 @@ def ilc_trial(domain, layout, trials=3):
     from ff_snap_ros import tuner
     setup = experiment.paper_setup()
     theta = setup.theta()
-    fine_layout, fine_batch = LAYOUTS[layout]
+    fine_layout, fine_batch, reference_batch = LAYOUTS[layout]
     times = []
     with tempfile.TemporaryDirectory() as out:
         with tuner.RosTrials(setup, 'mr', out=out, domain_id=domain,
-                             fine_layout=fine_layout,
-                             fine_batch=fine_batch) as ros:
+                             fine_layout=fine_layout, fine_batch=fine_batch,
+                             reference_batch=reference_batch) as ros:
             for _ in range(trials):
                 t0 = time.perf_counter()
                 ros.run(theta)
@@ -220,6 +222,7 @@ def measure(setup, domain=150):
     for i, layout in enumerate(LAYOUTS):
         res['layouts'][layout] = dict(
             fine_layout=LAYOUTS[layout][0], fine_batch=LAYOUTS[layout][1],
+            reference_batch=LAYOUTS[layout][2],
             in_process=run(setup, False, domain + 3 * i, layout),
             in_process_single=run(setup, False, domain + 3 * i + 1, layout,
                                   'single'),
@@ -255,7 +258,8 @@ def markdown(res):
                             'one process, SingleThreadedExecutor'),
                            ('processes', 'one process per node')):
             x = r[key]
-            name = '%s, %s (batch %d)' % (label, layout, r['fine_batch'])
+            name = '%s, %s (batches %d, %d)' % (
+                label, layout, r['fine_batch'], r.get('reference_batch', 1))
             rows.append([name,
                          '%.2f' % x['rt_factor'],
                          '%.0f' % x['us_per_sample'],
@@ -272,8 +276,11 @@ def markdown(res):
              1 / res['processes_over_offline']))
     print('\nThe rclpy floor here: one JointState delivered between two nodes'
           ' in one process costs %.0f us (publish, DDS, take, callback; a '
-          'bare ping-pong); the loop sends %s messages per sample.'
-          % (res['floor_us_per_message'], 'about 10'))
+          'bare ping-pong).  Per sample the loop delivers y[k] 4 times, '
+          'u_ff[k] twice, u[k] and its stamped twin once each, and half a '
+          'batched message (reference, fine grids): 8.5 deliveries, %.0f us'
+          ' at that price.' % (res['floor_us_per_message'],
+                               8.5 * res['floor_us_per_message']))
     t = res['ilc_trial_s']
     print('\nOne ILC trial of the paper move (%d samples; the run, its bag,'
           ' NPZ and summary): offline %.2f s; over ROS in one process %s.'
