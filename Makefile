@@ -6,7 +6,7 @@ ENV := set +u; source .venv/bin/activate; source _ws/install/setup.bash; set -u;
 PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
-.PHONY: setup demo demo-processes test bench bench-realtime bench-twohosts \
+.PHONY: setup demo demo-processes test bench bench-cost bench-realtime bench-twohosts \
 	evidence flex tune lock clean
 
 setup:
@@ -35,6 +35,10 @@ bench: setup
 	$(ENV) python bench/bench_realtime_plant.py
 	$(ENV) python bench/bench_recorder.py
 	$(ENV) python bench/bench_loop.py
+
+# The lockstep loop's cost curve (joints 1-16, 1-100 s of motion; minutes).
+bench-cost: setup
+	$(ENV) python bench/bench_cost_curve.py --json bench/cost_curve_results.json --png docs/cost_curve.png
 
 # The whole loop in real time, as processes (10 minutes per configuration
 # with BENCH_RT_ARGS="--seconds 600"); see docs/benchmarks.md.
