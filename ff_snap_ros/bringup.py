@@ -138,8 +138,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
                  realtime=False, fine_layout='compact',
-                 fine_batch=paper.FINE_BATCH,
-                 reference_batch=paper.FINE_BATCH):
+                 fine_batch=paper.FINE_BATCH, reference_batch=None):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -177,10 +176,11 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     fine_layout, fine_batch : str, int
         The fine-grid topics' layout and periods per message, for the three
         nodes that write or read them (docs/interfaces.md).
-    reference_batch : int
-        trajectory_node's samples per reference message (8: an eighth of
-        the reference messages; a goal then takes effect up to 7 samples
-        later than with 1).
+    reference_batch : int, optional
+        trajectory_node's samples per reference message.  Default: 8 in
+        lockstep (an eighth of the reference messages; a goal takes effect
+        up to 7 samples later than with 1), 1 in real time (a goal as soon
+        as the preview allows).
 
     Returns
     -------
@@ -195,6 +195,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         raise ConfigurationError('an injection trial needs a feedforward '
                                  'method')
     common = dict(joints=list(setup.joints), ts=setup.ts)
+    if reference_batch is None:
+        reference_batch = 1 if realtime else paper.FINE_BATCH
     fine = dict(substeps=setup.substeps, fine_layout=fine_layout,
                 fine_batch=int(fine_batch))
     traj = dict(common, **fine,
