@@ -160,6 +160,35 @@ def _evaluate(starts, table, t):
     return out
 
 
+def _evaluate_stacked(searched, stacked, t):
+    """
+    :func:`_evaluate` for J piece tables at once, shape (J, ..., 5).
+
+    ``searched`` holds each table's own start times (searched one by
+    one, so each time finds the very piece it finds alone); ``stacked``
+    the tables padded to one length, ``(J, P)`` starts and ``(J, P, 5)``
+    coefficients.  The arithmetic is :func:`_evaluate`'s, so the result
+    is bit for bit the stack of the single evaluations.
+    """
+    t = np.asarray(t, dtype=float)
+    tn = _nudged(t)
+    idx = np.stack([st.searchsorted(tn, side='right') for st in searched])
+    idx = np.maximum(idx - 1, 0)
+    starts, table = stacked
+    jj = np.arange(len(searched)).reshape((-1,) + (1,) * t.ndim)
+    c = table[jj, idx]
+    tau = np.where(idx > 0, t - starts[jj, idx], 0.0)
+    out = np.empty(idx.shape + (ORDER + 1,))
+    out[..., 4] = c[..., 4]
+    out[..., 3] = c[..., 3] + tau * c[..., 4]
+    out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
+    out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
+        c[..., 3] / 2 + tau * c[..., 4] / 6))
+    out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
+        c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
+    return out
+
+
 def _pieces(start, moves):
     """
     Piece table of moves ``(t0, p0, profile)`` from rest at ``start``.
@@ -837,6 +866,7 @@ class MultiJointReference:
         if not self.sequences:
             raise ConfigurationError('at least one joint is required')
         self.duration = max(s.duration for s in self.sequences)
+        self._stack = None
 
     @property
     def joints(self):
@@ -844,8 +874,30 @@ class MultiJointReference:
         return len(self.sequences)
 
     def evaluate(self, t):
-        """Exact states of every joint, shape (J, ..., 5)."""
-        return np.stack([s.evaluate(t) for s in self.sequences])
+        """
+        Exact states of every joint, shape (J, ..., 5).
+
+        One search per joint, then one Horner evaluation for all joints
+        over their stacked piece tables (bit for bit each sequence's own
+        :meth:`Sequence.evaluate`).
+        """
+        if len(self.sequences) == 1:
+            return self.sequences[0].evaluate(t)[None]
+        return _evaluate_stacked([s._pieces[0] for s in self.sequences],
+                                 self._stacked(), t)
+
+    def _stacked(self):
+        """Piece tables of all joints, padded to one length: (J, P), (J, P, 5)."""
+        if self._stack is None:
+            tables = [s._pieces for s in self.sequences]
+            n = max(len(st) for st, _ in tables)
+            starts = np.full((len(tables), n), math.inf)
+            coef = np.zeros((len(tables), n, ORDER + 1))
+            for i, (st, tb) in enumerate(tables):
+                starts[i, :len(st)] = st
+                coef[i, :len(st)] = tb
+            self._stack = starts, coef
+        return self._stack
 
     @property
     def motion_end(self):
