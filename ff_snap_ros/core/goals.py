@@ -374,37 +374,34 @@ def _interval_extremes(c, h):
     """
     Exact extremes of r', r'', r''' on each interval of a quartic table.
 
-    ``c`` (..., N, 5) holds ``[r, r', r'', r''', snap]`` at each interval
+    ``c`` (J, N, 5) holds ``[r, r', r'', r''', snap]`` at each interval
     start, ``h`` (N,) the interval lengths.  Returns (lo, hi), each
-    (..., N, 3) for (r', r'', r''').
+    (3, J, N) for (r', r'', r''').  The components are split into
+    contiguous arrays first, and the two roots of r'' share their
+    arithmetic: the check runs for every candidate of every goal.
     """
-    v0, a0, j0, s = c[..., 1], c[..., 2], c[..., 3], c[..., 4]
+    v0, a0, j0, s = np.moveaxis(c[..., 1:5], -1, 0).copy()
     j1 = j0 + s * h
     a1 = a0 + h * (j0 + h * s / 2)
     v1 = v0 + h * (a0 + h * (j0 / 2 + h * s / 6))
     with np.errstate(divide='ignore', invalid='ignore'):
+        quad = s != 0
         # r'' extremum where r''' = 0.
-        ta = np.where(s != 0, -j0 / s, -1.0)
+        ta = np.where(quad, -j0 / s, -1.0)
         ta = np.where((ta > 0) & (ta < h), ta, 0.0)
         am = a0 + ta * (j0 + ta * s / 2)
         # r' extrema where r'' = 0: s t^2 / 2 + j0 t + a0 = 0.
         disc = j0 * j0 - 2 * s * a0
         sq = np.sqrt(np.maximum(disc, 0.0))
-        quad = s != 0
-        r1 = np.where(quad, (-j0 + sq) / s, np.where(j0 != 0, -a0 / j0,
-                                                     -1.0))
-        r2 = np.where(quad, (-j0 - sq) / s, -1.0)
-        ok = (disc >= 0) | ~quad
-        vms = []
-        for t in (r1, r2):
-            t = np.where(ok & (t > 0) & (t < h), t, 0.0)
-            vms.append(v0 + t * (a0 + t * (j0 / 2 + t * s / 6)))
-    vlo = np.minimum.reduce([v0, v1] + vms)
-    vhi = np.maximum.reduce([v0, v1] + vms)
-    alo = np.minimum.reduce([a0, a1, am])
-    ahi = np.maximum.reduce([a0, a1, am])
-    lo = np.stack([vlo, alo, np.minimum(j0, j1)], axis=-1)
-    hi = np.stack([vhi, ahi, np.maximum(j0, j1)], axis=-1)
+        r = np.stack([np.where(quad, (-j0 + sq) / s,
+                               np.where(j0 != 0, -a0 / j0, -1.0)),
+                      np.where(quad, (-j0 - sq) / s, -1.0)])
+        r = np.where(((disc >= 0) | ~quad) & (r > 0) & (r < h), r, 0.0)
+        vm = v0 + r * (a0 + r * (j0 / 2 + r * s / 6))
+    vs = np.stack([v0, v1, vm[0], vm[1]])
+    acc = np.stack([a0, a1, am])
+    lo = np.stack([vs.min(axis=0), acc.min(axis=0), np.minimum(j0, j1)])
+    hi = np.stack([vs.max(axis=0), acc.max(axis=0), np.maximum(j0, j1)])
     return lo, hi
 
 
@@ -436,28 +433,33 @@ def check_bounds(reference, t_from, bounds, limits=None):
 
     """
     t = reference.breakpoints(t_from)
-    x = reference.evaluate(t)                     # (J, N, 5)
+    return _check_states(t, reference.evaluate(t), bounds, limits)
+
+
+def _check_states(t, x, bounds, limits):
+    """:func:`check_bounds` of the states ``x`` (J, N, 5) at the instants ``t``."""
     limit = np.array(bounds) * (1 + SLACK)
-    at = np.abs(x[..., 1:5]).max(axis=(0, 1))
+    top = np.abs(x.reshape(-1, 5)).max(axis=0)   # each derivative's, at t
+    at = top[1:]
     if np.any(at > limit):                        # cheap: at the switches
         return False, dict(zip('vajd', (float(p) for p in at)))
     h = np.diff(t)
     c = x[:, :-1, :]
     lo, hi = _interval_extremes(c, h)
-    peaks = np.maximum(-lo, hi).max(axis=(0, 1)) if len(h) else np.zeros(3)
+    peaks = np.maximum(-lo, hi).max(axis=(1, 2)) if len(h) else np.zeros(3)
     # The last instant: beyond it everything holds still (r' .. r'''' of
     # the final state are zero up to rounding, and are checked too).
     end = np.abs(x[:, -1, 1:4]).max(axis=0)
     peaks = np.maximum(peaks, end)
-    snap = float(np.abs(x[..., 4]).max())
+    snap = float(top[4])
     peak = dict(v=float(peaks[0]), a=float(peaks[1]), j=float(peaks[2]),
                 d=snap)
     ok = all(peak[k] <= b * (1 + SLACK) for k, b in zip('vajd', bounds))
     if ok and limits is not None:
         pos = x[:, :, 0]
-        pad_lo = np.concatenate([np.minimum(lo[..., 0], 0) * h,
+        pad_lo = np.concatenate([np.minimum(lo[0], 0) * h,
                                  np.zeros((x.shape[0], 1))], axis=1)
-        pad_hi = np.concatenate([np.maximum(hi[..., 0], 0) * h,
+        pad_hi = np.concatenate([np.maximum(hi[0], 0) * h,
                                  np.zeros((x.shape[0], 1))], axis=1)
         low, high = limits
         ok = bool(np.all(pos + pad_lo >= np.asarray(low)[:, None]) and
@@ -465,15 +467,14 @@ def check_bounds(reference, t_from, bounds, limits=None):
     return ok, peak
 
 
-def _peaks_from(reference, t_from):
-    """Exact per-joint peaks of |r'|, |r''|, |r'''|, |r''''| from t_from, (J, 4)."""
-    t = reference.breakpoints(t_from)
-    x = reference.evaluate(t)
+def _peaks(t, x):
+    """Exact per-joint peaks of |r'|, |r''|, |r'''|, |r''''| of x at t, (J, 4)."""
     h = np.diff(t)
     out = np.abs(x[:, -1, 1:5])
     if len(h):
         lo, hi = _interval_extremes(x[:, :-1, :], h)
-        out[:, :3] = np.maximum(out[:, :3], np.maximum(-lo, hi).max(axis=1))
+        out[:, :3] = np.maximum(out[:, :3],
+                                np.maximum(-lo, hi).max(axis=2).T)
     out[:, 3] = np.abs(x[..., 4]).max(axis=1)
     return out
 
@@ -580,9 +581,47 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
                     targets=targets, method=method, candidates=tried)
 
 
-def _stops(old, t_s, bounds):
-    """Every joint's state at ``t_s`` (J, 5) and its snap-limited stop."""
-    x = old.evaluate(np.array([t_s]))[:, 0, :]
+class _Motion:
+    """
+    The old motion from the switch ``t_s`` on, evaluated once.
+
+    Its states at its own switching instants serve every candidate: the
+    stops (the state at ``t_s``), the headroom (its exact peaks) and the
+    checks of the superposed moves.  ``old.with_layer(layer)`` evaluates,
+    at any instant from ``t_s`` on, to ``old`` plus ``layer`` (the layer
+    is added last, after the parts of ``old`` in their order), so its
+    exact check needs the old motion only at the layer's switching
+    instants besides these: the instants and states :func:`check_bounds`
+    of the sum would use, for less work.
+    """
+
+    def __init__(self, old, t_s):
+        self.old = old
+        self.t = old.breakpoints(t_s)             # t[0] == t_s
+        self.x = old.evaluate(self.t)
+        # A Spliced reference adds a layer only after its switch.
+        self.additive = (not isinstance(old, Spliced)
+                         or (t_s >= old.switch
+                             and isinstance(old.tail, GoalReference)))
+
+    def check(self, ref, layer, t_q, bounds, limits):
+        """Whether ``ref``, ``old`` plus ``layer``, keeps the bounds from ``t_q``."""
+        if not self.additive:
+            return check_bounds(ref, t_q, bounds, limits)[0]
+        lt = layer.breakpoints
+        extra = np.append(lt[lt >= t_q], t_q)
+        keep = self.t >= t_q
+        t, first = np.unique(np.concatenate([self.t[keep], extra]),
+                             return_index=True)
+        x = np.concatenate([self.x[:, keep], self.old.evaluate(extra)],
+                           axis=1)[:, first]
+        x += layer.evaluate(t)
+        return _check_states(t, x, bounds, limits)[0]
+
+
+def _stops(motion, bounds):
+    """Every joint's state at the switch (J, 5) and its snap-limited stop."""
+    x = motion.x[:, 0, :]
     return x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
 
 
@@ -599,6 +638,27 @@ def _stop_then_move(old, delta, t_s, earliest, bounds, grid, stopped):
             for jj in range(len(x))]
     tail = GoalReference(tr.MultiJointReference(seqs))
     return Spliced(old, t_s, tail), t_s + t_stop + profs[0].duration
+
+
+def _stop_floor(old, delta, t_s, earliest, bounds, stopped):
+    """
+    A lower bound of the arrival of :func:`_stop_then_move`, before planning.
+
+    The stops, then at least the move's :func:`~.trajectory.duration_floor`
+    (or its earliest arrival).  The same floats as the planned arrival
+    but for the move's duration, which is at least the floor, so the bound
+    never exceeds it; and it is strictly below it (one ulp down) unless
+    the stops alone arrive as late, so the candidate keeps its turn among
+    the others as if its bound were the stops alone (the order, and so
+    the choice, do not change: only whether the move gets planned).
+    """
+    x, stops = stopped
+    t_stop = max(p.duration for p in stops)
+    rest = x[:, 0] + np.array([p.distance for p in stops])
+    far = np.max(np.abs(old.ends + delta - rest))
+    least = earliest - t_s - t_stop
+    floor = t_s + t_stop + max(tr.duration_floor(far, *bounds), least)
+    return max(t_s + t_stop, math.nextafter(floor, -math.inf))
 
 
 def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
@@ -619,11 +679,13 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
         if least > prof.duration:
             prof = tr._stretched(prof, float(least))
         layer = ScaledLayer(tr.Sequence(0.0, [prof], [0.0], t_q), delta)
-        return (old.with_layer(layer), max(old_end, t_q + prof.duration))
+        return ((old.with_layer(layer), layer),
+                max(old_end, t_q + prof.duration))
 
     ref, arrive = superposed(t_s)
     if old.motion_end <= t_s:
-        return ref, t_s, arrive, 'rest', 0
+        return ref[0], t_s, arrive, 'rest', 0
+    motion = _Motion(old, t_s)
     queue = [(arrive, 0, 'immediate', t_s, ref)]
     later = old.breakpoints(t_s)
     later = later[(later > t_s) & (later < old_end)]
@@ -636,40 +698,51 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     ref, arrive = superposed(old_end)
     queue.append((arrive, 4, 'after', old_end, ref))
     # The stop's arrival is known only once its move is planned: it waits
-    # in line at a lower bound (the stops alone) until its turn comes.
-    stopped = _stops(old, t_s, bounds)
-    queue.append((t_s + max(p.duration for p in stopped[1]), 1, 'stop', t_s,
-                  None))
+    # in line at a lower bound until its turn comes (_stop_floor).
+    stopped = _stops(motion, bounds)
+    turn = (t_s + max(p.duration for p in stopped[1]), 1)
+    queue.append((_stop_floor(old, delta, t_s, earliest, bounds, stopped),
+                  1, 'stop', t_s, None))
     queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
                   None))
     queue.sort(key=lambda c: (c[0], c[1]))
     tried = 0
+    passed = False
     while queue:
         arrive, rank, method, t_q, ref = queue.pop(0)
         if method == 'after':
-            return ref, t_q, arrive, method, tried + 1
+            return ref[0], t_q, arrive, method, tried + 1
+        if turn is not None and method != 'stop':
+            # Out before the stop, though behind its turn (the stops alone).
+            passed = passed or (arrive, rank) > turn
         if ref is None:
             if method == 'deferred':
                 ref, arrive = superposed(t_q)
             else:
+                wait = False
                 if method == 'stop':
                     ref, arrive = _stop_then_move(old, delta, t_s, earliest,
                                                   bounds, grid, stopped)
+                    ref = (ref, None)
+                    # As if it had come out at its turn: then what came out
+                    # since was still waiting, and arrives before it.
+                    wait, turn = passed, None
                 else:
-                    head = _headroom(old, delta, t_s, bounds)
+                    head = _headroom(motion, delta, bounds)
                     if head is None:
                         continue
                     ref, arrive = superposed(t_s, tr.plan(
                         delta[lead_ix], *head, **grid))
-                if queue and arrive > queue[0][0]:
+                if queue and (wait or arrive > queue[0][0]):
                     # Its true arrival is later: back in line.
                     queue.append((arrive, rank, method, t_q, ref))
                     queue.sort(key=lambda c: (c[0], c[1]))
                     continue
         tried += 1
-        if check_bounds(ref, t_q if method != 'stop' else t_s, bounds,
-                        limits)[0]:
-            return ref, t_q, arrive, method, tried
+        whole, layer = ref
+        if (check_bounds(whole, t_s, bounds, limits)[0] if layer is None
+                else motion.check(whole, layer, t_q, bounds, limits)):
+            return whole, t_q, arrive, method, tried
     raise GoalRejected('no feasible first move')        # not reached
 
 
@@ -678,13 +751,17 @@ def arrive_floor(t_s, lead, earliest):
     return max(t_s + lead.duration, earliest)
 
 
-def _headroom(old, delta, t_s, bounds):
+def _headroom(motion, delta, bounds):
     """Bounds the lead joint's move may use on top of the old motion."""
     ratio = np.abs(delta) / max(np.max(np.abs(delta)), 1e-300)
     moving = ratio > 0
     if not np.any(moving):
         return None
-    room = np.array(bounds) - _peaks_from(old, t_s)        # (J, 4)
+    # The snap first: the old motion mostly uses all of it (no headroom).
+    snap = np.abs(motion.x[..., 4]).max(axis=1)
+    if not np.min((bounds[3] - snap[moving]) / ratio[moving]) > 0:
+        return None
+    room = np.array(bounds) - _peaks(motion.t, motion.x)    # (J, 4)
     head = np.min(room[moving] / ratio[moving, None], axis=0)
     return tuple(head) if np.all(head > 0) else None
 

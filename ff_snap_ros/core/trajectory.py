@@ -241,15 +241,15 @@ def _mirror(half):
 
 def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
     """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
-    coef = np.zeros((len(segs), 5))
+    rows = []
     x, v, a, jk = state
-    for i, (s, h) in enumerate(segs):
-        coef[i] = x, v, a, jk, s
+    for s, h in segs:
+        rows.append((x, v, a, jk, s))
         x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
         v += h * (a + h * (jk / 2 + h * s / 6))
         a += h * (jk + h * s / 2)
         jk += h * s
-    return coef, (x, v, a, jk)
+    return np.array(rows, dtype=float).reshape(-1, 5), (x, v, a, jk)
 
 
 def _extremes(coef, durations):
@@ -259,23 +259,26 @@ def _extremes(coef, durations):
     Returns ``{'v': (min, max), 'a': ..., 'j': ...}``.  Within a segment
     r''' is linear, r'' has its extremum where r''' = 0 and r' where
     r'' = 0 (closed-form roots), so checking those instants and the ends
-    is exact.
+    is exact.  (One loop over plain floats: it runs for every candidate
+    of every plan.)
     """
-    lo = {'v': 0.0, 'a': 0.0, 'j': 0.0}
-    hi = {'v': 0.0, 'a': 0.0, 'j': 0.0}
-
-    def put(key, value):
-        lo[key] = min(lo[key], value)
-        hi[key] = max(hi[key], value)
-
-    for (_, v0, a0, j0, s), h in zip(coef, durations):
-        put('j', j0)
-        put('j', j0 + s * h)
-        times = [h]
+    vlo = vhi = alo = ahi = jlo = jhi = 0.0
+    for (_, v0, a0, j0, s), h in zip(coef.tolist(), durations):
+        for x in (j0, j0 + s * h):
+            if x < jlo:
+                jlo = x
+            if x > jhi:
+                jhi = x
         if s != 0.0 and 0.0 < -j0 / s < h:
-            times.append(-j0 / s)
+            times = (h, -j0 / s)
+        else:
+            times = (h,)
         for t in times:
-            put('a', a0 + t * (j0 + t * s / 2))
+            x = a0 + t * (j0 + t * s / 2)
+            if x < alo:
+                alo = x
+            if x > ahi:
+                ahi = x
         times = [h]
         if s != 0.0:
             disc = j0 * j0 - 2 * s * a0
@@ -286,8 +289,12 @@ def _extremes(coef, durations):
         elif j0 != 0.0 and 0.0 < -a0 / j0 < h:
             times.append(-a0 / j0)
         for t in times:
-            put('v', v0 + t * (a0 + t * (j0 / 2 + t * s / 6)))
-    return {k: (lo[k], hi[k]) for k in lo}
+            x = v0 + t * (a0 + t * (j0 / 2 + t * s / 6))
+            if x < vlo:
+                vlo = x
+            if x > vhi:
+                vhi = x
+    return {'v': (vlo, vhi), 'a': (alo, ahi), 'j': (jlo, jhi)}
 
 
 def _valid(segs, p, v, a, j, d):
@@ -915,6 +922,28 @@ class MultiJointReference:
         if all(a is b for a, b in zip(seqs, self.sequences)):
             return self
         return MultiJointReference(seqs)
+
+
+def duration_floor(distance, v, a, j, d):
+    """
+    A lower bound of ``plan(distance, v, a, j, d).duration``, in closed form.
+
+    Any rest-to-rest move that keeps some of the bounds takes at least
+    the time-optimal move under those bounds alone: ``p/v + v/a`` (or
+    ``2 sqrt(p/a)`` when ``v`` is not reached) under the velocity and
+    acceleration bounds, ``(32 p/j)^(1/3)`` under the jerk bound (bang-bang
+    jerk) and ``(384 p/d)^(1/4)`` under the snap bound (the Chebyshev
+    pattern of the module docstring).  The largest of them, less 1e-6
+    relative for the planner's validation slack (1e-12) and rounding, is
+    a floor for every profile :func:`plan` returns, quantised or not.
+    Used to order preemption candidates before planning them.
+    """
+    p = abs(float(distance))
+    if p == 0.0:
+        return 0.0
+    t_va = p / v + v / a if p * a >= v * v else 2.0 * math.sqrt(p / a)
+    return (1 - 1e-6) * max(t_va, (32.0 * p / j) ** (1 / 3),
+                            (384.0 * p / d) ** 0.25)
 
 
 def _stretched(prof, duration):
