@@ -102,6 +102,7 @@ segment's (see ``_nudged``).
 """
 
 from dataclasses import dataclass, field
+import functools
 import math
 
 import numpy as np
@@ -239,8 +240,8 @@ def _mirror(half):
     return _clean(half + [(-s, h) for s, h in reversed(half)])
 
 
-def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
-    """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
+def _coefficient_rows(segs, state=(0.0, 0.0, 0.0, 0.0)):
+    """Start state ``(r, r', r'', r''', snap)`` of each segment, and the end."""
     rows = []
     x, v, a, jk = state
     for s, h in segs:
@@ -249,7 +250,13 @@ def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
         v += h * (a + h * (jk / 2 + h * s / 6))
         a += h * (jk + h * s / 2)
         jk += h * s
-    return np.array(rows, dtype=float).reshape(-1, 5), (x, v, a, jk)
+    return rows, (x, v, a, jk)
+
+
+def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
+    """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
+    rows, end = _coefficient_rows(segs, state)
+    return np.array(rows, dtype=float).reshape(-1, 5), end
 
 
 def _extremes(coef, durations):
@@ -263,7 +270,9 @@ def _extremes(coef, durations):
     of every plan.)
     """
     vlo = vhi = alo = ahi = jlo = jhi = 0.0
-    for (_, v0, a0, j0, s), h in zip(coef.tolist(), durations):
+    if isinstance(coef, np.ndarray):
+        coef = coef.tolist()
+    for (_, v0, a0, j0, s), h in zip(coef, durations):
         for x in (j0, j0 + s * h):
             if x < jlo:
                 jlo = x
@@ -302,10 +311,11 @@ def _valid(segs, p, v, a, j, d):
     if not segs:
         return p == 0.0
     durations = [h for _, h in segs]
-    coef, (x, ve, ae, je) = _coefficients(segs)
-    if np.max(np.abs(coef[:, 4])) > d * (1 + _TOL):
-        return False
-    ext = _extremes(coef, durations)
+    rows, (x, ve, ae, je) = _coefficient_rows(segs)
+    snaps = [abs(s) for s, _ in segs]
+    if all(s == s for s in snaps) and max(snaps) > d * (1 + _TOL):
+        return False                 # (NaN snaps fall through, as before)
+    ext = _extremes(rows, durations)
     for key, bound in (('v', v), ('a', a), ('j', j)):
         if max(-ext[key][0], ext[key][1]) > bound * (1 + _TOL):
             return False
@@ -444,26 +454,55 @@ def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
     return None
 
 
+@functools.lru_cache(maxsize=64)
+def _free_top(v, a, j, d):
+    """
+    Where the 'free' family reaches the velocity bound: (sigma, r(T/2)).
+
+    Independent of the distance, so computed once per bound set (a
+    robot plans every goal with the same bounds); None when the family
+    never reaches ``v``.
+    """
+    def free_v(sigma):
+        return _end(_free_half(sigma, a, j, d))[1] - v
+
+    top = _grow(free_v, a)
+    if top is None:
+        return None
+    sigma_top = _root(free_v, 0.0, top)
+    return sigma_top, _end(_free_half(sigma_top, a, j, d))[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _touch_top(v, a, j, d, sigma_top):
+    """The 'touch' family at ``rho = 1``: (sigma, r(T/2)), per bound set."""
+    def fv(s):
+        return _end(_touch_half(s, 1.0, a, j, d))[1] - v
+
+    top = _grow(fv, sigma_top)
+    sigma_one = _root(fv, 0.0, top)
+    return sigma_one, _end(_touch_half(sigma_one, 1.0, a, j, d))[0]
+
+
 def _optimal_halves(p, v, a, j, d):
     """
     Candidate first halves ``(structure, segments)`` for a distance p > 0.
 
     See the module docstring.  A family whose equations have no solution
-    in its range is skipped; the caller validates what is returned.
+    in its range is skipped; the caller validates what is returned.  The
+    roots that do not depend on ``p`` (where a family reaches ``v``) are
+    cached per bound set: the same floats as solving them again.
     """
     half = p / 2
-
-    def free_v(sigma):
-        return _end(_free_half(sigma, a, j, d))[1] - v
 
     def free_x(sigma):
         return _end(_free_half(sigma, a, j, d))[0] - half
 
-    top = _grow(free_v, a)
-    if top is None:
+    found = _free_top(v, a, j, d)
+    if found is None:
         return []
-    sigma_top = _root(free_v, 0.0, top)    # the free family reaches v
-    if free_x(sigma_top) >= 0.0:
+    sigma_top, x_top = found               # the free family reaches v
+    if x_top - half >= 0.0:
         return [('free', _free_half(_root(free_x, 0.0, sigma_top),
                                     a, j, d))]
     out = []
@@ -478,11 +517,11 @@ def _optimal_halves(p, v, a, j, d):
         return _end(_touch_half(sigma_of(rho), rho, a, j, d))[0] - half
 
     try:
-        sigma_one = sigma_of(1.0)
-        full = _end(_touch_half(sigma_one, 1.0, a, j, d))[0] - half
+        sigma_one, x_one = _touch_top(v, a, j, d, sigma_top)
+        full = x_one - half
         if full >= 0.0:
-            touch = _touch_newton(p, v, a, j, d, sigma_top,
-                                  free_x(sigma_top), sigma_one, full)
+            touch = _touch_newton(p, v, a, j, d, sigma_top, x_top - half,
+                                  sigma_one, full)
             if touch is None:               # safe, slower: nested roots
                 rho = _root(touch_x, 0.0, 1.0)
                 touch = _touch_half(sigma_of(rho), rho, a, j, d)
@@ -620,7 +659,15 @@ class Profile:
         out : ndarray, shape (..., 5)
 
         """
-        return _evaluate(*self._table, t)
+        return _evaluate(*self._piece_table(), t)
+
+    def _piece_table(self):
+        """Return the piece table of the move alone, built on first use."""
+        table = self._table
+        if table is None:
+            table = _pieces(0.0, [(0.0, 0.0, self)])
+            object.__setattr__(self, '_table', table)
+        return table
 
 
 def _make(distance, bounds, segs, structure, ts=None, phases=None,
@@ -644,7 +691,6 @@ def _make(distance, bounds, segs, structure, ts=None, phases=None,
                    snaps=tuple(float(s) for s, _ in segs),
                    structure=structure, ts=ts, phases=phases,
                    _starts=starts, _coef=coef.reshape(-1, 5))
-    object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
     return prof
 
 
@@ -978,7 +1024,7 @@ def scaled(prof, distance):
     # From rest every coefficient is linear in the distance: scale the
     # tables (no re-integration), and hold exactly ``distance`` after.
     k = float(distance) / prof.distance
-    starts, table = prof._table
+    starts, table = prof._piece_table()
     table = table * k
     table[-1] = [float(distance), 0.0, 0.0, 0.0, 0.0]
     out = Profile(distance=float(distance), bounds=prof.bounds,
@@ -1062,7 +1108,6 @@ def stop(state, v, a, j, d):
                    durations=durations,
                    snaps=tuple(float(s) for s, _ in segs), structure='stop',
                    _starts=starts, _coef=coef.reshape(-1, 5))
-    object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
     return prof
 
 
