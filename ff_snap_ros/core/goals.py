@@ -159,7 +159,10 @@ class ScaledLayer:
     def evaluate(self, t):
         """States of every joint, shape (J, ..., 5)."""
         t = np.asarray(t, dtype=float)
-        x = self.lead.evaluate(t)
+        return self._from_lead(t, self.lead.evaluate(t))
+
+    def _from_lead(self, t, x):
+        """States of every joint from the lead's states ``x`` at ``t``."""
         out = self.ratios.reshape((-1,) + (1,) * x.ndim) * x[None]
         if self.lead.profiles:
             done = t >= self.lead.motion_end
@@ -375,8 +378,8 @@ def _interval_extremes(c, h):
     Exact extremes of r', r'', r''' on each interval of a quartic table.
 
     ``c`` (J, N, 5) holds ``[r, r', r'', r''', snap]`` at each interval
-    start, ``h`` (N,) the interval lengths.  Returns (lo, hi), each
-    (3, J, N) for (r', r'', r''').  The components are split into
+    start, ``h`` (N,) the interval lengths.  Returns (lo, hi), each three
+    (J, N) arrays for (r', r'', r''').  The components are split into
     contiguous arrays first, and the two roots of r'' share their
     arithmetic: the check runs for every candidate of every goal.
     """
@@ -398,10 +401,9 @@ def _interval_extremes(c, h):
                       np.where(quad, (-j0 - sq) / s, -1.0)])
         r = np.where(((disc >= 0) | ~quad) & (r > 0) & (r < h), r, 0.0)
         vm = v0 + r * (a0 + r * (j0 / 2 + r * s / 6))
-    vs = np.stack([v0, v1, vm[0], vm[1]])
-    acc = np.stack([a0, a1, am])
-    lo = np.stack([vs.min(axis=0), acc.min(axis=0), np.minimum(j0, j1)])
-    hi = np.stack([vs.max(axis=0), acc.max(axis=0), np.maximum(j0, j1)])
+    mn, mx = np.minimum, np.maximum            # in the order of a reduce
+    lo = (mn(mn(mn(v0, v1), vm[0]), vm[1]), mn(mn(a0, a1), am), mn(j0, j1))
+    hi = (mx(mx(mx(v0, v1), vm[0]), vm[1]), mx(mx(a0, a1), am), mx(j0, j1))
     return lo, hi
 
 
@@ -446,7 +448,8 @@ def _check_states(t, x, bounds, limits):
     h = np.diff(t)
     c = x[:, :-1, :]
     lo, hi = _interval_extremes(c, h)
-    peaks = np.maximum(-lo, hi).max(axis=(1, 2)) if len(h) else np.zeros(3)
+    peaks = (np.array([np.maximum(-l.min(), u.max()) for l, u in zip(lo, hi)])
+             if len(h) else np.zeros(3))
     # The last instant: beyond it everything holds still (r' .. r'''' of
     # the final state are zero up to rounding, and are checked too).
     end = np.abs(x[:, -1, 1:4]).max(axis=0)
@@ -467,14 +470,89 @@ def _check_states(t, x, bounds, limits):
     return ok, peak
 
 
+def _check_pieces(mj, bounds):
+    """
+    Whether a multi-joint reference keeps the bounds from its start on.
+
+    For a reference whose every joint starts moving at the same instant
+    (the stop-then-move tail), with no position limits: each joint is
+    checked on its own pieces, whose start states are its piece table's
+    rows and within which the closed-form extremes of
+    :func:`_interval_extremes` apply.  The joints are independent, so the
+    merged instants of :func:`check_bounds` would only split pieces: the
+    same peaks up to rounding, for one pass over the stacked tables and
+    no evaluation.
+    """
+    starts, table, _ = mj._stacked()
+    s = starts[:, 1:]                       # the first row is the hold before
+    h = np.zeros_like(s)
+    with np.errstate(invalid='ignore'):
+        h[:, :-1] = s[:, 1:] - s[:, :-1]    # padding: inf - inf
+    h[~np.isfinite(h)] = 0.0                # the last piece: checked at its start
+    c = table[:, 1:]
+    limit = np.array(bounds) * (1 + SLACK)
+    top = np.abs(c.reshape(-1, 5)).max(axis=0)
+    if np.any(top[1:] > limit):
+        return False
+    lo, hi = _interval_extremes(c, h)
+    peaks = np.array([np.maximum(-l.min(), u.max()) for l, u in zip(lo, hi)])
+    return bool(np.all(peaks <= limit[:3]))
+
+
+def _check_segments(t, x, sizes, bounds, limits):
+    """
+    :func:`_check_states` of several state tables at once: a list of bool.
+
+    ``t`` and ``x`` (J, N, 5) are the tables one after another, ``sizes``
+    their lengths (each at least 2).  The same elementwise arithmetic and
+    the same maxima per table, in one pass; the intervals between two
+    tables are computed and ignored.
+    """
+    sizes = np.asarray(sizes)
+    if len(sizes) == 1 or np.any(sizes < 2):
+        ends = np.cumsum(sizes)
+        return [_check_states(t[e - n:e], x[:, e - n:e], bounds, limits)[0]
+                for n, e in zip(sizes, ends)]
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    last = first + sizes - 1
+    # Reduce over each table's instants, and over each one's intervals
+    # (the odd slots hold the interval joining two tables).
+    spans = np.stack([first, last], axis=1).reshape(-1)
+    limit = np.array(bounds) * (1 + SLACK)
+    top = np.maximum.reduceat(np.abs(x).max(axis=0), first, axis=0)
+    h = np.diff(t)
+    lo, hi = _interval_extremes(x[:, :-1, :], h)
+    peaks = np.stack([np.maximum(
+        -np.minimum.reduceat(lo[k].min(axis=0), spans[:-1])[::2],
+        np.maximum.reduceat(hi[k].max(axis=0), spans[:-1])[::2])
+        for k in range(3)], axis=1)
+    end = np.abs(x[:, last, 1:4]).max(axis=0)
+    peaks = np.maximum(peaks, end)
+    ok = np.all(peaks <= limit[:3], axis=1) & (top[:, 4] <= limit[3])
+    ok &= ~np.any(top[:, 1:5] > limit, axis=1)
+    if limits is not None and np.any(ok):
+        pos = x[:, :, 0]
+        zeros = np.zeros((x.shape[0], 1))
+        pad_lo = np.concatenate([np.minimum(lo[0], 0) * h, zeros], axis=1)
+        pad_hi = np.concatenate([np.maximum(hi[0], 0) * h, zeros], axis=1)
+        pad_lo[:, last] = 0.0
+        pad_hi[:, last] = 0.0
+        low, high = limits
+        inside = (np.all(pos + pad_lo >= np.asarray(low)[:, None], axis=0)
+                  & np.all(pos + pad_hi <= np.asarray(high)[:, None], axis=0))
+        ok &= np.logical_and.reduceat(inside, first)
+    return [bool(v) for v in ok]
+
+
 def _peaks(t, x):
     """Exact per-joint peaks of |r'|, |r''|, |r'''|, |r''''| of x at t, (J, 4)."""
     h = np.diff(t)
     out = np.abs(x[:, -1, 1:5])
     if len(h):
         lo, hi = _interval_extremes(x[:, :-1, :], h)
-        out[:, :3] = np.maximum(out[:, :3],
-                                np.maximum(-lo, hi).max(axis=2).T)
+        out[:, :3] = np.maximum(out[:, :3], np.stack(
+            [np.maximum(-l.min(axis=1), u.max(axis=1))
+             for l, u in zip(lo, hi)], axis=1))
     out[:, 3] = np.abs(x[..., 4]).max(axis=1)
     return out
 
@@ -604,19 +682,45 @@ class _Motion:
                          or (t_s >= old.switch
                              and isinstance(old.tail, GoalReference)))
 
-    def check(self, ref, layer, t_q, bounds, limits):
-        """Whether ``ref``, ``old`` plus ``layer``, keeps the bounds from ``t_q``."""
+    def check(self, items, bounds, limits):
+        """
+        Whether each ``old`` plus ``layer`` keeps the bounds from ``t_q``.
+
+        ``items`` are ``(t_q, layer)``; all are checked at once (one
+        evaluation of the old motion, one of the layers' lead moves, one
+        pass of the exact check), each on the instants and states
+        :func:`check_bounds` of that sum would use.  Returns a list of
+        bool.
+        """
         if not self.additive:
-            return check_bounds(ref, t_q, bounds, limits)[0]
-        lt = layer.breakpoints
-        extra = np.append(lt[lt >= t_q], t_q)
-        keep = self.t >= t_q
-        t, first = np.unique(np.concatenate([self.t[keep], extra]),
-                             return_index=True)
-        x = np.concatenate([self.x[:, keep], self.old.evaluate(extra)],
-                           axis=1)[:, first]
-        x += layer.evaluate(t)
-        return _check_states(t, x, bounds, limits)[0]
+            return [check_bounds(self.old.with_layer(layer), t_q, bounds,
+                                 limits)[0] for t_q, layer in items]
+        extras = []
+        for t_q, layer in items:
+            lt = layer.breakpoints
+            extras.append(np.append(lt[lt >= t_q], t_q))
+        x_extra = self.old.evaluate(np.concatenate(extras))
+        grids, olds, off = [], [], 0
+        for (t_q, _), extra in zip(items, extras):
+            keep = self.t >= t_q
+            t, first = np.unique(np.concatenate([self.t[keep], extra]),
+                                 return_index=True)
+            grids.append(t)
+            olds.append(np.concatenate(
+                [self.x[:, keep], x_extra[:, off:off + len(extra)]],
+                axis=1)[:, first])
+            off += len(extra)
+        t_all = np.concatenate(grids)
+        leads = tr.MultiJointReference([layer.lead for _, layer in items])
+        lead_x = leads.evaluate(t_all)             # every lead at every t
+        layers, off = [], 0
+        for i, ((_, layer), t) in enumerate(zip(items, grids)):
+            layers.append(layer._from_lead(t, lead_x[i, off:off + len(t)]))
+            off += len(t)
+        x = np.concatenate(olds, axis=1)
+        x += np.concatenate(layers, axis=1)
+        return _check_segments(t_all, x, [len(t) for t in grids], bounds,
+                               limits)
 
 
 def _stops(motion, bounds):
@@ -682,21 +786,25 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
         return ((old.with_layer(layer), layer),
                 max(old_end, t_q + prof.duration))
 
-    ref, arrive = superposed(t_s)
+    def arrival(t_q):
+        # superposed(t_q)'s arrival, without building it.
+        least = earliest - t_q
+        return max(old_end, t_q + (float(least) if least > lead.duration
+                                   else lead.duration))
+
     if old.motion_end <= t_s:
+        ref, arrive = superposed(t_s)
         return ref[0], t_s, arrive, 'rest', 0
     motion = _Motion(old, t_s)
-    queue = [(arrive, 0, 'immediate', t_s, ref)]
-    later = old.breakpoints(t_s)
-    later = later[(later > t_s) & (later < old_end)]
+    queue = [(arrival(t_s), 0, 'immediate', t_s, None)]
+    later = motion.t[(motion.t > t_s) & (motion.t < old_end)]
     if len(later) > MAX_DEFERRED:
         later = later[np.linspace(0, len(later) - 1,
                                   MAX_DEFERRED).astype(int)]
     for t_q in later:
         queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
                       None))
-    ref, arrive = superposed(old_end)
-    queue.append((arrive, 4, 'after', old_end, ref))
+    queue.append((arrival(old_end), 4, 'after', old_end, None))
     # The stop's arrival is known only once its move is planned: it waits
     # in line at a lower bound until its turn comes (_stop_floor).
     stopped = _stops(motion, bounds)
@@ -708,16 +816,19 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     queue.sort(key=lambda c: (c[0], c[1]))
     tried = 0
     passed = False
+    built, checked = {}, {}             # deferred moves; checks made
+    unlimited = limits is None or (np.all(np.isneginf(limits[0]))
+                                   and np.all(np.isposinf(limits[1])))
     while queue:
         arrive, rank, method, t_q, ref = queue.pop(0)
         if method == 'after':
-            return ref[0], t_q, arrive, method, tried + 1
+            return superposed(t_q)[0][0], t_q, arrive, method, tried + 1
         if turn is not None and method != 'stop':
             # Out before the stop, though behind its turn (the stops alone).
             passed = passed or (arrive, rank) > turn
         if ref is None:
-            if method == 'deferred':
-                ref, arrive = superposed(t_q)
+            if method in ('immediate', 'deferred'):
+                ref, arrive = built.get((method, t_q)) or superposed(t_q)
             else:
                 wait = False
                 if method == 'stop':
@@ -740,8 +851,27 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                     continue
         tried += 1
         whole, layer = ref
-        if (check_bounds(whole, t_s, bounds, limits)[0] if layer is None
-                else motion.check(whole, layer, t_q, bounds, limits)):
+        if layer is None:
+            ok = (_check_pieces(whole.tail.base, bounds) if unlimited
+                  else check_bounds(whole, t_s, bounds, limits)[0])
+        else:
+            if (method, t_q) not in checked:
+                # Check the superposed moves still in line with this one:
+                # together they cost little more than one.
+                batch = [(method, t_q, layer)]
+                for _, _, m, t_p, r in queue:
+                    if (m in ('immediate', 'deferred')
+                            and (m, t_p) not in checked):
+                        if r is None:
+                            r = built.get((m, t_p)) or superposed(t_p)
+                            built[m, t_p] = r
+                            r = r[0]
+                        batch.append((m, t_p, r[1]))
+                oks = motion.check([b[1:] for b in batch], bounds, limits)
+                checked.update(((m, t_p), v)
+                               for (m, t_p, _), v in zip(batch, oks))
+            ok = checked[method, t_q]
+        if ok:
             return whole, t_q, arrive, method, tried
     raise GoalRejected('no feasible first move')        # not reached
 
@@ -757,9 +887,11 @@ def _headroom(motion, delta, bounds):
     moving = ratio > 0
     if not np.any(moving):
         return None
-    # The snap first: the old motion mostly uses all of it (no headroom).
-    snap = np.abs(motion.x[..., 4]).max(axis=1)
-    if not np.min((bounds[3] - snap[moving]) / ratio[moving]) > 0:
+    # The peaks at the switching instants first: they bound the exact ones
+    # from below, so no room there is no room at all (the common case).
+    at = np.abs(motion.x[..., 1:5]).max(axis=1)
+    room = np.array(bounds) - at
+    if not np.all(np.min(room[moving] / ratio[moving, None], axis=0) > 0):
         return None
     room = np.array(bounds) - _peaks(motion.t, motion.x)    # (J, 4)
     head = np.min(room[moving] / ratio[moving, None], axis=0)

@@ -103,6 +103,7 @@ segment's (see ``_nudged``).
 
 from dataclasses import dataclass, field
 import functools
+import itertools
 import math
 
 import numpy as np
@@ -187,6 +188,25 @@ def _evaluate_stacked(searched, stacked, t):
         c[..., 3] / 2 + tau * c[..., 4] / 6))
     out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
         c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
+    return out
+
+
+def _resting(t, motion_end):
+    """Whether every (finite) time of ``t`` is at or after ``motion_end``."""
+    return bool(t.size) and t.min() >= motion_end and t.max() < math.inf
+
+
+def _rest_states(last, t):
+    """
+    :func:`_evaluate` at times after every move: the last pieces, (J, ..., 5).
+
+    ``last`` (J, 5) holds each joint's last piece, a hold ``[r, 0, 0, 0,
+    0]``; at a time ``tau >= 0`` after its start the quartic is ``r +
+    tau * 0`` and zero derivatives, which is what this returns without
+    the search and the Horner steps (the same bits).
+    """
+    out = np.zeros((len(last),) + t.shape + (ORDER + 1,))
+    out[..., 0] = (last[:, 0] + 0.0).reshape((-1,) + (1,) * t.ndim)
     return out
 
 
@@ -682,7 +702,7 @@ def _make(distance, bounds, segs, structure, ts=None, phases=None,
     sign = -1.0 if distance < 0 else 1.0
     segs = [(sign * s, h) for s, h in segs]
     durations = tuple(float(h) for _, h in segs)
-    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    starts = np.array([0.0, *itertools.accumulate(durations)])  # = cumsum
     if duration is not None and len(segs):
         starts[-1] = duration
     coef, _ = _coefficients(segs)
@@ -853,6 +873,9 @@ class Sequence:
         Vectorised: one ``searchsorted`` over the piece table and a Horner
         evaluation of the quartic of each point's piece.
         """
+        t = np.asarray(t, dtype=float)
+        if _resting(t, self.motion_end):
+            return _rest_states(self._pieces[1][-1:], t)[0]
         return _evaluate(*self._pieces, t)
 
 
@@ -936,11 +959,19 @@ class MultiJointReference:
         """
         if len(self.sequences) == 1:
             return self.sequences[0].evaluate(t)[None]
+        t = np.asarray(t, dtype=float)
+        if _resting(t, self.motion_end):
+            return _rest_states(self._stacked()[2], t)
         return _evaluate_stacked([s._pieces[0] for s in self.sequences],
-                                 self._stacked(), t)
+                                 self._stacked()[:2], t)
 
     def _stacked(self):
-        """Piece tables of all joints, padded to one length: (J, P), (J, P, 5)."""
+        """
+        Piece tables of all joints, padded to one length.
+
+        Returns the starts (J, P), the coefficients (J, P, 5) and each
+        joint's last piece (J, 5): its rest after its moves.
+        """
         if self._stack is None:
             tables = [s._pieces for s in self.sequences]
             n = max(len(st) for st, _ in tables)
@@ -949,7 +980,7 @@ class MultiJointReference:
             for i, (st, tb) in enumerate(tables):
                 starts[i, :len(st)] = st
                 coef[i, :len(st)] = tb
-            self._stack = starts, coef
+            self._stack = starts, coef, np.array([tb[-1] for _, tb in tables])
         return self._stack
 
     @property
@@ -1103,7 +1134,7 @@ def stop(state, v, a, j, d):
     segs = [(s, h) for s, h in segs if h > 0.0]
     coef, (x, _, _, _) = _coefficients(segs, (0.0, v0, a0, j0))
     durations = tuple(float(h) for _, h in segs)
-    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    starts = np.array([0.0, *itertools.accumulate(durations)])  # = cumsum
     prof = Profile(distance=float(x), bounds=(v, a, j, d),
                    durations=durations,
                    snaps=tuple(float(s) for s, _ in segs), structure='stop',
