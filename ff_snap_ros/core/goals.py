@@ -499,49 +499,41 @@ def _check_pieces(mj, bounds):
     return bool(np.all(peaks <= limit[:3]))
 
 
-def _check_segments(t, x, sizes, bounds, limits):
+def _check_tables(t, x, bounds, limits):
     """
     :func:`_check_states` of several state tables at once: a list of bool.
 
-    ``t`` and ``x`` (J, N, 5) are the tables one after another, ``sizes``
-    their lengths (each at least 2).  The same elementwise arithmetic and
-    the same maxima per table, in one pass; the intervals between two
-    tables are computed and ignored.
+    ``x`` (C, J, n, 5) holds C tables at the instants ``t`` (C, n), each
+    padded by repeating its last instant (an empty interval, which adds
+    nothing).  The same elementwise arithmetic and the same maxima per
+    table, in one pass.
     """
-    sizes = np.asarray(sizes)
-    if len(sizes) == 1 or np.any(sizes < 2):
-        ends = np.cumsum(sizes)
-        return [_check_states(t[e - n:e], x[:, e - n:e], bounds, limits)[0]
-                for n, e in zip(sizes, ends)]
-    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    last = first + sizes - 1
-    # Reduce over each table's instants, and over each one's intervals
-    # (the odd slots hold the interval joining two tables).
-    spans = np.stack([first, last], axis=1).reshape(-1)
     limit = np.array(bounds) * (1 + SLACK)
-    top = np.maximum.reduceat(np.abs(x).max(axis=0), first, axis=0)
-    h = np.diff(t)
-    lo, hi = _interval_extremes(x[:, :-1, :], h)
-    peaks = np.stack([np.maximum(
-        -np.minimum.reduceat(lo[k].min(axis=0), spans[:-1])[::2],
-        np.maximum.reduceat(hi[k].max(axis=0), spans[:-1])[::2])
-        for k in range(3)], axis=1)
-    end = np.abs(x[:, last, 1:4]).max(axis=0)
-    peaks = np.maximum(peaks, end)
-    ok = np.all(peaks <= limit[:3], axis=1) & (top[:, 4] <= limit[3])
-    ok &= ~np.any(top[:, 1:5] > limit, axis=1)
+    top = np.abs(x[..., 1:5]).max(axis=(1, 2))            # (C, 4) at t
+    result = np.all(top <= limit, axis=1)
+    sel = np.flatnonzero(result)       # the others fail at the instants
+    if len(sel) == 0:
+        return [False] * len(result)
+    if len(sel) < len(result):
+        t, x = t[sel], x[sel]
+    ok = np.ones(len(sel), dtype=bool)
+    h = np.diff(t, axis=1)[:, None, :]
+    lo, hi = _interval_extremes(x[:, :, :-1, :], h)
+    peaks = np.stack([np.maximum(-l.min(axis=(1, 2)), u.max(axis=(1, 2)))
+                      for l, u in zip(lo, hi)], axis=1)   # (C, 3)
+    # The last instant: beyond it everything holds still.
+    end = np.abs(x[:, :, -1, 1:4]).max(axis=1)
+    ok &= np.all(np.maximum(peaks, end) <= limit[:3], axis=1)
     if limits is not None and np.any(ok):
-        pos = x[:, :, 0]
-        zeros = np.zeros((x.shape[0], 1))
-        pad_lo = np.concatenate([np.minimum(lo[0], 0) * h, zeros], axis=1)
-        pad_hi = np.concatenate([np.maximum(hi[0], 0) * h, zeros], axis=1)
-        pad_lo[:, last] = 0.0
-        pad_hi[:, last] = 0.0
-        low, high = limits
-        inside = (np.all(pos + pad_lo >= np.asarray(low)[:, None], axis=0)
-                  & np.all(pos + pad_hi <= np.asarray(high)[:, None], axis=0))
-        ok &= np.logical_and.reduceat(inside, first)
-    return [bool(v) for v in ok]
+        pos = x[..., 0]
+        zeros = np.zeros(pos.shape[:2] + (1,))
+        pad_lo = np.concatenate([np.minimum(lo[0], 0) * h, zeros], axis=2)
+        pad_hi = np.concatenate([np.maximum(hi[0], 0) * h, zeros], axis=2)
+        low, high = (np.asarray(b)[None, :, None] for b in limits)
+        ok &= np.all((pos + pad_lo >= low) & (pos + pad_hi <= high),
+                     axis=(1, 2))
+    result[sel] = ok
+    return [bool(v) for v in result]
 
 
 def _peaks(t, x):
@@ -686,41 +678,39 @@ class _Motion:
         """
         Whether each ``old`` plus ``layer`` keeps the bounds from ``t_q``.
 
-        ``items`` are ``(t_q, layer)``; all are checked at once (one
-        evaluation of the old motion, one of the layers' lead moves, one
-        pass of the exact check), each on the instants and states
-        :func:`check_bounds` of that sum would use.  Returns a list of
+        ``items`` are ``(t_q, layer)``; all are checked at once: the old
+        motion and every layer's lead move are evaluated once, on the
+        union of the instants; each sum is then checked on its own merged
+        switching instants from its ``t_q`` on (the instants and states
+        :func:`check_bounds` of that sum would use), the tables padded to
+        one length by repeating their last instant.  Returns a list of
         bool.
         """
         if not self.additive:
             return [check_bounds(self.old.with_layer(layer), t_q, bounds,
                                  limits)[0] for t_q, layer in items]
-        extras = []
-        for t_q, layer in items:
-            lt = layer.breakpoints
-            extras.append(np.append(lt[lt >= t_q], t_q))
-        x_extra = self.old.evaluate(np.concatenate(extras))
-        grids, olds, off = [], [], 0
-        for (t_q, _), extra in zip(items, extras):
-            keep = self.t >= t_q
-            t, first = np.unique(np.concatenate([self.t[keep], extra]),
-                                 return_index=True)
-            grids.append(t)
-            olds.append(np.concatenate(
-                [self.x[:, keep], x_extra[:, off:off + len(extra)]],
-                axis=1)[:, first])
-            off += len(extra)
-        t_all = np.concatenate(grids)
+        own = [np.unique(np.concatenate([self.t[self.t >= t_q],
+                                         layer.breakpoints]))
+               for t_q, layer in items]
+        grid = np.unique(np.concatenate(own))
+        n = max(len(t) for t in own)
+        idx = [np.searchsorted(grid, t) for t in own]
+        idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
+                        for i in idx])
+        t = grid[idx]                                          # (C, n)
         leads = tr.MultiJointReference([layer.lead for _, layer in items])
-        lead_x = leads.evaluate(t_all)             # every lead at every t
-        layers, off = [], 0
-        for i, ((_, layer), t) in enumerate(zip(items, grids)):
-            layers.append(layer._from_lead(t, lead_x[i, off:off + len(t)]))
-            off += len(t)
-        x = np.concatenate(olds, axis=1)
-        x += np.concatenate(layers, axis=1)
-        return _check_segments(t_all, x, [len(t) for t in grids], bounds,
-                               limits)
+        lead_x = leads.evaluate(grid)[np.arange(len(items))[:, None], idx]
+        # The layers (ScaledLayer.evaluate for all at once): (C, J, n, 5).
+        ratios = np.array([layer.ratios for _, layer in items])
+        x = ratios[:, :, None, None] * lead_x[:, None]
+        done = t >= np.array([[layer.lead.motion_end]
+                              for _, layer in items])       # (C, n)
+        done = np.broadcast_to(done[:, None, :], x.shape[:3])
+        x[done] = 0.0
+        ends = np.array([layer.distances for _, layer in items])
+        x[..., 0] = np.where(done, ends[:, :, None], x[..., 0])
+        x += np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
+        return _check_tables(t, x, bounds, limits)
 
 
 def _stops(motion, bounds):
@@ -839,7 +829,8 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                     # since was still waiting, and arrives before it.
                     wait, turn = passed, None
                 else:
-                    head = _headroom(motion, delta, bounds)
+                    head = _headroom(motion, delta, bounds,
+                                     arrival(old_end))
                     if head is None:
                         continue
                     ref, arrive = superposed(t_s, tr.plan(
@@ -881,17 +872,30 @@ def arrive_floor(t_s, lead, earliest):
     return max(t_s + lead.duration, earliest)
 
 
-def _headroom(motion, delta, bounds):
-    """Bounds the lead joint's move may use on top of the old motion."""
+def _headroom(motion, delta, bounds, latest=math.inf):
+    """
+    Bounds the lead joint's move may use on top of the old motion.
+
+    None when there is no room, or when even the room at the switching
+    instants would not let the move arrive by ``latest`` (the arrival of
+    'after', always feasible): the candidate cannot be chosen then.
+    """
     ratio = np.abs(delta) / max(np.max(np.abs(delta)), 1e-300)
     moving = ratio > 0
     if not np.any(moving):
         return None
     # The peaks at the switching instants first: they bound the exact ones
-    # from below, so no room there is no room at all (the common case).
+    # from below, so no room there is no room at all, and the move within
+    # the exact room is no faster than within this one.  A motion that
+    # uses its bounds leaves rounding-level room: a move that would take
+    # for ever (the common case, decided without the exact peaks).
     at = np.abs(motion.x[..., 1:5]).max(axis=1)
     room = np.array(bounds) - at
-    if not np.all(np.min(room[moving] / ratio[moving, None], axis=0) > 0):
+    head = np.min(room[moving] / ratio[moving, None], axis=0)
+    if not np.all(head > 0):
+        return None
+    if (motion.t[0] + tr.duration_floor(np.max(np.abs(delta)), *head)
+            > latest):
         return None
     room = np.array(bounds) - _peaks(motion.t, motion.x)    # (J, 4)
     head = np.min(room[moving] / ratio[moving, None], axis=0)

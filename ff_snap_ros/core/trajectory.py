@@ -715,7 +715,11 @@ def _make(distance, bounds, segs, structure, ts=None, phases=None,
 
 
 def _candidates(p, v, a, j, d, ts, quantize):
-    """List the valid whole moves ``(structure, segments)`` for p > 0."""
+    """
+    List the whole moves ``(structure, segments)`` for p > 0, unchecked.
+
+    The caller validates (:func:`_valid`) only those that would win.
+    """
     out = []
     for name, half in _optimal_halves(p, v, a, j, d):
         if quantize:
@@ -724,9 +728,7 @@ def _candidates(p, v, a, j, d, ts, quantize):
             half = _quantized_half(half, p, ts)
             if half is None:
                 continue
-        segs = _mirror(half)
-        if _valid(segs, p, v, a, j, d):
-            out.append((name, segs))
+        out.append((name, _mirror(half)))
     return out
 
 
@@ -783,7 +785,9 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     length = sum(h for _, h in segs)
     for name, cand in _candidates(q, v, a, j, d, ts, quantize):
         total = sum(h for _, h in cand)
-        if total < length * (1 - 1e-12):  # ties: the 15-segment profile
+        # Ties: the 15-segment profile (a candidate that would not win
+        # need not be validated).
+        if total < length * (1 - 1e-12) and _valid(cand, q, v, a, j, d):
             best, length = (name, cand, None), total
     if best[2] is None:
         return _make(p, bounds, best[1], best[0], ts)
