@@ -719,19 +719,33 @@ def _stops(motion, bounds):
     return x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
 
 
-def _stop_then_move(old, delta, t_s, earliest, bounds, grid, stopped):
-    """Candidate: every joint stops (snap-limited), then all move together."""
+def _stop_move(old, delta, t_s, earliest, bounds, grid, stopped):
+    """
+    Candidate 'stop': every joint stops (snap-limited), then all move together.
+
+    Returns the move's plan (``trajectory._phase_lead``) and the arrival;
+    the reference is built by :func:`_stop_then_move` only if it is
+    checked (a stop that arrives later than another candidate is not).
+    """
     x, stops = stopped
     t_stop = max(p.duration for p in stops)
     rest = x[:, 0] + np.array([p.distance for p in stops])
-    profs = tr.plan_phase_synchronized(
-        old.ends + delta - rest, bounds, duration=earliest - t_s - t_stop,
-        **grid)
+    move = tr._phase_lead(old.ends + delta - rest, bounds,
+                          earliest - t_s - t_stop, grid.get('ts'),
+                          grid.get('quantize', False))
+    return move, t_s + t_stop + move[2].duration
+
+
+def _stop_then_move(old, t_s, stopped, move):
+    """The reference of candidate 'stop' (:func:`_stop_move`)."""
+    x, stops = stopped
+    t_stop = max(p.duration for p in stops)
+    profs = tr._phase_copies(*move)
     seqs = [tr.Sequence(x[jj, 0], [stops[jj], profs[jj]],
                         [t_stop - stops[jj].duration, 0.0], t_s)
             for jj in range(len(x))]
     tail = GoalReference(tr.MultiJointReference(seqs))
-    return Spliced(old, t_s, tail), t_s + t_stop + profs[0].duration
+    return Spliced(old, t_s, tail)
 
 
 def _stop_floor(old, delta, t_s, earliest, bounds, stopped):
@@ -801,6 +815,9 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     turn = (t_s + max(p.duration for p in stopped[1]), 1)
     queue.append((_stop_floor(old, delta, t_s, earliest, bounds, stopped),
                   1, 'stop', t_s, None))
+    # Mostly there is no headroom (the old motion uses its bounds): known
+    # now, the entry stays in line but adds nothing (nor stops a batch).
+    head = _headroom(motion, delta, bounds, arrival(old_end))
     queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
                   None))
     queue.sort(key=lambda c: (c[0], c[1]))
@@ -822,15 +839,12 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
             else:
                 wait = False
                 if method == 'stop':
-                    ref, arrive = _stop_then_move(old, delta, t_s, earliest,
-                                                  bounds, grid, stopped)
-                    ref = (ref, None)
+                    ref, arrive = _stop_move(old, delta, t_s, earliest,
+                                             bounds, grid, stopped)
                     # As if it had come out at its turn: then what came out
                     # since was still waiting, and arrives before it.
                     wait, turn = passed, None
                 else:
-                    head = _headroom(motion, delta, bounds,
-                                     arrival(old_end))
                     if head is None:
                         continue
                     ref, arrive = superposed(t_s, tr.plan(
@@ -841,18 +855,22 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                     queue.sort(key=lambda c: (c[0], c[1]))
                     continue
         tried += 1
-        whole, layer = ref
-        if layer is None:
+        if method == 'stop':
+            whole = _stop_then_move(old, t_s, stopped, ref)
             ok = (_check_pieces(whole.tail.base, bounds) if unlimited
                   else check_bounds(whole, t_s, bounds, limits)[0])
         else:
+            whole, layer = ref
             if (method, t_q) not in checked:
-                # Check the superposed moves still in line with this one:
-                # together they cost little more than one.
+                # Check with it the superposed moves next in line (up to
+                # another kind): they cost little more together than one.
                 batch = [(method, t_q, layer)]
                 for _, _, m, t_p, r in queue:
-                    if (m in ('immediate', 'deferred')
-                            and (m, t_p) not in checked):
+                    if m == 'headroom' and head is None:
+                        continue
+                    if m not in ('immediate', 'deferred'):
+                        break
+                    if (m, t_p) not in checked:
                         if r is None:
                             r = built.get((m, t_p)) or superposed(t_p)
                             built[m, t_p] = r

@@ -216,20 +216,28 @@ def _pieces(start, moves):
 
     One piece per segment of every move, plus a hold piece before the first
     move and after each, so evaluation is one search and one quartic
-    whatever the number of moves.
+    whatever the number of moves.  (Filled in place: it is built for every
+    joint of every planned or preempting move.)
     """
-    starts = [np.array([-math.inf])]
-    coef = [np.array([[start, 0.0, 0.0, 0.0, 0.0]])]
-    for t0, pos, prof in moves:
-        if prof.duration > 0:
-            starts.append(t0 + prof._starts[:-1])
-            c = prof._coef.copy()
-            c[:, 0] = pos + c[:, 0]
-            coef.append(c)
-        starts.append(np.array([t0 + prof.duration]))
-        coef.append(np.array([[pos + prof.distance, 0.0, 0.0, 0.0, 0.0]]))
-    return np.concatenate(starts), np.concatenate(coef)
-
+    moves = [(t0, pos, prof, prof.duration) for t0, pos, prof in moves]
+    n = 1 + sum((len(prof._coef) if dur > 0 else 0) + 1
+                for _, _, prof, dur in moves)
+    starts = np.empty(n)
+    coef = np.zeros((n, ORDER + 1))
+    starts[0] = -math.inf
+    coef[0, 0] = start
+    i = 1
+    for t0, pos, prof, dur in moves:
+        if dur > 0:
+            m = len(prof._coef)
+            np.add(t0, prof._starts[:-1], out=starts[i:i + m])
+            coef[i:i + m] = prof._coef
+            coef[i:i + m, 0] += pos
+            i += m
+        starts[i] = t0 + dur
+        coef[i, 0] = pos + prof.distance
+        i += 1
+    return starts, coef
 
 def _end(segs):
     """State ``(r, r', r'', r''')`` after segments ``(snap, duration)``."""
@@ -684,9 +692,11 @@ class Profile:
     def _piece_table(self):
         """Return the piece table of the move alone, built on first use."""
         table = self._table
-        if table is None:
-            table = _pieces(0.0, [(0.0, 0.0, self)])
-            object.__setattr__(self, '_table', table)
+        if isinstance(table, tuple):
+            return table
+        table = (_pieces(0.0, [(0.0, 0.0, self)]) if table is None
+                 else table.build())
+        object.__setattr__(self, '_table', table)
         return table
 
 
@@ -1059,16 +1069,26 @@ def scaled(prof, distance):
     # From rest every coefficient is linear in the distance: scale the
     # tables (no re-integration), and hold exactly ``distance`` after.
     k = float(distance) / prof.distance
-    starts, table = prof._piece_table()
-    table = table * k
-    table[-1] = [float(distance), 0.0, 0.0, 0.0, 0.0]
-    out = Profile(distance=float(distance), bounds=prof.bounds,
-                  durations=prof.durations,
-                  snaps=tuple(s * k for s in prof.snaps),
-                  structure=prof.structure + ' (scaled)', ts=prof.ts,
-                  _starts=prof._starts, _coef=prof._coef * k)
-    object.__setattr__(out, '_table', (starts, table))
-    return out
+    return Profile(distance=float(distance), bounds=prof.bounds,
+                   durations=prof.durations,
+                   snaps=tuple(s * k for s in prof.snaps),
+                   structure=prof.structure + ' (scaled)', ts=prof.ts,
+                   _starts=prof._starts, _coef=prof._coef * k,
+                   _table=_Scaled(prof, k, float(distance)))
+
+
+class _Scaled:
+    """A scaled profile's own piece table, built on first use (scaled())."""
+
+    def __init__(self, prof, k, distance):
+        self.prof, self.k, self.distance = prof, k, distance
+
+    def build(self):
+        """Return the table: the original's, times k, at rest at the end."""
+        starts, table = self.prof._piece_table()
+        table = table * self.k
+        table[-1] = [self.distance, 0.0, 0.0, 0.0, 0.0]
+        return starts, table
 
 
 def _s_curve(p, a, j, d):
@@ -1189,6 +1209,12 @@ def plan_phase_synchronized(distances, bounds, duration=None, ts=None,
         One per joint, all of the same duration.
 
     """
+    return _phase_copies(*_phase_lead(distances, bounds, duration, ts,
+                                      quantize))
+
+
+def _phase_lead(distances, bounds, duration, ts, quantize):
+    """:func:`plan_phase_synchronized`'s one plan: (distances, lead, profile)."""
     distances = np.array([float(p) for p in distances])
     if not len(distances):
         raise ConfigurationError('distances must not be empty')
@@ -1196,6 +1222,11 @@ def plan_phase_synchronized(distances, bounds, duration=None, ts=None,
     prof = plan(distances[lead], *bounds, ts=ts, quantize=quantize)
     if duration is not None and duration > prof.duration:
         prof = _stretched(prof, float(duration))
+    return distances, lead, prof
+
+
+def _phase_copies(distances, lead, prof):
+    """:func:`plan_phase_synchronized`'s profiles from :func:`_phase_lead`."""
     if prof.distance == 0.0:
         return [prof] * len(distances)
     return [prof if i == lead else scaled(prof, p)
