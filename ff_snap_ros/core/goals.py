@@ -80,6 +80,8 @@ MAX_POINTS = 1000
 SLACK = 1e-9
 #: Most later start instants tried for a preempting move.
 MAX_DEFERRED = 4
+#: Up to this many pieces, a tail is checked on plain floats.
+SMALL = 48
 
 
 @dataclass(frozen=True)
@@ -483,6 +485,8 @@ def _check_pieces(mj, bounds):
     same peaks up to rounding, for one pass over the stacked tables and
     no evaluation.
     """
+    if sum(len(q._pieces[0]) for q in mj.sequences) <= SMALL:
+        return _check_pieces_small(mj, bounds)
     starts, table, _ = mj._stacked()
     s = starts[:, 1:]                       # the first row is the hold before
     h = np.zeros_like(s)
@@ -497,6 +501,53 @@ def _check_pieces(mj, bounds):
     lo, hi = _interval_extremes(c, h)
     peaks = np.array([np.maximum(-l.min(), u.max()) for l, u in zip(lo, hi)])
     return bool(np.all(peaks <= limit[:3]))
+
+
+def _check_pieces_small(mj, bounds):
+    """
+    :func:`_check_pieces` on plain floats, for few pieces (one joint).
+
+    The same formulas as :func:`_interval_extremes` piece by piece, so
+    the same peaks (an extreme at no interior instant is the value at
+    the start, already counted); below :data:`SMALL` pieces a Python loop
+    costs less than numpy's per-call overhead.
+    """
+    v, a, j, d = (b * (1 + SLACK) for b in bounds)
+    pv = pa = pj = ps = 0.0
+    for seq in mj.sequences:
+        starts, table = seq._pieces
+        if not np.all(np.isfinite(table)):
+            return False
+        rows = table.tolist()
+        ends = starts.tolist()[1:] + [math.inf]
+        for i in range(1, len(rows)):
+            _, v0, a0, j0, s = rows[i]
+            h = ends[i] - ends[i - 1]
+            h = h if math.isfinite(h) else 0.0
+            j1 = j0 + s * h
+            a1 = a0 + h * (j0 + h * s / 2)
+            v1 = v0 + h * (a0 + h * (j0 / 2 + h * s / 6))
+            pj = max(pj, abs(j0), abs(j1))
+            pa = max(pa, abs(a0), abs(a1))
+            pv = max(pv, abs(v0), abs(v1))
+            ps = max(ps, abs(s))
+            quad = s != 0
+            if quad:
+                ta = -j0 / s
+                if 0 < ta < h:
+                    pa = max(pa, abs(a0 + ta * (j0 + ta * s / 2)))
+            disc = j0 * j0 - 2 * s * a0
+            if quad:
+                if not disc >= 0:
+                    continue
+                sq = math.sqrt(max(disc, 0.0))
+                roots = ((-j0 + sq) / s, (-j0 - sq) / s)
+            else:
+                roots = (-a0 / j0,) if j0 != 0 else ()
+            for r in roots:
+                if 0 < r < h:
+                    pv = max(pv, abs(v0 + r * (a0 + r * (j0 / 2 + r * s / 6))))
+    return pv <= v and pa <= a and pj <= j and ps <= d
 
 
 def _check_tables(t, x, bounds, limits):
@@ -824,6 +875,7 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     tried = 0
     passed = False
     built, checked = {}, {}             # deferred moves; checks made
+    stop_move = None
     unlimited = limits is None or (np.all(np.isneginf(limits[0]))
                                    and np.all(np.isposinf(limits[1])))
     while queue:
@@ -839,8 +891,8 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
             else:
                 wait = False
                 if method == 'stop':
-                    ref, arrive = _stop_move(old, delta, t_s, earliest,
-                                             bounds, grid, stopped)
+                    ref, arrive = stop_move or _stop_move(
+                        old, delta, t_s, earliest, bounds, grid, stopped)
                     # As if it had come out at its turn: then what came out
                     # since was still waiting, and arrives before it.
                     wait, turn = passed, None
@@ -864,11 +916,20 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
             if (method, t_q) not in checked:
                 # Check with it the superposed moves next in line (up to
                 # another kind): they cost little more together than one.
-                batch = [(method, t_q, layer)]
-                for _, _, m, t_p, r in queue:
+                batch, bound = [(method, t_q, layer)], None
+                for key, rank, m, t_p, r in queue:
                     if m == 'headroom' and head is None:
                         continue
-                    if m not in ('immediate', 'deferred'):
+                    if m == 'stop' and r is None:
+                        # Still at its floor: its arrival tells which of
+                        # the moves behind it come before it.
+                        if stop_move is None:
+                            stop_move = _stop_move(old, delta, t_s, earliest,
+                                                   bounds, grid, stopped)
+                        bound = (stop_move[1], 1)
+                        continue
+                    if (m not in ('immediate', 'deferred')
+                            or (bound is not None and (key, rank) >= bound)):
                         break
                     if (m, t_p) not in checked:
                         if r is None:

@@ -451,36 +451,37 @@ def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
     between the family's ends (``rho = 0``: ``s0``, offset ``x0 < 0``;
     ``rho = 1``: ``s1``, ``x1 >= 0``).  None when it does not converge to
     rounding inside ``0 <= rho <= 1``; the caller then uses nested roots.
+    (On plain floats but for the 2x2 solve: the same arithmetic as on
+    2-vectors, for a fraction of the cost.)
     """
     half = p / 2
     w = -x0 / (x1 - x0)
-    z = np.array([s0 + w * (s1 - s0), w])
-    scale = np.array([v, half])
+    z0, z1 = s0 + w * (s1 - s0), w
 
-    def f(z):
-        x, vel = _end(_touch_half(z[0], z[1], a, j, d))[:2]
-        return np.array([vel - v, x - half]) / scale
+    def f(z0, z1):
+        x, vel = _end(_touch_half(z0, z1, a, j, d))[:2]
+        return (vel - v) / v, (x - half) / half
 
-    fz = f(z)
+    f0, f1 = f(z0, z1)
     for _ in range(30):
-        if np.max(np.abs(fz)) <= 4 * _EPS:
-            return _touch_half(z[0], z[1], a, j, d)
-        h = np.array([1e-7 * z[0], 1e-7])
-        jac = np.empty((2, 2))
-        for i in range(2):
-            dz = np.zeros(2)
-            dz[i] = h[i] if z[i] + h[i] <= (1.0 if i else np.inf) else -h[i]
-            jac[:, i] = (f(z + dz) - fz) / dz[i]
+        if abs(f0) <= 4 * _EPS and abs(f1) <= 4 * _EPS:
+            return _touch_half(z0, z1, a, j, d)
+        h0, h1 = 1e-7 * z0, 1e-7
+        d0 = h0 if z0 + h0 <= np.inf else -h0
+        g0, g1 = f(z0 + d0, z1 + 0.0)
+        d1 = h1 if z1 + h1 <= 1.0 else -h1
+        e0, e1 = f(z0 + 0.0, z1 + d1)
+        jac = np.array([[(g0 - f0) / d0, (e0 - f0) / d1],
+                        [(g1 - f1) / d0, (e1 - f1) / d1]])
         try:
-            step = np.linalg.solve(jac, -fz)
+            step = np.linalg.solve(jac, np.array([-f0, -f1]))
         except np.linalg.LinAlgError:
             return None
-        z = z + step
-        if not (z[0] > 0.0 and 0.0 <= z[1] <= 1.0):
+        z0, z1 = z0 + step[0], z1 + step[1]
+        if not (z0 > 0.0 and 0.0 <= z1 <= 1.0):
             return None
-        fz = f(z)
+        f0, f1 = f(z0, z1)
     return None
-
 
 @functools.lru_cache(maxsize=64)
 def _free_top(v, a, j, d):
