@@ -450,7 +450,7 @@ def _check_states(t, x, bounds, limits):
     h = np.diff(t)
     c = x[:, :-1, :]
     lo, hi = _interval_extremes(c, h)
-    peaks = (np.array([np.maximum(-l.min(), u.max()) for l, u in zip(lo, hi)])
+    peaks = (np.array([np.maximum(-w.min(), u.max()) for w, u in zip(lo, hi)])
              if len(h) else np.zeros(3))
     # The last instant: beyond it everything holds still (r' .. r'''' of
     # the final state are zero up to rounding, and are checked too).
@@ -499,7 +499,7 @@ def _check_pieces(mj, bounds):
     if np.any(top[1:] > limit):
         return False
     lo, hi = _interval_extremes(c, h)
-    peaks = np.array([np.maximum(-l.min(), u.max()) for l, u in zip(lo, hi)])
+    peaks = np.array([np.maximum(-w.min(), u.max()) for w, u in zip(lo, hi)])
     return bool(np.all(peaks <= limit[:3]))
 
 
@@ -570,8 +570,8 @@ def _check_tables(t, x, bounds, limits):
     ok = np.ones(len(sel), dtype=bool)
     h = np.diff(t, axis=1)[:, None, :]
     lo, hi = _interval_extremes(x[:, :, :-1, :], h)
-    peaks = np.stack([np.maximum(-l.min(axis=(1, 2)), u.max(axis=(1, 2)))
-                      for l, u in zip(lo, hi)], axis=1)   # (C, 3)
+    peaks = np.stack([np.maximum(-w.min(axis=(1, 2)), u.max(axis=(1, 2)))
+                      for w, u in zip(lo, hi)], axis=1)   # (C, 3)
     # The last instant: beyond it everything holds still.
     end = np.abs(x[:, :, -1, 1:4]).max(axis=1)
     ok &= np.all(np.maximum(peaks, end) <= limit[:3], axis=1)
@@ -594,8 +594,8 @@ def _peaks(t, x):
     if len(h):
         lo, hi = _interval_extremes(x[:, :-1, :], h)
         out[:, :3] = np.maximum(out[:, :3], np.stack(
-            [np.maximum(-l.min(axis=1), u.max(axis=1))
-             for l, u in zip(lo, hi)], axis=1))
+            [np.maximum(-w.min(axis=1), u.max(axis=1))
+             for w, u in zip(lo, hi)], axis=1))
     out[:, 3] = np.abs(x[..., 4]).max(axis=1)
     return out
 
@@ -788,7 +788,7 @@ def _stop_move(old, delta, t_s, earliest, bounds, grid, stopped):
 
 
 def _stop_then_move(old, t_s, stopped, move):
-    """The reference of candidate 'stop' (:func:`_stop_move`)."""
+    """Build the reference of candidate 'stop' (:func:`_stop_move`)."""
     x, stops = stopped
     t_stop = max(p.duration for p in stops)
     profs = tr._phase_copies(*move)
@@ -801,7 +801,7 @@ def _stop_then_move(old, t_s, stopped, move):
 
 def _stop_floor(old, delta, t_s, earliest, bounds, stopped):
     """
-    A lower bound of the arrival of :func:`_stop_then_move`, before planning.
+    Return a lower bound of the stop's arrival (:func:`_stop_move`).
 
     The stops, then at least the move's :func:`~.trajectory.duration_floor`
     (or its earliest arrival).  The same floats as the planned arrival

@@ -239,6 +239,7 @@ def _pieces(start, moves):
         i += 1
     return starts, coef
 
+
 def _end(segs):
     """State ``(r, r', r'', r''')`` after segments ``(snap, duration)``."""
     return _end_from((0.0, 0.0, 0.0, 0.0), segs)
@@ -483,10 +484,11 @@ def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
         f0, f1 = f(z0, z1)
     return None
 
+
 @functools.lru_cache(maxsize=64)
 def _free_top(v, a, j, d):
     """
-    Where the 'free' family reaches the velocity bound: (sigma, r(T/2)).
+    Return where the 'free' family reaches the velocity bound: (sigma, r(T/2)).
 
     Independent of the distance, so computed once per bound set (a
     robot plans every goal with the same bounds); None when the family
@@ -504,7 +506,7 @@ def _free_top(v, a, j, d):
 
 @functools.lru_cache(maxsize=64)
 def _touch_top(v, a, j, d, sigma_top):
-    """The 'touch' family at ``rho = 1``: (sigma, r(T/2)), per bound set."""
+    """Return the 'touch' family at ``rho = 1``: (sigma, r(T/2)), per bound set."""
     def fv(s):
         return _end(_touch_half(s, 1.0, a, j, d))[1] - v
 
@@ -1018,7 +1020,7 @@ class MultiJointReference:
 
 def duration_floor(distance, v, a, j, d):
     """
-    A lower bound of ``plan(distance, v, a, j, d).duration``, in closed form.
+    Return a lower bound of ``plan(distance, v, a, j, d).duration``, closed form.
 
     Any rest-to-rest move that keeps some of the bounds takes at least
     the time-optimal move under those bounds alone: ``p/v + v/a`` (or
