@@ -743,14 +743,21 @@ class _Motion:
         own = [np.unique(np.concatenate([self.t[self.t >= t_q],
                                          layer.breakpoints]))
                for t_q, layer in items]
-        grid = np.unique(np.concatenate(own))
-        n = max(len(t) for t in own)
-        idx = [np.searchsorted(grid, t) for t in own]
-        idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
-                        for i in idx])
-        t = grid[idx]                                          # (C, n)
-        leads = tr.MultiJointReference([layer.lead for _, layer in items])
-        lead_x = leads.evaluate(grid)[np.arange(len(items))[:, None], idx]
+        if len(items) == 1:
+            t = own[0][None]
+            lead_x = items[0][1].lead.evaluate(own[0])[None]
+            old_x = self.old.evaluate(own[0])[None]
+        else:
+            grid = np.unique(np.concatenate(own))
+            n = max(len(t) for t in own)
+            idx = [np.searchsorted(grid, t) for t in own]
+            idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
+                            for i in idx])
+            t = grid[idx]                                      # (C, n)
+            leads = tr.MultiJointReference([lay.lead for _, lay in items])
+            lead_x = leads.evaluate(grid)[np.arange(len(items))[:, None],
+                                          idx]
+            old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
         # The layers (ScaledLayer.evaluate for all at once): (C, J, n, 5).
         ratios = np.array([layer.ratios for _, layer in items])
         x = ratios[:, :, None, None] * lead_x[:, None]
@@ -760,7 +767,7 @@ class _Motion:
         x[done] = 0.0
         ends = np.array([layer.distances for _, layer in items])
         x[..., 0] = np.where(done, ends[:, :, None], x[..., 0])
-        x += np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
+        x += old_x
         return _check_tables(t, x, bounds, limits)
 
 

@@ -1142,7 +1142,7 @@ def stop(state, v, a, j, d):
         ``'stop'``.
 
     """
-    v0, a0, j0 = (float(x) for x in state)
+    v0, a0, j0 = np.asarray(state, dtype=float).tolist()
     segs = []
     if a0 != 0.0 or j0 != 0.0:
         sw = a0 + j0 * abs(j0) / (2 * d)
