@@ -148,6 +148,46 @@ def test_exact_check_agrees_with_the_dense_one():
             assert np.any(exact > np.array(B) * (1 + 1e-9))
 
 
+def test_fast_checks_decide_as_check_bounds():
+    """
+    The planner's own checks decide as check_bounds on the whole sum.
+
+    Superposed candidates are checked together (_Motion.check), the
+    stop-then-move tail joint by joint on its pieces (_check_pieces, on
+    plain floats for few pieces); tighter bounds make both outcomes occur.
+    """
+    rng = np.random.default_rng(21)
+    grid = dict(ts=None, quantize=False)
+    seen = set()
+    for i in range(30):
+        n_joints = 1 + i % 3
+        old, t_s, target = preempt_case(rng, n_joints)
+        old = old.truncated(t_s)
+        delta = np.where(np.isnan(target), old.ends, target) - old.ends
+        motion = gl._Motion(old, t_s)
+        lead = tr.plan(delta[np.argmax(np.abs(delta))], *B)
+        starts = [t_s] + list(motion.t[motion.t > t_s][:4])
+        items = [(t_q, gl.ScaledLayer(tr.Sequence(0.0, [lead], [0.0], t_q),
+                                      delta)) for t_q in starts]
+        stopped = gl._stops(motion, B)
+        move, _ = gl._stop_move(old, delta, t_s, t_s, B, grid, stopped)
+        tail = gl._stop_then_move(old, t_s, stopped, move)
+        for k, f in ((0, 1.0), (0, 1.6), (1, 1.3), (2, 1.2), (3, 1.0)):
+            bounds = list(B)
+            bounds[k] /= f
+            for limits in (None, (old.ends - 0.05, old.ends + 0.25)):
+                want = [gl.check_bounds(old.with_layer(layer), t_q, bounds,
+                                        limits)[0] for t_q, layer in items]
+                assert motion.check(items, bounds, limits) == want
+                assert motion.check(items[:1], bounds, limits) == want[:1]
+                seen.update(want)
+            want = gl.check_bounds(tail, t_s, bounds)[0]
+            assert gl._check_pieces(tail.tail.base, bounds) == want
+            assert gl._check_pieces_small(tail.tail.base, bounds) == want
+            seen.add(want)
+    assert seen == {True, False}
+
+
 def test_preemption_methods_and_costs():
     """The figures docs/interfaces.md quotes for a reversal mid-move."""
     ref = hold(1)

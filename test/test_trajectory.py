@@ -341,6 +341,40 @@ def test_touch_newton_agrees_with_nested_roots(monkeypatch):
     np.testing.assert_allclose(safe.durations, fast.durations, rtol=1e-9)
 
 
+def test_duration_floor_never_exceeds_a_plan():
+    """
+    duration_floor bounds every plan from below, quantised ones too.
+
+    Goals order their preemption candidates by it before planning them,
+    so a floor above a plan would reorder them.  It is the optimum where
+    only the snap bound limits (issue 11's p = 0.001 with its bounds).
+    """
+    rng = np.random.default_rng(11)
+    for i in range(1500):
+        p, bounds = random_case(rng)
+        p = math.copysign(p, rng.uniform(-1, 1))
+        kw = dict(ts=TS, quantize=True) if i % 3 == 0 else {}
+        floor = tr.duration_floor(p, *bounds)
+        assert 0.0 < floor <= tr.plan(p, *bounds, **kw).duration, (p, bounds)
+    assert tr.duration_floor(0.0, *BOUNDS) == 0.0
+    prof = tr.plan(0.001, *ISSUE)
+    assert tr.duration_floor(0.001, *ISSUE) == pytest.approx(
+        prof.duration, rel=2e-6)
+
+
+def test_rest_evaluation_is_the_search_bit_for_bit():
+    """After every move a reference evaluates without the piece search."""
+    seqs = [tr.plan_sequence([0.1, -0.03], *BOUNDS, start=-0.0, dwell=0.1),
+            tr.plan_sequence([], *BOUNDS, start=0.2),
+            tr.plan_sequence([0.0], *BOUNDS, delay=0.05)]
+    ref = tr.MultiJointReference(seqs)
+    t = np.linspace(ref.motion_end, ref.motion_end + 2.0, 401)
+    for x, seq in zip(ref.evaluate(t), seqs):
+        want = tr._evaluate(*seq._pieces, t)
+        assert x.tobytes() == want.tobytes()
+        assert seq.evaluate(t).tobytes() == want.tobytes()
+
+
 def test_recorded_sweep_of_1000_cases_still_holds():
     """
     The 1000-case LP sweep, recorded, checked against today's planner.
