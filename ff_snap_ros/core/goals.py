@@ -487,7 +487,7 @@ def _check_pieces(mj, bounds):
     """
     if sum(len(q._pieces[0]) for q in mj.sequences) <= SMALL:
         return _check_pieces_small(mj, bounds)
-    starts, table, _ = mj._stacked()
+    starts, table = mj._stacked()[:2]
     s = starts[:, 1:]                       # the first row is the hold before
     h = np.zeros_like(s)
     with np.errstate(invalid='ignore'):

@@ -138,28 +138,52 @@ def _nudged(t):
     return t + 4 * np.spacing(np.abs(t))
 
 
-def _evaluate(starts, table, t):
+def _horner(table):
+    """
+    Per piece ``[c0, c1, c2, c3, c4, c2/2, c3/2, c3/6]``, shape (8, ...).
+
+    ``table`` (..., 5) is a piece table (rows ``[p0, v0, a0, j0, snap]``):
+    the constants of :func:`_evaluate`'s Horner steps, component first so
+    that one gather serves them all.
+    """
+    c = np.moveaxis(table, -1, 0)
+    return np.concatenate([c, c[2:3] / 2, c[3:4] / 2, c[3:4] / 6])
+
+
+def _quartic(h, tau):
+    """
+    The states from gathered Horner constants ``h`` (8, ...) at ``tau``.
+
+    The arithmetic of the expanded quartic ``c0 + tau (c1 + tau (c2/2 +
+    tau (c3/6 + tau c4/24)))`` and its derivatives, step for step (only
+    ``tau c4`` is formed once), so the same bits.
+    """
+    c0, c1, c2, c3, c4, c2h, c3h, c3s = h
+    tc4 = tau * c4
+    out = np.empty(np.shape(tau) + (ORDER + 1,))
+    out[..., 4] = c4
+    out[..., 3] = c3 + tc4
+    out[..., 2] = c2 + tau * (c3 + tc4 / 2)
+    out[..., 1] = c1 + tau * (c2 + tau * (c3h + tc4 / 6))
+    out[..., 0] = c0 + tau * (c1 + tau * (c2h + tau * (c3s + tc4 / 24)))
+    return out
+
+
+def _evaluate(starts, table, t, horner=None):
     """
     Evaluate a piece table: the quartic of each time's piece (Horner).
 
     ``starts`` (P,) are the piece start times, the first ``-inf``;
     ``table`` (P, 5) holds each piece's ``[p0, v0, a0, j0, snap]`` at its
-    start.  Returns ``[r, r', r'', r''', r'''']``, shape ``t.shape + (5,)``.
+    start (``horner``: its :func:`_horner`, if at hand).  Returns ``[r,
+    r', r'', r''', r'''']``, shape ``t.shape + (5,)``.
     """
     t = np.asarray(t, dtype=float)
     idx = np.searchsorted(starts, _nudged(t), side='right') - 1
     idx = np.maximum(idx, 0)
-    c = table[idx]
+    h = (_horner(table) if horner is None else horner)[:, idx]
     tau = np.where(idx > 0, t - starts[idx], 0.0)
-    out = np.empty(t.shape + (ORDER + 1,))
-    out[..., 4] = c[..., 4]
-    out[..., 3] = c[..., 3] + tau * c[..., 4]
-    out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
-    out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
-        c[..., 3] / 2 + tau * c[..., 4] / 6))
-    out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
-        c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
-    return out
+    return _quartic(h, tau)
 
 
 def _evaluate_stacked(searched, stacked, t):
@@ -168,27 +192,19 @@ def _evaluate_stacked(searched, stacked, t):
 
     ``searched`` holds each table's own start times (searched one by
     one, so each time finds the very piece it finds alone); ``stacked``
-    the tables padded to one length, ``(J, P)`` starts and ``(J, P, 5)``
-    coefficients.  The arithmetic is :func:`_evaluate`'s, so the result
-    is bit for bit the stack of the single evaluations.
+    the tables padded to one length: ``(J, P)`` starts and their
+    :func:`_horner` constants ``(8, J, P)``.  The arithmetic is
+    :func:`_evaluate`'s, so the result is bit for bit the stack of the
+    single evaluations.
     """
     t = np.asarray(t, dtype=float)
     tn = _nudged(t)
     idx = np.stack([st.searchsorted(tn, side='right') for st in searched])
     idx = np.maximum(idx - 1, 0)
-    starts, table = stacked
+    starts, horner = stacked
     jj = np.arange(len(searched)).reshape((-1,) + (1,) * t.ndim)
-    c = table[jj, idx]
     tau = np.where(idx > 0, t - starts[jj, idx], 0.0)
-    out = np.empty(idx.shape + (ORDER + 1,))
-    out[..., 4] = c[..., 4]
-    out[..., 3] = c[..., 3] + tau * c[..., 4]
-    out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
-    out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
-        c[..., 3] / 2 + tau * c[..., 4] / 6))
-    out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
-        c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
-    return out
+    return _quartic(horner[:, jj, idx], tau)
 
 
 def _resting(t, motion_end):
@@ -646,7 +662,11 @@ class Profile:
     @property
     def duration(self):
         """Total time [s]: the sum of the segment durations."""
-        return float(self._starts[-1])
+        d = self.__dict__.get('_duration')
+        if d is None:                    # read often while planning goals
+            d = float(self._starts[-1])
+            object.__setattr__(self, '_duration', d)
+        return d
 
     @property
     def snap(self):
@@ -852,15 +872,17 @@ class Sequence:
         self.offsets = np.array(offsets)
         self.duration = t
         self.end = pos
+        self._horner = None               # built on first evaluation
+        self._motion_end = (float(self.move_starts[-1]
+                                  + self.profiles[-1].duration)
+                            if self.profiles else -math.inf)
         self._pieces = _pieces(self.start, list(zip(
             self.move_starts, self.offsets, self.profiles)))
 
     @property
     def motion_end(self):
         """End of the last move [s] (``-inf`` without moves): at rest after."""
-        if not self.profiles:
-            return -math.inf
-        return float(self.move_starts[-1] + self.profiles[-1].duration)
+        return self._motion_end
 
     @property
     def breakpoints(self):
@@ -893,7 +915,9 @@ class Sequence:
         t = np.asarray(t, dtype=float)
         if _resting(t, self.motion_end):
             return _rest_states(self._pieces[1][-1:], t)[0]
-        return _evaluate(*self._pieces, t)
+        if self._horner is None:
+            self._horner = _horner(self._pieces[1])
+        return _evaluate(*self._pieces, t, self._horner)
 
 
 def _dwells(dwell, count):
@@ -979,15 +1003,17 @@ class MultiJointReference:
         t = np.asarray(t, dtype=float)
         if _resting(t, self.motion_end):
             return _rest_states(self._stacked()[2], t)
+        stack = self._stacked()
         return _evaluate_stacked([s._pieces[0] for s in self.sequences],
-                                 self._stacked()[:2], t)
+                                 (stack[0], stack[3]), t)
 
     def _stacked(self):
         """
         Piece tables of all joints, padded to one length.
 
-        Returns the starts (J, P), the coefficients (J, P, 5) and each
-        joint's last piece (J, 5): its rest after its moves.
+        Returns the starts (J, P), the coefficients (J, P, 5), each
+        joint's last piece (J, 5) (its rest after its moves) and the
+        :func:`_horner` constants (8, J, P).
         """
         if self._stack is None:
             tables = [s._pieces for s in self.sequences]
@@ -997,7 +1023,9 @@ class MultiJointReference:
             for i, (st, tb) in enumerate(tables):
                 starts[i, :len(st)] = st
                 coef[i, :len(st)] = tb
-            self._stack = starts, coef, np.array([tb[-1] for _, tb in tables])
+            self._stack = (starts, coef,
+                           np.array([tb[-1] for _, tb in tables]),
+                           _horner(coef))
         return self._stack
 
     @property
