@@ -771,12 +771,6 @@ class _Motion:
         return _check_tables(t, x, bounds, limits)
 
 
-def _stops(motion, bounds):
-    """Every joint's state at the switch (J, 5) and its snap-limited stop."""
-    x = motion.x[:, 0, :]
-    return x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
-
-
 def _stop_move(old, delta, t_s, earliest, bounds, grid, stopped):
     """
     Candidate 'stop': every joint stops (snap-limited), then all move together.
@@ -827,6 +821,25 @@ def _stop_floor(old, delta, t_s, earliest, bounds, stopped):
     return max(t_s + t_stop, math.nextafter(floor, -math.inf))
 
 
+def _others_floor(t_s, old_end, earliest, later, lead, bounds):
+    """
+    Return a floor of every candidate's arrival but the stop's, unplanned.
+
+    The arrivals of _first_move's queue with the new move's duration
+    replaced by its :func:`~.trajectory.duration_floor` (every one is
+    monotone in it): 'immediate', 'headroom' (a move with tighter bounds
+    is no faster), 'deferred' from each of ``later``, and 'after'.
+    """
+    floor = tr.duration_floor(lead, *bounds)
+    least = earliest - t_s
+    out = min(max(old_end, t_s + max(floor, least)),          # immediate
+              max(t_s + floor, earliest),                      # headroom
+              max(old_end, old_end + max(floor, earliest - old_end)))
+    if len(later):
+        out = min(out, max(old_end, later[0] + floor))       # deferred
+    return out
+
+
 def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     """
     Plan the first point's move: (reference, begin, arrival, method, tried).
@@ -838,6 +851,38 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     """
     old_end = max(old.motion_end, t_s)
     lead_ix = int(np.argmax(np.abs(delta)))
+    unlimited = limits is None or (np.all(np.isneginf(limits[0]))
+                                   and np.all(np.isposinf(limits[1])))
+
+    def stop_ok(move):
+        whole = _stop_then_move(old, t_s, stopped, move)
+        return whole, (_check_pieces(whole.tail.base, bounds) if unlimited
+                       else check_bounds(whole, t_s, bounds, limits)[0])
+
+    # Mostly the stop wins, and it is the first candidate checked when it
+    # arrives before any other could (their arrivals bounded below without
+    # planning the new move): then nothing else is planned or evaluated.
+    stop_move = checked_stop = None
+    if old.motion_end > t_s:
+        motion = _Motion(old, t_s)
+        x = motion.x[:, 0, :]
+        stopped = x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
+        later = motion.t[(motion.t > t_s) & (motion.t < old_end)]
+        if len(later) > MAX_DEFERRED:
+            later = later[np.linspace(0, len(later) - 1,
+                                      MAX_DEFERRED).astype(int)]
+        try:
+            stop_move = _stop_move(old, delta, t_s, earliest, bounds, grid,
+                                   stopped)
+        except (ValueError, RuntimeError):   # raised where it was due
+            stop_move = None
+        if (stop_move is not None
+                and stop_move[1] < _others_floor(t_s, old_end, earliest,
+                                                 later, delta[lead_ix],
+                                                 bounds)):
+            whole, checked_stop = stop_ok(stop_move[0])
+            if checked_stop:
+                return whole, t_s, stop_move[1], 'stop', 1
     lead = tr.plan(delta[lead_ix], *bounds, **grid)
 
     def superposed(t_q, prof=lead):
@@ -857,19 +902,13 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     if old.motion_end <= t_s:
         ref, arrive = superposed(t_s)
         return ref[0], t_s, arrive, 'rest', 0
-    motion = _Motion(old, t_s)
     queue = [(arrival(t_s), 0, 'immediate', t_s, None)]
-    later = motion.t[(motion.t > t_s) & (motion.t < old_end)]
-    if len(later) > MAX_DEFERRED:
-        later = later[np.linspace(0, len(later) - 1,
-                                  MAX_DEFERRED).astype(int)]
     for t_q in later:
         queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
                       None))
     queue.append((arrival(old_end), 4, 'after', old_end, None))
     # The stop's arrival is known only once its move is planned: it waits
     # in line at a lower bound until its turn comes (_stop_floor).
-    stopped = _stops(motion, bounds)
     turn = (t_s + max(p.duration for p in stopped[1]), 1)
     queue.append((_stop_floor(old, delta, t_s, earliest, bounds, stopped),
                   1, 'stop', t_s, None))
@@ -882,9 +921,6 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     tried = 0
     passed = False
     built, checked = {}, {}             # deferred moves; checks made
-    stop_move = None
-    unlimited = limits is None or (np.all(np.isneginf(limits[0]))
-                                   and np.all(np.isposinf(limits[1])))
     while queue:
         arrive, rank, method, t_q, ref = queue.pop(0)
         if method == 'after':
@@ -915,9 +951,8 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                     continue
         tried += 1
         if method == 'stop':
-            whole = _stop_then_move(old, t_s, stopped, ref)
-            ok = (_check_pieces(whole.tail.base, bounds) if unlimited
-                  else check_bounds(whole, t_s, bounds, limits)[0])
+            whole, ok = ((None, checked_stop) if checked_stop is not None
+                         else stop_ok(ref))
         else:
             whole, layer = ref
             if (method, t_q) not in checked:
@@ -931,8 +966,7 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                         # Still at its floor: its arrival tells which of
                         # the moves behind it come before it.
                         if stop_move is None:
-                            stop_move = _stop_move(old, delta, t_s, earliest,
-                                                   bounds, grid, stopped)
+                            break               # (it could not be planned)
                         bound = (stop_move[1], 1)
                         continue
                     if (m not in ('immediate', 'deferred')
