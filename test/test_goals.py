@@ -169,7 +169,8 @@ def test_fast_checks_decide_as_check_bounds():
         starts = [t_s] + list(motion.t[motion.t > t_s][:4])
         items = [(t_q, gl.ScaledLayer(tr.Sequence(0.0, [lead], [0.0], t_q),
                                       delta)) for t_q in starts]
-        stopped = gl._stops(motion, B)
+        x = motion.x[:, 0, :]
+        stopped = x, [tr.stop(x[jj, 1:4], *B) for jj in range(n_joints)]
         move, _ = gl._stop_move(old, delta, t_s, t_s, B, grid, stopped)
         tail = gl._stop_then_move(old, t_s, stopped, move)
         for k, f in ((0, 1.0), (0, 1.6), (1, 1.3), (2, 1.2), (3, 1.0)):

@@ -152,7 +152,7 @@ def _horner(table):
 
 def _quartic(h, tau):
     """
-    The states from gathered Horner constants ``h`` (8, ...) at ``tau``.
+    Return the states from gathered Horner constants ``h`` (8, ...) at ``tau``.
 
     The arithmetic of the expanded quartic ``c0 + tau (c1 + tau (c2/2 +
     tau (c3/6 + tau c4/24)))`` and its derivatives, step for step (only
