@@ -167,8 +167,7 @@ def test_fast_checks_decide_as_check_bounds():
         motion = gl._Motion(old, t_s)
         lead = tr.plan(delta[np.argmax(np.abs(delta))], *B)
         starts = [t_s] + list(motion.t[motion.t > t_s][:4])
-        items = [(t_q, gl.ScaledLayer(tr.Sequence(0.0, [lead], [0.0], t_q),
-                                      delta)) for t_q in starts]
+        items = [(t_q, lead) for t_q in starts]
         x = motion.x[:, 0, :]
         stopped = x, [tr.stop(x[jj, 1:4], *B) for jj in range(n_joints)]
         move, _ = gl._stop_move(old, delta, t_s, t_s, B, grid, stopped)
@@ -177,10 +176,12 @@ def test_fast_checks_decide_as_check_bounds():
             bounds = list(B)
             bounds[k] /= f
             for limits in (None, (old.ends - 0.05, old.ends + 0.25)):
-                want = [gl.check_bounds(old.with_layer(layer), t_q, bounds,
-                                        limits)[0] for t_q, layer in items]
-                assert motion.check(items, bounds, limits) == want
-                assert motion.check(items[:1], bounds, limits) == want[:1]
+                want = [gl.check_bounds(
+                    old.with_layer(gl._move_layer(t_q, lead, delta)), t_q,
+                    bounds, limits)[0] for t_q in starts]
+                assert motion.check(items, delta, bounds, limits) == want
+                assert motion.check(items[:1], delta, bounds,
+                                    limits) == want[:1]
                 seen.update(want)
             want = gl.check_bounds(tail, t_s, bounds)[0]
             assert gl._check_pieces(tail.tail.base, bounds) == want

@@ -725,27 +725,30 @@ class _Motion:
                          or (t_s >= old.switch
                              and isinstance(old.tail, GoalReference)))
 
-    def check(self, items, bounds, limits):
+    def check(self, items, delta, bounds, limits):
         """
-        Whether each ``old`` plus ``layer`` keeps the bounds from ``t_q``.
+        Whether each ``old`` plus a superposed move keeps the bounds.
 
-        ``items`` are ``(t_q, layer)``; all are checked at once: the old
-        motion and every layer's lead move are evaluated once, on the
-        union of the instants; each sum is then checked on its own merged
-        switching instants from its ``t_q`` on (the instants and states
-        :func:`check_bounds` of that sum would use), the tables padded to
-        one length by repeating their last instant.  Returns a list of
-        bool.
+        ``items`` are ``(t_q, profile)``: the move ``ScaledLayer(
+        Sequence(0, [profile], [0], t_q), delta)`` added from ``t_q`` on.
+        All are checked at once: the old motion and every move are
+        evaluated once, on the union of the instants; each sum is then
+        checked on its own merged switching instants from its ``t_q`` on
+        (the instants and states :func:`check_bounds` of that sum would
+        use), the tables padded to one length by repeating their last
+        instant.  The moves' piece tables are built as their Sequence
+        would, without the objects.  Returns a list of bool.
         """
         if not self.additive:
-            return [check_bounds(self.old.with_layer(layer), t_q, bounds,
-                                 limits)[0] for t_q, layer in items]
-        own = [np.unique(np.concatenate([self.t[self.t >= t_q],
-                                         layer.breakpoints]))
-               for t_q, layer in items]
+            return [check_bounds(
+                self.old.with_layer(_move_layer(t_q, prof, delta)), t_q,
+                bounds, limits)[0] for t_q, prof in items]
+        pieces = [tr._pieces(0.0, [(t_q, 0.0, prof)]) for t_q, prof in items]
+        own = [np.unique(np.concatenate([self.t[self.t >= t_q], st[1:]]))
+               for (t_q, _), (st, _) in zip(items, pieces)]
         if len(items) == 1:
             t = own[0][None]
-            lead_x = items[0][1].lead.evaluate(own[0])[None]
+            lead_x = tr._evaluate(*pieces[0], own[0])[None]
             old_x = self.old.evaluate(own[0])[None]
         else:
             grid = np.unique(np.concatenate(own))
@@ -754,21 +757,32 @@ class _Motion:
             idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
                             for i in idx])
             t = grid[idx]                                      # (C, n)
-            leads = tr.MultiJointReference([lay.lead for _, lay in items])
-            lead_x = leads.evaluate(grid)[np.arange(len(items))[:, None],
-                                          idx]
+            m = max(len(st) for st, _ in pieces)
+            starts = np.full((len(items), m), math.inf)
+            coef = np.zeros((len(items), m, 5))
+            for i, (st, tb) in enumerate(pieces):
+                starts[i, :len(st)] = st
+                coef[i, :len(st)] = tb
+            lead_x = tr._evaluate_stacked(
+                [st for st, _ in pieces], (starts, tr._horner(coef)),
+                grid)[np.arange(len(items))[:, None], idx]
             old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
         # The layers (ScaledLayer.evaluate for all at once): (C, J, n, 5).
-        ratios = np.array([layer.ratios for _, layer in items])
+        ends = np.array(delta, dtype=float)
+        ratios = np.array([ends / prof.distance if prof.distance != 0.0
+                           else np.zeros_like(ends) for _, prof in items])
         x = ratios[:, :, None, None] * lead_x[:, None]
-        done = t >= np.array([[layer.lead.motion_end]
-                              for _, layer in items])       # (C, n)
+        done = t >= np.array([[t_q + prof.duration] for t_q, prof in items])
         done = np.broadcast_to(done[:, None, :], x.shape[:3])
         x[done] = 0.0
-        ends = np.array([layer.distances for _, layer in items])
-        x[..., 0] = np.where(done, ends[:, :, None], x[..., 0])
+        x[..., 0] = np.where(done, ends[None, :, None], x[..., 0])
         x += old_x
         return _check_tables(t, x, bounds, limits)
+
+
+def _move_layer(t_q, prof, delta):
+    """Return the superposed move of ``prof`` from ``t_q``, joints scaled."""
+    return ScaledLayer(tr.Sequence(0.0, [prof], [0.0], t_q), delta)
 
 
 def _stop_move(old, delta, t_s, earliest, bounds, grid, stopped):
@@ -885,23 +899,26 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                 return whole, t_s, stop_move[1], 'stop', 1
     lead = tr.plan(delta[lead_ix], *bounds, **grid)
 
-    def superposed(t_q, prof=lead):
+    def fitted(t_q, prof=lead):
+        # The superposed move from t_q (stretched to the earliest arrival)
+        # and its arrival.
         least = earliest - t_q
         if least > prof.duration:
             prof = tr._stretched(prof, float(least))
-        layer = ScaledLayer(tr.Sequence(0.0, [prof], [0.0], t_q), delta)
-        return ((old.with_layer(layer), layer),
-                max(old_end, t_q + prof.duration))
+        return prof, max(old_end, t_q + prof.duration)
+
+    def superposed(t_q, prof):
+        return old.with_layer(_move_layer(t_q, prof, delta))
 
     def arrival(t_q):
-        # superposed(t_q)'s arrival, without building it.
+        # fitted(t_q)'s arrival, without stretching.
         least = earliest - t_q
         return max(old_end, t_q + (float(least) if least > lead.duration
                                    else lead.duration))
 
     if old.motion_end <= t_s:
-        ref, arrive = superposed(t_s)
-        return ref[0], t_s, arrive, 'rest', 0
+        prof, arrive = fitted(t_s)
+        return superposed(t_s, prof), t_s, arrive, 'rest', 0
     queue = [(arrival(t_s), 0, 'immediate', t_s, None)]
     for t_q in later:
         queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
@@ -920,17 +937,18 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     queue.sort(key=lambda c: (c[0], c[1]))
     tried = 0
     passed = False
-    built, checked = {}, {}             # deferred moves; checks made
+    fits, checked = {}, {}              # superposed moves; checks made
     while queue:
         arrive, rank, method, t_q, ref = queue.pop(0)
         if method == 'after':
-            return superposed(t_q)[0][0], t_q, arrive, method, tried + 1
+            return (superposed(t_q, fitted(t_q)[0]), t_q, arrive, method,
+                    tried + 1)
         if turn is not None and method != 'stop':
             # Out before the stop, though behind its turn (the stops alone).
             passed = passed or (arrive, rank) > turn
         if ref is None:
             if method in ('immediate', 'deferred'):
-                ref, arrive = built.get((method, t_q)) or superposed(t_q)
+                ref, arrive = fits.get((method, t_q)) or fitted(t_q)
             else:
                 wait = False
                 if method == 'stop':
@@ -942,8 +960,8 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                 else:
                     if head is None:
                         continue
-                    ref, arrive = superposed(t_s, tr.plan(
-                        delta[lead_ix], *head, **grid))
+                    ref, arrive = fitted(t_s, tr.plan(delta[lead_ix], *head,
+                                                      **grid))
                 if queue and (wait or arrive > queue[0][0]):
                     # Its true arrival is later: back in line.
                     queue.append((arrive, rank, method, t_q, ref))
@@ -954,11 +972,10 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
             whole, ok = ((None, checked_stop) if checked_stop is not None
                          else stop_ok(ref))
         else:
-            whole, layer = ref
             if (method, t_q) not in checked:
                 # Check with it the superposed moves next in line (up to
                 # another kind): they cost little more together than one.
-                batch, bound = [(method, t_q, layer)], None
+                batch, bound = [(method, t_q, ref)], None
                 for key, rank, m, t_p, r in queue:
                     if m == 'headroom' and head is None:
                         continue
@@ -974,14 +991,16 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                         break
                     if (m, t_p) not in checked:
                         if r is None:
-                            r = built.get((m, t_p)) or superposed(t_p)
-                            built[m, t_p] = r
+                            r = fits.get((m, t_p)) or fitted(t_p)
+                            fits[m, t_p] = r
                             r = r[0]
-                        batch.append((m, t_p, r[1]))
-                oks = motion.check([b[1:] for b in batch], bounds, limits)
+                        batch.append((m, t_p, r))
+                oks = motion.check([b[1:] for b in batch], delta, bounds,
+                                   limits)
                 checked.update(((m, t_p), v)
                                for (m, t_p, _), v in zip(batch, oks))
             ok = checked[method, t_q]
+            whole = superposed(t_q, ref) if ok else None
         if ok:
             return whole, t_q, arrive, method, tried
     raise GoalRejected('no feasible first move')        # not reached
