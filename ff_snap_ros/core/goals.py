@@ -751,20 +751,28 @@ class _Motion:
             lead_x = tr._evaluate(*pieces[0], own[0])[None]
             old_x = self.old.evaluate(own[0])[None]
         else:
-            grid = np.unique(np.concatenate(own))
+            grid, where = np.unique(np.concatenate(own), return_inverse=True)
             n = max(len(t) for t in own)
-            idx = [np.searchsorted(grid, t) for t in own]
+            cut = np.cumsum([len(t) for t in own])[:-1]
             idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
-                            for i in idx])
+                            for i in np.split(where, cut)])
             t = grid[idx]                                      # (C, n)
-            m = max(len(st) for st, _ in pieces)
-            starts = np.full((len(items), m), math.inf)
-            coef = np.zeros((len(items), m, 5))
-            for i, (st, tb) in enumerate(pieces):
-                starts[i, :len(st)] = st
-                coef[i, :len(st)] = tb
+            if all(prof is items[0][1] for _, prof in items):
+                # One move from several instants: one table, and starts.
+                starts = np.stack([st for st, _ in pieces])
+                horner = np.broadcast_to(
+                    tr._horner(pieces[0][1])[:, None],
+                    (8, len(items), len(pieces[0][1])))
+            else:
+                m = max(len(st) for st, _ in pieces)
+                starts = np.full((len(items), m), math.inf)
+                coef = np.zeros((len(items), m, 5))
+                for i, (st, tb) in enumerate(pieces):
+                    starts[i, :len(st)] = st
+                    coef[i, :len(st)] = tb
+                horner = tr._horner(coef)
             lead_x = tr._evaluate_stacked(
-                [st for st, _ in pieces], (starts, tr._horner(coef)),
+                [st for st, _ in pieces], (starts, horner),
                 grid)[np.arange(len(items))[:, None], idx]
             old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
         # The layers (ScaledLayer.evaluate for all at once): (C, J, n, 5).
