@@ -21,6 +21,12 @@ Random targets (seeded) with the paper's bounds.  Prints the median,
 p99 and max per case, and which preemption methods were chosen; with
 ``--json`` one JSON object.  The target is <= 2 ms per goal, so that a
 goal planned right after a tick never delays the next 5 ms sample.
+
+Each goal is planned once, on a reference just planned (as the node
+does).  Times are wall clock (``time.perf_counter``); the ``cpu_``
+figures are this thread's CPU time (``time.thread_time``), which leaves
+out the time other processes take the core from the planner: on a
+shared machine they tell the planner's own cost.
 """
 
 import argparse
@@ -42,8 +48,8 @@ BOUNDS = tuple(paper.MOVE[k] for k in 'vajd')
 
 
 def case(n_joints, preempt, goals, rng):
-    """Time ``goals`` plans; return (times [s], methods)."""
-    times, methods = [], collections.Counter()
+    """Time ``goals`` plans; return (wall times [s], CPU times [s], methods)."""
+    times, cpu, methods = [], [], collections.Counter()
     for _ in range(goals):
         base = tr.plan_joints(n_joints, [0.0], *BOUNDS)
         ref = gl.GoalReference(base)
@@ -54,11 +60,12 @@ def case(n_joints, preempt, goals, rng):
             ref = plan.reference
             t_s = rng.uniform(0.0, plan.end)
         goal = gl.Goal(rng.uniform(-0.2, 0.2, (1, n_joints)), [0.0])
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         plan = gl.plan_goal(ref, goal, t_s, BOUNDS)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         methods[plan.method] += 1
-    return np.array(times), dict(methods)
+    return np.array(times), np.array(cpu), dict(methods)
 
 
 def main(argv=None):
@@ -72,24 +79,29 @@ def main(argv=None):
     rows = []
     for n_joints in (1, 6):
         for preempt in (False, True):
-            times, methods = case(n_joints, preempt, args.goals, rng)
-            ms = times * 1e3
+            times, cpu, methods = case(n_joints, preempt, args.goals, rng)
+            ms, cms = times * 1e3, cpu * 1e3
             rows.append(dict(joints=n_joints, preempt=preempt,
                              goals=args.goals,
                              median_ms=float(np.median(ms)),
                              p99_ms=float(np.percentile(ms, 99)),
-                             max_ms=float(ms.max()), methods=methods))
+                             max_ms=float(ms.max()),
+                             cpu_median_ms=float(np.median(cms)),
+                             cpu_p99_ms=float(np.percentile(cms, 99)),
+                             cpu_max_ms=float(cms.max()), methods=methods))
     out = dict(machine=machine(), bounds=BOUNDS, target_ms=2.0, rows=rows)
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
     print(out['machine'])
-    print('%-7s %-8s %9s %8s %8s  %s' % ('joints', 'preempt', 'median_ms',
-                                         'p99_ms', 'max_ms', 'methods'))
+    print('%-7s %-8s %9s %8s %8s %8s %8s  %s'
+          % ('joints', 'preempt', 'median_ms', 'p99_ms', 'max_ms',
+             'cpu_p99', 'cpu_max', 'methods'))
     for r in rows:
-        print('%-7d %-8s %9.3f %8.3f %8.3f  %s'
+        print('%-7d %-8s %9.3f %8.3f %8.3f %8.3f %8.3f  %s'
               % (r['joints'], r['preempt'], r['median_ms'], r['p99_ms'],
-                 r['max_ms'], r['methods']))
+                 r['max_ms'], r['cpu_p99_ms'], r['cpu_max_ms'],
+                 r['methods']))
     return 0
 
 
