@@ -43,7 +43,10 @@ planner tries, and keeps the earliest arrival among the feasible ones:
    (``'headroom'``; feasible by the triangle inequality);
 3. the time-optimal move starting at a later switching instant of the old
    motion (``'deferred'``), up to the old motion's end (``'after'``,
-   always feasible: the old motion is at rest then).
+   always feasible: the old motion is at rest then);
+4. every joint stops (:func:`~.trajectory.stop`, snap-limited), then all
+   move together to the target (``'stop'``, a :class:`Spliced`
+   reference).
 
 Every candidate is checked exactly, not on samples: between the merged
 switching instants of all parts the sum is one quartic, whose extremes
@@ -51,6 +54,22 @@ of r', r'', r''' are found in closed form (:func:`check_bounds`); the
 position is bounded on each interval by its end value and the velocity's
 extremes.  The cost of preemption is the time lost against a move from
 rest: at most the old motion's remaining duration (candidate 3).
+
+The search, and what it costs
+-----------------------------
+The candidates are checked in the order of their arrival and the first
+feasible one is taken, so most are never planned: a candidate whose
+arrival is known only once planned waits in line at a floor of it.  The
+stop's floor is its stops plus :func:`~.trajectory.duration_floor` of
+its move; it is planned first, and taken at once when it arrives before
+any other candidate could (their arrivals floored the same way) and
+keeps the bounds, the common case.  The headroom is dropped when even
+the room at the switching instants would not beat 'after'.  The old
+motion is evaluated once; the superposed candidates due before the stop
+are checked together, each on its own merged instants; the stop's tail
+joint by joint on its own pieces (joints are independent).  The choice is
+the one of checking every candidate in order, and planning one takes
+about 1 ms (``bench/bench_goals.py``, docs/benchmarks.md).
 
 Joints move together: every joint of a layer follows a scaled copy of the
 lead joint's time-optimal profile (:func:`~.trajectory.plan_phase_synchronized`).
@@ -867,9 +886,11 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     Plan the first point's move: (reference, begin, arrival, method, tried).
 
     The candidates of the module docstring are ordered by their arrival
-    (known before any check, but for 'headroom', whose arrival is bounded
-    below by the unconstrained move's) and checked exactly in that order;
-    the first feasible one is taken.  'after' is always feasible.
+    (known before any check, but for 'headroom' and 'stop', which wait
+    in line at a floor of theirs until planned, then take their turn) and
+    checked exactly in that order; the first feasible one is taken.
+    'after' is always feasible.  How little of this is done in the common
+    cases, with the same outcome: the module docstring.
     """
     old_end = max(old.motion_end, t_s)
     lead_ix = int(np.argmax(np.abs(delta)))
