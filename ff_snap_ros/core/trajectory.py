@@ -460,6 +460,34 @@ def _grow(f, start):
     return None
 
 
+def _touch_end(sigma, rho, a, j, d):
+    """
+    Return ``_end(_touch_half(sigma, rho, a, j, d))[:2]``: r and r' at T/2.
+
+    The same arithmetic, without the segment lists (Newton calls it a
+    dozen times a plan).
+    """
+    if sigma <= a:                                    # _split
+        apk, hold = sigma, 0.0
+    else:
+        apk, hold = a, (sigma - a) / j
+    if apk <= 0.0:
+        return 0.0, 0.0
+    c = 0.5 + rho - rho * rho / 2
+    k = min(math.sqrt(apk * d / c), j)
+    h2 = max(apk - c * k * k / d, 0.0) / k
+    j1 = min(math.sqrt(apk * d), j)                   # _positive_lobe
+    x = vel = acc = jk = 0.0
+    for s, h in ((d, j1 / d), (0.0, max(apk / j1 - j1 / d, 0.0)),
+                 (-d, j1 / d), (0.0, hold), (-d, k / d), (0.0, h2),
+                 (d, rho * k / d)):
+        x += h * (vel + h * (acc / 2 + h * (jk / 6 + h * s / 24)))
+        vel += h * (acc + h * (jk / 2 + h * s / 6))
+        acc += h * (jk + h * s / 2)
+        jk += h * s
+    return x, vel
+
+
 def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
     """
     Solve the 'touch' half by Newton in ``(sigma, rho)``, or None.
@@ -476,7 +504,7 @@ def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
     z0, z1 = s0 + w * (s1 - s0), w
 
     def f(z0, z1):
-        x, vel = _end(_touch_half(z0, z1, a, j, d))[:2]
+        x, vel = _touch_end(z0, z1, a, j, d)
         return (vel - v) / v, (x - half) / half
 
     f0, f1 = f(z0, z1)
