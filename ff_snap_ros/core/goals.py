@@ -58,18 +58,18 @@ rest: at most the old motion's remaining duration (candidate 3).
 The search, and what it costs
 -----------------------------
 The candidates are checked in the order of their arrival and the first
-feasible one is taken, so most are never planned: a candidate whose
-arrival is known only once planned waits in line at a floor of it.  The
-stop's floor is its stops plus :func:`~.trajectory.duration_floor` of
-its move; it is planned first, and taken at once when it arrives before
-any other candidate could (their arrivals floored the same way) and
-keeps the bounds, the common case.  The headroom is dropped when even
-the room at the switching instants would not beat 'after'.  The old
-motion is evaluated once; the superposed candidates due before the stop
-are checked together, each on its own merged instants; the stop's tail
-joint by joint on its own pieces (joints are independent).  The choice is
-the one of checking every candidate in order, and planning one takes
-about 1 ms (``bench/bench_goals.py``, docs/benchmarks.md).
+feasible one is taken; a candidate whose arrival is known only once
+planned waits in line at a floor of it ('headroom', 'stop').  The stop
+is planned first: it is taken at once when it arrives before any other
+candidate could (their arrivals floored with the new move's
+:func:`~.trajectory.duration_floor`, without planning it) and keeps the
+bounds, the common case.  The headroom is dropped when even the room at
+the switching instants would not beat 'after'.  The old motion is
+evaluated once; the superposed candidates due before the stop are
+checked together, each on its own merged instants; the stop's tail joint
+by joint on its own pieces (joints are independent).  The choice is the
+one of checking every candidate in order, and planning one takes about
+1 ms (``bench/bench_goals.py``, docs/benchmarks.md).
 
 Joints move together: every joint of a layer follows a scaled copy of the
 lead joint's time-optimal profile (:func:`~.trajectory.plan_phase_synchronized`).
@@ -841,27 +841,6 @@ def _stop_then_move(old, t_s, stopped, move):
     return Spliced(old, t_s, tail)
 
 
-def _stop_floor(old, delta, t_s, earliest, bounds, stopped):
-    """
-    Return a lower bound of the stop's arrival (:func:`_stop_move`).
-
-    The stops, then at least the move's :func:`~.trajectory.duration_floor`
-    (or its earliest arrival).  The same floats as the planned arrival
-    but for the move's duration, which is at least the floor, so the bound
-    never exceeds it; and it is strictly below it (one ulp down) unless
-    the stops alone arrive as late, so the candidate keeps its turn among
-    the others as if its bound were the stops alone (the order, and so
-    the choice, do not change: only whether the move gets planned).
-    """
-    x, stops = stopped
-    t_stop = max(p.duration for p in stops)
-    rest = x[:, 0] + np.array([p.distance for p in stops])
-    far = np.max(np.abs(old.ends + delta - rest))
-    least = earliest - t_s - t_stop
-    floor = t_s + t_stop + max(tr.duration_floor(far, *bounds), least)
-    return max(t_s + t_stop, math.nextafter(floor, -math.inf))
-
-
 def _others_floor(t_s, old_end, earliest, later, lead, bounds):
     """
     Return a floor of every candidate's arrival but the stop's, unplanned.
@@ -953,11 +932,10 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
         queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
                       None))
     queue.append((arrival(old_end), 4, 'after', old_end, None))
-    # The stop's arrival is known only once its move is planned: it waits
-    # in line at a lower bound until its turn comes (_stop_floor).
-    turn = (t_s + max(p.duration for p in stopped[1]), 1)
-    queue.append((_stop_floor(old, delta, t_s, earliest, bounds, stopped),
-                  1, 'stop', t_s, None))
+    # The stop's arrival is known only once its move is planned (done
+    # above, mostly): it waits in line at the stops' end until its turn.
+    queue.append((t_s + max(p.duration for p in stopped[1]), 1, 'stop', t_s,
+                  None))
     # Mostly there is no headroom (the old motion uses its bounds): known
     # now, the entry stays in line but adds nothing (nor stops a batch).
     head = _headroom(motion, delta, bounds, arrival(old_end))
@@ -965,33 +943,25 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
                   None))
     queue.sort(key=lambda c: (c[0], c[1]))
     tried = 0
-    passed = False
     fits, checked = {}, {}              # superposed moves; checks made
     while queue:
         arrive, rank, method, t_q, ref = queue.pop(0)
         if method == 'after':
             return (superposed(t_q, fitted(t_q)[0]), t_q, arrive, method,
                     tried + 1)
-        if turn is not None and method != 'stop':
-            # Out before the stop, though behind its turn (the stops alone).
-            passed = passed or (arrive, rank) > turn
         if ref is None:
             if method in ('immediate', 'deferred'):
                 ref, arrive = fits.get((method, t_q)) or fitted(t_q)
             else:
-                wait = False
                 if method == 'stop':
                     ref, arrive = stop_move or _stop_move(
                         old, delta, t_s, earliest, bounds, grid, stopped)
-                    # As if it had come out at its turn: then what came out
-                    # since was still waiting, and arrives before it.
-                    wait, turn = passed, None
                 else:
                     if head is None:
                         continue
                     ref, arrive = fitted(t_s, tr.plan(delta[lead_ix], *head,
                                                       **grid))
-                if queue and (wait or arrive > queue[0][0]):
+                if queue and arrive > queue[0][0]:
                     # Its true arrival is later: back in line.
                     queue.append((arrive, rank, method, t_q, ref))
                     queue.sort(key=lambda c: (c[0], c[1]))
