@@ -578,6 +578,8 @@ def _check_tables(t, x, bounds, limits):
     nothing).  The same elementwise arithmetic and the same maxima per
     table, in one pass.
     """
+    if t.shape[1] == 1:                 # one instant: an empty interval
+        t, x = np.repeat(t, 2, axis=1), np.repeat(x, 2, axis=2)
     limit = np.array(bounds) * (1 + SLACK)
     top = np.abs(x[..., 1:5]).max(axis=(1, 2))            # (C, 4) at t
     result = np.all(top <= limit, axis=1)
@@ -763,11 +765,54 @@ class _Motion:
                 self.old.with_layer(_move_layer(t_q, prof, delta)), t_q,
                 bounds, limits)[0] for t_q, prof in items]
         pieces = [tr._pieces(0.0, [(t_q, 0.0, prof)]) for t_q, prof in items]
-        own = [np.unique(np.concatenate([self.t[self.t >= t_q], st[1:]]))
-               for (t_q, _), (st, _) in zip(items, pieces)]
-        if len(items) == 1:
+        if all(prof is items[0][1] for _, prof in items):
+            # One move from several instants: one table, and starts.
+            starts = np.stack([st for st, _ in pieces])
+            horner = np.broadcast_to(tr._horner(pieces[0][1])[:, None],
+                                     (8, len(items), len(pieces[0][1])))
+        else:
+            m = max(len(st) for st, _ in pieces)
+            starts = np.full((len(items), m), math.inf)
+            coef = np.zeros((len(items), m, 5))
+            for i, (st, tb) in enumerate(pieces):
+                starts[i, :len(st)] = st
+                coef[i, :len(st)] = tb
+            horner = tr._horner(coef)
+        searched = [st for st, _ in pieces]
+        t_q = np.array([t for t, _ in items])
+        ends = np.array(delta, dtype=float)
+        ratios = np.array([ends / prof.distance if prof.distance != 0.0
+                           else np.zeros_like(ends) for _, prof in items])
+        stop = np.array([[t + prof.duration] for t, prof in items])
+
+        def layers(t, lead_x, rows):
+            # ScaledLayer.evaluate of the moves ``rows``: (C, J, n, 5).
+            x = ratios[rows, :, None, None] * lead_x[:, None]
+            done = np.broadcast_to((t >= stop[rows])[:, None, :],
+                                   x.shape[:3])
+            x[done] = 0.0
+            x[..., 0] = np.where(done, ends[None, :, None], x[..., 0])
+            return x
+
+        # First the old motion's own instants, where its states are known:
+        # most moves that break a bound break it there (a necessary test
+        # of the check below, which it would make first).
+        rows = np.arange(len(items))
+        x = layers(self.t, tr._evaluate_stacked(searched, (starts, horner),
+                                                self.t), rows)
+        x += self.x[None]
+        mask = (self.t[None, :] >= t_q[:, None])[:, None, :, None]
+        top = np.where(mask, np.abs(x[..., 1:5]), 0.0).max(axis=(1, 2))
+        limit = np.array(bounds) * (1 + SLACK)
+        result = np.all(top <= limit, axis=1)
+        rows = np.flatnonzero(result)
+        if len(rows) == 0:
+            return [False] * len(items)
+        own = [np.unique(np.concatenate([self.t[self.t >= t_q[i]],
+                                         searched[i][1:]])) for i in rows]
+        if len(rows) == 1:
             t = own[0][None]
-            lead_x = tr._evaluate(*pieces[0], own[0])[None]
+            lead_x = tr._evaluate(*pieces[rows[0]], own[0])[None]
             old_x = self.old.evaluate(own[0])[None]
         else:
             grid, where = np.unique(np.concatenate(own), return_inverse=True)
@@ -776,35 +821,14 @@ class _Motion:
             idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
                             for i in np.split(where, cut)])
             t = grid[idx]                                      # (C, n)
-            if all(prof is items[0][1] for _, prof in items):
-                # One move from several instants: one table, and starts.
-                starts = np.stack([st for st, _ in pieces])
-                horner = np.broadcast_to(
-                    tr._horner(pieces[0][1])[:, None],
-                    (8, len(items), len(pieces[0][1])))
-            else:
-                m = max(len(st) for st, _ in pieces)
-                starts = np.full((len(items), m), math.inf)
-                coef = np.zeros((len(items), m, 5))
-                for i, (st, tb) in enumerate(pieces):
-                    starts[i, :len(st)] = st
-                    coef[i, :len(st)] = tb
-                horner = tr._horner(coef)
             lead_x = tr._evaluate_stacked(
-                [st for st, _ in pieces], (starts, horner),
-                grid)[np.arange(len(items))[:, None], idx]
+                [searched[i] for i in rows], (starts[rows], horner[:, rows]),
+                grid)[np.arange(len(rows))[:, None], idx]
             old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
-        # The layers (ScaledLayer.evaluate for all at once): (C, J, n, 5).
-        ends = np.array(delta, dtype=float)
-        ratios = np.array([ends / prof.distance if prof.distance != 0.0
-                           else np.zeros_like(ends) for _, prof in items])
-        x = ratios[:, :, None, None] * lead_x[:, None]
-        done = t >= np.array([[t_q + prof.duration] for t_q, prof in items])
-        done = np.broadcast_to(done[:, None, :], x.shape[:3])
-        x[done] = 0.0
-        x[..., 0] = np.where(done, ends[None, :, None], x[..., 0])
+        x = layers(t, lead_x, rows)
         x += old_x
-        return _check_tables(t, x, bounds, limits)
+        result[rows] = _check_tables(t, x, bounds, limits)
+        return [bool(v) for v in result]
 
 
 def _move_layer(t_q, prof, delta):
