@@ -43,7 +43,10 @@ planner tries, and keeps the earliest arrival among the feasible ones:
    (``'headroom'``; feasible by the triangle inequality);
 3. the time-optimal move starting at a later switching instant of the old
    motion (``'deferred'``), up to the old motion's end (``'after'``,
-   always feasible: the old motion is at rest then).
+   always feasible: the old motion is at rest then);
+4. every joint stops (:func:`~.trajectory.stop`, snap-limited), then all
+   move together to the target (``'stop'``, a :class:`Spliced`
+   reference).
 
 Every candidate is checked exactly, not on samples: between the merged
 switching instants of all parts the sum is one quartic, whose extremes
@@ -51,6 +54,22 @@ of r', r'', r''' are found in closed form (:func:`check_bounds`); the
 position is bounded on each interval by its end value and the velocity's
 extremes.  The cost of preemption is the time lost against a move from
 rest: at most the old motion's remaining duration (candidate 3).
+
+The search, and what it costs
+-----------------------------
+The candidates are checked in the order of their arrival and the first
+feasible one is taken; a candidate whose arrival is known only once
+planned waits in line at a floor of it ('headroom', 'stop').  The stop
+is planned first: it is taken at once when it arrives before any other
+candidate could (their arrivals floored with the new move's
+:func:`~.trajectory.duration_floor`, without planning it) and keeps the
+bounds, the common case.  The headroom is dropped when even the room at
+the switching instants would not beat 'after'.  The old motion is
+evaluated once; the superposed candidates due before the stop are
+checked together, each on its own merged instants; the stop's tail joint
+by joint on its own pieces (joints are independent).  The choice is the
+one of checking every candidate in order, and planning one takes about
+1 ms (``bench/bench_goals.py``, docs/benchmarks.md).
 
 Joints move together: every joint of a layer follows a scaled copy of the
 lead joint's time-optimal profile (:func:`~.trajectory.plan_phase_synchronized`).
@@ -80,6 +99,8 @@ MAX_POINTS = 1000
 SLACK = 1e-9
 #: Most later start instants tried for a preempting move.
 MAX_DEFERRED = 4
+#: Up to this many pieces, a tail is checked on plain floats.
+SMALL = 48
 
 
 @dataclass(frozen=True)
@@ -159,7 +180,10 @@ class ScaledLayer:
     def evaluate(self, t):
         """States of every joint, shape (J, ..., 5)."""
         t = np.asarray(t, dtype=float)
-        x = self.lead.evaluate(t)
+        return self._from_lead(t, self.lead.evaluate(t))
+
+    def _from_lead(self, t, x):
+        """States of every joint from the lead's states ``x`` at ``t``."""
         out = self.ratios.reshape((-1,) + (1,) * x.ndim) * x[None]
         if self.lead.profiles:
             done = t >= self.lead.motion_end
@@ -374,37 +398,33 @@ def _interval_extremes(c, h):
     """
     Exact extremes of r', r'', r''' on each interval of a quartic table.
 
-    ``c`` (..., N, 5) holds ``[r, r', r'', r''', snap]`` at each interval
-    start, ``h`` (N,) the interval lengths.  Returns (lo, hi), each
-    (..., N, 3) for (r', r'', r''').
+    ``c`` (J, N, 5) holds ``[r, r', r'', r''', snap]`` at each interval
+    start, ``h`` (N,) the interval lengths.  Returns (lo, hi), each three
+    (J, N) arrays for (r', r'', r''').  The components are split into
+    contiguous arrays first, and the two roots of r'' share their
+    arithmetic: the check runs for every candidate of every goal.
     """
-    v0, a0, j0, s = c[..., 1], c[..., 2], c[..., 3], c[..., 4]
+    v0, a0, j0, s = np.moveaxis(c[..., 1:5], -1, 0).copy()
     j1 = j0 + s * h
     a1 = a0 + h * (j0 + h * s / 2)
     v1 = v0 + h * (a0 + h * (j0 / 2 + h * s / 6))
     with np.errstate(divide='ignore', invalid='ignore'):
+        quad = s != 0
         # r'' extremum where r''' = 0.
-        ta = np.where(s != 0, -j0 / s, -1.0)
+        ta = np.where(quad, -j0 / s, -1.0)
         ta = np.where((ta > 0) & (ta < h), ta, 0.0)
         am = a0 + ta * (j0 + ta * s / 2)
         # r' extrema where r'' = 0: s t^2 / 2 + j0 t + a0 = 0.
         disc = j0 * j0 - 2 * s * a0
         sq = np.sqrt(np.maximum(disc, 0.0))
-        quad = s != 0
-        r1 = np.where(quad, (-j0 + sq) / s, np.where(j0 != 0, -a0 / j0,
-                                                     -1.0))
-        r2 = np.where(quad, (-j0 - sq) / s, -1.0)
-        ok = (disc >= 0) | ~quad
-        vms = []
-        for t in (r1, r2):
-            t = np.where(ok & (t > 0) & (t < h), t, 0.0)
-            vms.append(v0 + t * (a0 + t * (j0 / 2 + t * s / 6)))
-    vlo = np.minimum.reduce([v0, v1] + vms)
-    vhi = np.maximum.reduce([v0, v1] + vms)
-    alo = np.minimum.reduce([a0, a1, am])
-    ahi = np.maximum.reduce([a0, a1, am])
-    lo = np.stack([vlo, alo, np.minimum(j0, j1)], axis=-1)
-    hi = np.stack([vhi, ahi, np.maximum(j0, j1)], axis=-1)
+        r = np.stack([np.where(quad, (-j0 + sq) / s,
+                               np.where(j0 != 0, -a0 / j0, -1.0)),
+                      np.where(quad, (-j0 - sq) / s, -1.0)])
+        r = np.where(((disc >= 0) | ~quad) & (r > 0) & (r < h), r, 0.0)
+        vm = v0 + r * (a0 + r * (j0 / 2 + r * s / 6))
+    mn, mx = np.minimum, np.maximum            # in the order of a reduce
+    lo = (mn(mn(mn(v0, v1), vm[0]), vm[1]), mn(mn(a0, a1), am), mn(j0, j1))
+    hi = (mx(mx(mx(v0, v1), vm[0]), vm[1]), mx(mx(a0, a1), am), mx(j0, j1))
     return lo, hi
 
 
@@ -436,28 +456,34 @@ def check_bounds(reference, t_from, bounds, limits=None):
 
     """
     t = reference.breakpoints(t_from)
-    x = reference.evaluate(t)                     # (J, N, 5)
+    return _check_states(t, reference.evaluate(t), bounds, limits)
+
+
+def _check_states(t, x, bounds, limits):
+    """:func:`check_bounds` of the states ``x`` (J, N, 5) at the instants ``t``."""
     limit = np.array(bounds) * (1 + SLACK)
-    at = np.abs(x[..., 1:5]).max(axis=(0, 1))
+    top = np.abs(x.reshape(-1, 5)).max(axis=0)   # each derivative's, at t
+    at = top[1:]
     if np.any(at > limit):                        # cheap: at the switches
         return False, dict(zip('vajd', (float(p) for p in at)))
     h = np.diff(t)
     c = x[:, :-1, :]
     lo, hi = _interval_extremes(c, h)
-    peaks = np.maximum(-lo, hi).max(axis=(0, 1)) if len(h) else np.zeros(3)
+    peaks = (np.array([np.maximum(-w.min(), u.max()) for w, u in zip(lo, hi)])
+             if len(h) else np.zeros(3))
     # The last instant: beyond it everything holds still (r' .. r'''' of
     # the final state are zero up to rounding, and are checked too).
     end = np.abs(x[:, -1, 1:4]).max(axis=0)
     peaks = np.maximum(peaks, end)
-    snap = float(np.abs(x[..., 4]).max())
+    snap = float(top[4])
     peak = dict(v=float(peaks[0]), a=float(peaks[1]), j=float(peaks[2]),
                 d=snap)
     ok = all(peak[k] <= b * (1 + SLACK) for k, b in zip('vajd', bounds))
     if ok and limits is not None:
         pos = x[:, :, 0]
-        pad_lo = np.concatenate([np.minimum(lo[..., 0], 0) * h,
+        pad_lo = np.concatenate([np.minimum(lo[0], 0) * h,
                                  np.zeros((x.shape[0], 1))], axis=1)
-        pad_hi = np.concatenate([np.maximum(hi[..., 0], 0) * h,
+        pad_hi = np.concatenate([np.maximum(hi[0], 0) * h,
                                  np.zeros((x.shape[0], 1))], axis=1)
         low, high = limits
         ok = bool(np.all(pos + pad_lo >= np.asarray(low)[:, None]) and
@@ -465,15 +491,132 @@ def check_bounds(reference, t_from, bounds, limits=None):
     return ok, peak
 
 
-def _peaks_from(reference, t_from):
-    """Exact per-joint peaks of |r'|, |r''|, |r'''|, |r''''| from t_from, (J, 4)."""
-    t = reference.breakpoints(t_from)
-    x = reference.evaluate(t)
+def _check_pieces(mj, bounds):
+    """
+    Whether a multi-joint reference keeps the bounds from its start on.
+
+    For a reference whose every joint starts moving at the same instant
+    (the stop-then-move tail), with no position limits: each joint is
+    checked on its own pieces, whose start states are its piece table's
+    rows and within which the closed-form extremes of
+    :func:`_interval_extremes` apply.  The joints are independent, so the
+    merged instants of :func:`check_bounds` would only split pieces: the
+    same peaks up to rounding, for one pass over the stacked tables and
+    no evaluation.
+    """
+    if sum(len(q._pieces[0]) for q in mj.sequences) <= SMALL:
+        return _check_pieces_small(mj, bounds)
+    starts, table = mj._stacked()[:2]
+    s = starts[:, 1:]                       # the first row is the hold before
+    h = np.zeros_like(s)
+    with np.errstate(invalid='ignore'):
+        h[:, :-1] = s[:, 1:] - s[:, :-1]    # padding: inf - inf
+    h[~np.isfinite(h)] = 0.0                # the last piece: checked at its start
+    c = table[:, 1:]
+    limit = np.array(bounds) * (1 + SLACK)
+    top = np.abs(c.reshape(-1, 5)).max(axis=0)
+    if np.any(top[1:] > limit):
+        return False
+    lo, hi = _interval_extremes(c, h)
+    peaks = np.array([np.maximum(-w.min(), u.max()) for w, u in zip(lo, hi)])
+    return bool(np.all(peaks <= limit[:3]))
+
+
+def _check_pieces_small(mj, bounds):
+    """
+    :func:`_check_pieces` on plain floats, for few pieces (one joint).
+
+    The same formulas as :func:`_interval_extremes` piece by piece, so
+    the same peaks (an extreme at no interior instant is the value at
+    the start, already counted); below :data:`SMALL` pieces a Python loop
+    costs less than numpy's per-call overhead.
+    """
+    v, a, j, d = (b * (1 + SLACK) for b in bounds)
+    pv = pa = pj = ps = 0.0
+    for seq in mj.sequences:
+        starts, table = seq._pieces
+        if not np.all(np.isfinite(table)):
+            return False
+        rows = table.tolist()
+        ends = starts.tolist()[1:] + [math.inf]
+        for i in range(1, len(rows)):
+            _, v0, a0, j0, s = rows[i]
+            h = ends[i] - ends[i - 1]
+            h = h if math.isfinite(h) else 0.0
+            j1 = j0 + s * h
+            a1 = a0 + h * (j0 + h * s / 2)
+            v1 = v0 + h * (a0 + h * (j0 / 2 + h * s / 6))
+            pj = max(pj, abs(j0), abs(j1))
+            pa = max(pa, abs(a0), abs(a1))
+            pv = max(pv, abs(v0), abs(v1))
+            ps = max(ps, abs(s))
+            quad = s != 0
+            if quad:
+                ta = -j0 / s
+                if 0 < ta < h:
+                    pa = max(pa, abs(a0 + ta * (j0 + ta * s / 2)))
+            disc = j0 * j0 - 2 * s * a0
+            if quad:
+                if not disc >= 0:
+                    continue
+                sq = math.sqrt(max(disc, 0.0))
+                roots = ((-j0 + sq) / s, (-j0 - sq) / s)
+            else:
+                roots = (-a0 / j0,) if j0 != 0 else ()
+            for r in roots:
+                if 0 < r < h:
+                    pv = max(pv, abs(v0 + r * (a0 + r * (j0 / 2 + r * s / 6))))
+    return pv <= v and pa <= a and pj <= j and ps <= d
+
+
+def _check_tables(t, x, bounds, limits):
+    """
+    :func:`_check_states` of several state tables at once: a list of bool.
+
+    ``x`` (C, J, n, 5) holds C tables at the instants ``t`` (C, n), each
+    padded by repeating its last instant (an empty interval, which adds
+    nothing).  The same elementwise arithmetic and the same maxima per
+    table, in one pass.
+    """
+    if t.shape[1] == 1:                 # one instant: an empty interval
+        t, x = np.repeat(t, 2, axis=1), np.repeat(x, 2, axis=2)
+    limit = np.array(bounds) * (1 + SLACK)
+    top = np.abs(x[..., 1:5]).max(axis=(1, 2))            # (C, 4) at t
+    result = np.all(top <= limit, axis=1)
+    sel = np.flatnonzero(result)       # the others fail at the instants
+    if len(sel) == 0:
+        return [False] * len(result)
+    if len(sel) < len(result):
+        t, x = t[sel], x[sel]
+    ok = np.ones(len(sel), dtype=bool)
+    h = np.diff(t, axis=1)[:, None, :]
+    lo, hi = _interval_extremes(x[:, :, :-1, :], h)
+    peaks = np.stack([np.maximum(-w.min(axis=(1, 2)), u.max(axis=(1, 2)))
+                      for w, u in zip(lo, hi)], axis=1)   # (C, 3)
+    # The last instant: beyond it everything holds still.
+    end = np.abs(x[:, :, -1, 1:4]).max(axis=1)
+    ok &= np.all(np.maximum(peaks, end) <= limit[:3], axis=1)
+    if limits is not None and np.any(ok):
+        pos = x[..., 0]
+        zeros = np.zeros(pos.shape[:2] + (1,))
+        pad_lo = np.concatenate([np.minimum(lo[0], 0) * h, zeros], axis=2)
+        pad_hi = np.concatenate([np.maximum(hi[0], 0) * h, zeros], axis=2)
+        low, high = (np.asarray(b)[None, :, None] for b in limits)
+        ok &= np.all((pos + pad_lo >= low) & (pos + pad_hi <= high),
+                     axis=(1, 2))
+    result[sel] = ok
+    return [bool(v) for v in result]
+
+
+def _peaks(t, x):
+    """Exact per-joint peaks of |r'|, |r''|, |r'''|, |r''''| of x at t, (J, 4)."""
     h = np.diff(t)
     out = np.abs(x[:, -1, 1:5])
     if len(h):
         lo, hi = _interval_extremes(x[:, :-1, :], h)
-        out[:, :3] = np.maximum(out[:, :3], np.maximum(-lo, hi).max(axis=1))
+        out[:, :3] = np.maximum(out[:, :3], np.stack(
+            [np.maximum(-w.min(axis=1), u.max(axis=1))
+             for w, u in zip(lo, hi)], axis=1))
     out[:, 3] = np.abs(x[..., 4]).max(axis=1)
     return out
 
@@ -580,25 +723,165 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
                     targets=targets, method=method, candidates=tried)
 
 
-def _stops(old, t_s, bounds):
-    """Every joint's state at ``t_s`` (J, 5) and its snap-limited stop."""
-    x = old.evaluate(np.array([t_s]))[:, 0, :]
-    return x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
+class _Motion:
+    """
+    The old motion from the switch ``t_s`` on, evaluated once.
+
+    Its states at its own switching instants serve every candidate: the
+    stops (the state at ``t_s``), the headroom (its exact peaks) and the
+    checks of the superposed moves.  ``old.with_layer(layer)`` evaluates,
+    at any instant from ``t_s`` on, to ``old`` plus ``layer`` (the layer
+    is added last, after the parts of ``old`` in their order), so its
+    exact check needs the old motion only at the layer's switching
+    instants besides these: the instants and states :func:`check_bounds`
+    of the sum would use, for less work.
+    """
+
+    def __init__(self, old, t_s):
+        self.old = old
+        self.t = old.breakpoints(t_s)             # t[0] == t_s
+        self.x = old.evaluate(self.t)
+        # A Spliced reference adds a layer only after its switch.
+        self.additive = (not isinstance(old, Spliced)
+                         or (t_s >= old.switch
+                             and isinstance(old.tail, GoalReference)))
+
+    def check(self, items, delta, bounds, limits):
+        """
+        Whether each ``old`` plus a superposed move keeps the bounds.
+
+        ``items`` are ``(t_q, profile)``: the move ``ScaledLayer(
+        Sequence(0, [profile], [0], t_q), delta)`` added from ``t_q`` on.
+        All are checked at once: the old motion and every move are
+        evaluated once, on the union of the instants; each sum is then
+        checked on its own merged switching instants from its ``t_q`` on
+        (the instants and states :func:`check_bounds` of that sum would
+        use), the tables padded to one length by repeating their last
+        instant.  The moves' piece tables are built as their Sequence
+        would, without the objects.  Returns a list of bool.
+        """
+        if not self.additive:
+            return [check_bounds(
+                self.old.with_layer(_move_layer(t_q, prof, delta)), t_q,
+                bounds, limits)[0] for t_q, prof in items]
+        pieces = [tr._pieces(0.0, [(t_q, 0.0, prof)]) for t_q, prof in items]
+        if all(prof is items[0][1] for _, prof in items):
+            # One move from several instants: one table, and starts.
+            starts = np.stack([st for st, _ in pieces])
+            horner = np.broadcast_to(tr._horner(pieces[0][1])[:, None],
+                                     (8, len(items), len(pieces[0][1])))
+        else:
+            m = max(len(st) for st, _ in pieces)
+            starts = np.full((len(items), m), math.inf)
+            coef = np.zeros((len(items), m, 5))
+            for i, (st, tb) in enumerate(pieces):
+                starts[i, :len(st)] = st
+                coef[i, :len(st)] = tb
+            horner = tr._horner(coef)
+        searched = [st for st, _ in pieces]
+        t_q = np.array([t for t, _ in items])
+        ends = np.array(delta, dtype=float)
+        ratios = np.array([ends / prof.distance if prof.distance != 0.0
+                           else np.zeros_like(ends) for _, prof in items])
+        stop = np.array([[t + prof.duration] for t, prof in items])
+
+        def layers(t, lead_x, rows):
+            # ScaledLayer.evaluate of the moves ``rows``: (C, J, n, 5).
+            x = ratios[rows, :, None, None] * lead_x[:, None]
+            done = np.broadcast_to((t >= stop[rows])[:, None, :],
+                                   x.shape[:3])
+            x[done] = 0.0
+            x[..., 0] = np.where(done, ends[None, :, None], x[..., 0])
+            return x
+
+        # First the old motion's own instants, where its states are known:
+        # most moves that break a bound break it there (a necessary test
+        # of the check below, which it would make first).
+        rows = np.arange(len(items))
+        x = layers(self.t, tr._evaluate_stacked(searched, (starts, horner),
+                                                self.t), rows)
+        x += self.x[None]
+        mask = (self.t[None, :] >= t_q[:, None])[:, None, :, None]
+        top = np.where(mask, np.abs(x[..., 1:5]), 0.0).max(axis=(1, 2))
+        limit = np.array(bounds) * (1 + SLACK)
+        result = np.all(top <= limit, axis=1)
+        rows = np.flatnonzero(result)
+        if len(rows) == 0:
+            return [False] * len(items)
+        own = [np.unique(np.concatenate([self.t[self.t >= t_q[i]],
+                                         searched[i][1:]])) for i in rows]
+        if len(rows) == 1:
+            t = own[0][None]
+            lead_x = tr._evaluate(*pieces[rows[0]], own[0])[None]
+            old_x = self.old.evaluate(own[0])[None]
+        else:
+            grid, where = np.unique(np.concatenate(own), return_inverse=True)
+            n = max(len(t) for t in own)
+            cut = np.cumsum([len(t) for t in own])[:-1]
+            idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
+                            for i in np.split(where, cut)])
+            t = grid[idx]                                      # (C, n)
+            lead_x = tr._evaluate_stacked(
+                [searched[i] for i in rows], (starts[rows], horner[:, rows]),
+                grid)[np.arange(len(rows))[:, None], idx]
+            old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
+        x = layers(t, lead_x, rows)
+        x += old_x
+        result[rows] = _check_tables(t, x, bounds, limits)
+        return [bool(v) for v in result]
 
 
-def _stop_then_move(old, delta, t_s, earliest, bounds, grid, stopped):
-    """Candidate: every joint stops (snap-limited), then all move together."""
+def _move_layer(t_q, prof, delta):
+    """Return the superposed move of ``prof`` from ``t_q``, joints scaled."""
+    return ScaledLayer(tr.Sequence(0.0, [prof], [0.0], t_q), delta)
+
+
+def _stop_move(old, delta, t_s, earliest, bounds, grid, stopped):
+    """
+    Candidate 'stop': every joint stops (snap-limited), then all move together.
+
+    Returns the move's plan (``trajectory._phase_lead``) and the arrival;
+    the reference is built by :func:`_stop_then_move` only if it is
+    checked (a stop that arrives later than another candidate is not).
+    """
     x, stops = stopped
     t_stop = max(p.duration for p in stops)
     rest = x[:, 0] + np.array([p.distance for p in stops])
-    profs = tr.plan_phase_synchronized(
-        old.ends + delta - rest, bounds, duration=earliest - t_s - t_stop,
-        **grid)
+    move = tr._phase_lead(old.ends + delta - rest, bounds,
+                          earliest - t_s - t_stop, grid.get('ts'),
+                          grid.get('quantize', False))
+    return move, t_s + t_stop + move[2].duration
+
+
+def _stop_then_move(old, t_s, stopped, move):
+    """Build the reference of candidate 'stop' (:func:`_stop_move`)."""
+    x, stops = stopped
+    t_stop = max(p.duration for p in stops)
+    profs = tr._phase_copies(*move)
     seqs = [tr.Sequence(x[jj, 0], [stops[jj], profs[jj]],
                         [t_stop - stops[jj].duration, 0.0], t_s)
             for jj in range(len(x))]
     tail = GoalReference(tr.MultiJointReference(seqs))
-    return Spliced(old, t_s, tail), t_s + t_stop + profs[0].duration
+    return Spliced(old, t_s, tail)
+
+
+def _others_floor(t_s, old_end, earliest, later, lead, bounds):
+    """
+    Return a floor of every candidate's arrival but the stop's, unplanned.
+
+    The arrivals of _first_move's queue with the new move's duration
+    replaced by its :func:`~.trajectory.duration_floor` (every one is
+    monotone in it): 'immediate', 'headroom' (a move with tighter bounds
+    is no faster), 'deferred' from each of ``later``, and 'after'.
+    """
+    floor = tr.duration_floor(lead, *bounds)
+    least = earliest - t_s
+    out = min(max(old_end, t_s + max(floor, least)),          # immediate
+              max(t_s + floor, earliest),                      # headroom
+              max(old_end, old_end + max(floor, earliest - old_end)))
+    if len(later):
+        out = min(out, max(old_end, later[0] + floor))       # deferred
+    return out
 
 
 def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
@@ -606,70 +889,143 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     Plan the first point's move: (reference, begin, arrival, method, tried).
 
     The candidates of the module docstring are ordered by their arrival
-    (known before any check, but for 'headroom', whose arrival is bounded
-    below by the unconstrained move's) and checked exactly in that order;
-    the first feasible one is taken.  'after' is always feasible.
+    (known before any check, but for 'headroom' and 'stop', which wait
+    in line at a floor of theirs until planned, then take their turn) and
+    checked exactly in that order; the first feasible one is taken.
+    'after' is always feasible.  How little of this is done in the common
+    cases, with the same outcome: the module docstring.
     """
     old_end = max(old.motion_end, t_s)
     lead_ix = int(np.argmax(np.abs(delta)))
+    unlimited = limits is None or (np.all(np.isneginf(limits[0]))
+                                   and np.all(np.isposinf(limits[1])))
+
+    def stop_ok(move):
+        whole = _stop_then_move(old, t_s, stopped, move)
+        return whole, (_check_pieces(whole.tail.base, bounds) if unlimited
+                       else check_bounds(whole, t_s, bounds, limits)[0])
+
+    # Mostly the stop wins, and it is the first candidate checked when it
+    # arrives before any other could (their arrivals bounded below without
+    # planning the new move): then nothing else is planned or evaluated.
+    stop_move = checked_stop = None
+    if old.motion_end > t_s:
+        motion = _Motion(old, t_s)
+        x = motion.x[:, 0, :]
+        stopped = x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
+        later = motion.t[(motion.t > t_s) & (motion.t < old_end)]
+        if len(later) > MAX_DEFERRED:
+            later = later[np.linspace(0, len(later) - 1,
+                                      MAX_DEFERRED).astype(int)]
+        try:
+            stop_move = _stop_move(old, delta, t_s, earliest, bounds, grid,
+                                   stopped)
+        except (ValueError, RuntimeError):   # raised where it was due
+            stop_move = None
+        if (stop_move is not None
+                and stop_move[1] < _others_floor(t_s, old_end, earliest,
+                                                 later, delta[lead_ix],
+                                                 bounds)):
+            whole, checked_stop = stop_ok(stop_move[0])
+            if checked_stop:
+                return whole, t_s, stop_move[1], 'stop', 1
     lead = tr.plan(delta[lead_ix], *bounds, **grid)
 
-    def superposed(t_q, prof=lead):
+    def fitted(t_q, prof=lead):
+        # The superposed move from t_q (stretched to the earliest arrival)
+        # and its arrival.
         least = earliest - t_q
         if least > prof.duration:
             prof = tr._stretched(prof, float(least))
-        layer = ScaledLayer(tr.Sequence(0.0, [prof], [0.0], t_q), delta)
-        return (old.with_layer(layer), max(old_end, t_q + prof.duration))
+        return prof, max(old_end, t_q + prof.duration)
 
-    ref, arrive = superposed(t_s)
+    def superposed(t_q, prof):
+        return old.with_layer(_move_layer(t_q, prof, delta))
+
+    def arrival(t_q):
+        # fitted(t_q)'s arrival, without stretching.
+        least = earliest - t_q
+        return max(old_end, t_q + (float(least) if least > lead.duration
+                                   else lead.duration))
+
     if old.motion_end <= t_s:
-        return ref, t_s, arrive, 'rest', 0
-    queue = [(arrive, 0, 'immediate', t_s, ref)]
-    later = old.breakpoints(t_s)
-    later = later[(later > t_s) & (later < old_end)]
-    if len(later) > MAX_DEFERRED:
-        later = later[np.linspace(0, len(later) - 1,
-                                  MAX_DEFERRED).astype(int)]
+        prof, arrive = fitted(t_s)
+        return superposed(t_s, prof), t_s, arrive, 'rest', 0
+    queue = [(arrival(t_s), 0, 'immediate', t_s, None)]
     for t_q in later:
         queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
                       None))
-    ref, arrive = superposed(old_end)
-    queue.append((arrive, 4, 'after', old_end, ref))
-    # The stop's arrival is known only once its move is planned: it waits
-    # in line at a lower bound (the stops alone) until its turn comes.
-    stopped = _stops(old, t_s, bounds)
+    queue.append((arrival(old_end), 4, 'after', old_end, None))
+    # The stop's arrival is known only once its move is planned (done
+    # above, mostly): it waits in line at the stops' end until its turn.
     queue.append((t_s + max(p.duration for p in stopped[1]), 1, 'stop', t_s,
                   None))
+    # Mostly there is no headroom (the old motion uses its bounds): known
+    # now, the entry stays in line but adds nothing (nor stops a batch).
+    head = _headroom(motion, delta, bounds, arrival(old_end))
     queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
                   None))
     queue.sort(key=lambda c: (c[0], c[1]))
     tried = 0
+    fits, checked = {}, {}              # superposed moves; checks made
     while queue:
         arrive, rank, method, t_q, ref = queue.pop(0)
         if method == 'after':
-            return ref, t_q, arrive, method, tried + 1
+            return (superposed(t_q, fitted(t_q)[0]), t_q, arrive, method,
+                    tried + 1)
         if ref is None:
-            if method == 'deferred':
-                ref, arrive = superposed(t_q)
+            if method in ('immediate', 'deferred'):
+                ref, arrive = fits.get((method, t_q)) or fitted(t_q)
             else:
                 if method == 'stop':
-                    ref, arrive = _stop_then_move(old, delta, t_s, earliest,
-                                                  bounds, grid, stopped)
+                    ref, arrive = stop_move or _stop_move(
+                        old, delta, t_s, earliest, bounds, grid, stopped)
                 else:
-                    head = _headroom(old, delta, t_s, bounds)
                     if head is None:
                         continue
-                    ref, arrive = superposed(t_s, tr.plan(
-                        delta[lead_ix], *head, **grid))
+                    ref, arrive = fitted(t_s, tr.plan(delta[lead_ix], *head,
+                                                      **grid))
                 if queue and arrive > queue[0][0]:
                     # Its true arrival is later: back in line.
                     queue.append((arrive, rank, method, t_q, ref))
                     queue.sort(key=lambda c: (c[0], c[1]))
                     continue
         tried += 1
-        if check_bounds(ref, t_q if method != 'stop' else t_s, bounds,
-                        limits)[0]:
-            return ref, t_q, arrive, method, tried
+        if method == 'stop':
+            whole, ok = ((None, checked_stop) if checked_stop is not None
+                         else stop_ok(ref))
+        else:
+            if (method, t_q) not in checked:
+                # Check with it the superposed moves next in line (up to
+                # another kind): they cost little more together than one.
+                batch, bound = [(method, t_q, ref)], None
+                for key, rank, m, t_p, r in queue:
+                    if m == 'headroom' and head is None:
+                        continue
+                    if m == 'stop' and r is None:
+                        # Still at its floor: its arrival tells which of
+                        # the moves behind it come before it.
+                        if stop_move is None:
+                            break               # (it could not be planned)
+                        bound = (stop_move[1], 1)
+                        continue
+                    if (m not in ('immediate', 'deferred')
+                            or (bound is not None and (key, rank) >= bound)):
+                        break
+                    if (m, t_p) not in checked:
+                        if r is None:
+                            r = fits.get((m, t_p)) or fitted(t_p)
+                            fits[m, t_p] = r
+                            r = r[0]
+                        batch.append((m, t_p, r))
+                oks = motion.check([b[1:] for b in batch], delta, bounds,
+                                   limits)
+                checked.update(((m, t_p), v)
+                               for (m, t_p, _), v in zip(batch, oks))
+            ok = checked[method, t_q]
+            whole = superposed(t_q, ref) if ok else None
+        if ok:
+            return whole, t_q, arrive, method, tried
     raise GoalRejected('no feasible first move')        # not reached
 
 
@@ -678,13 +1034,32 @@ def arrive_floor(t_s, lead, earliest):
     return max(t_s + lead.duration, earliest)
 
 
-def _headroom(old, delta, t_s, bounds):
-    """Bounds the lead joint's move may use on top of the old motion."""
+def _headroom(motion, delta, bounds, latest=math.inf):
+    """
+    Bounds the lead joint's move may use on top of the old motion.
+
+    None when there is no room, or when even the room at the switching
+    instants would not let the move arrive by ``latest`` (the arrival of
+    'after', always feasible): the candidate cannot be chosen then.
+    """
     ratio = np.abs(delta) / max(np.max(np.abs(delta)), 1e-300)
     moving = ratio > 0
     if not np.any(moving):
         return None
-    room = np.array(bounds) - _peaks_from(old, t_s)        # (J, 4)
+    # The peaks at the switching instants first: they bound the exact ones
+    # from below, so no room there is no room at all, and the move within
+    # the exact room is no faster than within this one.  A motion that
+    # uses its bounds leaves rounding-level room: a move that would take
+    # for ever (the common case, decided without the exact peaks).
+    at = np.abs(motion.x[..., 1:5]).max(axis=1)
+    room = np.array(bounds) - at
+    head = np.min(room[moving] / ratio[moving, None], axis=0)
+    if not np.all(head > 0):
+        return None
+    if (motion.t[0] + tr.duration_floor(np.max(np.abs(delta)), *head)
+            > latest):
+        return None
+    room = np.array(bounds) - _peaks(motion.t, motion.x)    # (J, 4)
     head = np.min(room[moving] / ratio[moving, None], axis=0)
     return tuple(head) if np.all(head > 0) else None
 

@@ -102,6 +102,8 @@ segment's (see ``_nudged``).
 """
 
 from dataclasses import dataclass, field
+import functools
+import itertools
 import math
 
 import numpy as np
@@ -136,27 +138,91 @@ def _nudged(t):
     return t + 4 * np.spacing(np.abs(t))
 
 
-def _evaluate(starts, table, t):
+def _horner(table):
+    """
+    Per piece ``[c0, c1, c2, c3, c4, c2/2, c3/2, c3/6]``, shape (8, ...).
+
+    ``table`` (..., 5) is a piece table (rows ``[p0, v0, a0, j0, snap]``):
+    the constants of :func:`_evaluate`'s Horner steps, component first so
+    that one gather serves them all.
+    """
+    c = np.moveaxis(table, -1, 0)
+    return np.concatenate([c, c[2:3] / 2, c[3:4] / 2, c[3:4] / 6])
+
+
+def _quartic(h, tau):
+    """
+    Return the states from gathered Horner constants ``h`` (8, ...) at ``tau``.
+
+    The arithmetic of the expanded quartic ``c0 + tau (c1 + tau (c2/2 +
+    tau (c3/6 + tau c4/24)))`` and its derivatives, step for step (only
+    ``tau c4`` is formed once), so the same bits.
+    """
+    c0, c1, c2, c3, c4, c2h, c3h, c3s = h
+    tc4 = tau * c4
+    out = np.empty(np.shape(tau) + (ORDER + 1,))
+    out[..., 4] = c4
+    out[..., 3] = c3 + tc4
+    out[..., 2] = c2 + tau * (c3 + tc4 / 2)
+    out[..., 1] = c1 + tau * (c2 + tau * (c3h + tc4 / 6))
+    out[..., 0] = c0 + tau * (c1 + tau * (c2h + tau * (c3s + tc4 / 24)))
+    return out
+
+
+def _evaluate(starts, table, t, horner=None):
     """
     Evaluate a piece table: the quartic of each time's piece (Horner).
 
     ``starts`` (P,) are the piece start times, the first ``-inf``;
     ``table`` (P, 5) holds each piece's ``[p0, v0, a0, j0, snap]`` at its
-    start.  Returns ``[r, r', r'', r''', r'''']``, shape ``t.shape + (5,)``.
+    start (``horner``: its :func:`_horner`, if at hand).  Returns ``[r,
+    r', r'', r''', r'''']``, shape ``t.shape + (5,)``.
     """
     t = np.asarray(t, dtype=float)
     idx = np.searchsorted(starts, _nudged(t), side='right') - 1
     idx = np.maximum(idx, 0)
-    c = table[idx]
+    h = (_horner(table) if horner is None else horner)[:, idx]
     tau = np.where(idx > 0, t - starts[idx], 0.0)
-    out = np.empty(t.shape + (ORDER + 1,))
-    out[..., 4] = c[..., 4]
-    out[..., 3] = c[..., 3] + tau * c[..., 4]
-    out[..., 2] = c[..., 2] + tau * (c[..., 3] + tau * c[..., 4] / 2)
-    out[..., 1] = c[..., 1] + tau * (c[..., 2] + tau * (
-        c[..., 3] / 2 + tau * c[..., 4] / 6))
-    out[..., 0] = c[..., 0] + tau * (c[..., 1] + tau * (
-        c[..., 2] / 2 + tau * (c[..., 3] / 6 + tau * c[..., 4] / 24)))
+    return _quartic(h, tau)
+
+
+def _evaluate_stacked(searched, stacked, t):
+    """
+    :func:`_evaluate` for J piece tables at once, shape (J, ..., 5).
+
+    ``searched`` holds each table's own start times (searched one by
+    one, so each time finds the very piece it finds alone); ``stacked``
+    the tables padded to one length: ``(J, P)`` starts and their
+    :func:`_horner` constants ``(8, J, P)``.  The arithmetic is
+    :func:`_evaluate`'s, so the result is bit for bit the stack of the
+    single evaluations.
+    """
+    t = np.asarray(t, dtype=float)
+    tn = _nudged(t)
+    idx = np.stack([st.searchsorted(tn, side='right') for st in searched])
+    idx = np.maximum(idx - 1, 0)
+    starts, horner = stacked
+    jj = np.arange(len(searched)).reshape((-1,) + (1,) * t.ndim)
+    tau = np.where(idx > 0, t - starts[jj, idx], 0.0)
+    return _quartic(horner[:, jj, idx], tau)
+
+
+def _resting(t, motion_end):
+    """Whether every (finite) time of ``t`` is at or after ``motion_end``."""
+    return bool(t.size) and t.min() >= motion_end and t.max() < math.inf
+
+
+def _rest_states(last, t):
+    """
+    :func:`_evaluate` at times after every move: the last pieces, (J, ..., 5).
+
+    ``last`` (J, 5) holds each joint's last piece, a hold ``[r, 0, 0, 0,
+    0]``; at a time ``tau >= 0`` after its start the quartic is ``r +
+    tau * 0`` and zero derivatives, which is what this returns without
+    the search and the Horner steps (the same bits).
+    """
+    out = np.zeros((len(last),) + t.shape + (ORDER + 1,))
+    out[..., 0] = (last[:, 0] + 0.0).reshape((-1,) + (1,) * t.ndim)
     return out
 
 
@@ -166,19 +232,28 @@ def _pieces(start, moves):
 
     One piece per segment of every move, plus a hold piece before the first
     move and after each, so evaluation is one search and one quartic
-    whatever the number of moves.
+    whatever the number of moves.  (Filled in place: it is built for every
+    joint of every planned or preempting move.)
     """
-    starts = [np.array([-math.inf])]
-    coef = [np.array([[start, 0.0, 0.0, 0.0, 0.0]])]
-    for t0, pos, prof in moves:
-        if prof.duration > 0:
-            starts.append(t0 + prof._starts[:-1])
-            c = prof._coef.copy()
-            c[:, 0] = pos + c[:, 0]
-            coef.append(c)
-        starts.append(np.array([t0 + prof.duration]))
-        coef.append(np.array([[pos + prof.distance, 0.0, 0.0, 0.0, 0.0]]))
-    return np.concatenate(starts), np.concatenate(coef)
+    moves = [(t0, pos, prof, prof.duration) for t0, pos, prof in moves]
+    n = 1 + sum((len(prof._coef) if dur > 0 else 0) + 1
+                for _, _, prof, dur in moves)
+    starts = np.empty(n)
+    coef = np.zeros((n, ORDER + 1))
+    starts[0] = -math.inf
+    coef[0, 0] = start
+    i = 1
+    for t0, pos, prof, dur in moves:
+        if dur > 0:
+            m = len(prof._coef)
+            np.add(t0, prof._starts[:-1], out=starts[i:i + m])
+            coef[i:i + m] = prof._coef
+            coef[i:i + m, 0] += pos
+            i += m
+        starts[i] = t0 + dur
+        coef[i, 0] = pos + prof.distance
+        i += 1
+    return starts, coef
 
 
 def _end(segs):
@@ -210,17 +285,23 @@ def _mirror(half):
     return _clean(half + [(-s, h) for s, h in reversed(half)])
 
 
-def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
-    """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
-    coef = np.zeros((len(segs), 5))
+def _coefficient_rows(segs, state=(0.0, 0.0, 0.0, 0.0)):
+    """Start state ``(r, r', r'', r''', snap)`` of each segment, and the end."""
+    rows = []
     x, v, a, jk = state
-    for i, (s, h) in enumerate(segs):
-        coef[i] = x, v, a, jk, s
+    for s, h in segs:
+        rows.append((x, v, a, jk, s))
         x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
         v += h * (a + h * (jk / 2 + h * s / 6))
         a += h * (jk + h * s / 2)
         jk += h * s
-    return coef, (x, v, a, jk)
+    return rows, (x, v, a, jk)
+
+
+def _coefficients(segs, state=(0.0, 0.0, 0.0, 0.0)):
+    """Start state ``[r, r', r'', r''', snap]`` of each segment, (n, 5)."""
+    rows, end = _coefficient_rows(segs, state)
+    return np.array(rows, dtype=float).reshape(-1, 5), end
 
 
 def _extremes(coef, durations):
@@ -230,23 +311,28 @@ def _extremes(coef, durations):
     Returns ``{'v': (min, max), 'a': ..., 'j': ...}``.  Within a segment
     r''' is linear, r'' has its extremum where r''' = 0 and r' where
     r'' = 0 (closed-form roots), so checking those instants and the ends
-    is exact.
+    is exact.  (One loop over plain floats: it runs for every candidate
+    of every plan.)
     """
-    lo = {'v': 0.0, 'a': 0.0, 'j': 0.0}
-    hi = {'v': 0.0, 'a': 0.0, 'j': 0.0}
-
-    def put(key, value):
-        lo[key] = min(lo[key], value)
-        hi[key] = max(hi[key], value)
-
+    vlo = vhi = alo = ahi = jlo = jhi = 0.0
+    if isinstance(coef, np.ndarray):
+        coef = coef.tolist()
     for (_, v0, a0, j0, s), h in zip(coef, durations):
-        put('j', j0)
-        put('j', j0 + s * h)
-        times = [h]
+        for x in (j0, j0 + s * h):
+            if x < jlo:
+                jlo = x
+            if x > jhi:
+                jhi = x
         if s != 0.0 and 0.0 < -j0 / s < h:
-            times.append(-j0 / s)
+            times = (h, -j0 / s)
+        else:
+            times = (h,)
         for t in times:
-            put('a', a0 + t * (j0 + t * s / 2))
+            x = a0 + t * (j0 + t * s / 2)
+            if x < alo:
+                alo = x
+            if x > ahi:
+                ahi = x
         times = [h]
         if s != 0.0:
             disc = j0 * j0 - 2 * s * a0
@@ -257,8 +343,12 @@ def _extremes(coef, durations):
         elif j0 != 0.0 and 0.0 < -a0 / j0 < h:
             times.append(-a0 / j0)
         for t in times:
-            put('v', v0 + t * (a0 + t * (j0 / 2 + t * s / 6)))
-    return {k: (lo[k], hi[k]) for k in lo}
+            x = v0 + t * (a0 + t * (j0 / 2 + t * s / 6))
+            if x < vlo:
+                vlo = x
+            if x > vhi:
+                vhi = x
+    return {'v': (vlo, vhi), 'a': (alo, ahi), 'j': (jlo, jhi)}
 
 
 def _valid(segs, p, v, a, j, d):
@@ -266,10 +356,11 @@ def _valid(segs, p, v, a, j, d):
     if not segs:
         return p == 0.0
     durations = [h for _, h in segs]
-    coef, (x, ve, ae, je) = _coefficients(segs)
-    if np.max(np.abs(coef[:, 4])) > d * (1 + _TOL):
-        return False
-    ext = _extremes(coef, durations)
+    rows, (x, ve, ae, je) = _coefficient_rows(segs)
+    snaps = [abs(s) for s, _ in segs]
+    if all(s == s for s in snaps) and max(snaps) > d * (1 + _TOL):
+        return False                 # (NaN snaps fall through, as before)
+    ext = _extremes(rows, durations)
     for key, bound in (('v', v), ('a', a), ('j', j)):
         if max(-ext[key][0], ext[key][1]) > bound * (1 + _TOL):
             return False
@@ -369,6 +460,34 @@ def _grow(f, start):
     return None
 
 
+def _touch_end(sigma, rho, a, j, d):
+    """
+    Return ``_end(_touch_half(sigma, rho, a, j, d))[:2]``: r and r' at T/2.
+
+    The same arithmetic, without the segment lists (Newton calls it a
+    dozen times a plan).
+    """
+    if sigma <= a:                                    # _split
+        apk, hold = sigma, 0.0
+    else:
+        apk, hold = a, (sigma - a) / j
+    if apk <= 0.0:
+        return 0.0, 0.0
+    c = 0.5 + rho - rho * rho / 2
+    k = min(math.sqrt(apk * d / c), j)
+    h2 = max(apk - c * k * k / d, 0.0) / k
+    j1 = min(math.sqrt(apk * d), j)                   # _positive_lobe
+    x = vel = acc = jk = 0.0
+    for s, h in ((d, j1 / d), (0.0, max(apk / j1 - j1 / d, 0.0)),
+                 (-d, j1 / d), (0.0, hold), (-d, k / d), (0.0, h2),
+                 (d, rho * k / d)):
+        x += h * (vel + h * (acc / 2 + h * (jk / 6 + h * s / 24)))
+        vel += h * (acc + h * (jk / 2 + h * s / 6))
+        acc += h * (jk + h * s / 2)
+        jk += h * s
+    return x, vel
+
+
 def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
     """
     Solve the 'touch' half by Newton in ``(sigma, rho)``, or None.
@@ -377,35 +496,67 @@ def _touch_newton(p, v, a, j, d, s0, x0, s1, x1):
     between the family's ends (``rho = 0``: ``s0``, offset ``x0 < 0``;
     ``rho = 1``: ``s1``, ``x1 >= 0``).  None when it does not converge to
     rounding inside ``0 <= rho <= 1``; the caller then uses nested roots.
+    (On plain floats but for the 2x2 solve: the same arithmetic as on
+    2-vectors, for a fraction of the cost.)
     """
     half = p / 2
     w = -x0 / (x1 - x0)
-    z = np.array([s0 + w * (s1 - s0), w])
-    scale = np.array([v, half])
+    z0, z1 = s0 + w * (s1 - s0), w
 
-    def f(z):
-        x, vel = _end(_touch_half(z[0], z[1], a, j, d))[:2]
-        return np.array([vel - v, x - half]) / scale
+    def f(z0, z1):
+        x, vel = _touch_end(z0, z1, a, j, d)
+        return (vel - v) / v, (x - half) / half
 
-    fz = f(z)
+    f0, f1 = f(z0, z1)
     for _ in range(30):
-        if np.max(np.abs(fz)) <= 4 * _EPS:
-            return _touch_half(z[0], z[1], a, j, d)
-        h = np.array([1e-7 * z[0], 1e-7])
-        jac = np.empty((2, 2))
-        for i in range(2):
-            dz = np.zeros(2)
-            dz[i] = h[i] if z[i] + h[i] <= (1.0 if i else np.inf) else -h[i]
-            jac[:, i] = (f(z + dz) - fz) / dz[i]
+        if abs(f0) <= 4 * _EPS and abs(f1) <= 4 * _EPS:
+            return _touch_half(z0, z1, a, j, d)
+        h0, h1 = 1e-7 * z0, 1e-7
+        d0 = h0 if z0 + h0 <= np.inf else -h0
+        g0, g1 = f(z0 + d0, z1 + 0.0)
+        d1 = h1 if z1 + h1 <= 1.0 else -h1
+        e0, e1 = f(z0 + 0.0, z1 + d1)
+        jac = np.array([[(g0 - f0) / d0, (e0 - f0) / d1],
+                        [(g1 - f1) / d0, (e1 - f1) / d1]])
         try:
-            step = np.linalg.solve(jac, -fz)
+            step = np.linalg.solve(jac, np.array([-f0, -f1]))
         except np.linalg.LinAlgError:
             return None
-        z = z + step
-        if not (z[0] > 0.0 and 0.0 <= z[1] <= 1.0):
+        z0, z1 = z0 + step[0], z1 + step[1]
+        if not (z0 > 0.0 and 0.0 <= z1 <= 1.0):
             return None
-        fz = f(z)
+        f0, f1 = f(z0, z1)
     return None
+
+
+@functools.lru_cache(maxsize=64)
+def _free_top(v, a, j, d):
+    """
+    Return where the 'free' family reaches the velocity bound: (sigma, r(T/2)).
+
+    Independent of the distance, so computed once per bound set (a
+    robot plans every goal with the same bounds); None when the family
+    never reaches ``v``.
+    """
+    def free_v(sigma):
+        return _end(_free_half(sigma, a, j, d))[1] - v
+
+    top = _grow(free_v, a)
+    if top is None:
+        return None
+    sigma_top = _root(free_v, 0.0, top)
+    return sigma_top, _end(_free_half(sigma_top, a, j, d))[0]
+
+
+@functools.lru_cache(maxsize=64)
+def _touch_top(v, a, j, d, sigma_top):
+    """Return the 'touch' family at ``rho = 1``: (sigma, r(T/2)), per bound set."""
+    def fv(s):
+        return _end(_touch_half(s, 1.0, a, j, d))[1] - v
+
+    top = _grow(fv, sigma_top)
+    sigma_one = _root(fv, 0.0, top)
+    return sigma_one, _end(_touch_half(sigma_one, 1.0, a, j, d))[0]
 
 
 def _optimal_halves(p, v, a, j, d):
@@ -413,21 +564,20 @@ def _optimal_halves(p, v, a, j, d):
     Candidate first halves ``(structure, segments)`` for a distance p > 0.
 
     See the module docstring.  A family whose equations have no solution
-    in its range is skipped; the caller validates what is returned.
+    in its range is skipped; the caller validates what is returned.  The
+    roots that do not depend on ``p`` (where a family reaches ``v``) are
+    cached per bound set: the same floats as solving them again.
     """
     half = p / 2
-
-    def free_v(sigma):
-        return _end(_free_half(sigma, a, j, d))[1] - v
 
     def free_x(sigma):
         return _end(_free_half(sigma, a, j, d))[0] - half
 
-    top = _grow(free_v, a)
-    if top is None:
+    found = _free_top(v, a, j, d)
+    if found is None:
         return []
-    sigma_top = _root(free_v, 0.0, top)    # the free family reaches v
-    if free_x(sigma_top) >= 0.0:
+    sigma_top, x_top = found               # the free family reaches v
+    if x_top - half >= 0.0:
         return [('free', _free_half(_root(free_x, 0.0, sigma_top),
                                     a, j, d))]
     out = []
@@ -442,11 +592,11 @@ def _optimal_halves(p, v, a, j, d):
         return _end(_touch_half(sigma_of(rho), rho, a, j, d))[0] - half
 
     try:
-        sigma_one = sigma_of(1.0)
-        full = _end(_touch_half(sigma_one, 1.0, a, j, d))[0] - half
+        sigma_one, x_one = _touch_top(v, a, j, d, sigma_top)
+        full = x_one - half
         if full >= 0.0:
-            touch = _touch_newton(p, v, a, j, d, sigma_top,
-                                  free_x(sigma_top), sigma_one, full)
+            touch = _touch_newton(p, v, a, j, d, sigma_top, x_top - half,
+                                  sigma_one, full)
             if touch is None:               # safe, slower: nested roots
                 rho = _root(touch_x, 0.0, 1.0)
                 touch = _touch_half(sigma_of(rho), rho, a, j, d)
@@ -540,7 +690,11 @@ class Profile:
     @property
     def duration(self):
         """Total time [s]: the sum of the segment durations."""
-        return float(self._starts[-1])
+        d = self.__dict__.get('_duration')
+        if d is None:                    # read often while planning goals
+            d = float(self._starts[-1])
+            object.__setattr__(self, '_duration', d)
+        return d
 
     @property
     def snap(self):
@@ -584,7 +738,17 @@ class Profile:
         out : ndarray, shape (..., 5)
 
         """
-        return _evaluate(*self._table, t)
+        return _evaluate(*self._piece_table(), t)
+
+    def _piece_table(self):
+        """Return the piece table of the move alone, built on first use."""
+        table = self._table
+        if isinstance(table, tuple):
+            return table
+        table = (_pieces(0.0, [(0.0, 0.0, self)]) if table is None
+                 else table.build())
+        object.__setattr__(self, '_table', table)
+        return table
 
 
 def _make(distance, bounds, segs, structure, ts=None, phases=None,
@@ -599,7 +763,7 @@ def _make(distance, bounds, segs, structure, ts=None, phases=None,
     sign = -1.0 if distance < 0 else 1.0
     segs = [(sign * s, h) for s, h in segs]
     durations = tuple(float(h) for _, h in segs)
-    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    starts = np.array([0.0, *itertools.accumulate(durations)])  # = cumsum
     if duration is not None and len(segs):
         starts[-1] = duration
     coef, _ = _coefficients(segs)
@@ -608,12 +772,15 @@ def _make(distance, bounds, segs, structure, ts=None, phases=None,
                    snaps=tuple(float(s) for s, _ in segs),
                    structure=structure, ts=ts, phases=phases,
                    _starts=starts, _coef=coef.reshape(-1, 5))
-    object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
     return prof
 
 
 def _candidates(p, v, a, j, d, ts, quantize):
-    """List the valid whole moves ``(structure, segments)`` for p > 0."""
+    """
+    List the whole moves ``(structure, segments)`` for p > 0, unchecked.
+
+    The caller validates (:func:`_valid`) only those that would win.
+    """
     out = []
     for name, half in _optimal_halves(p, v, a, j, d):
         if quantize:
@@ -622,9 +789,7 @@ def _candidates(p, v, a, j, d, ts, quantize):
             half = _quantized_half(half, p, ts)
             if half is None:
                 continue
-        segs = _mirror(half)
-        if _valid(segs, p, v, a, j, d):
-            out.append((name, segs))
+        out.append((name, _mirror(half)))
     return out
 
 
@@ -681,7 +846,9 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     length = sum(h for _, h in segs)
     for name, cand in _candidates(q, v, a, j, d, ts, quantize):
         total = sum(h for _, h in cand)
-        if total < length * (1 - 1e-12):  # ties: the 15-segment profile
+        # Ties: the 15-segment profile (a candidate that would not win
+        # need not be validated).
+        if total < length * (1 - 1e-12) and _valid(cand, q, v, a, j, d):
             best, length = (name, cand, None), total
     if best[2] is None:
         return _make(p, bounds, best[1], best[0], ts)
@@ -733,15 +900,17 @@ class Sequence:
         self.offsets = np.array(offsets)
         self.duration = t
         self.end = pos
+        self._horner = None               # built on first evaluation
+        self._motion_end = (float(self.move_starts[-1]
+                                  + self.profiles[-1].duration)
+                            if self.profiles else -math.inf)
         self._pieces = _pieces(self.start, list(zip(
             self.move_starts, self.offsets, self.profiles)))
 
     @property
     def motion_end(self):
         """End of the last move [s] (``-inf`` without moves): at rest after."""
-        if not self.profiles:
-            return -math.inf
-        return float(self.move_starts[-1] + self.profiles[-1].duration)
+        return self._motion_end
 
     @property
     def breakpoints(self):
@@ -771,7 +940,12 @@ class Sequence:
         Vectorised: one ``searchsorted`` over the piece table and a Horner
         evaluation of the quartic of each point's piece.
         """
-        return _evaluate(*self._pieces, t)
+        t = np.asarray(t, dtype=float)
+        if _resting(t, self.motion_end):
+            return _rest_states(self._pieces[1][-1:], t)[0]
+        if self._horner is None:
+            self._horner = _horner(self._pieces[1])
+        return _evaluate(*self._pieces, t, self._horner)
 
 
 def _dwells(dwell, count):
@@ -837,6 +1011,7 @@ class MultiJointReference:
         if not self.sequences:
             raise ConfigurationError('at least one joint is required')
         self.duration = max(s.duration for s in self.sequences)
+        self._stack = None
 
     @property
     def joints(self):
@@ -844,8 +1019,42 @@ class MultiJointReference:
         return len(self.sequences)
 
     def evaluate(self, t):
-        """Exact states of every joint, shape (J, ..., 5)."""
-        return np.stack([s.evaluate(t) for s in self.sequences])
+        """
+        Exact states of every joint, shape (J, ..., 5).
+
+        One search per joint, then one Horner evaluation for all joints
+        over their stacked piece tables (bit for bit each sequence's own
+        :meth:`Sequence.evaluate`).
+        """
+        if len(self.sequences) == 1:
+            return self.sequences[0].evaluate(t)[None]
+        t = np.asarray(t, dtype=float)
+        if _resting(t, self.motion_end):
+            return _rest_states(self._stacked()[2], t)
+        stack = self._stacked()
+        return _evaluate_stacked([s._pieces[0] for s in self.sequences],
+                                 (stack[0], stack[3]), t)
+
+    def _stacked(self):
+        """
+        Piece tables of all joints, padded to one length.
+
+        Returns the starts (J, P), the coefficients (J, P, 5), each
+        joint's last piece (J, 5) (its rest after its moves) and the
+        :func:`_horner` constants (8, J, P).
+        """
+        if self._stack is None:
+            tables = [s._pieces for s in self.sequences]
+            n = max(len(st) for st, _ in tables)
+            starts = np.full((len(tables), n), math.inf)
+            coef = np.zeros((len(tables), n, ORDER + 1))
+            for i, (st, tb) in enumerate(tables):
+                starts[i, :len(st)] = st
+                coef[i, :len(st)] = tb
+            self._stack = (starts, coef,
+                           np.array([tb[-1] for _, tb in tables]),
+                           _horner(coef))
+        return self._stack
 
     @property
     def motion_end(self):
@@ -863,6 +1072,28 @@ class MultiJointReference:
         if all(a is b for a, b in zip(seqs, self.sequences)):
             return self
         return MultiJointReference(seqs)
+
+
+def duration_floor(distance, v, a, j, d):
+    """
+    Return a lower bound of ``plan(distance, v, a, j, d).duration``, closed form.
+
+    Any rest-to-rest move that keeps some of the bounds takes at least
+    the time-optimal move under those bounds alone: ``p/v + v/a`` (or
+    ``2 sqrt(p/a)`` when ``v`` is not reached) under the velocity and
+    acceleration bounds, ``(32 p/j)^(1/3)`` under the jerk bound (bang-bang
+    jerk) and ``(384 p/d)^(1/4)`` under the snap bound (the Chebyshev
+    pattern of the module docstring).  The largest of them, less 1e-6
+    relative for the planner's validation slack (1e-12) and rounding, is
+    a floor for every profile :func:`plan` returns, quantised or not.
+    Used to order preemption candidates before planning them.
+    """
+    p = abs(float(distance))
+    if p == 0.0:
+        return 0.0
+    t_va = p / v + v / a if p * a >= v * v else 2.0 * math.sqrt(p / a)
+    return (1 - 1e-6) * max(t_va, (32.0 * p / j) ** (1 / 3),
+                            (384.0 * p / d) ** 0.25)
 
 
 def _stretched(prof, duration):
@@ -897,16 +1128,26 @@ def scaled(prof, distance):
     # From rest every coefficient is linear in the distance: scale the
     # tables (no re-integration), and hold exactly ``distance`` after.
     k = float(distance) / prof.distance
-    starts, table = prof._table
-    table = table * k
-    table[-1] = [float(distance), 0.0, 0.0, 0.0, 0.0]
-    out = Profile(distance=float(distance), bounds=prof.bounds,
-                  durations=prof.durations,
-                  snaps=tuple(s * k for s in prof.snaps),
-                  structure=prof.structure + ' (scaled)', ts=prof.ts,
-                  _starts=prof._starts, _coef=prof._coef * k)
-    object.__setattr__(out, '_table', (starts, table))
-    return out
+    return Profile(distance=float(distance), bounds=prof.bounds,
+                   durations=prof.durations,
+                   snaps=tuple(s * k for s in prof.snaps),
+                   structure=prof.structure + ' (scaled)', ts=prof.ts,
+                   _starts=prof._starts, _coef=prof._coef * k,
+                   _table=_Scaled(prof, k, float(distance)))
+
+
+class _Scaled:
+    """A scaled profile's own piece table, built on first use (scaled())."""
+
+    def __init__(self, prof, k, distance):
+        self.prof, self.k, self.distance = prof, k, distance
+
+    def build(self):
+        """Return the table: the original's, times k, at rest at the end."""
+        starts, table = self.prof._piece_table()
+        table = table * self.k
+        table[-1] = [self.distance, 0.0, 0.0, 0.0, 0.0]
+        return starts, table
 
 
 def _s_curve(p, a, j, d):
@@ -957,7 +1198,7 @@ def stop(state, v, a, j, d):
         ``'stop'``.
 
     """
-    v0, a0, j0 = (float(x) for x in state)
+    v0, a0, j0 = np.asarray(state, dtype=float).tolist()
     segs = []
     if a0 != 0.0 or j0 != 0.0:
         sw = a0 + j0 * abs(j0) / (2 * d)
@@ -976,12 +1217,11 @@ def stop(state, v, a, j, d):
     segs = [(s, h) for s, h in segs if h > 0.0]
     coef, (x, _, _, _) = _coefficients(segs, (0.0, v0, a0, j0))
     durations = tuple(float(h) for _, h in segs)
-    starts = np.concatenate([[0.0], np.cumsum(durations)])
+    starts = np.array([0.0, *itertools.accumulate(durations)])  # = cumsum
     prof = Profile(distance=float(x), bounds=(v, a, j, d),
                    durations=durations,
                    snaps=tuple(float(s) for s, _ in segs), structure='stop',
                    _starts=starts, _coef=coef.reshape(-1, 5))
-    object.__setattr__(prof, '_table', _pieces(0.0, [(0.0, 0.0, prof)]))
     return prof
 
 
@@ -1028,6 +1268,12 @@ def plan_phase_synchronized(distances, bounds, duration=None, ts=None,
         One per joint, all of the same duration.
 
     """
+    return _phase_copies(*_phase_lead(distances, bounds, duration, ts,
+                                      quantize))
+
+
+def _phase_lead(distances, bounds, duration, ts, quantize):
+    """:func:`plan_phase_synchronized`'s one plan: (distances, lead, profile)."""
     distances = np.array([float(p) for p in distances])
     if not len(distances):
         raise ConfigurationError('distances must not be empty')
@@ -1035,6 +1281,11 @@ def plan_phase_synchronized(distances, bounds, duration=None, ts=None,
     prof = plan(distances[lead], *bounds, ts=ts, quantize=quantize)
     if duration is not None and duration > prof.duration:
         prof = _stretched(prof, float(duration))
+    return distances, lead, prof
+
+
+def _phase_copies(distances, lead, prof):
+    """:func:`plan_phase_synchronized`'s profiles from :func:`_phase_lead`."""
     if prof.distance == 0.0:
         return [prof] * len(distances)
     return [prof if i == lead else scaled(prof, p)
