@@ -133,7 +133,7 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
 
 def floor(domain, samples=2000):
     """
-    The rclpy floor: two nodes in one process ping-pong a JointState.
+    Measure the rclpy floor: two nodes in one process ping-pong a message.
 
     Per sample one message each way and nothing else (no numerics, no
     checks): what one delivery costs here [us per message], the price of

@@ -59,8 +59,8 @@ def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
     with b:
         b.watcher.create_subscription(
             JointState, 'joint_states',
-            lambda m: seen.append(itf.index_of(itf.stamp_ns(m.header.stamp),
-                                               5_000_000)), DATA_QOS)
+            lambda m: seen.append((itf.epoch_of(m), itf.index_of(
+                itf.stamp_ns(m.header.stamp), 5_000_000))), DATA_QOS)
         b.watcher.create_subscription(
             DiagnosticArray, '/diagnostics',
             lambda m: reports.update({s.hardware_id: {
@@ -84,7 +84,12 @@ def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
         assert len(seen) - n_after > 300      # ~200 Hz again
         assert len(seen) > k0
         assert int(float(reports['/plant_simulator_node']['missed'])) > 0
-    ks = sorted(set(seen))
+    # This run's plant only (its epoch: the last message's).  A clean-clone
+    # CI run once saw a sample index near 0 among this run's (about 3.6e11
+    # on the wall clock): most likely a lockstep writer of an earlier test
+    # on a reused domain id; not found yet.
+    ours = seen[-1][0]
+    ks = sorted(set(k for epoch, k in seen if epoch == ours))
     gaps = sum(b - a - 1 for a, b in zip(ks, ks[1:]) if b > a + 1)
     # What the plant says it missed (its summary line at the stop, which
     # covers the whole run) includes every sample a subscriber never got.
