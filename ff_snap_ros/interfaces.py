@@ -78,6 +78,8 @@ controller trajectory (trajectory_msgs/JointTrajectory)
 """
 
 import array
+import functools
+import hashlib
 import math
 import re
 import uuid
@@ -94,7 +96,8 @@ from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
     'COMPACT_HEADER', 'FINE_FIELDS', 'FINE_TYPE_NAMES', 'FINE_TYPES',
-    'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_of', 'fine_layout',
+    'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_id', 'epoch_of',
+    'fine_layout',
     'fine_periods', 'index_of', 'name_permutation', 'set_epoch',
     'pack_command', 'pack_controller_trajectory',
     'pack_fine', 'pack_hardware_state', 'pack_joint_values', 'pack_reference', 'period_ns',
@@ -151,8 +154,8 @@ def epoch_of(msg):
     """
     Return a loop message's epoch id ('' if none).
 
-    ``header.frame_id``; a compact fine-grid message carries it in its
-    header values (:data:`COMPACT_HEADER`).
+    ``header.frame_id`` (as :func:`epoch_id`); a compact fine-grid message
+    carries it in its header values (:data:`COMPACT_HEADER`).
     """
     if isinstance(msg, Float64MultiArray):
         data = msg.data
@@ -163,7 +166,7 @@ def epoch_of(msg):
                 0 <= number < 16 ** _EPOCH_DIGITS):
             return ''                  # unpack_fine refuses the message
         return _epoch_text(number)
-    return msg.header.frame_id
+    return epoch_id(msg.header.frame_id)
 
 
 def set_epoch(msg, epoch):
@@ -420,17 +423,25 @@ def fine_layout(name):
     return name
 
 
+@functools.lru_cache(maxsize=256)
+def epoch_id(text):
+    """
+    Return the epoch id that a message's epoch text stands for.
+
+    The nodes' ids (12 lower-case hexadecimal digits) and '' stand for
+    themselves.  Any other ``frame_id`` (a foreign writer's, e.g.
+    ``base_link`` on a robot's ``joint_states``) stands for the first 12
+    hexadecimal digits of its SHA-1, so that both fine-grid layouts carry
+    it and every comparison of epochs agrees (:func:`epoch_of`).
+    """
+    if not text or _EPOCH_ID.fullmatch(text):
+        return text
+    return hashlib.sha1(text.encode('utf-8', 'surrogatepass')).hexdigest()[
+        :_EPOCH_DIGITS]
+
+
 def _epoch_number(epoch):
-    if not epoch:
-        return 0.0
-    try:
-        if not _EPOCH_ID.fullmatch(epoch):
-            raise ValueError
-        return float(int(epoch, 16))
-    except (TypeError, ValueError):
-        raise ValueError('a compact fine-grid message carries an epoch id of'
-                         ' %d lower-case hexadecimal digits (or none), got %r'
-                         % (_EPOCH_DIGITS, epoch)) from None
+    return float(int(epoch_id(epoch), 16)) if epoch else 0.0
 
 
 def _epoch_text(number):

@@ -56,6 +56,7 @@ atomically, so the JSON's presence means the bag is complete on disk.
 import argparse
 import importlib
 import json
+import math
 import os
 import re
 import shutil
@@ -1033,8 +1034,15 @@ def _fine_grid(msg, joints, ts_ns, n):
         if len(dims) != 4 or len(msg.data) < itf.COMPACT_HEADER or \
                 not dims[2].label.startswith('joint:'):
             raise ValueError('not a compact fine-grid message')
-        return (joints or dims[2].label[len('joint:'):].split(','),
-                ts_ns or int(msg.data[1]), n or int(dims[1].size))
+        step = msg.data[1]
+        if not (math.isfinite(step) and step == int(step) and step > 0):
+            raise ValueError('compact fine-grid message without a valid Ts')
+        ts_ns, n = ts_ns or int(step), n or int(dims[1].size)
+        if n < 1 or ts_ns % n:
+            raise ValueError('compact fine-grid message: %d points do not '
+                             'divide Ts = %d ns' % (n, ts_ns))
+        return (joints or dims[2].label[len('joint:'):].split(','), ts_ns,
+                n)
     joints = joints or list(msg.joint_names)
     if n is None:
         raise ValueError('the trajectory layout needs the substeps in the '
@@ -1047,7 +1055,7 @@ def _fine_grid(msg, joints, ts_ns, n):
     return joints, ts_ns, n
 
 
-def bag_to_npz(bag, npz_path=None, block=4096):
+def bag_to_npz(bag, npz_path=None, block=4096, last=None):
     """
     Convert a recorded run into the NPZ schema of :mod:`ff_snap_ros.records`.
 
@@ -1059,6 +1067,10 @@ def bag_to_npz(bag, npz_path=None, block=4096):
     whole run.  Topics are matched by their last name component.  Joints,
     Ts and N come from the bag's ``custom_data``
     (:func:`loop_custom_data`), else from the first fine-grid message.
+
+    ``last``: the run's last sample index (the logger's): periods after it
+    that are in the bag (a fine-grid message carries several periods, and
+    the run may end inside one) are left out.
 
     Memory stays bounded: rows are spooled to temporary files and the NPZ
     members are written block by block.  A truncated bag is converted up
@@ -1123,7 +1135,8 @@ def bag_to_npz(bag, npz_path=None, block=4096):
                              'output_fine' % bag)
         ref, ref_at = rows['reference_fine'].finish()
         out, out_at = rows['output_fine'].finish()
-        ks = np.array(sorted(k for k in ref_at if k in out_at), dtype=int)
+        ks = np.array(sorted(k for k in ref_at if k in out_at and (
+            last is None or k <= last)), dtype=int)
         if not ks.size:
             raise ValueError('%s has no period with both reference_fine and '
                              'output_fine' % bag)

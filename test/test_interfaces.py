@@ -129,9 +129,14 @@ def test_compact_layout_is_labelled():
                     ('joint:a,b', 2, 2), ('field:position', 1, 1)]
     assert msg.layout.data_offset == itf.COMPACT_HEADER
     assert list(msg.data[:3]) == [5.0, TS_NS, 0.0]
-    with pytest.raises(ValueError, match='12 lower-case'):
-        itf.pack_fine(NAMES, 5, TS_NS, H_NS, np.zeros((20, 2)), 'compact',
-                      'run-1')
+    # A foreign frame_id (a robot's joint_states) stands for one id in both
+    # layouts, so that epochs compare equal across them.
+    foreign = itf.pack_fine(NAMES, 5, TS_NS, H_NS, np.zeros((20, 2)),
+                            'compact', 'base_link')
+    state = itf.set_epoch(itf.pack_joint_values(NAMES, 5, TS_NS, [0, 0]),
+                          'base_link')
+    assert itf.epoch_of(foreign) == itf.epoch_of(state) != ''
+    assert len(itf.epoch_of(foreign)) == 12
 
 
 def test_packer_batches_whole_periods_of_one_epoch():

@@ -188,3 +188,59 @@ def test_a_run_never_overwrites_another(ros, executor, tmp_path):
     first = json.loads((tmp_path / 'same.json').read_text())
     second = json.loads((tmp_path / 'same-1.json').read_text())
     assert first['first_index'] == 0 and second['first_index'] == 10
+
+
+def test_reference_sent_ahead_is_replaced_when_it_restarts(ros, tmp_path):
+    """trajectory_node ~/reset: its grids sent ahead are taken back."""
+    ctx, _ = ros
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(tmp_path)),
+        Parameter('plot', value=False)])
+    epoch = 'ab' * 6
+
+    def ref(k0, periods, offset):
+        r = np.concatenate([signal(k)[0] for k in range(k0, k0 + periods)])
+        x = np.stack([r + offset, np.ones_like(r), np.zeros_like(r)], 1)
+        return itf.pack_fine(JOINTS, k0, TS_NS, H_NS, x[:, None], 'compact',
+                             epoch)
+
+    def out(k):
+        return itf.pack_fine(JOINTS, k, TS_NS, H_NS, signal(k)[1][:, None],
+                             'compact', epoch)
+    node._on_ref_fine(ref(0, 8, 0.0))             # sent ahead: 0 .. 7
+    for k in range(3):
+        node._on_out_fine(out(k))
+    node._on_ref_fine(ref(0, 8, 0.0))             # a replay: refused
+    assert node.counters and node.complete == 3
+    rejected = node.rejected
+    node._on_ref_fine(ref(5, 8, 1.0))             # restarted at 5
+    assert node.reference_restarts == 1 and node.rejected == rejected
+    for k in range(3, 13):
+        node._on_out_fine(out(k))
+    assert node.complete == 13
+    # Periods 5 on are paired with the new reference (offset by 1).
+    assert node.summary.result()['all']['max'] > 0.5
+    node.destroy_node()
+
+
+def test_a_run_ending_inside_a_batch_keeps_its_own_periods(ros, tmp_path):
+    """The NPZ holds the run's periods, not the rest of the last batch."""
+    ctx, _ = ros
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(tmp_path)),
+        Parameter('run_name', value='short'), Parameter('samples', value=10),
+        Parameter('npz', value=True), Parameter('plot', value=False)])
+    r = np.concatenate([signal(k)[0] for k in range(16)])
+    y = np.concatenate([signal(k)[1] for k in range(16)])
+    x = np.stack([r, np.ones_like(r), np.zeros_like(r)], 1)[:, None]
+    node._on_ref_fine(itf.pack_fine(JOINTS, 0, TS_NS, H_NS, x, 'compact'))
+    for k0 in (0, 8):
+        node._on_out_fine(itf.pack_fine(
+            JOINTS, k0, TS_NS, H_NS, y[k0 * N:(k0 + 8) * N, None], 'compact'))
+    assert node.complete == 10
+    node.shutdown()
+    data = records.load_run(tmp_path / 'short.npz')
+    assert data['k'].size == 10 and data['e_fine'].shape == (1, 10 * N)
+    node.destroy_node()

@@ -83,9 +83,9 @@ FINE = (
           '(trajectory_msgs/JointTrajectory, self-describing); writer and '
           'readers must agree (docs/interfaces.md).'),
     Param('fine_batch', paper.FINE_BATCH, 'Whole periods per fine-grid '
-          'message (trajectory_node: at most its preview); the logger sees '
-          'a period up to this many periods later [periods].', low=1,
-          high=1000),
+          'message (at most stamp_window, which readers allow per '
+          'message); the logger sees a period up to this many periods '
+          'later [periods].', low=1, high=1000),
 )
 
 
@@ -120,6 +120,12 @@ class LoopNode(Node):
                     raise ValueError('ts must be a whole number of substeps '
                                      'ns')
                 self.fine_layout = itf.fine_layout(self.params['fine_layout'])
+                if self.params['fine_batch'] > self.params['stamp_window']:
+                    raise ValueError(
+                        'fine_batch (%d) must not exceed stamp_window (%d): '
+                        'a reader refuses a message of more periods'
+                        % (self.params['fine_batch'],
+                           self.params['stamp_window']))
                 self.fine_type = itf.FINE_TYPES[self.fine_layout]
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None

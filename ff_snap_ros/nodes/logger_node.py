@@ -183,6 +183,7 @@ class LoggerNode(LoopNode):
         self._closing = []           # threads writing finished runs
         self.received = 0
         self.after_run = 0
+        self.reference_restarts = 0
         self.runs = 0
         self.writer = None
         self._ref_epoch = None
@@ -277,6 +278,7 @@ class LoggerNode(LoopNode):
             return []
         self._emit_error(self._err.flush())
         job = dict(writer=self.writer, base=self.base, name=self.run_name,
+                   last=self.last,
                    envelope=self.envelope, complete=self.complete,
                    summary=self.run_summary(final and not light),
                    final=final,
@@ -303,7 +305,8 @@ class LoggerNode(LoopNode):
             paths.append(writer.bag.path)
             if job['npz'] and job['complete']:
                 paths.append(recording.bag_to_npz(writer.bag.path,
-                                                  base + '.npz'))
+                                                  base + '.npz',
+                                                  last=job['last']))
             if job['complete'] and job['plot']:
                 try:
                     t, e, ph = job['envelope'].curves()
@@ -373,11 +376,39 @@ class LoggerNode(LoopNode):
                 not self.within('reference_fine', vals[:, :, 0],
                                 'position_limit') or \
                 not self.within('reference_fine', vals[:, :, 1:],
-                                'derivative_limit') or \
-                not self._fresh('reference_fine', k, periods):
+                                'derivative_limit'):
+            return
+        self._reference_restart(k, vals)
+        if not self._fresh('reference_fine', k, periods):
             return
         self._record('reference_fine', msg)
         self._take(self.ref, k, vals)          # (N, J, 3) per period
+
+    def _reference_restart(self, k, vals):
+        """
+        Take back grids trajectory_node sent ahead if its reference restarted.
+
+        It sends a period's grid as soon as it is final, ahead of the loop;
+        a ``~/reset`` of trajectory_node (same epoch) restarts the reference
+        at its next sample, below what it had sent.  Periods from k on that
+        are not paired yet are then replaced by the new ones (counted as
+        ``reference_restarts``).  The same values again are a replay, and
+        stay refused by :meth:`_fresh`.
+        """
+        last = self._last.get('reference_fine')
+        if last is None or k > last or (self.last is not None and
+                                        k <= self.last):
+            return
+        n = self.substeps
+        old = [self.ref.get(k + i) for i in range(last - k + 1)]
+        if all(o is not None and np.array_equal(o, vals[i * n:(i + 1) * n])
+               for i, o in enumerate(old) if i * n < len(vals)):
+            return                            # a replay: _fresh refuses it
+        self.reference_restarts += 1
+        self._last['reference_fine'] = k - 1
+        self.get_logger().info(
+            'reference_fine restarted at period %d (grids sent ahead up to %d'
+            ' replaced)' % (k, last), throttle_duration_sec=1.0)
 
     def _on_out_fine(self, msg):
         try:
@@ -479,6 +510,11 @@ class LoggerNode(LoopNode):
 
     def _period(self, k, ref, out):
         """Both halves of period k are in: e(t), summary, bag, envelope."""
+        if self.finished:
+            # After the run's last period (the rest of a batch, or periods
+            # while the last values are still on their way): not the run's.
+            self.after_run += 1
+            return
         e = (ref[:, :, 0] - out).T             # (J, N)
         try:
             self.summary.update(e, velocity=ref[:, :, 1].T,
@@ -548,7 +584,8 @@ class LoggerNode(LoopNode):
     def diagnostic_values(self):
         """Return the recording's figures: periods, drops, queue."""
         out = dict(periods=self.complete, unpaired=self.unpaired,
-                   after_run=self.after_run, run=self.run_name)
+                   after_run=self.after_run, run=self.run_name,
+                   reference_restarts=self.reference_restarts)
         if self.writer is not None:
             stats = self.writer.stats()
             out.update(queued=stats['queued'], dropped=stats['dropped'],

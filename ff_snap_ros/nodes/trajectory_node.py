@@ -18,9 +18,10 @@ trajectory_node: publishes the snap-limited reference with preview.
 Topics (relative, remappable)
     ``reference`` (out, JointTrajectory): samples ``k .. k + preview``.
     ``reference_fine`` (out, the fine-grid layout ``fine_layout``): exact
-    r, r', r'' on the fine grid (for the logger), sent ahead in batches of
-    ``fine_batch`` periods (at most preview + 1: a period is final once its
-    sample is published).
+    r, r', r'' on the fine grid (for the logger), sent ahead in messages
+    of up to ``fine_batch`` periods, as far as the last published sample
+    (a period is final once its sample is published): up to ``preview +
+    reference_batch - 1`` periods ahead.
     ``joint_states`` (in, JointState): the measurement, in
     ``sync:=measurement`` mode only (the lockstep handshake).
     ``goal`` (in, JointTrajectory): a runtime goal, the type
