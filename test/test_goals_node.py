@@ -204,3 +204,64 @@ def test_bad_goals_are_rejected_and_the_motion_goes_on(domain_id):
         ex.shutdown()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('goal_frame,shift', [(4, 0.0), (1, 0.0025)])
+def test_a_goal_changes_nothing_before_its_switch(domain_id, goal_frame,
+                                                  shift):
+    """
+    Fine grids and samples before the switch are the pre-goal reference's.
+
+    With goal_frame > 1 or a time shift the switch comes after the first
+    instant still to evaluate; an earlier goal's layer that ends in between
+    must not be folded into its end position there.
+    """
+    from ff_snap_ros import interfaces as itf
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = TrajectoryNode(context=ctx, parameter_overrides=[
+            Parameter(k, value=v) for k, v in dict(
+                joints=['a', 'b'], moves=[0.02, -0.02], scale=[1.0, -3.0],
+                start=[0.1, 0.0], v=0.5, a=20.0, j=2000.0, d=4e5,
+                dwell=0.05, start_delay=0.01, sync='measurement', preview=6,
+                goal_frame=goal_frame, time_shift=shift).items()])
+        fine = []
+        node.pub_fine.publish = fine.append
+        plans = []
+        plan_goal = gl.plan_goal
+
+        def spy(reference, goal, t_s, *args, **kw):
+            plans.append((reference, t_s, node.published))
+            return plan_goal(reference, goal, t_s, *args, **kw)
+        gl.plan_goal = spy
+        try:
+            rng = np.random.default_rng(3)
+            for k in range(150):
+                if rng.random() < 0.25:
+                    node._on_goal(goal_msg(['a', 'b'], [
+                        0.1 + rng.uniform(-0.03, 0.03),
+                        rng.uniform(-0.01, 0.01)]))
+                node.tick(k)
+        finally:
+            gl.plan_goal = plan_goal
+        assert len(plans) >= 10
+        grids = {}
+        for m in fine:
+            k0, v = itf.unpack_fine(m, ['a', 'b'], 5_000_000, 250_000, 3)
+            for i in range(len(v) // 20):
+                grids[k0 + i] = v[i * 20:(i + 1) * 20]
+        checked = 0
+        for old, t_s, published in plans:
+            for k, v in grids.items():
+                t = (k - node.epoch) * node.ts + node._fine_offsets
+                sel = t < t_s
+                if k <= published or not sel.any():
+                    continue            # sent before the goal, or after
+                want = np.transpose(old.evaluate(t[sel]), (1, 0, 2))[..., :3]
+                np.testing.assert_allclose(v[sel], want, rtol=0, atol=1e-12)
+                checked += 1
+        assert checked > 0
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

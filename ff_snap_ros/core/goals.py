@@ -254,19 +254,23 @@ class GoalReference:
         pts = np.concatenate(parts + [[t_from]])
         return np.unique(pts[pts >= t_from])
 
-    def truncated(self, t_s):
+    def truncated(self, t_s, fold=None):
         """
         Return the motion left if nothing new begins at or after ``t_s``.
 
-        Moves in progress are kept; layers that have ended by ``t_s`` are
+        Moves in progress are kept; layers that have ended by ``fold``
+        (default ``t_s``: the earliest instant that is still evaluated) are
         folded into the offset (their end positions), so the number of
-        layers stays bounded by the goals still moving.
+        layers stays bounded by the goals still moving.  A layer that ends
+        between ``fold`` and ``t_s`` is kept: folded, it would read as its
+        end position at instants before its end that are still to come.
         """
+        fold = t_s if fold is None else min(float(fold), t_s)
         offset = self.offset.copy()
         layers = []
         for layer in self.layers:
             cut = layer.truncated(t_s)
-            if cut.motion_end <= t_s:
+            if cut.motion_end <= fold:
                 offset = offset + cut.ends
             else:
                 layers.append(cut)
@@ -335,9 +339,9 @@ class Spliced:
                 [head, self.tail.breakpoints(self.switch)]))
         return self.tail.breakpoints(t_from)
 
-    def truncated(self, t_s):
+    def truncated(self, t_s, fold=None):
         """See :meth:`GoalReference.truncated` (``t_s`` >= the switch)."""
-        return Spliced(self.head, self.switch, self.tail.truncated(t_s))
+        return Spliced(self.head, self.switch, self.tail.truncated(t_s, fold))
 
     def with_layer(self, layer):
         """Return this reference plus one more layer (after the switch)."""
@@ -660,7 +664,7 @@ def _check_inputs(goal, current, bounds, limits):
 
 
 def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
-              quantize=False):
+              quantize=False, keep=None):
     """
     Plan a goal that takes effect at ``t_s`` (module docstring).
 
@@ -680,6 +684,10 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
     ts, quantize
         Whole-sample segments for the moves (see ``trajectory.plan``);
         stops and stretched moves are not quantised.
+    keep : float, optional
+        The first instant still to be evaluated (default ``t_s``): the
+        reference keeps every part that moves after it unchanged before
+        the switch (:meth:`GoalReference.truncated`).
 
     Returns
     -------
@@ -692,7 +700,7 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
 
     """
     bounds = tuple(float(b) for b in bounds)
-    old = reference.truncated(t_s)
+    old = reference.truncated(t_s, keep)
     current = old.ends
     targets = _check_inputs(goal, current, bounds, limits)
     try:

@@ -440,12 +440,18 @@ class TrajectoryNode(LoopNode):
         p = {n: self.get_parameter(n).value for n in
              ('v', 'a', 'j', 'd', 'position_min', 'position_max',
               'quantize')}
+        # The first instant still to evaluate: nothing before it is needed,
+        # and nothing from it on may change before the switch.
+        keep = (self.last_tick + 1 - self.epoch) * self.ts
+        keep = min(keep, (self.published + 1 - self.epoch) * self.ts
+                   + self.time_shift)
         t0 = time.perf_counter()
         try:
             plan = gl.plan_goal(self.reference, goal, k_rel * self.ts,
                                 (p['v'], p['a'], p['j'], p['d']),
                                 (p['position_min'], p['position_max']),
-                                ts=self.ts, quantize=p['quantize'])
+                                ts=self.ts, quantize=p['quantize'],
+                                keep=keep)
         except GoalRejected as exc:
             self._reject_goal(gid, str(exc))
             return
@@ -456,10 +462,6 @@ class TrajectoryNode(LoopNode):
                               % (plan.end - plan.switch, MAX_DURATION))
             return
         planning = time.perf_counter() - t0
-        # Nothing before the first instant still to evaluate is needed.
-        keep = (self.last_tick + 1 - self.epoch) * self.ts
-        keep = min(keep, (self.published + 1 - self.epoch) * self.ts
-                   + self.time_shift)
         self.reference = plan.reference.forget_before(keep)
         self._accepted += 1
         self._publish_goals(self.goals.accept(gid, self._now_ns(), plan),
