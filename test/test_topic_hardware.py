@@ -164,6 +164,8 @@ def test_plugin_commands_drive_the_plant_and_states_match_the_core(
     assert len(phases) > 5                       # not on our sample grid
     k_last = node.engine.plant.k
     expect = replay(node, k_last)
+    run_scale = np.max([np.abs(v).max(axis=1) for v in expect.values()],
+                       axis=0)[:, None]
     checked = 0
     for msg in states:
         # The shape the plugin's read() needs: every field, one finite
@@ -181,7 +183,10 @@ def test_plugin_commands_drive_the_plant_and_states_match_the_core(
             continue
         got = np.array([[read['%s/%s' % (j, f)] for j in JOINTS]
                         for f in ('position', 'velocity', 'effort')])
-        scale = np.abs(expect[k]).max(axis=1, keepdims=True) + 1e-300
+        # Relative to each field's scale over the run: a velocity near
+        # rest (6.7e-7) once differed by 8.7e-19, the rounding of a state
+        # whose scale is that of the whole move.
+        scale = run_scale + 1e-300
         assert np.all(np.abs(got - expect[k]) <= 1e-12 * scale), (
             k, got, expect[k])
         checked += 1
