@@ -88,7 +88,7 @@ def message_pool(j, rng, raw):
     """Make BLOCK periods of the loop's seven messages, as received."""
     joints = ['joint%d' % (i + 1) for i in range(j)]
     ref, out, per_k = synthetic(j, 0, rng)
-    ref_p = itf.FinePacker(joints, TS_NS, H_NS, N)
+    ref_p = itf.FinePacker(joints, TS_NS, H_NS)
     pool = []
     for i in range(BLOCK):
         e = ref[i, :, :, 0] - out[i]                         # (N, J)

@@ -161,11 +161,7 @@ def epoch_of(msg):
         data = msg.data
         if len(data) < COMPACT_HEADER:
             return ''
-        number = data[2]
-        if not (math.isfinite(number) and number == int(number) and
-                0 <= number < 16 ** _EPOCH_DIGITS):
-            return ''                  # unpack_fine refuses the message
-        return _epoch_text(number)
+        return _epoch_text(data[2]) or ''  # unpack_fine refuses a bad one
     return epoch_id(msg.header.frame_id)
 
 
@@ -445,8 +441,17 @@ def _epoch_number(epoch):
 
 
 def _epoch_text(number):
+    """Return the epoch id of a compact header's number; None if invalid."""
+    if not (math.isfinite(number) and number == int(number) and
+            0 <= number < 16 ** _EPOCH_DIGITS):
+        return None
     number = int(number)
     return '%012x' % number if number else ''
+
+
+def _compact_dims(periods, n, j, d):
+    """Sizes and strides of the compact layout's four dimensions."""
+    return (periods, n, j, d), (periods * n * j * d, n * j * d, j * d, d)
 
 
 def _compact_labels(names, fields):
@@ -487,8 +492,7 @@ def pack_fine(names, index, ts_ns, h_ns, values, layout='trajectory',
     if fine_layout(layout) == 'compact':
         periods = n_pts // n
         msg = Float64MultiArray()
-        sizes = (periods, n, j, d)
-        strides = (periods * n * j * d, n * j * d, j * d, d)
+        sizes, strides = _compact_dims(periods, n, j, d)
         msg.layout.dim = [MultiArrayDimension(label=lab, size=s, stride=st)
                           for lab, s, st in zip(_compact_labels(names, d),
                                                 sizes, strides)]
@@ -528,11 +532,9 @@ class FinePacker:
     (at the end of a run).
     """
 
-    def __init__(self, names, ts_ns, h_ns, substeps, layout='trajectory',
-                 batch=1):
+    def __init__(self, names, ts_ns, h_ns, layout='trajectory', batch=1):
         self.names = list(names)
         self.ts_ns, self.h_ns = int(ts_ns), int(h_ns)
-        self.substeps = int(substeps)
         self.layout = fine_layout(layout)
         if int(batch) < 1:
             raise ValueError('fine_batch must be >= 1, got %r' % (batch,))
@@ -545,11 +547,6 @@ class FinePacker:
         """Return one message of whole periods from ``index`` (no batching)."""
         return pack_fine(self.names, index, self.ts_ns, self.h_ns, values,
                          self.layout, epoch)
-
-    @property
-    def pending(self):
-        """Return the number of periods waiting for their message."""
-        return len(self._rows)
 
     def add(self, index, values, epoch=''):
         """
@@ -651,8 +648,7 @@ def _unpack_fine_compact(msg, names, ts_ns, n, periods, derivatives):
     d = int(dims[3].size)
     sizes = tuple(int(x.size) for x in dims)
     strides = tuple(int(x.stride) for x in dims)
-    want = (periods, n, j, d)
-    if sizes != want or strides != (periods * n * j * d, n * j * d, j * d, d) \
+    if (sizes, strides) != _compact_dims(periods, n, j, d) \
             or not derivatives <= d <= 3:
         raise InterfaceError('compact fine-grid message: sizes %s and strides'
                              ' %s do not describe (P, %d points, %d joints, '
@@ -681,8 +677,7 @@ def _unpack_fine_compact(msg, names, ts_ns, n, periods, derivatives):
         raise InterfaceError('compact fine-grid message is for Ts = %r ns, '
                              'not %d' % (step, ts_ns))
     if not (math.isfinite(k0) and k0 == int(k0) and abs(k0) < _EXACT and
-            math.isfinite(epoch) and epoch == int(epoch) and
-            0 <= epoch < 16 ** _EPOCH_DIGITS):
+            _epoch_text(epoch) is not None):
         raise InterfaceError('compact fine-grid header must hold a whole '
                              'sample index and epoch, got %r, %r'
                              % (k0, epoch))

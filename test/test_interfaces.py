@@ -91,7 +91,7 @@ def test_fine_round_trip_packer_and_derivatives():
     k, got = itf.unpack_fine(msg, NAMES, TS_NS, H_NS)
     assert k == 4
     np.testing.assert_array_equal(got, vals[:, :, 0])
-    packer = itf.FinePacker(NAMES, TS_NS, H_NS, 20)
+    packer = itf.FinePacker(NAMES, TS_NS, H_NS)
     (msg,) = packer.add(9, vals)
     k, got = itf.unpack_fine(msg, ['b', 'a'], TS_NS, H_NS, derivatives=3)
     assert k == 9
@@ -140,7 +140,7 @@ def test_compact_layout_is_labelled():
 
 
 def test_packer_batches_whole_periods_of_one_epoch():
-    packer = itf.FinePacker(NAMES, TS_NS, H_NS, 20, 'compact', batch=4)
+    packer = itf.FinePacker(NAMES, TS_NS, H_NS, 'compact', batch=4)
     one = np.zeros((20, 2))
     msgs = []
     for k in range(6):

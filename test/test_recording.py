@@ -62,7 +62,7 @@ def make_run(periods=40, k0=1000, seed=0):
 
 def loop_messages(run):
     """(topic, message) of every period, in the loop's order."""
-    fine = itf.FinePacker(JOINTS, TS_NS, H_NS, N)
+    fine = itf.FinePacker(JOINTS, TS_NS, H_NS)
     for i, k in enumerate(run['k']):
         yield '/ns/reference_fine', fine.pack(
             k, np.transpose(run['ref'][i], (0, 2, 1)))

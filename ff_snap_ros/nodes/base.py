@@ -291,6 +291,11 @@ class LoopNode(Node):
                                    for k, v in extra.items()))
         return '%s: %s' % (self.get_name(), '; '.join(parts))
 
+    def fine_packer_for(self):
+        """Return a fine-grid stream in this node's layout and batch."""
+        return itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
+                              self.fine_layout, self.params['fine_batch'])
+
     def on_shutdown(self):
         """Flush what the node holds (override; called once at stop)."""
 

@@ -176,9 +176,7 @@ class LoggerNode(LoopNode):
                                                'tracking_error', DATA_QOS)
         self.pub_rms = self.create_publisher(JointState,
                                              'tracking_error_rms', DATA_QOS)
-        self._err = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                                   self.substeps, self.fine_layout,
-                                   self.params['fine_batch'])
+        self._err = self.fine_packer_for()
         self.saved = []
         self._closing = []           # threads writing finished runs
         self.received = 0

@@ -203,9 +203,7 @@ class PlantSimulatorNode(LoopNode):
                 Float64MultiArray, 'effort_command', self._on_command,
                 DATA_QOS if p['command_transient_local'] else INPUT_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
-        self.fine_packer = itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                                          self.substeps, self.fine_layout,
-                                          p['fine_batch'])
+        self.fine_packer = self.fine_packer_for()
         self.steps = 0
         self.engine = ENGINES[self.mode](self)
         self.get_logger().info('plant: %d joints, %s, %s'
