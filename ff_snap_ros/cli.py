@@ -30,13 +30,14 @@ from ff_snap_ros.core import loop
 from ff_snap_ros.core import methods
 from ff_snap_ros.core import metrics
 
-__all__ = ['basis_table_main', 'bode_main', 'compare', 'demo_main']
+__all__ = ['basis_table_main', 'bode_main', 'compare', 'demo_main',
+           'max_relative_difference', 'summary_of']
 
 KEYS = ('rms', 'max', 'rms_on_sample', 'rms_intersample',
         'rms_acceleration', 'rms_constant_velocity', 'rms_settling')
 
 
-def _summary_all_joints(data_or_result):
+def summary_of(data_or_result):
     """Metrics of every joint from a run record or an offline result."""
     if isinstance(data_or_result, dict):
         s = metrics.summarize(data_or_result['t_fine'],
@@ -90,7 +91,7 @@ def compare(setup, methods=methods.NAMES, processes=False, out='.',
                                 / wall))
         timing[method] = (wall, setup.samples * setup.ts)
         recs[method] = records.load_run(os.path.join(out, method + '.npz'))
-        ros[method] = _summary_all_joints(recs[method])
+        ros[method] = summary_of(recs[method])
         offline[method] = loop.run_method(
             setup, method, theta=theta).summary()
     return ros, offline, recs, timing

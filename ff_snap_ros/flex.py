@@ -37,19 +37,13 @@ import re
 import numpy as np
 
 from ff_snap_ros import records
-from ff_snap_ros.cli import max_relative_difference
+from ff_snap_ros.cli import max_relative_difference, summary_of
 from ff_snap_ros.core import feedforward as ffm
-from ff_snap_ros.core import ilc, loop, methods, metrics
+from ff_snap_ros.core import ilc, loop, methods
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.tuner import learn, RosTrials
 
 __all__ = ['over_ros', 'plot', 'run_member', 'transfer_over_ros']
-
-
-def _summary(rec):
-    """Metrics of a logger record (all joints)."""
-    return metrics.summarize(rec['t_fine'], rec['e_fine'],
-                             int(rec['substeps']), rec['phase'])
 
 
 def _slug(name):
@@ -86,7 +80,7 @@ def run_member(member, method, thetas, out, orders=ffm.DEFAULT_ORDERS,
     got = []
     with RosTrials(member, method, orders, out, processes, domain_id) as rt:
         for th in thetas:
-            ros = _summary(rt.run(th))
+            ros = summary_of(rt.run(th))
             off = loop.run_method(member, method, theta=th,
                                   orders=orders).summary()
             got.append(dict(rms=float(ros['all']['rms']),
