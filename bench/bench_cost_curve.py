@@ -33,7 +33,6 @@ import time
 sys.path.insert(0, os.path.dirname(__file__))
 from bench_loop import offline, run  # noqa: E402
 from common import machine, md_table, write_json  # noqa: E402
-from ff_snap_ros import bringup  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 
 JOINTS = (1, 2, 6, 16)
@@ -43,18 +42,9 @@ LENGTHS = (1, 11, 108)
 
 def tenths(setup, domain):
     """Speed per tenth of one in-process run (flatness); a list."""
-    import tempfile
     marks = []
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=tempfile.mkdtemp())
-    for c in cfgs:
-        if c.exe == 'logger_node':
-            c.params['samples'] = 0
-    with bringup.Bringup(cfgs, processes=False, domain_id=domain) as b:
-        b.wait_for_graph(60)
-        b.reset()
-        b.run(setup.samples, timeout=3600,
-              progress=lambda n, total: marks.append((time.perf_counter(),
-                                                      n)))
+    run(setup, False, domain, progress=lambda n, total: marks.append(
+        (time.perf_counter(), n)))
     out = []
     step = setup.samples / 10
     for i in range(1, 10):

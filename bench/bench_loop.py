@@ -87,12 +87,13 @@ def offline(setup, method='mr', repeat=3):
 
 
 def run(setup, processes, domain_id, layout='compact', executor='events',
-        method='mr'):
+        method='mr', progress=None):
     """
     Run the lockstep ROS loop once; return its figures (a dict).
 
     ``rt_factor`` (simulated s / wall s), ``us_per_sample`` and the median
-    y -> u round trip of the plant [us].
+    y -> u round trip of the plant [us].  ``progress(n, samples)`` is
+    called about every 0.5 s of the run (``Bringup.run``).
     """
     out = tempfile.mkdtemp()
     fine_layout, fine_batch, reference_batch = LAYOUTS[layout]
@@ -108,7 +109,7 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
         b.wait_for_graph(60)
         b.reset()
         SPENT.clear()
-        wall = b.run(setup.samples)
+        wall = b.run(setup.samples, timeout=3600, progress=progress)
         spent = dict(SPENT)
         b.spin_until(lambda: False, 0.5)      # the last messages
         b.call('/logger_node/save', timeout=120)
