@@ -215,3 +215,28 @@ def test_far_future_measurements_refused_and_the_node_lives(ros, executor):
     drive(executor, probe, got, 5, 10)             # the stream goes on
     assert max(len(m.points) for m in got) <= 1 + 6
     assert max(received_samples(got)) == 14 + 6
+
+
+def test_a_foreign_frame_id_on_the_measurement_is_served(ros):
+    """A robot's joint_states (frame_id 'base_link') drives the node."""
+    ctx, _ = ros
+    node = TrajectoryNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in dict(
+            PARAMS, fine_layout='compact', fine_batch=4).items()])
+    fine = []
+    node.pub_fine.publish = fine.append
+    for k, frame in enumerate(['0123456789ab', 'base_link', 'base_link']):
+        msg = itf.pack_joint_values(['a', 'b'], 1000 + k, TS_NS, [0.0, 0.0])
+        msg.header.frame_id = frame
+        node._on_measurement(msg)
+    assert node.last_tick == 1002
+    assert {itf.epoch_of(m) for m in fine[1:]} == {itf.epoch_id('base_link')}
+    node.destroy_node()
+
+
+def test_fine_batch_beyond_stamp_window_is_refused_at_start(ros):
+    from ff_snap_ros.core.errors import ConfigurationError
+    ctx, _ = ros
+    with pytest.raises(ConfigurationError, match='must not exceed'):
+        TrajectoryNode(context=ctx, parameter_overrides=[
+            Parameter('fine_batch', value=300)])
