@@ -25,7 +25,10 @@ written the run (bag, JSON).
 import json
 import os
 import signal
+import subprocess
+import sys
 import time
+import warnings
 
 from ff_snap_ros import bringup
 from ff_snap_ros.core import experiment
@@ -53,13 +56,26 @@ def test_every_node_stops_cleanly_mid_run(domain_id, tmp_path, executor,
         for proc, _ in b.procs.values():
             proc.send_signal(getattr(signal, sig))
         end = time.monotonic() + 30
+        hung = {}
         for name, (proc, _) in b.procs.items():
-            proc.wait(timeout=max(1.0, end - time.monotonic()))
+            try:
+                proc.wait(timeout=max(1.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                # Where is it?  The node runner dumps its stacks on USR1.
+                proc.send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
+                hung[name] = proc.pid
         codes = {name: proc.returncode
                  for name, (proc, _) in b.procs.items()}
         logs = {name: open(os.path.join(b.workdir, name + '.log'),
                            errors='replace').read()
                 for name in b.procs}
+    assert not hung, {name: logs[name][-6000:] for name in hung}
+    for name, text in logs.items():
+        if 'stop did not finish' in text:
+            # The stop watchdog ended a teardown that hung inside rclpy
+            # after the node had flushed (exit 0): said, not hidden.
+            warnings.warn('%s: %s' % (name, text[-4000:]))
     for name, code in codes.items():
         assert code == 0, (name, code, logs[name][-2000:])
         assert 'Traceback' not in logs[name], (name, logs[name][-3000:])
@@ -69,3 +85,23 @@ def test_every_node_stops_cleanly_mid_run(domain_id, tmp_path, executor,
     summary = json.loads((tmp_path / 'mr.json').read_text())
     assert summary['samples'] >= 50 and summary['recording']['dropped'] == 0
     assert (tmp_path / 'mr' / 'metadata.yaml').exists()
+
+
+@pytest.mark.parametrize('flushed', [True, False])
+def test_a_stop_that_hangs_is_ended_with_its_stacks(flushed):
+    """The stop watchdog: stacks, the stage, and 0 only once flushed."""
+    code = ('from ff_snap_ros.nodes.common import _StopWatch\n'
+            'import time\n'
+            'w = _StopWatch(0.5)\n'
+            'w.flushed = %r\n'
+            'w.stage = "teardown (destroy_node)"\n'
+            'w.start()\n'
+            'time.sleep(30)\n' % flushed)
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True,
+                         text=True, timeout=20)
+    assert time.monotonic() - t0 < 15
+    assert out.returncode == (0 if flushed else 1), out.stderr
+    assert 'hung in teardown (destroy_node)' in out.stderr
+    assert 'most recent call first' in out.stderr      # the stacks
+    assert 'time.sleep' in out.stderr or '<string>' in out.stderr

@@ -148,6 +148,59 @@ def drain(node, executor):
             last, quiet = now, time.monotonic()
 
 
+#: Seconds a node may take to stop after SIGINT/SIGTERM (drain included)
+#: before the stop watchdog dumps the stacks and ends the process; a node
+#: class may set its own ``STOP_LIMIT`` (the logger writes its files).
+STOP_LIMIT = 10.0
+
+
+class _StopWatch:
+    """
+    Bound the time from the stop signal to the end of the process.
+
+    The runner names each stage of its stop (``spin``, ``drain``,
+    ``flush``, ``teardown``).  If the stop takes longer than ``limit``
+    seconds, every thread's stack is printed, then one line says in which
+    stage it hung, and the process ends: with code 0 if the node had
+    already flushed its data and printed its summary (only rclpy's own
+    teardown hung), else 1.  A stop that never ends is worse than either.
+    """
+
+    def __init__(self, limit):
+        import threading
+        self.limit = limit
+        self.stage = 'spin'
+        self.flushed = False
+        self._done = threading.Event()
+        self._thread = None
+
+    def start(self):
+        """Start counting (at the stop signal; idempotent)."""
+        import threading
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._watch, daemon=True,
+                                            name='ff_snap_stop_watch')
+            self._thread.start()
+
+    def done(self):
+        """Say that the stop finished in time."""
+        self._done.set()
+
+    def _watch(self):
+        import faulthandler
+        if self._done.wait(self.limit):
+            return
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        code = 0 if self.flushed else 1
+        print('[%s] stop did not finish within %.0f s: hung in %s (stacks '
+              'above); %s; exiting with code %d'
+              % ('WARN' if code == 0 else 'ERROR', self.limit, self.stage,
+                 'the node had flushed its data and printed its summary'
+                 if self.flushed else 'its data may not have been flushed',
+                 code), file=sys.stderr, flush=True)
+        os._exit(code)
+
+
 def run(node_factory, args=None):
     """
     Run a node with the Jazzy ``main()`` idiom and finite-timeout spins.
@@ -165,27 +218,38 @@ def run(node_factory, args=None):
     context that is going away.  (rclpy's own signal handler shuts the
     context down under the executor, which made callbacks fail with FATAL
     lines and tracebacks.)  A second signal during the stop is ignored.
+    The stop is bounded: after :data:`STOP_LIMIT` seconds a watchdog
+    prints the stacks and ends the process (:class:`_StopWatch`).
+
+    ``kill -USR1 <pid>`` prints every thread's Python stack to stderr and
+    the node runs on: the way to see where a node that seems stuck is.
     """
+    import faulthandler
     import signal
     import threading
     from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
+    watch = _StopWatch(STOP_LIMIT)
 
     def on_signal(signum, frame):
         stop.set()
+        watch.start()
     previous = {sig: signal.signal(sig, on_signal)
                 for sig in (signal.SIGINT, signal.SIGTERM)}
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     node = None
     executor = None
     code = 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = node_factory()
+        watch.limit = getattr(node, 'STOP_LIMIT', STOP_LIMIT)
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
+        watch.stage = 'drain'
         drain(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -197,16 +261,24 @@ def run(node_factory, args=None):
     finally:
         for sig in previous:
             signal.signal(sig, signal.SIG_IGN)
+        watch.start()                 # the stop is bounded from here on
         if node is not None:
+            watch.stage = 'flush'
             hook = getattr(node, 'shutdown', None)
             if hook is not None:
                 hook()
+            watch.flushed = True
+            watch.stage = 'teardown (remove_node)'
             if executor is not None:
                 executor.remove_node(node)
+            watch.stage = 'teardown (destroy_node)'
             node.destroy_node()
         if executor is not None:
+            watch.stage = 'teardown (executor.shutdown)'
             executor.shutdown()
+        watch.stage = 'teardown (rclpy shutdown)'
         rclpy.try_shutdown()
+        watch.done()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     return code

@@ -153,6 +153,8 @@ class LoggerNode(LoopNode):
     PARAMETERS = PARAMETERS
     #: On SIGINT/SIGTERM, take in what is already queued first [s at most].
     DRAIN_ON_STOP = 2.0
+    #: It closes the run at the stop (bag index, NPZ, JSON, plot) [s].
+    STOP_LIMIT = 120.0
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
