@@ -1,0 +1,341 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The wire form (CDR) of the loop's per-sample messages, without rclpy.
+
+In the lockstep loop most of the cost of a message is not DDS but turning
+it into Python objects and back: rclpy builds a ``JointState`` with its
+``Header`` and ``Time`` for every reader (17 us here), and converts every
+published one (7 us more, plus building it).  A node that takes the bytes
+(a raw subscription) and reads the few fields it needs, and publishes
+bytes it wrote itself, pays a fraction of that (``bench/bench_loop.py``
+measures it).  This module reads and writes exactly those bytes for the
+three types of the loop's hot path: ``sensor_msgs/JointState``,
+``std_msgs/Float64MultiArray`` and ``rosgraph_msgs/Clock``.
+
+The format is the one rmw_fastrtps uses (XCDR1, plain CDR): a 4-byte
+encapsulation header (``00 01``: little endian, ``00 00``: big endian),
+then the fields in order, each primitive aligned to its size relative to
+the end of that header; a string is a uint32 length (with the NUL) and
+its bytes; a sequence a uint32 count and its elements (8-byte elements
+aligned to 8 only when there is at least one).  Both byte orders are read;
+little endian is written.  Trailing bytes after the message are ignored
+(rclpy's own serializer leaves some).
+
+Decoding returns a *view* with the attributes :mod:`ff_snap_ros.interfaces`
+reads from a message (``header.stamp.sec``, ``name``, ``position``,
+``layout.dim[i].label``, ``data``, ...), so one set of unpacking and
+validation functions serves both.  Anything that is not a well-formed
+message of the type raises :class:`InterfaceError`, and every count is
+checked against the bytes that are left before anything is allocated.
+"""
+
+import struct
+
+import numpy as np
+
+from ff_snap_ros.core.errors import InterfaceError
+
+__all__ = ['ClockView', 'DECODERS', 'JointStateView', 'MultiArrayView',
+           'decode', 'decode_clock', 'decode_joint_state',
+           'decode_multiarray', 'encode_clock', 'encode_joint_state',
+           'encode_multiarray']
+
+_LE = b'\x00\x01\x00\x00'
+_ORDERS = {b'\x00\x01': '<', b'\x00\x00': '>'}
+
+
+class _Stamp:
+    __slots__ = ('sec', 'nanosec')
+
+    def __init__(self, sec, nanosec):
+        self.sec = sec
+        self.nanosec = nanosec
+
+
+class _Header:
+    __slots__ = ('stamp', 'frame_id')
+
+    def __init__(self, stamp, frame_id):
+        self.stamp = stamp
+        self.frame_id = frame_id
+
+
+class JointStateView:
+    """A decoded ``sensor_msgs/JointState``; arrays are float64 ndarrays."""
+
+    __slots__ = ('header', 'name', 'position', 'velocity', 'effort', 'raw')
+
+    def __init__(self, header, name, position, velocity, effort, raw=None):
+        self.header = header
+        self.name = name
+        self.position = position
+        self.velocity = velocity
+        self.effort = effort
+        self.raw = raw          # the bytes it was read from
+
+
+class _Dim:
+    __slots__ = ('label', 'size', 'stride')
+
+    def __init__(self, label, size, stride):
+        self.label = label
+        self.size = size
+        self.stride = stride
+
+
+class _Layout:
+    __slots__ = ('dim', 'data_offset')
+
+    def __init__(self, dim, data_offset):
+        self.dim = dim
+        self.data_offset = data_offset
+
+
+class MultiArrayView:
+    """A decoded ``std_msgs/Float64MultiArray``; ``data`` is an ndarray."""
+
+    __slots__ = ('layout', 'data', 'raw')
+
+    def __init__(self, layout, data, raw=None):
+        self.layout = layout
+        self.data = data
+        self.raw = raw          # the bytes it was read from
+
+
+class ClockView:
+    """A decoded ``rosgraph_msgs/Clock``."""
+
+    __slots__ = ('clock',)
+
+    def __init__(self, clock):
+        self.clock = clock
+
+
+_U32 = {'<': struct.Struct('<I').unpack_from,
+        '>': struct.Struct('>I').unpack_from}
+_I32 = {'<': struct.Struct('<i').unpack_from,
+        '>': struct.Struct('>i').unpack_from}
+_EMPTY = np.empty(0)
+_EMPTY.flags.writeable = False
+
+
+class _Reader:
+    """Sequential CDR reads from a buffer, every one bounds-checked."""
+
+    __slots__ = ('buf', 'pos', 'end', 'order', 'what', '_u32', '_i32')
+
+    def __init__(self, data, what):
+        self.what = what
+        if len(data) < 4:
+            raise InterfaceError('%s: %d bytes, not a CDR message'
+                                 % (what, len(data)))
+        self.order = _ORDERS.get(bytes(data[:2]))
+        if self.order is None:
+            raise InterfaceError('%s: encapsulation %s is not plain CDR'
+                                 % (what, bytes(data[:2]).hex()))
+        self._u32 = _U32[self.order]
+        self._i32 = _I32[self.order]
+        self.buf = memoryview(data)[4:]
+        self.pos = 0
+        self.end = len(self.buf)
+
+    def _need(self, n):
+        if self.pos + n > self.end:
+            raise InterfaceError('%s: truncated (needs %d bytes at %d of %d)'
+                                 % (self.what, n, self.pos, self.end))
+
+    def u32(self):
+        pos = self.pos + (-self.pos & 3)
+        if pos + 4 > self.end:
+            self.pos = pos
+            self._need(4)
+        self.pos = pos + 4
+        return self._u32(self.buf, pos)[0]
+
+    def i32(self):
+        pos = self.pos + (-self.pos & 3)
+        if pos + 4 > self.end:
+            self.pos = pos
+            self._need(4)
+        self.pos = pos + 4
+        return self._i32(self.buf, pos)[0]
+
+    def string(self):
+        n = self.u32()
+        pos = self.pos
+        if pos + n > self.end:
+            self._need(n)
+        self.pos = pos + n
+        if not n:
+            return ''
+        raw = self.buf[pos:pos + n]
+        if raw[n - 1]:
+            raise InterfaceError('%s: string without its terminating NUL'
+                                 % self.what)
+        try:
+            return str(raw[:n - 1], 'utf-8')
+        except UnicodeDecodeError:
+            raise InterfaceError('%s: string is not UTF-8' % self.what) \
+                from None
+
+    def count(self, least):
+        """Read a sequence length, bounded by the bytes left (``least`` each)."""
+        n = self.u32()
+        if n * least > self.end - self.pos:
+            raise InterfaceError('%s: a sequence of %d elements cannot fit '
+                                 'in the %d bytes left'
+                                 % (self.what, n, self.end - self.pos))
+        return n
+
+    def strings(self):
+        return [self.string() for _ in range(self.count(4))]
+
+    def doubles(self):
+        n = self.count(8)
+        if not n:
+            return _EMPTY
+        pos = self.pos + (-self.pos & 7)
+        if pos + 8 * n > self.end:
+            self.pos = pos
+            self._need(8 * n)
+        self.pos = pos + 8 * n
+        if self.order == '<':
+            return np.frombuffer(self.buf, dtype=float, count=n, offset=pos)
+        return np.frombuffer(self.buf, dtype='>f8', count=n,
+                             offset=pos).astype(float)
+
+    def stamp(self):
+        return _Stamp(self.i32(), self.u32())
+
+
+def decode_joint_state(data):
+    """Read a ``sensor_msgs/JointState`` from its CDR bytes; a view."""
+    r = _Reader(data, 'JointState')
+    header = _Header(r.stamp(), r.string())
+    return JointStateView(header, r.strings(), r.doubles(), r.doubles(),
+                          r.doubles(), data)
+
+
+def decode_multiarray(data):
+    """Read a ``std_msgs/Float64MultiArray`` from its CDR bytes; a view."""
+    r = _Reader(data, 'Float64MultiArray')
+    dims = [_Dim(r.string(), r.u32(), r.u32()) for _ in range(r.count(12))]
+    layout = _Layout(dims, r.u32())
+    return MultiArrayView(layout, r.doubles(), data)
+
+
+def decode_clock(data):
+    """Read a ``rosgraph_msgs/Clock`` from its CDR bytes; a view."""
+    return ClockView(_Reader(data, 'Clock').stamp())
+
+
+class _Writer:
+    """Little-endian CDR writes into a growing bytearray."""
+
+    __slots__ = ('out',)
+
+    def __init__(self):
+        self.out = bytearray(_LE)
+
+    def _align(self, n):
+        pad = -(len(self.out) - 4) % n
+        if pad:
+            self.out += bytes(pad)
+
+    def u32(self, v):
+        self._align(4)
+        self.out += struct.pack('<I', v)
+
+    def i32(self, v):
+        self._align(4)
+        self.out += struct.pack('<i', v)
+
+    def string(self, s):
+        raw = s.encode('utf-8') + b'\x00'
+        self.u32(len(raw))
+        self.out += raw
+
+    def strings(self, items):
+        self.u32(len(items))
+        for s in items:
+            self.string(s)
+
+    def doubles(self, values):
+        arr = np.ascontiguousarray(values, dtype='<f8').ravel()
+        self.u32(arr.size)
+        if arr.size:
+            self._align(8)
+            self.out += arr.tobytes()
+
+    def stamp(self, ns):
+        ns = int(ns)
+        self.i32(ns // 1_000_000_000)
+        self.u32(ns % 1_000_000_000)
+
+    def done(self):
+        self._align(4)       # CDR pads a message to a multiple of 4
+        return bytes(self.out)
+
+
+def encode_joint_state(stamp_ns, frame_id, names, position=(), velocity=(),
+                       effort=()):
+    """Write a ``sensor_msgs/JointState`` as CDR bytes (little endian)."""
+    w = _Writer()
+    w.stamp(stamp_ns)
+    w.string(frame_id)
+    w.strings(names)
+    w.doubles(position)
+    w.doubles(velocity)
+    w.doubles(effort)
+    return w.done()
+
+
+def encode_multiarray(dims, data_offset, data):
+    """
+    Write a ``std_msgs/Float64MultiArray`` as CDR bytes (little endian).
+
+    ``dims`` is a sequence of ``(label, size, stride)``.
+    """
+    w = _Writer()
+    w.u32(len(dims))
+    for label, size, stride in dims:
+        w.string(label)
+        w.u32(size)
+        w.u32(stride)
+    w.u32(data_offset)
+    w.doubles(data)
+    return w.done()
+
+
+def encode_clock(ns):
+    """Write a ``rosgraph_msgs/Clock`` as CDR bytes (little endian)."""
+    w = _Writer()
+    w.stamp(ns)
+    return w.done()
+
+
+#: Type name -> decoder, for the types read from bytes.
+DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state,
+            'std_msgs/msg/Float64MultiArray': decode_multiarray,
+            'rosgraph_msgs/msg/Clock': decode_clock}
+
+
+def decode(type_name, data):
+    """Read a message of ``type_name`` (``pkg/msg/Name``) from its bytes."""
+    try:
+        return DECODERS[type_name](data)
+    except KeyError:
+        raise InterfaceError('no CDR reader for %s' % type_name) from None

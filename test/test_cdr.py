@@ -1,0 +1,243 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The loop's own CDR reader and writer against rclpy's serializer.
+
+Every decoded field equals what rclpy deserializes, every encoded message
+deserializes (rclpy) to the message it describes, over random messages of
+every shape (empty sequences, odd string lengths, NaN, many joints); and
+truncated, corrupted or random bytes only ever raise InterfaceError.
+"""
+
+import struct
+
+from ff_snap_ros import cdr
+from ff_snap_ros.core.errors import InterfaceError
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+
+def _text(rng):
+    n = int(rng.integers(0, 14))
+    return ''.join(rng.choice(list('abcxyz_019/äπ'), n))
+
+
+def _doubles(rng):
+    n = int(rng.choice([0, 1, 2, 3, 7]))
+    v = rng.normal(size=n) * 10.0 ** rng.integers(-12, 12)
+    if n and rng.random() < 0.2:
+        v[0] = np.nan
+    return v.tolist()
+
+
+def random_joint_state(rng):
+    m = JointState()
+    m.header.stamp.sec = int(rng.integers(-2 ** 31, 2 ** 31))
+    m.header.stamp.nanosec = int(rng.integers(0, 10 ** 9))
+    m.header.frame_id = _text(rng)
+    m.name = [_text(rng) for _ in range(int(rng.integers(0, 5)))]
+    m.position = _doubles(rng)
+    m.velocity = _doubles(rng)
+    m.effort = _doubles(rng)
+    return m
+
+
+def random_multiarray(rng):
+    m = Float64MultiArray()
+    m.layout.dim = [MultiArrayDimension(label=_text(rng),
+                                        size=int(rng.integers(0, 2 ** 32)),
+                                        stride=int(rng.integers(0, 2 ** 32)))
+                    for _ in range(int(rng.integers(0, 5)))]
+    m.layout.data_offset = int(rng.integers(0, 2 ** 32))
+    m.data = _doubles(rng) * int(rng.integers(1, 30))
+    return m
+
+
+def same(a, b):
+    return np.array_equal(np.asarray(a, float), np.asarray(b, float),
+                          equal_nan=True)
+
+
+def check_joint_state(v, m):
+    assert (v.header.stamp.sec, v.header.stamp.nanosec) == \
+        (m.header.stamp.sec, m.header.stamp.nanosec)
+    assert v.header.frame_id == m.header.frame_id
+    assert v.name == list(m.name)
+    for f in ('position', 'velocity', 'effort'):
+        assert same(getattr(v, f), getattr(m, f)), f
+
+
+def check_multiarray(v, m):
+    assert [(d.label, d.size, d.stride) for d in v.layout.dim] == \
+        [(d.label, d.size, d.stride) for d in m.layout.dim]
+    assert v.layout.data_offset == m.layout.data_offset
+    assert same(v.data, m.data)
+
+
+def test_joint_state_both_ways():
+    for seed in range(300):
+        _joint_state_both_ways(np.random.default_rng(seed))
+
+
+def _joint_state_both_ways(rng):
+    m = random_joint_state(rng)
+    check_joint_state(cdr.decode_joint_state(serialize_message(m)), m)
+    data = cdr.encode_joint_state(
+        m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec,
+        m.header.frame_id, m.name, m.position, m.velocity, m.effort)
+    assert len(data) % 4 == 0
+    back = deserialize_message(data, JointState)
+    check_joint_state(cdr.decode_joint_state(data), back)
+    check_joint_state(cdr.decode_joint_state(data), m)
+
+
+def test_multiarray_both_ways():
+    for seed in range(300):
+        _multiarray_both_ways(np.random.default_rng(seed))
+
+
+def _multiarray_both_ways(rng):
+    m = random_multiarray(rng)
+    check_multiarray(cdr.decode_multiarray(serialize_message(m)), m)
+    data = cdr.encode_multiarray(
+        [(d.label, d.size, d.stride) for d in m.layout.dim],
+        m.layout.data_offset, m.data)
+    check_multiarray(cdr.decode_multiarray(data),
+                     deserialize_message(data, Float64MultiArray))
+
+
+def test_clock_both_ways():
+    for ns in (0, 5_000_000, 1797316080_412852923):
+        data = cdr.encode_clock(ns)
+        back = deserialize_message(data, Clock)
+        assert back.clock.sec * 10 ** 9 + back.clock.nanosec == ns
+        v = cdr.decode_clock(serialize_message(back)).clock
+        assert v.sec * 10 ** 9 + v.nanosec == ns
+
+
+def _big_endian_joint_state(stamp, frame, names, position):
+    out = bytearray(b'\x00\x00\x00\x00')
+
+    def align(n):
+        out.extend(bytes(-(len(out) - 4) % n))
+
+    def u32(v):
+        align(4)
+        out.extend(struct.pack('>I', v))
+
+    def string(s):
+        raw = s.encode() + b'\x00'
+        u32(len(raw))
+        out.extend(raw)
+    u32(stamp[0])
+    u32(stamp[1])
+    string(frame)
+    u32(len(names))
+    for n in names:
+        string(n)
+    u32(len(position))
+    if position:
+        align(8)
+        out.extend(struct.pack('>%dd' % len(position), *position))
+    u32(0)
+    u32(0)
+    return bytes(out)
+
+
+def test_big_endian_is_read():
+    v = cdr.decode_joint_state(_big_endian_joint_state(
+        (7, 5_000_000), 'a1b2c3d4e5f6', ['j1', 'joint_two'], [1.5, -2.25]))
+    assert (v.header.stamp.sec, v.header.stamp.nanosec) == (7, 5_000_000)
+    assert v.header.frame_id == 'a1b2c3d4e5f6'
+    assert v.name == ['j1', 'joint_two']
+    assert v.position.tolist() == [1.5, -2.25]
+    assert v.velocity.size == 0 and v.effort.size == 0
+
+
+@pytest.mark.parametrize('kind', ['joint_state', 'multiarray'])
+def test_broken_bytes_only_raise_interface_errors(kind):
+    rng = np.random.default_rng(7)
+    decode = cdr.decode_joint_state if kind == 'joint_state' \
+        else cdr.decode_multiarray
+    make = random_joint_state if kind == 'joint_state' else random_multiarray
+    for _ in range(300):
+        good = bytearray(serialize_message(make(rng)))
+        cut = bytes(good[:int(rng.integers(0, len(good)))])
+        flip = bytearray(good)
+        for _ in range(int(rng.integers(1, 6))):
+            flip[int(rng.integers(4, len(flip)))] = int(rng.integers(256))
+        noise = bytes(b'\x00\x01\x00\x00') + rng.bytes(
+            int(rng.integers(0, 200)))
+        for data in (cut, bytes(flip), noise):
+            try:
+                decode(data)
+            except InterfaceError:
+                pass
+
+
+def test_a_huge_count_is_refused_before_allocating():
+    data = b'\x00\x01\x00\x00' + struct.pack('<IIIII', 1, 2, 1, 0,
+                                             0xFFFFFFFF)
+    with pytest.raises(InterfaceError, match='cannot fit'):
+        cdr.decode_joint_state(data)
+    with pytest.raises(InterfaceError, match='encapsulation'):
+        cdr.decode_joint_state(b'\x00\x03\x00\x00' + bytes(40))
+    with pytest.raises(InterfaceError, match='truncated'):
+        cdr.decode_multiarray(b'\x00\x01\x00\x00\x01\x00')
+
+
+def test_the_wire_packers_send_the_packed_messages():
+    """interfaces.wire_* write what pack_* (+ set_epoch) build."""
+    from ff_snap_ros import interfaces as itf
+    names = ['j1', 'joint_two', 'z']
+    for field in ('position', 'effort'):
+        want = itf.set_epoch(itf.pack_joint_values(
+            names, 17, 5_000_000, [1.0, -2.0, 1e-300], field), 'a1b2c3d4e5f6')
+        got = deserialize_message(itf.wire_joint_values(
+            names, 17, 5_000_000, [1.0, -2.0, 1e-300], field,
+            epoch='a1b2c3d4e5f6'), JointState)
+        assert got == want
+    assert deserialize_message(itf.wire_command([0.5, -1.5]),
+                               Float64MultiArray) == itf.pack_command(
+        [0.5, -1.5])
+    got = deserialize_message(itf.wire_clock(12_345_000_000_005), Clock)
+    assert (got.clock.sec, got.clock.nanosec) == (12_345, 5)
+
+
+def test_a_view_unpacks_like_its_message():
+    """The unpacking and validation of interfaces take views unchanged."""
+    from ff_snap_ros import interfaces as itf
+    names = ['a', 'b']
+    m = itf.set_epoch(itf.pack_joint_values(names[::-1], 4, 5_000_000,
+                                            [1.0, 2.0]), 'a1b2c3d4e5f6')
+    v = cdr.decode_joint_state(serialize_message(m))
+    k, y = itf.unpack_joint_values(v, names, 5_000_000)
+    assert k == 4 and y.tolist() == [2.0, 1.0] and y.flags.writeable
+    assert itf.epoch_of(v) == itf.epoch_of(m) == 'a1b2c3d4e5f6'
+    vals = np.arange(2 * 20 * 2 * 3, dtype=float).reshape(40, 2, 3)
+    f = itf.pack_fine(names, 9, 5_000_000, 250_000, vals, 'compact',
+                      'a1b2c3d4e5f6')
+    fv = cdr.decode_multiarray(serialize_message(f))
+    assert itf.epoch_of(fv) == 'a1b2c3d4e5f6'
+    for got, want in zip(itf.unpack_fine(fv, names, 5_000_000, 250_000, 3),
+                         itf.unpack_fine(f, names, 5_000_000, 250_000, 3)):
+        assert np.array_equal(got, want)
+    bad = bytearray(serialize_message(itf.pack_command([np.nan])))
+    with pytest.raises(InterfaceError, match='non-finite'):
+        itf.unpack_command(cdr.decode_multiarray(bytes(bad)), 1)
