@@ -301,14 +301,15 @@ class _Watcher(Node):
     Bringup's own node: graph queries, service calls, progress.
 
     Progress is counted on the light ``joint_states`` topic: one
-    measurement per sample.
+    measurement per sample, taken as bytes (a raw subscription) since
+    only their number matters: no message is built for it.
     """
 
     def __init__(self, **kwargs):
         super().__init__('ff_snap_ros_bringup', **kwargs)
         self.periods = 0
         self.create_subscription(JointState, 'joint_states', self._on_y,
-                                 DATA_QOS)
+                                 DATA_QOS, raw=True)
 
     def _on_y(self, msg):
         self.periods += 1

@@ -92,6 +92,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from ff_snap_ros import cdr
+from ff_snap_ros.cdr import MultiArrayView
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
@@ -104,6 +106,7 @@ __all__ = [
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
     'unpack_fine',
     'unpack_joint_command', 'unpack_joint_values', 'unpack_reference',
+    'wire_clock', 'wire_command', 'wire_joint_values',
 ]
 
 STATE_WIDTH = 5  # r, r', r'', r''', r''''
@@ -157,7 +160,7 @@ def epoch_of(msg):
     ``header.frame_id`` (as :func:`epoch_id`); a compact fine-grid message
     carries it in its header values (:data:`COMPACT_HEADER`).
     """
-    if isinstance(msg, Float64MultiArray):
+    if isinstance(msg, (Float64MultiArray, MultiArrayView)):
         data = msg.data
         if len(data) < COMPACT_HEADER:
             return ''
@@ -722,6 +725,21 @@ def pack_joint_values(names, index, ts_ns, values, field='position'):
     return msg
 
 
+def wire_joint_values(names, index, ts_ns, values, field='position',
+                      epoch=''):
+    """
+    Return the CDR bytes of :func:`pack_joint_values` (+ its epoch).
+
+    The same message, written directly (:mod:`ff_snap_ros.cdr`): what the
+    loop publishes per sample, with no Python message built.
+    """
+    fields = {field: values}
+    return cdr.encode_joint_state(index * ts_ns, epoch, names,
+                                  fields.get('position', ()),
+                                  fields.get('velocity', ()),
+                                  fields.get('effort', ()))
+
+
 def unpack_joint_values(msg, names, ts_ns, field='position'):
     """Validate a JointState: ``(k, values (J,))`` in ``names`` order."""
     perm = name_permutation(msg.name, names)
@@ -730,7 +748,7 @@ def unpack_joint_values(msg, names, ts_ns, field='position'):
     if len(vals) != len(names):
         raise InterfaceError('expected %d %s values, got %d'
                              % (len(names), field, len(vals)))
-    vals = _finite(vals, field)
+    vals = _finite(np.array(vals, dtype=float), field)   # its own copy
     if perm is not None:
         vals = vals[perm]
     return k, vals
@@ -745,12 +763,22 @@ def pack_command(values):
     return msg
 
 
+def wire_command(values):
+    """Return the CDR bytes of :func:`pack_command` (written directly)."""
+    return cdr.encode_multiarray((), 0, values)
+
+
+def wire_clock(ns):
+    """Return the CDR bytes of the ``rosgraph_msgs/Clock`` at ``ns``."""
+    return cdr.encode_clock(ns)
+
+
 def unpack_command(msg, joints):
     """Validate an effort command: ``values (J,)``."""
     if len(msg.data) != joints:
         raise InterfaceError('effort command must have %d values (one per '
                              'joint), got %d' % (joints, len(msg.data)))
-    return _finite(msg.data, 'effort command')
+    return _finite(np.array(msg.data, dtype=float), 'effort command')
 
 
 # -- topic-based hardware (ros2_control joint_state_topic_hardware_interface) --

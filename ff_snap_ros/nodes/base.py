@@ -49,10 +49,11 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
+from ff_snap_ros import cdr
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.deadlines import DeadlineMonitor
-from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
 from ff_snap_ros.core.stamps import StampGate
 from ff_snap_ros.nodes.common import matched_endpoints, run
 from ff_snap_ros.nodes.parameters import Param
@@ -182,6 +183,34 @@ class LoopNode(Node):
         if last is None or now - last >= 1.0:
             self._warned[what] = now
             self.get_logger().warn('%s rejected: %s' % (what, reason))
+
+    def create_raw_subscription(self, msg_type, topic, callback, qos, what):
+        """
+        Subscribe to ``topic`` taking bytes: ``callback(view)``.
+
+        For the loop's per-sample inputs: rclpy hands over the CDR bytes
+        (a raw subscription) and :mod:`ff_snap_ros.cdr` reads them into a
+        view with the message's attributes (and ``view.raw``, the bytes,
+        which the logger records as they are), so no Python message is
+        built.  Bytes that are not a well-formed message are rejected
+        under ``what`` like any other bad input.  The topic's type on the
+        graph is ``msg_type`` as before: writers and tools see no change.
+        A type without a reader there (``JointTrajectory``) is subscribed
+        as messages.
+        """
+        decode = cdr.DECODERS.get('%s/msg/%s' % (
+            msg_type.__module__.split('.')[0], msg_type.__name__))
+        if decode is None:
+            return self.create_subscription(msg_type, topic, callback, qos)
+
+        def take(data):
+            try:
+                view = decode(data)
+            except InterfaceError as exc:
+                self.reject(what, exc)
+                return
+            callback(view)
+        return self.create_subscription(msg_type, topic, take, qos, raw=True)
 
     def on_reset(self):
         """Return to the initial state; return a message for the reply."""

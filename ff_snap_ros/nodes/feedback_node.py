@@ -98,13 +98,15 @@ class FeedbackNode(LoopNode):
         # Volatile: a restarted node acts only on live measurements, never
         # on a transient-local writer's history (r and u_ff are data keyed
         # by sample, so their history is welcome).
-        self.create_subscription(JointState, 'joint_states',
-                                 self._on_measurement, INPUT_QOS)
+        self.create_raw_subscription(JointState, 'joint_states',
+                                     self._on_measurement, INPUT_QOS,
+                                     'measurement')
         self.create_subscription(JointTrajectory, 'reference',
                                  self._on_reference, DATA_QOS)
         if self.use_ff:
-            self.create_subscription(JointState, 'feedforward_stamped',
-                                     self._on_feedforward, DATA_QOS)
+            self.create_raw_subscription(JointState, 'feedforward_stamped',
+                                         self._on_feedforward, DATA_QOS,
+                                         'feedforward')
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
         self.r = {}
@@ -326,10 +328,10 @@ class FeedbackNode(LoopNode):
         for buf in (self.r, self.u_ff):
             for old in [kk for kk in buf if kk <= k]:
                 del buf[old]
-        self.pub.publish(itf.pack_command(self.last_u))
-        self.pub_stamped.publish(itf.set_epoch(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, self.last_u, field='effort'),
-            self._epoch))
+        self.pub.publish(itf.wire_command(self.last_u))
+        self.pub_stamped.publish(itf.wire_joint_values(
+            self.joints, k, self.ts_ns, self.last_u, field='effort',
+            epoch=self._epoch))
         # The response time from y[k]'s arrival to u[k] sent.
         self.deadlines.record(time.perf_counter() - self._t_y)
 

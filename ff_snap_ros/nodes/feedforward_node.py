@@ -344,8 +344,8 @@ class FeedforwardNode(LoopNode):
             self.jtc.add_feedforward(k, u)
         if len(self.values) > 1000:
             self.values.pop(min(self.values))
-        self.pub_stamped.publish(itf.set_epoch(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, u, field='effort'), self._epoch))
+        self.pub_stamped.publish(itf.wire_joint_values(
+            self.joints, k, self.ts_ns, u, field='effort', epoch=self._epoch))
 
     def _publish_trajectory(self):
         """Publish the newest window on joint_trajectory (jtc_output)."""
@@ -385,7 +385,7 @@ class FeedforwardNode(LoopNode):
                 self.get_logger().warn(
                     'u_ff[%d] not ready (reference late): sent zeros; %d late'
                     ' so far' % (k, self.late), throttle_duration_sec=1.0)
-        self.pub.publish(itf.pack_command(u))
+        self.pub.publish(itf.wire_command(u))
 
     def diagnostic_values(self):
         """Return restarts, late timed samples, computed samples (, JTC)."""

@@ -163,14 +163,21 @@ class LoggerNode(LoopNode):
         self._j = len(self.joints)
         self.add_on_set_parameters_callback(self._on_set)
         self._subs = {}
-        self._subs['reference_fine'] = self.create_subscription(
-            self.fine_type, 'reference_fine', self._on_ref_fine, DATA_QOS)
-        self._subs['output_fine'] = self.create_subscription(
-            self.fine_type, 'output_fine', self._on_out_fine, DATA_QOS)
+        # Its inputs come as bytes where a reader exists (the compact
+        # fine grids, the per-sample values): each is read into a view
+        # (ff_snap_ros.cdr) and recorded in the bag as it came.
+        fine_sub = self.create_raw_subscription
+        self._subs['reference_fine'] = fine_sub(
+            self.fine_type, 'reference_fine', self._on_ref_fine, DATA_QOS,
+            'reference_fine')
+        self._subs['output_fine'] = fine_sub(
+            self.fine_type, 'output_fine', self._on_out_fine, DATA_QOS,
+            'output_fine')
         for topic, fld in VALUES:
-            self._subs[topic] = self.create_subscription(
+            self._subs[topic] = self.create_raw_subscription(
                 JointState, topic,
-                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS)
+                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS,
+                topic)
         self.create_service(Trigger, '~/save', self._on_save)
         # The live error: e(t) of each period as it is computed (the
         # fine-grid layout) and the running RMS and max |e| of the run.
@@ -353,7 +360,7 @@ class LoggerNode(LoopNode):
             self.after_run += 1          # the run is complete: not recorded
             return
         now = self.get_clock().now().nanoseconds
-        self.writer.submit(self._subs[topic].topic_name, msg, now)
+        self.writer.submit(self._subs[topic].topic_name, _wire(msg), now)
         epoch = itf.epoch_of(msg)
         if epoch != self._epochs.get('plant'):
             # Only a message of another epoch than the plant's can belong
@@ -457,8 +464,8 @@ class LoggerNode(LoopNode):
         for topic, recent in self._recent.items():
             for ep, old in recent:
                 if ep == epoch:                # recorded in the new run too
-                    self.writer.submit(self._subs[topic].topic_name, old,
-                                       now)
+                    self.writer.submit(self._subs[topic].topic_name,
+                                       _wire(old), now)
 
     def _on_value(self, msg, topic):
         field = dict(VALUES)[topic]
@@ -631,6 +638,12 @@ class LoggerNode(LoopNode):
         self.writer = None
         for thread in self._closing:
             thread.join()
+
+
+def _wire(msg):
+    """Return what the bag records of an input: its bytes if it has them."""
+    raw = getattr(msg, 'raw', None)
+    return msg if raw is None else bytes(raw)
 
 
 def main(args=None):

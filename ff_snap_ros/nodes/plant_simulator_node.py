@@ -199,9 +199,10 @@ class PlantSimulatorNode(LoopNode):
         if self.command_interface == 'topic_based':
             self._topic_based(p)
         else:
-            self.create_subscription(
+            self.create_raw_subscription(
                 Float64MultiArray, 'effort_command', self._on_command,
-                DATA_QOS if p['command_transient_local'] else INPUT_QOS)
+                DATA_QOS if p['command_transient_local'] else INPUT_QOS,
+                'command')
         self.create_service(Trigger, '~/start', self._on_start)
         self.fine_packer = self.fine_packer_for()
         self.steps = 0
@@ -247,8 +248,8 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_y(self, k, y):
         """Publish the measurement of sample k."""
-        self.pub_y.publish(itf.set_epoch(itf.pack_joint_values(
-            self.joints, k, self.ts_ns, y), self.session))
+        self.pub_y.publish(itf.wire_joint_values(
+            self.joints, k, self.ts_ns, y, epoch=self.session))
 
     def publish_hardware_state(self, k, position, velocity, effort):
         """Publish the state of sample k for topic-based hardware."""
@@ -413,9 +414,7 @@ class LockstepEngine:
         self.node.flush_fine()
 
     def _publish_sample(self):
-        clock = ClockMsg()
-        clock.clock = itf.to_time(self.k * self.node.ts_ns)
-        self.pub_clock.publish(clock)
+        self.pub_clock.publish(itf.wire_clock(self.k * self.node.ts_ns))
         self.node.publish_y(self.k, self.node.plants.measure())
         self._t_y = time.perf_counter()
         self.waiting = True

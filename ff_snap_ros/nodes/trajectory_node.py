@@ -243,8 +243,9 @@ class TrajectoryNode(LoopNode):
         if self.sync == 'measurement':
             # Volatile: a restarted node must not tick on the history of a
             # transient-local writer, only on live measurements.
-            self.create_subscription(JointState, 'joint_states',
-                                     self._on_measurement, INPUT_QOS)
+            self.create_raw_subscription(JointState, 'joint_states',
+                                         self._on_measurement, INPUT_QOS,
+                                         'measurement')
         else:
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.get_logger().info(
