@@ -42,6 +42,7 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -51,7 +52,7 @@ from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
-                                      matched_endpoints, spin_until)
+                                      matched_endpoints, spin_for, spin_until)
 
 __all__ = ['Bringup', 'NODES', 'NodeConfig', 'NodeKind', 'executable',
            'node_configs', 'write_params_file']
@@ -308,11 +309,15 @@ class _Watcher(Node):
     def __init__(self, **kwargs):
         super().__init__('ff_snap_ros_bringup', **kwargs)
         self.periods = 0
+        self.target = None           # (periods, future) of Bringup.run
         self.create_subscription(JointState, 'joint_states', self._on_y,
                                  DATA_QOS, raw=True)
 
     def _on_y(self, msg):
         self.periods += 1
+        if self.target is not None and self.periods >= self.target[0]:
+            if not self.target[1].done():
+                self.target[1].set_result(self.periods)
 
 
 class Bringup:
@@ -615,20 +620,24 @@ class Bringup:
         """
         start_count = self.watcher.periods
         t0 = time.perf_counter()
-        self.call('/plant_simulator_node/start')
-        last = [0.0]
-
-        def done():
-            self.check_processes()
-            n = self.watcher.periods - start_count
-            if progress is not None and time.perf_counter() - last[0] > 0.5:
-                last[0] = time.perf_counter()
-                progress(n, samples)
-            return n >= samples
-        if not self.spin_until(done, timeout):
-            raise TimeoutError('run did not complete: %d of %d periods'
-                               % (self.watcher.periods - start_count,
-                                  samples))
+        reached = Future()
+        self.watcher.target = (start_count + samples, reached)
+        try:
+            self.call('/plant_simulator_node/start')
+            # The executor runs in its own loop (spin_for) and returns as
+            # soon as the last sample is counted, or every 0.5 s for the
+            # progress, the timeout and a look at the processes.
+            while not reached.done():
+                self.check_processes()
+                if progress is not None:
+                    progress(self.watcher.periods - start_count, samples)
+                if time.perf_counter() - t0 > timeout:
+                    raise TimeoutError(
+                        'run did not complete: %d of %d periods'
+                        % (self.watcher.periods - start_count, samples))
+                spin_for(self.executor, 0.5, until=reached)
+        finally:
+            self.watcher.target = None
         return time.perf_counter() - t0
 
     def wait_for_file(self, path, newer_than, timeout=30.0):

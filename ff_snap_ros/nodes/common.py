@@ -26,7 +26,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 from ff_snap_ros.core.errors import ConfigurationError
 
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
-           'drain', 'make_executor', 'matched_endpoints', 'result', 'run', 'spin_until']
+           'drain', 'make_executor', 'matched_endpoints', 'result', 'run',
+           'spin_for', 'spin_until']
 
 #: The loop's own topics: reliable, keep-last 1000 and transient-local, so
 #: that no sample of the lockstep loop is lost -- not one published before a
@@ -124,6 +125,20 @@ def spin_until(executor, done, timeout, step=0.05):
             break
         executor.spin_once(timeout_sec=min(step, left))
     return done()
+
+
+def spin_for(executor, seconds, until=None):
+    """
+    Run the executor for ``seconds`` (or until the future ``until`` is done).
+
+    The events go through the executor's own loop (in C++ for the
+    EventsExecutor), not one ``spin_once`` call from Python per event:
+    about 10 us less per message in the lockstep loop.  The timeout is
+    always finite (the EventsExecutor's pitfall).
+    """
+    from rclpy.task import Future
+    executor.spin_until_future_complete(
+        Future() if until is None else until, timeout_sec=seconds)
 
 
 def drain(node, executor):
@@ -248,7 +263,7 @@ def run(node_factory, args=None):
                                                 'events'))
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            spin_for(executor, 0.1)
         watch.stage = 'drain'
         drain(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
