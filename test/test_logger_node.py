@@ -244,3 +244,16 @@ def test_a_run_ending_inside_a_batch_keeps_its_own_periods(ros, tmp_path):
     data = records.load_run(tmp_path / 'short.npz')
     assert data['k'].size == 10 and data['e_fine'].shape == (1, 10 * N)
     node.destroy_node()
+
+
+def test_phases_of_period_starts_are_those_of_single_points():
+    """The logger's vectorised phase of each period's start (envelope)."""
+    from ff_snap_ros.core import metrics
+    from ff_snap_ros.nodes.logger_node import _first_point_phases
+    rng = np.random.default_rng(3)
+    v = rng.choice([0.0, 1e-320, 1e-12, -3.0, 5e8], 400)
+    a = rng.choice([0.0, -1e-310, 2e-15, 7.0], 400)
+    want = [int(metrics.classify_phases(v[i:i + 1, None],
+                                        a[i:i + 1, None])[0, 0])
+            for i in range(400)]
+    assert _first_point_phases(v, a).tolist() == want

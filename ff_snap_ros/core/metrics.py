@@ -25,13 +25,16 @@ import numpy as np
 
 from .errors import ConfigurationError
 
-__all__ = ['Envelope', 'PHASES', 'RunningSummary', 'classify_phases', 'rms',
+__all__ = ['Envelope', 'PHASES', 'PHASE_REL_TOL', 'RunningSummary', 'classify_phases', 'rms',
            'summarize']
 
 PHASES = ('acceleration', 'constant_velocity', 'settling')
 
+#: Relative magnitude below which r' or r'' counts as zero (phases).
+PHASE_REL_TOL = 1e-9
 
-def classify_phases(velocity, acceleration, rel_tol=1e-9):
+
+def classify_phases(velocity, acceleration, rel_tol=PHASE_REL_TOL):
     """
     Label each fine-grid point by the phase of the exact reference.
 
@@ -184,7 +187,7 @@ class RunningSummary:
 
     """
 
-    def __init__(self, substeps, scales=None, rel_tol=1e-9):
+    def __init__(self, substeps, scales=None, rel_tol=PHASE_REL_TOL):
         substeps = int(substeps)
         if substeps < 1:
             raise ValueError('substeps must be >= 1')

@@ -435,11 +435,50 @@ class LoggerNode(LoopNode):
         self._take(self.out, k, vals)          # (N, J) per period
 
     def _take(self, half, k, vals):
-        """Store the periods k, k + 1, .. of one message; pair them."""
+        """
+        Store the periods k, k + 1, .. of one message; pair them.
+
+        The periods of the message whose other half is in are taken out
+        first, then the halves left waiting are bounded, then the pairs
+        go to :meth:`_periods` together.
+        """
         n = self.substeps
+        ready = []
         for i in range(len(vals) // n):
-            half[k + i] = vals[i * n:(i + 1) * n]
-            self._arrived(k + i)
+            kk = k + i
+            half[kk] = vals[i * n:(i + 1) * n]
+            if self.writer is None:
+                self.ref.pop(kk, None)
+                self.out.pop(kk, None)
+            elif kk in self.ref and kk in self.out:
+                ready.append((kk, self.ref.pop(kk), self.out.pop(kk)))
+        for buf in (self.ref, self.out):
+            while len(buf) > self.params['pending_periods']:
+                buf.pop(min(buf))
+                self.unpaired += 1
+        if ready:
+            self._periods(ready)
+
+    def _periods(self, ready):
+        """
+        Take complete periods ``[(k, ref, out), ..]``, consecutive ones at once.
+
+        A block of consecutive periods costs what one period cost before
+        (one summary update); it never reaches past the run's last period,
+        so what each period counts for is as if they came one by one.
+        """
+        i = 0
+        while i < len(ready):
+            if self.writer is None:
+                return                        # the run was closed
+            j = i + 1
+            while j < len(ready) and ready[j][0] == ready[j - 1][0] + 1:
+                j += 1
+            if self.samples and not self.finished:
+                first = ready[i][0] if self.first is None else self.first
+                j = i + min(j - i, max(1, first + self.samples - ready[i][0]))
+            self._block(ready[i:j])
+            i = j
 
     def _plant_epoch(self, msg):
         """
@@ -503,46 +542,53 @@ class LoggerNode(LoopNode):
         self._last[topic] = k + count - 1
         return True
 
-    def _arrived(self, k):
-        if self.writer is None:
-            self.ref.pop(k, None)
-            self.out.pop(k, None)
-            return
-        if k in self.ref and k in self.out:
-            self._period(k, self.ref.pop(k), self.out.pop(k))
-        for buf in (self.ref, self.out):
-            while len(buf) > self.params['pending_periods']:
-                buf.pop(min(buf))
-                self.unpaired += 1
+    def _block(self, block):
+        """
+        Periods k0, k0 + 1, .. are complete: e(t), summary, bag, envelope.
 
-    def _period(self, k, ref, out):
-        """Both halves of period k are in: e(t), summary, bag, envelope."""
+        ``block`` is ``[(k, ref, out), ..]`` with consecutive k.  If the
+        summary refuses the block, its periods are tried one by one, so a
+        bad period costs only itself.
+        """
         if self.finished:
             # After the run's last period (the rest of a batch, or periods
             # while the last values are still on their way): not the run's.
-            self.after_run += 1
+            self.after_run += len(block)
             return
-        e = (ref[:, :, 0] - out).T             # (J, N)
+        n = self.substeps
+        k0 = block[0][0]
+        ref = np.concatenate([r for _, r, _ in block]) if len(block) > 1 \
+            else block[0][1]
+        out = np.concatenate([o for _, _, o in block]) if len(block) > 1 \
+            else block[0][2]
+        e = (ref[:, :, 0] - out).T             # (J, N m)
         try:
             self.summary.update(e, velocity=ref[:, :, 1].T,
                                 acceleration=ref[:, :, 2].T)
         except ValueError as exc:
+            if len(block) > 1:
+                for item in block:
+                    self._block([item])
+                return
             self.reject('period', exc)
             return
+        m = len(block)
+        k_end = k0 + m - 1
         if self.first is None:
-            self.first = k
-        if self.last is not None and k < self.last:
-            self.out_of_order += 1
-        self.last = k if self.last is None else max(self.last, k)
-        self.complete += 1
+            self.first = k0
+        if self.last is not None and k0 < self.last:
+            self.out_of_order += min(m, self.last - k0)
+        self.last = k_end if self.last is None else max(self.last, k_end)
+        self.complete += m
         self._sq += np.einsum('jn,jn->j', e, e)
         np.maximum(self._peak, np.abs(e).max(axis=1), out=self._peak)
-        self._record_error(k, e)
-        rel = (k - self.first) * self.ts
-        phase = int(metrics.classify_phases(ref[:1, :1, 1],
-                                            ref[:1, :1, 2])[0, 0])
-        self.envelope.add(rel, rel + self.ts * (1 - 1 / self.substeps), e,
-                          phase)
+        phases = _first_point_phases(ref[::n, 0, 1], ref[::n, 0, 2])
+        span = self.ts * (1 - 1 / n)
+        for p in range(m):
+            ep = e[:, p * n:(p + 1) * n]
+            self._record_error(k0 + p, ep)
+            rel = (k0 + p - self.first) * self.ts
+            self.envelope.add(rel, rel + span, ep, int(phases[p]))
         # The run ends with its last period (periods lost on the way are
         # counted as gaps, and do not keep the run open forever).
         if self.samples and self.last - self.first + 1 >= self.samples \
@@ -638,6 +684,24 @@ class LoggerNode(LoopNode):
         self.writer = None
         for thread in self._closing:
             thread.join()
+
+
+def _first_point_phases(velocity, acceleration):
+    """
+    Phase of each period's first point, as classify_phases gives one point.
+
+    ``velocity``, ``acceleration``: (m,), r' and r'' of joint 1 at each
+    period's start.  Each point is judged against its own magnitude, as
+    ``metrics.classify_phases`` does for a single point (not against the
+    largest of the m).
+    """
+    v = np.abs(velocity)
+    a = np.abs(acceleration)
+    tol = metrics.PHASE_REL_TOL
+    labels = np.full(v.shape, 2, dtype=np.int8)
+    labels[v > tol * np.maximum(v, 1e-300)] = 1
+    labels[a > tol * np.maximum(a, 1e-300)] = 0
+    return labels
 
 
 def _wire(msg):
