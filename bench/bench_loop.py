@@ -132,13 +132,15 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
     return res
 
 
-def floor(domain, samples=2000):
+def floor(domain, samples=2000, raw=False):
     """
     Measure the rclpy floor: two nodes in one process ping-pong a message.
 
     Per sample one message each way and nothing else (no numerics, no
     checks): what one delivery costs here [us per message], the price of
-    every message the loop sends per sample.
+    every message the loop sends per sample.  ``raw``: as the loop sends
+    its per-sample messages, bytes both ways (raw subscriptions, the
+    bytes of ``interfaces.wire_joint_values``), no message object.
     """
     import rclpy
     from ff_snap_ros import interfaces as itf
@@ -153,16 +155,17 @@ def floor(domain, samples=2000):
         pub_b = b.create_publisher(JointState, 'pong', DATA_QOS)
         count = [0]
 
+        pack = itf.wire_joint_values if raw else itf.pack_joint_values
+
         def on_ping(msg):
             pub_b.publish(msg)
 
         def on_pong(msg):
             count[0] += 1
             if count[0] < samples:
-                pub_a.publish(itf.pack_joint_values(['joint1'], count[0],
-                                                    5_000_000, [0.0]))
-        b.create_subscription(JointState, 'ping', on_ping, DATA_QOS)
-        a.create_subscription(JointState, 'pong', on_pong, DATA_QOS)
+                pub_a.publish(pack(['joint1'], count[0], 5_000_000, [0.0]))
+        b.create_subscription(JointState, 'ping', on_ping, DATA_QOS, raw=raw)
+        a.create_subscription(JointState, 'pong', on_pong, DATA_QOS, raw=raw)
         ex = make_executor('events', context=ctx)
         ex.add_node(a)
         ex.add_node(b)
@@ -170,7 +173,7 @@ def floor(domain, samples=2000):
                    pub_b.get_subscription_count(), 30)
         spin_until(ex, lambda: False, 0.5)
         t0 = time.perf_counter()
-        pub_a.publish(itf.pack_joint_values(['joint1'], 0, 5_000_000, [0.0]))
+        pub_a.publish(pack(['joint1'], 0, 5_000_000, [0.0]))
         spin_until(ex, lambda: count[0] >= samples, 120)
         wall = time.perf_counter() - t0
         ex.shutdown()
@@ -218,7 +221,9 @@ def measure(setup, domain=150):
     res = dict(machine=machine(), samples=setup.samples,
                simulated_s=setup.samples * setup.ts, method='mr',
                offline_rt_factor=offline(setup),
-               floor_us_per_message=floor(domain + 20), layouts={})
+               floor_us_per_message=floor(domain + 20),
+               floor_raw_us_per_message=floor(domain + 21, raw=True),
+               layouts={})
     instrument()
     for i, layout in enumerate(LAYOUTS):
         res['layouts'][layout] = dict(
@@ -276,12 +281,14 @@ def markdown(res):
              'met' if res['processes_target_met'] else 'NOT met',
              1 / res['processes_over_offline']))
     print('\nThe rclpy floor here: one JointState delivered between two nodes'
-          ' in one process costs %.0f us (publish, DDS, take, callback; a '
-          'bare ping-pong).  Per sample the loop delivers y[k] 4 times, '
-          'u_ff[k] twice, u[k] and its stamped twin once each, and half a '
-          'batched message (reference, fine grids): 8.5 deliveries, %.0f us'
-          ' at that price.' % (res['floor_us_per_message'],
-                               8.5 * res['floor_us_per_message']))
+          ' in one process costs %.0f us as a message, %.0f us as bytes '
+          '(raw subscriptions, as the loop sends its per-sample messages; '
+          'publish, DDS, take, callback; a bare ping-pong).  Per sample the '
+          'loop delivers y[k] 4 times, u_ff[k] twice, u[k] and its stamped '
+          'twin once each, and half a batched message (reference, fine '
+          'grids): 8.5 deliveries, %.0f us at the bytes price.'
+          % (res['floor_us_per_message'], res['floor_raw_us_per_message'],
+             8.5 * res['floor_raw_us_per_message']))
     t = res['ilc_trial_s']
     print('\nOne ILC trial of the paper move (%d samples; the run, its bag,'
           ' NPZ and summary): offline %.2f s; over ROS in one process %s.'

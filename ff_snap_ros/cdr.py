@@ -221,11 +221,35 @@ class _Reader:
         return _Stamp(self.i32(), self.u32())
 
 
+#: The frame_id and names of recent JointState streams: the bytes from
+#: the end of the stamp to the first sequence of doubles, and what they say.
+#: A stream's messages differ only in the stamp and the values, so these
+#: bytes are compared, not parsed again (at most _PREFIXES kept).
+_JS_PREFIX = {}
+_PREFIXES = 64
+
+
 def decode_joint_state(data):
     """Read a ``sensor_msgs/JointState`` from its CDR bytes; a view."""
     r = _Reader(data, 'JointState')
-    header = _Header(r.stamp(), r.string())
-    return JointStateView(header, r.strings(), r.doubles(), r.doubles(),
+    stamp = r.stamp()
+    # The prefix of a known stream?  The length of frame_id (at 8) and the
+    # first bytes select a candidate; equal bytes mean equal fields.
+    cand = _JS_PREFIX.get((r.order, bytes(r.buf[8:24])))
+    if cand is not None and bytes(r.buf[8:8 + len(cand[0])]) == cand[0]:
+        prefix, frame_id, names = cand
+        r.pos = 8 + len(prefix)
+    else:
+        start = r.pos
+        frame_id = r.string()
+        names = r.strings()
+        if len(_JS_PREFIX) >= _PREFIXES:
+            _JS_PREFIX.clear()
+        _JS_PREFIX[(r.order, bytes(r.buf[8:24]))] = (
+            bytes(r.buf[start:r.pos]), frame_id, tuple(names))
+        names = tuple(names)
+    header = _Header(stamp, frame_id)
+    return JointStateView(header, list(names), r.doubles(), r.doubles(),
                           r.doubles(), data)
 
 
@@ -290,17 +314,44 @@ class _Writer:
         return bytes(self.out)
 
 
+_JS_HEAD = {}
+_STAMP = struct.Struct('<iI').pack
+_COUNT = struct.Struct('<I').pack
+
+
 def encode_joint_state(stamp_ns, frame_id, names, position=(), velocity=(),
                        effort=()):
     """Write a ``sensor_msgs/JointState`` as CDR bytes (little endian)."""
-    w = _Writer()
-    w.stamp(stamp_ns)
-    w.string(frame_id)
-    w.strings(names)
-    w.doubles(position)
-    w.doubles(velocity)
-    w.doubles(effort)
-    return w.done()
+    key = (frame_id, tuple(names))
+    head = _JS_HEAD.get(key)
+    if head is None:             # frame_id and names, written once a stream
+        w = _Writer()
+        w.stamp(0)
+        w.string(frame_id)
+        w.strings(names)
+        head = bytes(w.out[12:])
+        if len(_JS_HEAD) >= _PREFIXES:
+            _JS_HEAD.clear()
+        _JS_HEAD[key] = head
+    ns = int(stamp_ns)
+    out = bytearray(_LE)
+    out += _STAMP(ns // 1_000_000_000, ns % 1_000_000_000)
+    out += head
+    for values in (position, velocity, effort):
+        arr = np.ascontiguousarray(values, dtype='<f8').ravel()
+        pad = -len(out) & 3
+        if pad:
+            out += bytes(pad)
+        out += _COUNT(arr.size)
+        if arr.size:
+            pad = -(len(out) - 4) & 7          # aligned after the header
+            if pad:
+                out += bytes(pad)
+            out += arr.tobytes()
+    pad = -len(out) & 3
+    if pad:
+        out += bytes(pad)
+    return bytes(out)
 
 
 def encode_multiarray(dims, data_offset, data):

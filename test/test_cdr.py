@@ -241,3 +241,18 @@ def test_a_view_unpacks_like_its_message():
     bad = bytearray(serialize_message(itf.pack_command([np.nan])))
     with pytest.raises(InterfaceError, match='non-finite'):
         itf.unpack_command(cdr.decode_multiarray(bytes(bad)), 1)
+
+
+def test_streams_that_share_their_first_bytes_are_told_apart():
+    """The remembered frame_id/names of a stream are compared in full."""
+    for names in (['joint_long_name_1', 'b'], ['joint_long_name_2', 'b'],
+                  ['joint_long_name_1', 'c'], ['joint_long_name_1', 'b']):
+        for k in range(3):
+            m = JointState()
+            m.header.stamp.sec = k
+            m.header.frame_id = 'a1b2c3d4e5f6'
+            m.name = names
+            m.position = [float(k), -1.0]
+            for data in (serialize_message(m), cdr.encode_joint_state(
+                    k * 10 ** 9, m.header.frame_id, names, m.position)):
+                check_joint_state(cdr.decode_joint_state(data), m)
