@@ -22,8 +22,9 @@ published one (7 us more, plus building it).  A node that takes the bytes
 (a raw subscription) and reads the few fields it needs, and publishes
 bytes it wrote itself, pays a fraction of that (``bench/bench_loop.py``
 measures it).  This module reads and writes exactly those bytes for the
-three types of the loop's hot path: ``sensor_msgs/JointState``,
-``std_msgs/Float64MultiArray`` and ``rosgraph_msgs/Clock``.
+types of the loop's hot path: ``sensor_msgs/JointState``,
+``std_msgs/Float64MultiArray``, ``trajectory_msgs/JointTrajectory`` (the
+reference) and ``rosgraph_msgs/Clock``.
 
 The format is the one rmw_fastrtps uses (XCDR1, plain CDR): a 4-byte
 encapsulation header (``00 01``: little endian, ``00 00``: big endian),
@@ -48,10 +49,11 @@ import numpy as np
 
 from ff_snap_ros.core.errors import InterfaceError
 
-__all__ = ['ClockView', 'DECODERS', 'JointStateView', 'MultiArrayView',
-           'decode', 'decode_clock', 'decode_joint_state',
+__all__ = ['ClockView', 'DECODERS', 'JointStateView', 'JointTrajectoryView',
+           'MultiArrayView', 'PointView', 'decode', 'decode_clock',
+           'decode_joint_state', 'decode_joint_trajectory',
            'decode_multiarray', 'encode_clock', 'encode_joint_state',
-           'encode_multiarray']
+           'encode_joint_trajectory', 'encode_multiarray']
 
 _LE = b'\x00\x01\x00\x00'
 _ORDERS = {b'\x00\x01': '<', b'\x00\x00': '>'}
@@ -112,6 +114,33 @@ class MultiArrayView:
     def __init__(self, layout, data, raw=None):
         self.layout = layout
         self.data = data
+        self.raw = raw          # the bytes it was read from
+
+
+class PointView:
+    """A decoded ``trajectory_msgs/JointTrajectoryPoint``."""
+
+    __slots__ = ('positions', 'velocities', 'accelerations', 'effort',
+                 'time_from_start')
+
+    def __init__(self, positions, velocities, accelerations, effort,
+                 time_from_start):
+        self.positions = positions
+        self.velocities = velocities
+        self.accelerations = accelerations
+        self.effort = effort
+        self.time_from_start = time_from_start
+
+
+class JointTrajectoryView:
+    """A decoded ``trajectory_msgs/JointTrajectory``."""
+
+    __slots__ = ('header', 'joint_names', 'points', 'raw')
+
+    def __init__(self, header, joint_names, points, raw=None):
+        self.header = header
+        self.joint_names = joint_names
+        self.points = points
         self.raw = raw          # the bytes it was read from
 
 
@@ -261,6 +290,17 @@ def decode_multiarray(data):
     return MultiArrayView(layout, r.doubles(), data)
 
 
+def decode_joint_trajectory(data):
+    """Read a ``trajectory_msgs/JointTrajectory`` from its bytes; a view."""
+    r = _Reader(data, 'JointTrajectory')
+    header = _Header(r.stamp(), r.string())
+    names = r.strings()
+    # A point is at least four counts and a duration: 24 bytes.
+    points = [PointView(r.doubles(), r.doubles(), r.doubles(), r.doubles(),
+                        r.stamp()) for _ in range(r.count(24))]
+    return JointTrajectoryView(header, names, points, data)
+
+
 def decode_clock(data):
     """Read a ``rosgraph_msgs/Clock`` from its CDR bytes; a view."""
     return ClockView(_Reader(data, 'Clock').stamp())
@@ -371,6 +411,27 @@ def encode_multiarray(dims, data_offset, data):
     return w.done()
 
 
+def encode_joint_trajectory(stamp_ns, frame_id, names, points):
+    """
+    Write a ``trajectory_msgs/JointTrajectory`` as CDR bytes.
+
+    ``points``: a sequence of ``(positions, velocities, accelerations,
+    effort, time_from_start_ns)``.
+    """
+    w = _Writer()
+    w.stamp(stamp_ns)
+    w.string(frame_id)
+    w.strings(names)
+    w.u32(len(points))
+    for positions, velocities, accelerations, effort, t_ns in points:
+        w.doubles(positions)
+        w.doubles(velocities)
+        w.doubles(accelerations)
+        w.doubles(effort)
+        w.stamp(t_ns)
+    return w.done()
+
+
 def encode_clock(ns):
     """Write a ``rosgraph_msgs/Clock`` as CDR bytes (little endian)."""
     w = _Writer()
@@ -381,6 +442,7 @@ def encode_clock(ns):
 #: Type name -> decoder, for the types read from bytes.
 DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state,
             'std_msgs/msg/Float64MultiArray': decode_multiarray,
+            'trajectory_msgs/msg/JointTrajectory': decode_joint_trajectory,
             'rosgraph_msgs/msg/Clock': decode_clock}
 
 

@@ -93,7 +93,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ff_snap_ros import cdr
-from ff_snap_ros.cdr import MultiArrayView
+from ff_snap_ros.cdr import JointTrajectoryView, MultiArrayView
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
@@ -106,10 +106,13 @@ __all__ = [
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
     'unpack_fine',
     'unpack_joint_command', 'unpack_joint_values', 'unpack_reference',
-    'wire_clock', 'wire_command', 'wire_joint_values',
+    'wire_clock', 'wire_command', 'wire_joint_values', 'wire_reference',
 ]
 
 STATE_WIDTH = 5  # r, r', r'', r''', r''''
+
+#: A JointTrajectory, as a message or read from its bytes (cdr).
+_TRAJECTORIES = (JointTrajectory, JointTrajectoryView)
 
 #: The JointState fields a hardware state may fill, in message order.
 STATE_FIELDS = ('position', 'velocity', 'effort')
@@ -241,6 +244,20 @@ def pack_reference(names, first_index, ts_ns, states):
         pts.append(pt)
     msg.points = pts
     return msg
+
+
+def wire_reference(names, first_index, ts_ns, states, epoch=''):
+    """
+    Return the CDR bytes of :func:`pack_reference` (+ its epoch).
+
+    The same message, written directly (:mod:`ff_snap_ros.cdr`), with no
+    point objects built.
+    """
+    states = np.asarray(states, dtype=float)
+    pts = [(s[:, 0], s[:, 1], s[:, 2], s[:, 3:5].T, p * ts_ns)
+           for p, s in enumerate(states)]
+    return cdr.encode_joint_trajectory(first_index * ts_ns, epoch, names,
+                                       pts)
 
 
 def unpack_reference(msg, names, ts_ns):
@@ -589,7 +606,7 @@ def fine_periods(msg, substeps):
     ``max_periods``).  Raises ``InterfaceError`` for a message of neither
     layout's shape.
     """
-    if isinstance(msg, JointTrajectory):
+    if isinstance(msg, _TRAJECTORIES):
         n_pts = len(msg.points)
     else:
         dims = msg.layout.dim
@@ -640,7 +657,7 @@ def unpack_fine(msg, names, ts_ns, h_ns, derivatives=1, max_periods=None):
         raise InterfaceError('a fine message may carry at most %d periods '
                              '(stamp_window), got %d' % (max_periods,
                                                          periods))
-    if isinstance(msg, JointTrajectory):
+    if isinstance(msg, _TRAJECTORIES):
         return _unpack_fine_trajectory(msg, names, ts_ns, h_ns, derivatives)
     return _unpack_fine_compact(msg, names, ts_ns, n, periods, derivatives)
 

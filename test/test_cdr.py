@@ -256,3 +256,35 @@ def test_streams_that_share_their_first_bytes_are_told_apart():
             for data in (serialize_message(m), cdr.encode_joint_state(
                     k * 10 ** 9, m.header.frame_id, names, m.position)):
                 check_joint_state(cdr.decode_joint_state(data), m)
+
+
+def test_joint_trajectory_both_ways():
+    """The reference's type: rclpy's bytes read, ours deserialized."""
+    from ff_snap_ros import interfaces as itf
+    from trajectory_msgs.msg import JointTrajectory
+    rng = np.random.default_rng(11)
+    for p, j in ((1, 1), (9, 1), (16, 6), (3, 2)):
+        states = rng.normal(size=(p, j, 5))
+        names = ['joint%d' % i for i in range(j)]
+        want = itf.set_epoch(itf.pack_reference(names, 40, 5_000_000,
+                                                states), 'a1b2c3d4e5f6')
+        data = itf.wire_reference(names, 40, 5_000_000, states,
+                                  'a1b2c3d4e5f6')
+        assert deserialize_message(data, JointTrajectory) == want
+        for raw in (data, serialize_message(want)):
+            v = cdr.decode_joint_trajectory(raw)
+            assert itf.epoch_of(v) == 'a1b2c3d4e5f6'
+            k0, got = itf.unpack_reference(v, names[::-1], 5_000_000)
+            assert k0 == 40 and np.array_equal(got, states[:, ::-1])
+    fine = itf.pack_fine(['a'], 3, 5_000_000, 250_000,
+                         rng.normal(size=(20, 1, 3)), 'trajectory', 'e')
+    v = cdr.decode_joint_trajectory(serialize_message(fine))
+    for got, ref in zip(itf.unpack_fine(v, ['a'], 5_000_000, 250_000, 3),
+                        itf.unpack_fine(fine, ['a'], 5_000_000, 250_000, 3)):
+        assert np.array_equal(got, ref)
+    good = serialize_message(want)
+    for n in range(0, len(good), 7):
+        try:
+            cdr.decode_joint_trajectory(good[:n])
+        except InterfaceError:
+            pass

@@ -195,8 +195,7 @@ class LoopNode(Node):
         built.  Bytes that are not a well-formed message are rejected
         under ``what`` like any other bad input.  The topic's type on the
         graph is ``msg_type`` as before: writers and tools see no change.
-        A type without a reader there (``JointTrajectory``) is subscribed
-        as messages.
+        A type without a reader there is subscribed as messages.
         """
         decode = cdr.DECODERS.get('%s/msg/%s' % (
             msg_type.__module__.split('.')[0], msg_type.__name__))

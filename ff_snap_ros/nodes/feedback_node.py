@@ -101,8 +101,9 @@ class FeedbackNode(LoopNode):
         self.create_raw_subscription(JointState, 'joint_states',
                                      self._on_measurement, INPUT_QOS,
                                      'measurement')
-        self.create_subscription(JointTrajectory, 'reference',
-                                 self._on_reference, DATA_QOS)
+        self.create_raw_subscription(JointTrajectory, 'reference',
+                                     self._on_reference, DATA_QOS,
+                                     'reference')
         if self.use_ff:
             self.create_raw_subscription(JointState, 'feedforward_stamped',
                                          self._on_feedforward, DATA_QOS,

@@ -200,8 +200,9 @@ class FeedforwardNode(LoopNode):
             JointState, 'feedforward_stamped', DATA_QOS)
         self.pub = self.create_publisher(Float64MultiArray, 'feedforward',
                                          DATA_QOS)
-        self.create_subscription(JointTrajectory, 'reference',
-                                 self._on_reference, DATA_QOS)
+        self.create_raw_subscription(JointTrajectory, 'reference',
+                                     self._on_reference, DATA_QOS,
+                                     'reference')
         if self.timed:
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.jtc = None

@@ -347,8 +347,8 @@ class TrajectoryNode(LoopNode):
         x = self.states(np.concatenate(times)) if times else None
         if last >= first:
             n_new = last - first + 1
-            self.pub.publish(itf.set_epoch(itf.pack_reference(
-                self.joints, first, self.ts_ns, x[:n_new]), self.run_epoch))
+            self.pub.publish(itf.wire_reference(
+                self.joints, first, self.ts_ns, x[:n_new], self.run_epoch))
             self.published = last
             x = x[n_new:]
         n = self.substeps
