@@ -99,6 +99,7 @@ from ff_snap_ros.core.errors import InterfaceError
 __all__ = [
     'COMPACT_HEADER', 'FINE_FIELDS', 'FINE_TYPE_NAMES', 'FINE_TYPES',
     'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_id', 'epoch_of',
+    'fresh_epoch',
     'fine_layout',
     'fine_periods', 'index_of', 'name_permutation', 'set_epoch',
     'pack_command', 'pack_controller_trajectory',
@@ -437,6 +438,11 @@ def fine_layout(name):
         raise ValueError('fine_layout must be one of %s, got %r'
                          % (sorted(FINE_TYPES), name))
     return name
+
+
+def fresh_epoch():
+    """Return a new epoch id: 12 random lower-case hexadecimal digits."""
+    return uuid.uuid4().hex[:_EPOCH_DIGITS]
 
 
 @functools.lru_cache(maxsize=256)

@@ -120,6 +120,59 @@ def test_reset_mid_run_never_stalls(ros, executor):
     assert node.late_reference == 1
 
 
+def test_new_plant_epoch_restarts_k_and_refuses_old_inputs(ros, executor):
+    """
+    The plant was reset (a new epoch): K from rest, no old r or u_ff.
+
+    Real time (no waiting): trajectory_node and feedforward_node tag their
+    own epoch until they follow the plant's new run; what they still send
+    of the run before is refused, what they send for the new one is used.
+    """
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    plant, plant2, writer = 'a1' * 6, 'b2' * 6, 'c3' * 6
+
+    def tagged(msg, epoch):
+        return itf.set_epoch(msg, epoch)
+    x = reference(40)[20:]                   # mid-move: far from the start
+    ref.publish(tagged(itf.pack_reference(JOINTS, 0, TS_NS, x[:9]), writer))
+    for k in range(2):
+        ff.publish(tagged(itf.pack_joint_values(JOINTS, k, TS_NS, [1.0, 1.0],
+                                                'effort'), writer))
+    spin_for(executor, 0.2)
+    for k in range(2):
+        y.publish(tagged(itf.pack_joint_values(JOINTS, k, TS_NS,
+                                               [0.0, 0.0]), plant))
+        spin(executor, lambda k=k: len(cmds) == k + 1)
+    # The plant's new run: K restarts, the buffered r and u_ff are gone.
+    y.publish(tagged(itf.pack_joint_values(JOINTS, 2, TS_NS, [0.0, 0.0]),
+                     plant2))
+    spin(executor, lambda: len(cmds) == 3)
+    assert node.epoch_changes['measurement'] == 1
+    np.testing.assert_array_equal(cmds[2].effort, [0.0, 0.0])
+    # The old streams' rest is refused ...
+    rejected = node.rejected
+    ref.publish(tagged(itf.pack_reference(JOINTS, 9, TS_NS, x[9:12]), writer))
+    ff.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [1.0, 1.0],
+                                            'effort'), writer))
+    spin(executor, lambda: node.rejected == rejected + 2)
+    assert not node.r and not node.u_ff
+    # ... the new run's is used, by a K from rest.
+    rest = np.zeros((10, 2, 5))
+    ref.publish(tagged(itf.pack_reference(JOINTS, 3, TS_NS, rest), plant2))
+    ff.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [0.5, 0.5],
+                                            'effort'), plant2))
+    spin_for(executor, 0.2)
+    y.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [0.001, 0.0]),
+                     plant2))
+    spin(executor, lambda: len(cmds) == 4)
+    b, a = ct.design(ct.ControllerDesign(), 0.005)
+    fresh = ct.Controller(b, a, 2)
+    np.testing.assert_allclose(
+        cmds[3].effort, fresh.step(np.array([-0.001, 0.0])) + 0.5,
+        rtol=1e-15)
+
+
 def test_one_far_future_measurement_does_not_freeze(ros, executor):
     """A y stamped 10^6 samples ahead is refused; later samples are served."""
     ctx, _ = ros

@@ -39,7 +39,6 @@ The base of the loop's nodes: what every node of the loop shares.
 import collections
 import json
 import time
-import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
@@ -135,9 +134,12 @@ class LoopNode(Node):
         self._gates = {}
         # This process's epoch id (restart detection downstream) and the
         # epoch last seen on each input stream.
-        self.session = uuid.uuid4().hex[:12]
+        self.session = itf.fresh_epoch()
         self._epochs = {}
         self.epoch_changes = collections.Counter()
+        # Inputs still of the plant's previous run: input -> [its epoch,
+        # plant samples left before it is taken as not following].
+        self._previous_run = {}
         self.deadlines = DeadlineMonitor(self.ts)
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self.create_service(Trigger, '~/matched', self._on_matched_service)
@@ -258,8 +260,9 @@ class LoopNode(Node):
         Return whether input ``what`` comes from a new epoch (a restart).
 
         Loop messages carry their epoch in ``header.frame_id``
-        (``interfaces.epoch_of``): the plant's run in lockstep, the
-        writer's process otherwise.  When it changes, the writer has
+        (``interfaces.epoch_of``): the plant's run on what the plant
+        publishes and on what serves that run, the writer's process
+        otherwise.  When it changes, the writer has
         restarted or begun a new run: the input's stamp gate is reset (its
         stamps start anew), the change is counted and logged, and the
         caller drops what it holds from the old epoch.  The first epoch
@@ -278,6 +281,57 @@ class LoopNode(Node):
             '%s: new epoch %r (was %r): its writer restarted or began a new '
             'run; data of the old epoch dropped' % (what, epoch, old))
         return True
+
+    def plant_began_run(self, epoch, inputs):
+        """
+        Mark what ``inputs`` still send of the plant's previous run.
+
+        Called when the plant's epoch changed to ``epoch`` (a restart or a
+        reset: the plant is back at its initial state).  Every input whose
+        epoch is another one (the old run's, or its writer's own) is still
+        of the run before: the tail of its old stream is refused (see
+        :meth:`of_previous_run`) until its writer follows the plant to a
+        new epoch.  A writer that has not followed after ``stamp_window``
+        of the plant's samples does not follow the plant's epochs (an
+        outside writer): its epoch is then accepted again, with a warning
+        (:meth:`plant_sample`).
+        """
+        left = self.params['stamp_window']
+        for what in inputs:
+            old = self._epochs.get(what)
+            if old is not None and old != epoch:
+                self._previous_run[what] = [old, left]
+
+    def of_previous_run(self, what, msg):
+        """
+        Return whether input ``what`` is still of the plant's previous run.
+
+        Such a message is refused and counted (``rejected.<what>``); the
+        caller drops it.  A message of another epoch ends the mark.
+        """
+        mark = self._previous_run.get(what)
+        if mark is None:
+            return False
+        if itf.epoch_of(msg) != mark[0]:
+            del self._previous_run[what]
+            return False
+        self.reject(what, "of the plant's previous run (epoch %r): its "
+                    'writer has not followed the new run yet' % mark[0])
+        return True
+
+    def plant_sample(self):
+        """Count one sample of the plant's run against the marks."""
+        if not self._previous_run:
+            return
+        for what in list(self._previous_run):
+            mark = self._previous_run[what]
+            mark[1] -= 1
+            if mark[1] <= 0:
+                del self._previous_run[what]
+                self.get_logger().warn(
+                    '%s still of epoch %r %d samples into the plant\'s new '
+                    'run: its writer does not follow the plant; accepted '
+                    'again' % (what, mark[0], self.params['stamp_window']))
 
     def diagnostic_values(self):
         """Return the node's own figures for /diagnostics (name: number)."""

@@ -40,6 +40,14 @@ is dropped
 repeated or older measurement, an r[k] or u_ff[k] for a sample already
 served, and one already held with the same values are replays: rejected
 and counted, never stored.  Nothing raises in a callback.
+
+The plant's runs.  A new epoch on the measurement means the plant is back
+at its initial state (it restarted, or was reset by ``~/reset`` or
+``~/start``): K starts from rest, the sample waiting is dropped, and so
+are the buffered r and u_ff not of the new run; what their writers still
+send of the run before (until they follow the plant to its new epoch) is
+refused and counted, so that no command of the new run is computed from
+the old one's inputs (docs/interfaces.md, "Restarts").
 """
 
 import time
@@ -153,7 +161,8 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
-        self._data(msg, 'reference', self.r)
+        if not self._data(msg, 'reference', self.r):
+            return
         if not self.plausible('reference', k0, states.shape[0]):
             return
         if not self.within('reference', states[:, :, 0], 'position_limit') \
@@ -184,7 +193,8 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('feedforward', exc)
             return
-        self._data(msg, 'feedforward', self.u_ff)
+        if not self._data(msg, 'feedforward', self.u_ff):
+            return
         if not self.plausible('feedforward', k):
             return
         if not self.within('feedforward', u, 'max_effort'):
@@ -205,16 +215,20 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
-        old = self._epochs.get('measurement')
+        epoch = itf.epoch_of(msg)
         if self.new_epoch('measurement', msg):
-            # The plant restarted: a new run.  K starts from rest; inputs
-            # that served the old run are dropped, the new run's are kept.
+            # The plant restarted or was reset: a new run.  K starts from
+            # rest; inputs not of the new run are dropped (the old run's,
+            # or a timer-mode writer's own epoch), the new run's are kept,
+            # and the rest of the old streams is refused.
             self.on_reset(keep_inputs=True)
             for what, buf in (('reference', self.r),
                               ('feedforward', self.u_ff)):
-                if self._data_epoch[what] == old:
+                if self._data_epoch[what] != epoch:
                     buf.clear()
-        self._epoch = itf.epoch_of(msg)
+            self.plant_began_run(epoch, ('reference', 'feedforward'))
+        self.plant_sample()
+        self._epoch = epoch
         if not self.plausible('measurement', k):
             return
         if not self.within('measurement', y, 'position_limit'):
@@ -244,10 +258,18 @@ class FeedbackNode(LoopNode):
             self._arm_wait()
 
     def _data(self, msg, what, buf):
-        """Drop an input's buffer when its writer starts a new epoch."""
+        """
+        Follow an input's epoch; return False to refuse the message.
+
+        Refused: the rest of the plant's previous run.  The buffer is
+        dropped when the input's writer starts a new epoch.
+        """
+        if self.of_previous_run(what, msg):
+            return False
         if self.new_epoch(what, msg):
             buf.clear()
         self._data_epoch[what] = itf.epoch_of(msg)
+        return True
 
     @staticmethod
     def _trim(buf, keep=2000):
