@@ -257,3 +257,85 @@ def test_phases_of_period_starts_are_those_of_single_points():
                                         a[i:i + 1, None])[0, 0])
             for i in range(400)]
     assert _first_point_phases(v, a).tolist() == want
+
+
+def _grids(k0, periods, epoch, offset=0.0):
+    """reference_fine and output_fine of periods k0 .., of one epoch."""
+    r = np.concatenate([signal(k)[0] for k in range(k0, k0 + periods)])
+    y = np.concatenate([signal(k)[1] for k in range(k0, k0 + periods)])
+    x = np.stack([r + offset, np.ones_like(r), np.zeros_like(r)], 1)
+    return (itf.pack_fine(JOINTS, k0, TS_NS, H_NS, x[:, None], 'compact',
+                          epoch),
+            itf.pack_fine(JOINTS, k0, TS_NS, H_NS, y[:, None], 'compact',
+                          epoch))
+
+
+def _y(k, epoch):
+    return itf.set_epoch(itf.pack_joint_values(JOINTS, k, TS_NS,
+                                               [signal(k)[1][0]]), epoch)
+
+
+def test_the_plant_s_old_run_is_not_recorded_in_its_new_one(ros, tmp_path):
+    """
+    A plant reset: what still comes of the run before is refused.
+
+    The plant's last fine grids of its old epoch can arrive after the new
+    epoch's first measurement (two topics), and trajectory_node's old
+    stream goes on until it follows: neither may pair with the new run.
+    """
+    ctx, _ = ros
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(tmp_path)),
+        Parameter('plot', value=False)])
+    old, new = 'a1' * 6, 'b2' * 6
+    ref, out = _grids(0, 4, old)
+    node._on_value(_y(0, old), 'joint_states')
+    node._on_ref_fine(ref)
+    node._on_out_fine(out)
+    assert node.complete == 4 and node.runs == 1
+    node._on_value(_y(10, new), 'joint_states')   # the plant was reset
+    assert node.runs == 2 and node.complete == 0
+    rejected = node.rejected
+    ref, out = _grids(10, 4, old, offset=1.0)
+    node._on_out_fine(out)                        # its last grids, late
+    node._on_ref_fine(ref)                        # the old reference
+    assert node.rejected == rejected + 2 and not node.ref and not node.out
+    ref, out = _grids(11, 4, new)
+    node._on_ref_fine(ref)
+    node._on_out_fine(out)
+    assert node.complete == 4 and node.first == 11
+    assert node.summary.result()['all']['max'] < 0.01   # nothing of +1
+    node.destroy_node()
+
+
+def test_a_reset_just_before_the_plant_s_new_run_is_that_run(ros, tmp_path):
+    """
+    ~/reset, then the plant's new epoch: one run, not a sliver and a run.
+
+    The run the reset began holds only messages of the new epoch (here
+    the reference, which came before the plant's first message): it is
+    the plant's new run.
+    """
+    ctx, _ = ros
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(tmp_path)),
+        Parameter('plot', value=False)])
+    old, new = 'a1' * 6, 'b2' * 6
+    ref, out = _grids(0, 4, old)
+    node._on_value(_y(0, old), 'joint_states')
+    node._on_ref_fine(ref)
+    node._on_out_fine(out)
+    node.on_reset()
+    name, runs = node.run_name, node.runs
+    ref, out = _grids(10, 4, new)
+    node._on_ref_fine(ref)
+    node._on_value(_y(10, new), 'joint_states')
+    node._on_out_fine(out)
+    assert (node.run_name, node.runs) == (name, runs)
+    assert node.complete == 4 and node.first == 10
+    node.shutdown()
+    assert json.loads((tmp_path / (name + '.json')).read_text())[
+        'samples'] == 4
+    node.destroy_node()

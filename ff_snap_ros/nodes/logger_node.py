@@ -59,6 +59,15 @@ the PNG and JSON of the run so far.  A run never overwrites another: if
 A run's sample 0 is the first period for which both r(t) and y(t) arrived
 after start-up or ``~/reset``; e(t) uses only periods that have both.
 
+The plant's runs.  A new epoch on ``joint_states`` or ``output_fine`` (the
+plant restarted, or was reset by ``~/reset`` or ``~/start``) ends the run
+(closed lightly: bag and JSON, ``complete: false``) and starts a new one,
+unless the run holds nothing of another epoch yet (the logger was reset
+just before: that run is the plant's new one).  What arrives afterwards of
+the run before is refused and counted, not recorded in the new run: the
+plant's last fine grids of its old epoch, and the other inputs' old
+streams until their writers follow the plant to its new epoch.
+
 Bad input is rejected before it is recorded, and counted per topic: a
 layout error, a stamp off the grid or far from its stream, a value beyond
 ``position_limit`` (r, y), ``derivative_limit`` (r', r'') or
@@ -200,6 +209,8 @@ class LoggerNode(LoopNode):
         # belong to the new run, not the one it ends.
         self._recent = collections.defaultdict(lambda: collections.deque(
             maxlen=self.params['pending_periods']))
+        # The plant's epochs that a newer one has replaced.
+        self._past_plant = collections.deque(maxlen=16)
         try:
             self._start_run()
         except OSError as exc:
@@ -257,6 +268,7 @@ class LoggerNode(LoopNode):
         self.envelope = metrics.Envelope(self._j)
         self.ref, self.out = {}, {}     # pending halves: k -> values
         self._last = {}                 # topic -> last sample taken
+        self._run_epochs = set()        # of the messages recorded
         self.first = None
         self.last = None
         self.complete = 0
@@ -362,6 +374,7 @@ class LoggerNode(LoopNode):
         now = self.get_clock().now().nanoseconds
         self.writer.submit(self._subs[topic].topic_name, _wire(msg), now)
         epoch = itf.epoch_of(msg)
+        self._run_epochs.add(epoch)
         if epoch != self._epochs.get('plant'):
             # Only a message of another epoch than the plant's can belong
             # to a run that has not begun yet (_plant_epoch).
@@ -374,6 +387,8 @@ class LoggerNode(LoopNode):
                                       max_periods=self.params['stamp_window'])
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
+            return
+        if self.of_previous_run('reference_fine', msg):
             return
         if self.new_epoch('reference_fine', msg):
             self.ref.clear()                  # trajectory_node restarted
@@ -425,7 +440,8 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
-        self._plant_epoch(msg)
+        if not self._plant_epoch(msg, 'output_fine'):
+            return
         periods = len(vals) // self.substeps
         if not self.plausible('output_fine', k, periods) or \
                 not self.within('output_fine', vals, 'position_limit') or \
@@ -480,36 +496,57 @@ class LoggerNode(LoopNode):
             self._block(ready[i:j])
             i = j
 
-    def _plant_epoch(self, msg):
+    def _plant_epoch(self, msg, topic):
         """
-        Start a new run when the plant's epoch changes (it restarted).
+        Start a new run when the plant's epoch changes; False: refuse msg.
 
         Checked on the plant's two topics, ``joint_states`` and
         ``output_fine``, whichever comes first.  The old run ends there
         (the gap is between the two runs' files) and is closed lightly;
-        reference periods already tagged with the new epoch are kept.
+        reference periods already tagged with the new epoch are kept.  A
+        run holding nothing of another epoch is the new run already.  A
+        message of an epoch the plant has left (its last fine grids of the
+        old run can come after the new run's first measurement: two
+        topics, no order between them) is refused.
         """
         epoch = itf.epoch_of(msg)
+        if epoch in self._past_plant:
+            self.reject(topic, "of the plant's previous run (epoch %r), "
+                        'after its new run began: not recorded' % epoch)
+            return False
+        before = self._epochs.get('plant')
         if not self.new_epoch('plant', msg):
-            return
+            return True
+        self._past_plant.append(before)
         for what in ('output_fine', 'joint_states'):
             self._gates.pop(what, None)
+        self.plant_began_run(epoch, [t for t in self._subs
+                                     if t not in ('output_fine',
+                                                  'joint_states')])
+        if self._run_epochs <= {epoch}:
+            return True
         keep = dict(self.ref) if self._ref_epoch == epoch else {}
         if not self._discard_if_empty():
             self._close_run(light=True)
         self._start_run()
         self.ref.update(keep)
         now = self.get_clock().now().nanoseconds
-        for topic, recent in self._recent.items():
+        for name, recent in self._recent.items():
             for ep, old in recent:
                 if ep == epoch:                # recorded in the new run too
-                    self.writer.submit(self._subs[topic].topic_name,
+                    self.writer.submit(self._subs[name].topic_name,
                                        _wire(old), now)
+                    self._run_epochs.add(ep)
+        return True
 
     def _on_value(self, msg, topic):
         field = dict(VALUES)[topic]
         if topic == 'joint_states':
-            self._plant_epoch(msg)
+            if not self._plant_epoch(msg, topic):
+                return
+            self.plant_sample()
+        elif self.of_previous_run(topic, msg):
+            return
         else:
             self.new_epoch(topic, msg)        # its stamps start anew
         try:
