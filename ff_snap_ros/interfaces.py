@@ -99,7 +99,7 @@ from ff_snap_ros.core.errors import InterfaceError
 __all__ = [
     'COMPACT_HEADER', 'FINE_FIELDS', 'FINE_TYPE_NAMES', 'FINE_TYPES',
     'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_id', 'epoch_of',
-    'fresh_epoch',
+    'fresh_epoch', 'is_loop_epoch',
     'fine_layout',
     'fine_periods', 'index_of', 'name_permutation', 'set_epoch',
     'pack_command', 'pack_controller_trajectory',
@@ -443,6 +443,11 @@ def fine_layout(name):
 def fresh_epoch():
     """Return a new epoch id: 12 random lower-case hexadecimal digits."""
     return uuid.uuid4().hex[:_EPOCH_DIGITS]
+
+
+def is_loop_epoch(text):
+    """Return whether a ``frame_id`` is a loop node's epoch id (not a robot's)."""
+    return bool(text) and _EPOCH_ID.fullmatch(text) is not None
 
 
 @functools.lru_cache(maxsize=256)

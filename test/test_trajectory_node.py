@@ -17,6 +17,7 @@
 import subprocess
 
 from ff_snap_ros import bringup
+from ff_snap_ros import cdr
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.trajectory_node import TrajectoryNode
@@ -231,6 +232,45 @@ def test_a_foreign_frame_id_on_the_measurement_is_served(ros):
         node._on_measurement(msg)
     assert node.last_tick == 1002
     assert {itf.epoch_of(m) for m in fine[1:]} == {itf.epoch_id('base_link')}
+    node.destroy_node()
+
+
+def test_timer_mode_restarts_on_the_plant_s_new_run_only(ros):
+    """
+    sync=timer: a new epoch of the simulated plant restarts the reference.
+
+    Its first epoch does not (the reference runs from the first tick);
+    a robot's frame_id ('base_link', then 'odom') never does; a loop epoch
+    with other joints is refused.  The restarted reference starts at the
+    start and carries the plant's epoch.
+    """
+    ctx, _ = ros
+    node = TrajectoryNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in dict(PARAMS,
+                                               sync='timer').items()])
+    got = []                       # the reference, read back from its bytes
+    node.pub.publish = lambda data: got.append(
+        cdr.decode_joint_trajectory(data))
+
+    def y(frame, names=('a', 'b')):
+        msg = itf.pack_joint_values(list(names), 0, TS_NS, [0.0] * len(names))
+        msg.header.frame_id = frame
+        return msg
+    for frame in ('base_link', 'odom', 'a1' * 6):
+        node._on_measurement(y(frame))
+    for k in range(100, 140):
+        node.tick(k)
+    assert node.epoch == 100 and not node.epoch_changes
+    assert {itf.epoch_of(m) for m in got} == {node.session}
+    node._on_measurement(y('c3' * 6, names=('a',)))      # other joints
+    assert node.rejected == 1 and node.epoch == 100
+    node._on_measurement(y('b2' * 6))                    # the plant reset
+    assert node.epoch_changes['measurement'] == 1 and node.epoch is None
+    n = len(got)
+    node.tick(140)
+    k0, x = itf.unpack_reference(got[n], ['a', 'b'], TS_NS)
+    assert k0 == 140 and itf.epoch_of(got[n]) == 'b2' * 6
+    np.testing.assert_array_equal(x[0, :, 0], [0.1, 0.0])   # the start
     node.destroy_node()
 
 

@@ -22,8 +22,10 @@ Topics (relative, remappable)
     of up to ``fine_batch`` periods, as far as the last published sample
     (a period is final once its sample is published): up to ``preview +
     reference_batch - 1`` periods ahead.
-    ``joint_states`` (in, JointState): the measurement, in
-    ``sync:=measurement`` mode only (the lockstep handshake).
+    ``joint_states`` (in, JointState): the measurement: in
+    ``sync:=measurement`` mode it triggers each sample (the lockstep
+    handshake); in timer mode only the simulated plant's epoch is read
+    from it (below; a robot's measurement is ignored).
     ``goal`` (in, JointTrajectory): a runtime goal, the type
     ros2_controllers' JointTrajectoryController takes on its topic.
     ``goal_status`` (out, action_msgs/GoalStatusArray): every goal's
@@ -50,6 +52,18 @@ the first after start-up or ``~/reset`` starts the reference; a repeated or
 older one is rejected and counted (only its stamp is read).  Either way,
 when sample k is due the node has published every sample up to
 ``k + preview`` and the fine grid of period k.
+
+The plant's runs.  When the measurement's epoch changes (the plant
+restarted, or returned to its initial state by ``~/reset`` or
+``~/start``), the reference restarts as on ``~/reset`` (at the next
+measurement, or the next tick in timer mode; goals are aborted), and
+what is published from then on carries the measurement's epoch: a
+reference for the plant's new run, which downstream tells from the old
+one.  Before the first change a timer-mode node tags its own epoch, and
+its reference starts at its first tick, whether or not a plant is there.
+Timer mode follows plant_simulator_node's epochs only (a ``frame_id``
+that is a loop epoch id): a robot's ``joint_states`` are not read, and
+its frame_id never restarts anything.
 
 Parameters are validated as a whole by planning the reference; an invalid
 or infeasible set is refused at start-up (exit 2) and at run time (the
@@ -237,16 +251,18 @@ class TrajectoryNode(LoopNode):
                                                 'goal_status', STATUS_QOS)
         self.pub_events = self.create_publisher(DiagnosticStatus,
                                                 'goal_events', EVENTS_QOS)
-        # The epoch of what is published: the plant's run in lockstep
-        # (from each measurement), this process otherwise.
+        # The epoch of what is published: the plant's run (from each
+        # measurement in lockstep, from the first change of the plant's
+        # epoch in timer mode), this process's before.
         self.run_epoch = self.session
-        if self.sync == 'measurement':
-            # Volatile: a restarted node must not tick on the history of a
-            # transient-local writer, only on live measurements.
-            self.create_raw_subscription(JointState, 'joint_states',
-                                         self._on_measurement, INPUT_QOS,
-                                         'measurement')
-        else:
+        self._plant_frame = None     # timer mode: the plant run followed
+        # Volatile: a restarted node must not tick on the history of a
+        # transient-local writer, only on live measurements.  In timer mode
+        # the measurement only tells when the plant begins a new run.
+        self.create_raw_subscription(JointState, 'joint_states',
+                                     self._on_measurement, INPUT_QOS,
+                                     'measurement')
+        if self.sync != 'measurement':
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.get_logger().info(
             'reference: %d joints, %.3f s, preview %d, sync %s'
@@ -255,12 +271,9 @@ class TrajectoryNode(LoopNode):
 
     @classmethod
     def endpoints(cls, params):
-        """Publish r with preview and on the fine grid; read y if synced."""
-        subs = ('goal',)
-        if params['sync'] == 'measurement':
-            subs += ('joint_states',)
+        """Publish r with preview and on the fine grid; read goals and y."""
         return ('reference', 'reference_fine', 'goal_status',
-                'goal_events'), subs
+                'goal_events'), ('goal', 'joint_states')
 
     def _plan_values(self, overrides=None):
         values = {n: self.get_parameter(n).value for n in PLAN_PARAMS}
@@ -295,7 +308,7 @@ class TrajectoryNode(LoopNode):
                                    % ref.duration)
         return result(True)
 
-    def on_reset(self):
+    def on_reset(self, reason='~/reset'):
         """Restart the reference (the accepted new one, if any)."""
         if self._next_reference is not None:
             self.base = self._next_reference
@@ -304,8 +317,8 @@ class TrajectoryNode(LoopNode):
         while self._pending:
             gid, _ = self._pending.popleft()
             self._publish_goals(self.goals.reject(
-                gid, self._now_ns(), 'reset before it was planned'))
-        self._publish_goals(self.goals.abort('~/reset'))
+                gid, self._now_ns(), '%s before it was planned' % reason))
+        self._publish_goals(self.goals.abort(reason))
         self.epoch = None
         self.published = None
         self.last_tick = None
@@ -505,14 +518,34 @@ class TrajectoryNode(LoopNode):
         self.deadlines.miss(skipped)
         self.tick(k)
 
+    def _follow_plant(self, msg):
+        """Timer mode: restart when the simulated plant begins a new run."""
+        frame = msg.header.frame_id
+        if frame == self._plant_frame or not itf.is_loop_epoch(frame):
+            return              # the same run, or not the simulator's
+        try:
+            itf.unpack_joint_values(msg, self.joints, self.ts_ns)
+        except itf.InterfaceError as exc:
+            self.reject('measurement', exc)
+            return
+        self._plant_frame = frame
+        if self.new_epoch('measurement', msg):
+            self.on_reset('the plant began a new run')
+            self.run_epoch = itf.epoch_of(msg)
+
     def _on_measurement(self, msg):
+        if self.sync != 'measurement':
+            self._follow_plant(msg)
+            return
         try:
             k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
             self.reject('measurement', exc)
             return
         if self.new_epoch('measurement', msg):
-            self.on_reset()                   # the plant restarted: anew
+            # The plant restarted or was reset: its new run gets a
+            # reference from the start.
+            self.on_reset('the plant began a new run')
         self.run_epoch = itf.epoch_of(msg)
         if not self.plausible('measurement', k):
             return
