@@ -47,7 +47,17 @@ held from the instant it arrives, and the state is propagated exactly
 between input changes by the closed forms of
 :class:`ff_snap_ros.core.realtime.RealtimePlant` (no matrix exponential
 per point).  Coulomb friction and the one-sample delay are lockstep options
-and are refused in real time.
+and are refused in real time.  ``~/reset`` returns the plant to its initial
+state at once; it goes on running.
+
+Epochs.  ``joint_states`` and ``output_fine`` carry the epoch of the
+plant's run in ``header.frame_id`` (docs/interfaces.md, "Restarts").  Every
+return to the initial state begins a new run with a new epoch: the process
+start, ``~/reset`` and (lockstep) ``~/start`` or autostart.  A jump of the
+plant's state is thus always a new epoch, on which the rest of the loop
+restarts (trajectory_node its reference, feedback_node K, the logger a new
+run), exactly as when the plant process restarts: nothing downstream acts
+on the state of the run before.
 
 Topic-based hardware (``command_interface:=topic_based``, real time
 only).  The plant takes commands the way ros2_control's
@@ -206,6 +216,8 @@ class PlantSimulatorNode(LoopNode):
         self.create_service(Trigger, '~/start', self._on_start)
         self.fine_packer = self.fine_packer_for()
         self.steps = 0
+        self.run_epoch = self.session    # the epoch of the plant's run
+        self.runs = 0                    # runs begun since the start
         self.engine = ENGINES[self.mode](self)
         self.get_logger().info('plant: %d joints, %s, %s'
                                % (len(self.joints), self.mode,
@@ -249,7 +261,7 @@ class PlantSimulatorNode(LoopNode):
     def publish_y(self, k, y):
         """Publish the measurement of sample k."""
         self.pub_y.publish(itf.wire_joint_values(
-            self.joints, k, self.ts_ns, y, epoch=self.session))
+            self.joints, k, self.ts_ns, y, epoch=self.run_epoch))
 
     def publish_hardware_state(self, k, position, velocity, effort):
         """Publish the state of sample k for topic-based hardware."""
@@ -260,13 +272,24 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_fine(self, k, values):
         """Publish the true output on the fine grid of period k, (N, J)."""
-        for msg in self.fine_packer.add(k, values, self.session):
+        for msg in self.fine_packer.add(k, values, self.run_epoch):
             self.pub_fine.publish(msg)
 
     def flush_fine(self):
         """Publish the periods still waiting for a full batch."""
         for msg in self.fine_packer.flush():
             self.pub_fine.publish(msg)
+
+    def begin_run(self):
+        """
+        Tag what the plant publishes from now on with a new epoch.
+
+        Called whenever the plant has returned to its initial state: the
+        old run's fine grids still waiting go out first, with its epoch.
+        """
+        self.flush_fine()
+        self.run_epoch = itf.fresh_epoch()
+        self.runs += 1
 
     def on_shutdown(self):
         """Publish the fine grids still waiting for a full batch."""
@@ -281,8 +304,9 @@ class PlantSimulatorNode(LoopNode):
         return self.engine.reset()
 
     def diagnostic_values(self):
-        """Return the engine's counters."""
+        """Return the engine's counters and the run (its epoch)."""
         out = self.engine.diagnostic_values()
+        out.update(runs=self.runs, epoch=self.run_epoch)
         if self.pub_hw is not None:
             out['commands_unset'] = self.commands_unset
         return out
@@ -387,21 +411,25 @@ class LockstepEngine:
     def start(self):
         """Serve ``~/start``: begin a run; return (success, message)."""
         self.begin()
-        return True, 'run started at sample %d' % self.k
+        return True, 'run started at sample %d; epoch %s' % (
+            self.k, self.node.run_epoch)
 
     def reset(self):
-        """Serve ``~/reset``."""
+        """Serve ``~/reset``: idle, at rest, a new epoch."""
         self.stop()
         self.node.plants.reset()
         self.u = [0.0] * len(self.node.joints)
-        return 'plant at rest; next sample %d' % self.k
+        self.node.begin_run()
+        return 'plant at rest; next sample %d; epoch %s' % (
+            self.k, self.node.run_epoch)
 
     def begin(self):
-        """Reset to the initial state and start a lockstep run."""
+        """Reset to the initial state and start a lockstep run (an epoch)."""
         self.stop()
         self.latencies.clear()
         self.node.plants.reset()
         self.u = [0.0] * len(self.node.joints)
+        self.node.begin_run()
         self.run_start = self.k
         self.running = True
         self._publish_sample()
@@ -507,10 +535,11 @@ class RealtimeEngine:
         return False, 'start is for lockstep mode'
 
     def reset(self):
-        """Serve ``~/reset``: back to the initial state, now."""
+        """Serve ``~/reset``: back to the initial state now, a new epoch."""
         self.node.flush_fine()
         self.plant.reset()
-        return 'plant at rest'
+        self.node.begin_run()
+        return 'plant at rest; epoch %s' % self.node.run_epoch
 
     def command(self, u, now=None):
         """Hold ``u`` from its arrival instant ``now`` [ns, ROS clock]."""
