@@ -48,7 +48,10 @@ between input changes by the closed forms of
 :class:`ff_snap_ros.core.realtime.RealtimePlant` (no matrix exponential
 per point).  Coulomb friction and the one-sample delay are lockstep options
 and are refused in real time.  ``~/reset`` returns the plant to its initial
-state at once; it goes on running.
+state at once; it goes on running.  A command that arrives after the reset
+but before the new run's first measurement answers a measurement of the
+run before: it is not applied (counted in ``commands_before_run``), the
+plant starts its new run at rest with no input.
 
 Epochs.  ``joint_states`` and ``output_fine`` carry the epoch of the
 plant's run in ``header.frame_id`` (docs/interfaces.md, "Restarts").  Every
@@ -523,6 +526,10 @@ class RealtimeEngine:
         # When in its period each input arrives: the delay with which the
         # command of sample k acts (lockstep: 0), which costs tracking.
         self.input_phase = DeadlineMonitor(node.ts)
+        # After ~/reset, until the new run's first measurement is out:
+        # every command then answers a measurement of the run before.
+        self.between_runs = False
+        self.commands_before_run = 0
         self.timer = PhaseLockedTimer(node, node.ts_ns, self._tick)
 
     @property
@@ -539,10 +546,14 @@ class RealtimeEngine:
         self.node.flush_fine()
         self.plant.reset()
         self.node.begin_run()
+        self.between_runs = True
         return 'plant at rest; epoch %s' % self.node.run_epoch
 
     def command(self, u, now=None):
         """Hold ``u`` from its arrival instant ``now`` [ns, ROS clock]."""
+        if self.between_runs:
+            self.commands_before_run += 1
+            return
         if now is None:
             now = self.node.get_clock().now().nanoseconds
         self.plant.input(now, u)
@@ -562,6 +573,7 @@ class RealtimeEngine:
         k, y = got
         node.steps += 1
         node.publish_y(k, y)
+        self.between_runs = False
         if node.pub_hw is not None:
             _, velocity, effort = self.plant.true_state(k)
             node.publish_hardware_state(k, y, velocity, effort)
@@ -569,6 +581,7 @@ class RealtimeEngine:
     def diagnostic_values(self):
         """Return the real-time plant's counters and input phases."""
         out = self.plant.counters.as_dict()
+        out['commands_before_run'] = self.commands_before_run
         st = self.input_phase.stats()
         out.update(input_phase_p50_ms=st['lateness_p50_ms'],
                    input_phase_p99_ms=st['lateness_p99_ms'])
