@@ -105,10 +105,10 @@ def run_config(name, seconds, stress, domain_id):
                 kv.key: kv.value for kv in s.values} for s in m.status}),
             10)
         b.wait_for_graph(60)
-        b.call('/plant_simulator_node/reset', timeout=60.0)
-        for cfg in b.configs:             # Bringup.reset, patient
-            if cfg.kind.reset_before_run:
-                b.call('/%s/reset' % cfg.name, timeout=60.0)
+        # The plant last: its new epoch restarts the loop from one instant.
+        # Reset first (issue 10), it ran from its initial state on the
+        # other nodes' stale state until their resets came in.
+        b.reset(timeout=60.0)
         # The counters are totals since each node started: take the ones
         # of the first report after the reset as the baseline.
         last.clear()
@@ -152,7 +152,8 @@ def run_config(name, seconds, stress, domain_id):
         nodes[n] = row
     result = {'joints': joints, 'ts_ms': ts * 1e3, 'seconds': seconds,
               'stress_s': stress, 'nodes': nodes}
-    # The run after the reset is the newest (mr-1: mr was the start-up).
+    # The run after the reset is the newest (mr was the start-up, mr-1 the
+    # moment between the logger's reset and the plant's).
     runs = sorted((f for f in os.listdir(out) if f.startswith('mr')
                    and f.endswith('.json')),
                   key=lambda f: os.path.getmtime(os.path.join(out, f)))

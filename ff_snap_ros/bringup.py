@@ -72,8 +72,9 @@ class NodeKind:
     cls : str
         ``module:Class`` of its :class:`ff_snap_ros.nodes.base.LoopNode`.
     reset_before_run : bool
-        :meth:`Bringup.reset` calls its ``~/reset`` (the plant resets
-        itself on ``~/start``).
+        :meth:`Bringup.reset` calls its ``~/reset`` first (the plant:
+        last, and only in real time; in lockstep it resets itself on
+        ``~/start``).
     services : tuple of str
         Its own services besides ``~/reset`` and ``~/matched``.
 
@@ -606,11 +607,28 @@ class Bringup:
             raise TimeoutError('service %s did not answer' % service)
         return fut.result()
 
-    def reset(self):
-        """Reset every node that wants it (the plant resets on start)."""
+    def reset(self, timeout=10.0):
+        """
+        Reset the loop for a run: every node that wants it, the plant last.
+
+        A lockstep plant resets itself on ``~/start`` (:meth:`run`).  A
+        real-time plant runs on: it is reset last, so that its new epoch
+        (the plant back at its initial state) restarts the whole loop
+        from one instant whatever the other nodes did meanwhile
+        (trajectory_node its reference, feedback_node K, the logger a new
+        run; docs/interfaces.md, "Restarts").  Reset first, the plant would
+        move on the new run while the other resets still came in, each a
+        jump of its own.  ``timeout`` is per service call [s].
+        """
+        plants = []
         for cfg in self.configs:
             if cfg.kind.reset_before_run:
-                self.call('/%s/reset' % cfg.name)
+                self.call('/%s/reset' % cfg.name, timeout=timeout)
+            elif cfg.exe == 'plant_simulator_node' and \
+                    cfg.all_params()['mode'] == 'realtime':
+                plants.append(cfg.name)
+        for name in plants:
+            self.call('/%s/reset' % name, timeout=timeout)
 
     def run(self, samples, timeout=600.0, progress=None):
         """
