@@ -222,6 +222,10 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     fb = dict(common, use_feedforward=m.feedforward,
               input_timeout=0.0 if realtime else float(timeout) / 2,
               **feedback_node.CONTROLLER.values_of(setup.controller))
+    if realtime:
+        # A command for a measurement two periods old would act later
+        # than K's phase margin allows: skipped and counted instead.
+        fb['max_measurement_age'] = 2 * setup.ts
     if injection:
         # A gradient trial injects a basis function with theta = 1: efforts
         # and positions far beyond a stage's, but the loop is linear and

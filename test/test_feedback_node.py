@@ -214,3 +214,33 @@ def test_huge_values_are_refused_and_never_reach_the_state(ros, executor):
     for k in range(3):
         want = k_ref.step(x[k, :, 0] - np.array([0.001, 0.0]))
         np.testing.assert_allclose(cmds[k].effort, want, rtol=1e-15)
+
+
+def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
+    """max_measurement_age: an old y[k] is counted, a fresh one served."""
+    ctx, _ = ros
+    node = FeedbackNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('use_feedforward', value=False),
+        Parameter('max_measurement_age', value=0.010),
+        Parameter('stamp_window', value=2000)])
+    probe = Probe(ctx)
+    executor.add_node(node)
+    executor.add_node(probe)
+    cmds = probe.listen(JointState, 'effort_command_stamped')
+    ref = probe.publisher(JointTrajectory, 'reference')
+    y = probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/reference', subscribers=1))
+    old = node.get_clock().now().nanoseconds // TS_NS - 20   # 0.1 s old
+    y.publish(itf.pack_joint_values(JOINTS, old, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: node.stale == 1)
+    assert cmds == [] and node.deadlines.missed >= 1
+    fresh = node.get_clock().now().nanoseconds // TS_NS + 100  # ahead
+    ref.publish(itf.pack_reference(JOINTS, fresh, TS_NS, reference(3)))
+    spin_for(executor, 0.2)
+    y.publish(itf.pack_joint_values(JOINTS, fresh, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 1)
+    assert itf.unpack_joint_values(cmds[0], JOINTS, TS_NS, 'effort')[0] == \
+        fresh
+    assert node.diagnostic_values()['stale'] == 1

@@ -180,11 +180,15 @@ class LoopNode(Node):
         messages cost the node's executor seconds.
         """
         self.counters[what] += 1
+        self.warn_throttled(what, '%s rejected: %s' % (what, reason))
+
+    def warn_throttled(self, key, text):
+        """Log a warning at most once a second per ``key`` (cheaply)."""
         now = time.monotonic()
-        last = self._warned.get(what)
+        last = self._warned.get(key)
         if last is None or now - last >= 1.0:
-            self._warned[what] = now
-            self.get_logger().warn('%s rejected: %s' % (what, reason))
+            self._warned[key] = now
+            self.get_logger().warn(text)
 
     def create_raw_subscription(self, msg_type, topic, callback, qos, what):
         """

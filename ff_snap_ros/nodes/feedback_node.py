@@ -73,6 +73,11 @@ PARAMETERS = ParameterTable(
     Param('use_feedforward', True, 'Add u_ff[k] from feedforward_stamped.'),
     Param('input_timeout', 0.0, "Wait for a late r[k] or u_ff[k] [s]; keep "
           "it below the plant's input_timeout.", low=0.0, high=3600.0),
+    Param('max_measurement_age', 0.0, 'Real time: a measurement older than'
+          ' this on the ROS clock when it is taken (now - k Ts) is not '
+          'served, its command would act too late; counted as stale and '
+          'missed [s, 0: off, as in lockstep, where every sample waits].',
+          low=0.0, high=3600.0),
     Param('max_effort', 1e3, 'Command limit |u| [N]: u is clamped to it '
           '(counted), and a u_ff beyond it is rejected.', low=0.0,
           high=1e12),
@@ -128,6 +133,9 @@ class FeedbackNode(LoopNode):
         self.dropped = 0
         self.measurement_gaps = 0
         self.clamped = 0
+        self.stale = 0
+        self._max_age_ns = int(round(self.params['max_measurement_age']
+                                     * 1e9))
         self._started = {'reference': False, 'feedforward': False}
         self.waiting = {'reference': 0, 'feedforward': 0}
         self._t_y = None
@@ -237,6 +245,8 @@ class FeedbackNode(LoopNode):
             self.reject('measurement', 'repeated or old sample %d (at %d): '
                         'ignored' % (k, self.last_k))
             return
+        if self._max_age_ns and self._stale(k):
+            return
         if self.last_k is not None and k > self.last_k + 1 \
                 and self.pending is None:
             # Samples whose measurement never came: nothing was sent.
@@ -256,6 +266,33 @@ class FeedbackNode(LoopNode):
         self.pending = (k, y)
         if not self._try():
             self._arm_wait()
+
+    def _stale(self, k):
+        """
+        Real time: skip y[k] if it is older than ``max_measurement_age``.
+
+        A node that fell behind (a queue of measurements after a stall)
+        would otherwise answer samples long gone, each command acting
+        periods late: a loop delay K was not designed for.  The sample is
+        counted (stale, missed), a sample still waiting is dropped, and
+        the node serves the next fresh one.
+        """
+        age = self.get_clock().now().nanoseconds - k * self.ts_ns
+        if age <= self._max_age_ns:
+            return False
+        self.stale += 1
+        self.deadlines.miss()
+        if self.pending is not None:
+            self.dropped += 1
+            self._cancel_wait()
+            self.pending = None
+        self.last_k = k
+        self.warn_throttled('stale', (
+            'measurement %d is %.1f ms old (max_measurement_age %.1f ms): '
+            'not served; %d stale so far' % (k, age * 1e-6,
+                                             self._max_age_ns * 1e-6,
+                                             self.stale)))
+        return True
 
     def _data(self, msg, what, buf):
         """
@@ -391,7 +428,8 @@ class FeedbackNode(LoopNode):
                     waiting_reference=self.waiting['reference'],
                     waiting_feedforward=self.waiting['feedforward'],
                     dropped=self.dropped, clamped=self.clamped,
-                    measurement_gaps=self.measurement_gaps)
+                    measurement_gaps=self.measurement_gaps,
+                    stale=self.stale)
 
 
 def main(args=None):
