@@ -87,13 +87,14 @@ def offline(setup, method='mr', repeat=3):
 
 
 def run(setup, processes, domain_id, layout='compact', executor='events',
-        method='mr', progress=None):
+        method='mr', progress=None, logger=True):
     """
     Run the lockstep ROS loop once; return its figures (a dict).
 
     ``rt_factor`` (simulated s / wall s), ``us_per_sample`` and the median
     y -> u round trip of the plant [us].  ``progress(n, samples)`` is
-    called about every 0.5 s of the run (``Bringup.run``).
+    called about every 0.5 s of the run (``Bringup.run``).  ``logger``
+    False: the loop without logger_node (what the logger costs).
     """
     out = tempfile.mkdtemp()
     fine_layout, fine_batch, reference_batch = LAYOUTS[layout]
@@ -101,6 +102,8 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
                                 fine_layout=fine_layout,
                                 fine_batch=fine_batch,
                                 reference_batch=reference_batch)
+    if not logger:
+        cfgs = [c for c in cfgs if c.exe != 'logger_node']
     for c in cfgs:          # write the run after the timed part, not in it
         if c.exe == 'logger_node':
             c.params['samples'] = 0
@@ -112,7 +115,8 @@ def run(setup, processes, domain_id, layout='compact', executor='events',
         wall = b.run(setup.samples, timeout=3600, progress=progress)
         spent = dict(SPENT)
         b.spin_until(lambda: False, 0.5)      # the last messages
-        b.call('/logger_node/save', timeout=120)
+        if logger:
+            b.call('/logger_node/save', timeout=120)
         lat = None
         if not processes:
             lat = sorted(b.nodes['plant_simulator_node'].engine.latencies)
@@ -233,6 +237,10 @@ def measure(setup, domain=150):
             in_process_single=run(setup, False, domain + 3 * i + 1, layout,
                                   'single'),
             processes=run(setup, True, domain + 3 * i + 2, layout))
+    # What the logger (its callbacks and its bag) costs the loop.
+    res['without_logger'] = dict(
+        in_process=run(setup, False, domain + 6, logger=False),
+        processes=run(setup, True, domain + 7, logger=False))
     res['ilc_trial_s'] = dict(
         offline=offline_trial(),
         **{'ros_in_process_%s' % layout: ilc_trial(domain + 10 + i, layout)
@@ -271,6 +279,13 @@ def markdown(res):
                          '%.0f' % x['us_per_sample'],
                          '%.0f' % x['round_trip_us'],
                          '1/%.1f' % (off / x['rt_factor'])])
+    for key, label in (('in_process', 'one process, EventsExecutor'),
+                       ('processes', 'one process per node')):
+        x = res['without_logger'][key]
+        rows.append(['%s, compact, **without logger_node**' % label,
+                     '%.2f' % x['rt_factor'], '%.0f' % x['us_per_sample'],
+                     '%.0f' % x['round_trip_us'],
+                     '1/%.1f' % (off / x['rt_factor'])])
     print(md_table(['configuration', 'sim s / wall s', 'wall per sample '
                     '[us]', 'median y -> u round trip [us]',
                     'speed / offline'], rows))

@@ -44,6 +44,10 @@ the layout and formats of rosbag2 in ROS 2 Jazzy (metadata version 9), so
 :class:`BackgroundWriter` keeps all file I/O off the caller's thread: a
 callback only serializes and enqueues (O(1)); a thread writes, flushes at
 least every ``flush_period`` s and counts every message it had to drop.
+:class:`ProcessWriter` does the same from a child process
+(:class:`WriterProcess`, one per process, shared by its bags): the
+caller's interpreter only queues bytes, and a killed caller's bags are
+still closed by the child.
 
 :func:`bag_to_npz` (console script ``bag_to_npz``) converts a recorded run
 back into the NPZ schema of :mod:`ff_snap_ros.records`, in bounded memory.
@@ -76,6 +80,7 @@ import yaml
 
 __all__ = [
     'BackgroundWriter', 'BagWriter', 'FINE_TOPICS', 'LOOP_TOPICS',
+    'ProcessWriter', 'WriterProcess',
     'bag_to_npz', 'loop_topics',
     'cdr_clean', 'close_run', 'loop_custom_data', 'main', 'message_class',
     'message_definition', 'qos_to_dicts', 'read_bag_info',
@@ -781,6 +786,418 @@ class BackgroundWriter:
                 return
 
 
+class _BagInfo:
+    """What the parent knows of a bag written by the writer process."""
+
+    def __init__(self, path, topics):
+        self.path = path
+        self.name = os.path.basename(path)
+        self.topics = {name: {'type': tname, 'count': 0}
+                       for name, tname, _ in topics}
+
+
+class WriterProcess:
+    """
+    A child process that writes this process's bags (one, shared).
+
+    The MCAP encoding, the CDR cleaning and the compression of a bag cost
+    about 25 us per message of Python; in a process that also runs the
+    loop's nodes, a writer thread takes that from them (one interpreter
+    lock).  Here they run in a process of their own, started once (a new
+    interpreter, ``python -c``: never a fork of a process with DDS
+    threads, and not multiprocessing's spawn, which runs the caller's main
+    script again) and shared by every :class:`ProcessWriter` of this
+    process.  Messages go to it in
+    batches every ``period`` seconds over a pipe, by a sender thread; a
+    reader thread takes its replies.  If this process dies the writer
+    sees the pipe close and closes every open bag; if the writer dies,
+    every open bag reports the error and counts what follows as dropped.
+    """
+
+    _instance = None
+    _guard = threading.Lock()
+
+    @classmethod
+    def shared(cls):
+        """Return this process's writer process (started on first use)."""
+        with cls._guard:
+            inst = cls._instance
+            if inst is None or not inst.alive:
+                inst = cls._instance = cls()
+            return inst
+
+    def __init__(self, period=0.01):
+        import atexit
+        import subprocess
+        from multiprocessing.connection import Connection
+        self.period = float(period)
+        to_child = os.pipe()
+        from_child = os.pipe()
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            p for p in sys.path if p))
+        code = ('import sys; from ff_snap_ros.recording import '
+                '_serve_bags_on; _serve_bags_on(%d, %d)'
+                % (to_child[0], from_child[1]))
+        self._proc = subprocess.Popen(
+            [sys.executable, '-c', code], env=env, close_fds=True,
+            pass_fds=(to_child[0], from_child[1]), stdin=subprocess.DEVNULL)
+        os.close(to_child[0])
+        os.close(from_child[1])
+        self._out = Connection(to_child[1], readable=False)
+        self._in = Connection(from_child[0], writable=False)
+        self.alive = True
+        self.error = None
+        self._send = threading.Lock()       # one sender on the pipe
+        self._cond = threading.Condition()
+        self._handles = {}                  # bag id -> ProcessWriter
+        self._replies = {}                  # token -> payload
+        self._tokens = iter(range(1, 1 << 62))
+        self._wake = threading.Event()
+        threading.Thread(target=self._read, daemon=True,
+                         name='bag-writer-replies').start()
+        threading.Thread(target=self._ship_loop, daemon=True,
+                         name='bag-writer-sender').start()
+        # Before multiprocessing's own exit handler (atexit runs the last
+        # registered first): the writer ends when asked, not terminated.
+        atexit.register(self.stop)
+
+    def stop(self, timeout=60.0):
+        """End the writer process (it closes any bag still open)."""
+        import subprocess
+        with self._send:
+            if self.alive:
+                self._post(('exit',))
+        try:
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(5.0)
+        self._died(EOFError('stopped'))
+        for conn in (self._out, self._in):
+            try:
+                conn.close()
+            except OSError:
+                pass
+
+    # -- used by ProcessWriter --
+
+    def request(self, handle, kind, timeout, *args):
+        """Ship the bag's queued messages, then ``kind``; wait for the reply."""
+        with self._cond:
+            token = next(self._tokens)
+        with self._send:
+            self._ship(handle)
+            self._post((kind, handle.bid, token) + args)
+        with self._cond:
+            self._cond.wait_for(lambda: token in self._replies
+                                or not self.alive, timeout)
+            return self._replies.pop(token, None)
+
+    def register(self, handle):
+        """Register a handle; return its bag id."""
+        with self._cond:
+            bid = next(self._tokens)
+            self._handles[bid] = handle
+        return bid
+
+    def forget(self, handle):
+        """Drop a closed handle."""
+        with self._cond:
+            self._handles.pop(handle.bid, None)
+
+    def wake(self):
+        """Ship soon (a batch is full)."""
+        self._wake.set()
+
+    # -- threads --
+
+    def _post(self, item):
+        try:
+            self._out.send(item)
+        except (OSError, ValueError, EOFError) as exc:
+            self._died(exc)
+
+    def _ship(self, handle):
+        batch = handle.take_batch()
+        if batch:
+            self._post(('msgs', handle.bid, batch))
+
+    def _ship_loop(self):
+        while self.alive:
+            self._wake.wait(self.period)
+            self._wake.clear()
+            with self._cond:
+                handles = list(self._handles.values())
+            with self._send:
+                for h in handles:
+                    self._ship(h)
+
+    def _read(self):
+        while True:
+            try:
+                kind, key, payload = self._in.recv()
+            except (EOFError, OSError) as exc:
+                self._died(exc)
+                return
+            with self._cond:
+                if kind == 'reply':
+                    self._replies[key] = payload
+                else:                      # 'stats' of bag ``key``
+                    h = self._handles.get(key)
+                    if h is not None:
+                        h.child_stats = payload
+                self._cond.notify_all()
+
+    def _died(self, exc):
+        with self._cond:
+            if self.alive:
+                self.alive = False
+                self.error = RuntimeError('the bag writer process ended: %r'
+                                          % (exc,))
+            self._cond.notify_all()
+
+
+class ProcessWriter:
+    """
+    A bag written by the :class:`WriterProcess`; the API of BackgroundWriter.
+
+    :meth:`submit` appends to a queue (O(1), no I/O, no encoding of what
+    is already bytes), bounded by ``max_queue`` messages and
+    ``max_queue_bytes`` bytes; beyond, a message is dropped and counted,
+    never lost silently.  The writer process flushes the bag (closes the
+    chunk) at least every ``flush_period`` seconds while data arrives, so
+    a crash of either process loses at most about that much.  Opening
+    waits for the writer process to create the bag (so a bad folder is an
+    error here, at once); ``bag`` has the bag's ``path`` and, after
+    :meth:`close`, its ``topics`` with their message counts.
+
+    Parameters
+    ----------
+    path : str
+        The bag folder (see :class:`BagWriter`).
+    topics : list of (name, type, qos)
+        Topic name, message type (class or ``'pkg/msg/Type'``) and the
+        publisher's QoS (an rclpy QoSProfile or rosbag2 dicts).
+    custom_data : dict, optional
+        As :class:`BagWriter`.
+    max_queue, max_queue_bytes, flush_period :
+        As :class:`BackgroundWriter`.
+    timeout : float
+        Longest wait for the writer process to open the bag [s].
+
+    """
+
+    def __init__(self, path, topics, custom_data=None, max_queue=100_000,
+                 max_queue_bytes=256 << 20, flush_period=1.0, timeout=60.0):
+        path = os.path.abspath(os.fspath(path))
+        topics = [(name, type_name(t), q if isinstance(q, list)
+                   else qos_to_dicts(q)) for name, t, q in topics]
+        self.bag = _BagInfo(path, topics)
+        self.max_queue = int(max_queue)
+        self.max_queue_bytes = int(max_queue_bytes)
+        self._lock = threading.Lock()
+        self._queue = []
+        self._queued_bytes = 0
+        self.submitted = 0
+        self.dropped = 0
+        self.child_stats = {}
+        self.error = None
+        self._closed = False
+        self._service = WriterProcess.shared()
+        self.bid = self._service.register(self)
+        reply = self._service.request(
+            self, 'open', timeout, path, topics, custom_data or {},
+            float(flush_period))
+        if reply is None or reply.get('error'):
+            self._service.forget(self)
+            why = reply.get('error') if reply else (
+                self._service.error or 'no answer in %.0f s' % timeout)
+            raise OSError('bag %s could not be opened: %s' % (path, why))
+
+    def submit(self, topic, data, log_time_ns, publish_time_ns=None):
+        """Queue one message; False if it was dropped (and counted)."""
+        if topic not in self.bag.topics:
+            raise KeyError('topic %s is not registered on the bag' % topic)
+        if not isinstance(data, (bytes, bytearray)):
+            from rclpy.serialization import serialize_message
+            data = serialize_message(data)
+        n = len(data)
+        with self._lock:
+            self.submitted += 1
+            if (self._closed or not self._service.alive
+                    or len(self._queue) >= self.max_queue
+                    or self._queued_bytes + n > self.max_queue_bytes):
+                self.dropped += 1
+                return False
+            self._queue.append((topic, bytes(data), int(log_time_ns),
+                                publish_time_ns))
+            self._queued_bytes += n
+            full = len(self._queue) >= 512
+        if full:
+            self._service.wake()
+        return True
+
+    def take_batch(self):
+        """Hand the queued messages over (the sender thread)."""
+        with self._lock:
+            batch, self._queue = self._queue, []
+            self._queued_bytes = 0
+        return batch
+
+    def stats(self):
+        """Counters: as :meth:`BackgroundWriter.stats`."""
+        c = self.child_stats
+        with self._lock:
+            error = self.error or c.get('error') or (
+                None if self._service.alive else repr(self._service.error))
+            return {'submitted': self.submitted,
+                    'queued': len(self._queue),
+                    'queued_bytes': self._queued_bytes,
+                    'written': c.get('written', 0),
+                    'dropped': self.dropped + c.get('dropped', 0),
+                    'bytes': c.get('bytes', 0),
+                    'buffered_bytes': c.get('buffered_bytes', 0),
+                    'flushes': c.get('flushes', 0),
+                    'error': None if error is None else str(error)}
+
+    def flush(self, timeout=None):
+        """Write and flush everything queued so far; wait for it."""
+        reply = self._service.request(self, 'flush', timeout)
+        if reply is not None:
+            self.child_stats = reply
+        return reply is not None
+
+    def close(self, timeout=None):
+        """Write everything queued, close the bag; path of metadata.yaml."""
+        with self._lock:
+            if self._closed:
+                return os.path.join(self.bag.path, 'metadata.yaml')
+            self._closed = True
+        reply = self._service.request(self, 'close', timeout)
+        self._service.forget(self)
+        if reply is None:
+            self.error = self._service.error or TimeoutError(
+                'the bag writer did not close %s in time' % self.bag.path)
+            raise self.error
+        self.child_stats = reply
+        for name, count in reply.get('counts', {}).items():
+            self.bag.topics[name]['count'] = count
+        if reply.get('error'):
+            raise OSError('bag %s: %s' % (self.bag.path, reply['error']))
+        return os.path.join(self.bag.path, 'metadata.yaml')
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _bag_stats(bag, state):
+    return {'written': state['written'], 'dropped': state['dropped'],
+            'bytes': bag.file_bytes, 'buffered_bytes': bag.buffered_bytes,
+            'flushes': state['flushes'], 'error': state['error']}
+
+
+def _serve_bags_on(read_fd, write_fd):
+    """Entry of the writer process (:class:`WriterProcess`)."""
+    from multiprocessing.connection import Connection
+    _serve_bags(Connection(read_fd, writable=False),
+                Connection(write_fd, readable=False))
+
+
+def _serve_bags(conn, pipe_out):
+    """Serve the writer process: open, write, flush, close bags on request."""
+    import signal
+    # The parent decides when a bag ends (a Ctrl-C or a SIGTERM to the
+    # process group must not cut the bags the parent is still closing);
+    # when the parent is gone, the pipe closes and every bag is closed.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    bags = {}                     # bag id -> (BagWriter, state)
+
+    def reply(token, payload):
+        try:
+            pipe_out.send(('reply', token, payload))
+        except (OSError, ValueError):
+            pass
+
+    def flush(bid):
+        bag, st = bags[bid]
+        try:
+            bag.flush()
+            st['flushes'] += 1
+        except Exception as exc:  # kept and reported
+            st['error'] = st['error'] or repr(exc)
+        st['dirty'] = False
+        st['last_flush'] = time.monotonic()
+
+    while True:
+        try:
+            ready = conn.poll(0.1)
+            item = conn.recv() if ready else None
+        except (EOFError, OSError):
+            item = ('exit',)
+        now = time.monotonic()
+        if item is not None:
+            kind = item[0]
+            if kind == 'exit':
+                for bag, st in bags.values():
+                    try:
+                        bag.close()
+                    except Exception:  # nothing left to tell
+                        pass
+                return
+            bid = item[1]
+            if kind != 'open' and bid not in bags:
+                if kind in ('flush', 'close'):
+                    reply(item[2], {'error': 'no open bag %d' % bid})
+                continue
+            if kind == 'open':
+                token, path, topics, custom, period = item[2:]
+                try:
+                    bag = BagWriter(path, custom_data=custom)
+                    for name, tname, qos in topics:
+                        bag.add_topic(name, tname, qos)
+                    bags[bid] = (bag, dict(written=0, dropped=0, flushes=0,
+                                           error=None, dirty=False,
+                                           period=period, last_flush=now))
+                    reply(token, {'error': None})
+                except Exception as exc:  # the parent raises it
+                    reply(token, {'error': repr(exc)})
+            elif kind == 'msgs':
+                bag, st = bags[bid]
+                for msg in item[2]:
+                    if st['error'] is None:
+                        try:
+                            bag.write(*msg)
+                            st['written'] += 1
+                            st['dirty'] = True
+                            continue
+                        except Exception as exc:  # e.g. a full disk
+                            st['error'] = repr(exc)
+                    st['dropped'] += 1
+            elif kind == 'flush':
+                flush(bid)
+                reply(item[2], _bag_stats(*bags[bid]))
+            elif kind == 'close':
+                bag, st = bags.pop(bid)
+                try:
+                    bag.close()
+                except Exception as exc:  # reported to close()
+                    st['error'] = st['error'] or repr(exc)
+                out = _bag_stats(bag, st)
+                out['counts'] = {n: t['count'] for n, t in bag.topics.items()}
+                reply(item[2], out)
+        for bid, (bag, st) in bags.items():
+            if st['dirty'] and now - st['last_flush'] >= st['period']:
+                flush(bid)
+                try:
+                    pipe_out.send(('stats', bid, _bag_stats(bag, st)))
+                except (OSError, ValueError):
+                    pass
+
+
 def close_run(writer, json_path, summary):
     """
     Close a run's bag, then write its JSON summary; the JSON's path.
@@ -793,7 +1210,7 @@ def close_run(writer, json_path, summary):
     :class:`BackgroundWriter` or a :class:`BagWriter`.
     """
     from ff_snap_ros.records import save_json
-    if isinstance(writer, BackgroundWriter):
+    if isinstance(writer, (BackgroundWriter, ProcessWriter)):
         writer.close()
         stats = writer.stats()
         bag = writer.bag

@@ -469,3 +469,76 @@ def test_cdr_clean_cuts_rclpys_stray_bytes(run):
         b'\x00\x00\x00\x00abc'
     assert rc.cdr_clean(b'\x00\x01\x00\x00', JointState) == \
         b'\x00\x01\x00\x00'
+
+
+def test_process_writer_writes_what_the_thread_writer_writes(tmp_path, run):
+    """Write with the logger's default writer: the same bag, counted."""
+    _, sent = record(tmp_path / 'bg', run, background=True)
+    topics = [(n, t, QOS) for n, t in TOPICS.items()]
+    w = rc.ProcessWriter(tmp_path / 'pw', topics,
+                         custom_data=rc.loop_custom_data(JOINTS, TS_NS, N))
+    for topic, data, t in sent:
+        assert w.submit(topic, data, t)
+    assert w.flush(timeout=30)
+    assert w.stats()['written'] == len(sent)
+    w.close(timeout=30)
+    assert list(rc.read_messages(tmp_path / 'pw', raw=True)) == sent
+    a, b = (rc.read_bag_info(tmp_path / x) for x in ('pw', 'bg'))
+    assert a['topics'] == b['topics'] and \
+        a['message_count'] == b['message_count'] == len(sent)
+    st = w.stats()
+    assert (st['submitted'], st['written'], st['dropped']) == \
+        (len(sent), len(sent), 0)
+    assert sum(t['count'] for t in w.bag.topics.values()) == len(sent)
+    assert st['bytes'] == os.path.getsize(tmp_path / 'pw' / 'pw_0.mcap')
+    assert not w.submit(sent[0][0], sent[0][1], 0)      # closed: counted
+    assert w.stats()['dropped'] == 1
+    with pytest.raises(KeyError):
+        w.submit('/unknown', b'', 0)
+    with pytest.raises(OSError, match='exists'):
+        rc.ProcessWriter(tmp_path / 'pw', [('/x', Float64MultiArray, [])])
+
+
+def test_process_writer_closes_the_bag_when_its_owner_is_killed(tmp_path):
+    # SIGKILL of the process that records: its writer process sees the
+    # pipe close and finishes the bag (metadata.yaml and all).
+    script = textwrap.dedent("""
+        import sys, time
+        from ff_snap_ros import recording as rc
+        from std_msgs.msg import Float64MultiArray
+        w = rc.ProcessWriter(sys.argv[1], [('/x', Float64MultiArray, [])])
+        for i in range(500):
+            w.submit('/x', Float64MultiArray(data=[float(i)]), i)
+        w.flush()
+        print('flushed', flush=True)
+        i = 500
+        while True:
+            w.submit('/x', Float64MultiArray(data=[float(i)]), i)
+            i += 1
+            time.sleep(0.001)
+    """)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [os.path.dirname(os.path.dirname(os.path.abspath(__file__)))]
+        + sys.path))
+    proc = subprocess.Popen([sys.executable, '-c', script,
+                             str(tmp_path / 'k')], stdout=subprocess.PIPE,
+                            env=env, text=True)
+    try:
+        assert proc.stdout.readline().strip() == 'flushed'
+        proc.stdout.close()
+        import time
+        time.sleep(0.3)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    meta = tmp_path / 'k' / 'metadata.yaml'
+    import time
+    end = time.monotonic() + 30
+    while not meta.exists() and time.monotonic() < end:
+        time.sleep(0.05)
+    assert meta.exists()
+    got = [m.data[0] for _, m, _ in rc.read_messages(tmp_path / 'k')]
+    assert len(got) >= 500
+    assert got == [float(i) for i in range(len(got))]
+    info = rc.read_bag_info(tmp_path / 'k')
+    assert info['message_count'] == len(got)

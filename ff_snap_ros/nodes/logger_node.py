@@ -37,11 +37,16 @@ Recording.  Every message is streamed, as it arrives, into a rosbag2 bag
 in MCAP storage, ``<output_dir>/<run_name>/`` (``ros2 bag info``,
 Foxglove, PlotJuggler), together with the computed error on
 ``error_fine`` (the fine-grid layout): the callbacks only
-queue serialized messages (:class:`ff_snap_ros.recording.BackgroundWriter`
-writes them on its own thread and closes a chunk at least every second,
-so a crash loses at most the last second; a full queue drops and counts,
-never blocks).  The summary (RMS and max of e(t), on-sample and
-intersample RMS, per phase) is updated per period in O(1)
+queue the messages' bytes, and a child process encodes and writes them
+(:class:`ff_snap_ros.recording.ProcessWriter`; ``bag_writer:=thread``:
+:class:`~ff_snap_ros.recording.BackgroundWriter`, a thread of this
+process) and closes a chunk at least every second, so a crash loses at
+most the last second (if the logger is killed, its writer process still
+closes the bag); a full queue drops and counts, never blocks.  In one
+process with the other nodes the writer thread took a third of the
+loop's time (the interpreter lock); the child process does not.  The
+summary (RMS and max of e(t), on-sample and intersample RMS, per phase)
+is updated per period in O(1)
 (:class:`ff_snap_ros.core.metrics.RunningSummary`), and a bounded min/max
 envelope of e(t) is kept for the plot: memory is constant whatever the
 run length.
@@ -107,6 +112,10 @@ PARAMETERS = ParameterTable(
     Param('npz', False, 'Also write <run_name>.npz (converted from the bag '
           'when the run ends; for numpy users, costs about 0.5 ms per '
           'message).', read_only=False),
+    Param('bag_writer', 'process', "Who encodes and writes the bag: "
+          "'process' (a child process of the logger, so that the intake and"
+          " any nodes in the same process keep the interpreter; default) or"
+          " 'thread' (a thread of the logger's process)."),
     Param('pending_periods', 2000, 'Periods kept while waiting for their '
           'other half (r or y); older ones are dropped and counted.',
           low=1, high=1000000),
@@ -168,6 +177,10 @@ class LoggerNode(LoopNode):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         check_run_name(self.params['run_name'])
+        if self.params['bag_writer'] not in ('process', 'thread'):
+            raise ConfigurationError("bag_writer must be 'process' or "
+                                     "'thread', got %r"
+                                     % (self.params['bag_writer'],))
         self.samples = self.params['samples']
         self._j = len(self.joints)
         self.add_on_set_parameters_callback(self._on_set)
@@ -253,15 +266,23 @@ class LoggerNode(LoopNode):
         self.folder, self.run_name = folder, name
         self.base = os.path.join(folder, name)
         os.makedirs(folder, exist_ok=True)
-        bag = recording.BagWriter(self.base, custom_data=(
-            recording.loop_custom_data(self.joints, self.ts_ns,
-                                       self.substeps)))
+        custom = recording.loop_custom_data(self.joints, self.ts_ns,
+                                            self.substeps)
         types = recording.loop_topics(self.fine_layout)
-        for topic, sub in self._subs.items():
-            bag.add_topic(sub.topic_name, types[topic], DATA_QOS)
         self._err_topic = self.resolve_topic_name('error_fine')
-        bag.add_topic(self._err_topic, types['error_fine'], DATA_QOS)
-        self.writer = recording.BackgroundWriter(bag)
+        topics = [(sub.topic_name, types[topic], DATA_QOS)
+                  for topic, sub in self._subs.items()]
+        topics.append((self._err_topic, types['error_fine'], DATA_QOS))
+        self._topic_names = {topic: sub.topic_name
+                             for topic, sub in self._subs.items()}
+        if self.params['bag_writer'] == 'process':
+            self.writer = recording.ProcessWriter(self.base, topics,
+                                                  custom_data=custom)
+        else:
+            bag = recording.BagWriter(self.base, custom_data=custom)
+            for name, msg_type, qos in topics:
+                bag.add_topic(name, msg_type, qos)
+            self.writer = recording.BackgroundWriter(bag)
         self.summary = metrics.RunningSummary(self.substeps)
         self._sq = np.zeros(self._j)         # live running RMS and max
         self._peak = np.zeros(self._j)
@@ -372,7 +393,7 @@ class LoggerNode(LoopNode):
             self.after_run += 1          # the run is complete: not recorded
             return
         now = self.get_clock().now().nanoseconds
-        self.writer.submit(self._subs[topic].topic_name, _wire(msg), now)
+        self.writer.submit(self._topic_names[topic], _wire(msg), now)
         epoch = itf.epoch_of(msg)
         self._run_epochs.add(epoch)
         if epoch != self._epochs.get('plant'):
