@@ -52,7 +52,8 @@ from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
-                                      matched_endpoints, spin_for, spin_until)
+                                      matched_endpoints, spin_until,
+                                      spin_while)
 
 __all__ = ['Bringup', 'NODES', 'NodeConfig', 'NodeKind', 'executable',
            'node_configs', 'write_params_file']
@@ -643,23 +644,32 @@ class Bringup:
         start_count = self.watcher.periods
         t0 = time.perf_counter()
         reached = Future()
+        failed = []
         self.watcher.target = (start_count + samples, reached)
+
+        def tick():
+            # Every 0.5 s, from the executor's loop: progress, the
+            # processes, the timeout.
+            if progress is not None:
+                progress(self.watcher.periods - start_count, samples)
+            try:
+                self.check_processes()
+            except RuntimeError as exc:
+                failed.append(exc)
+            if time.perf_counter() - t0 > timeout:
+                failed.append(TimeoutError(
+                    'run did not complete: %d of %d periods'
+                    % (self.watcher.periods - start_count, samples)))
         try:
             self.call('/plant_simulator_node/start')
-            # The executor runs in its own loop (spin_for) and returns as
-            # soon as the last sample is counted, or every 0.5 s for the
-            # progress, the timeout and a look at the processes.
-            while not reached.done():
-                self.check_processes()
-                if progress is not None:
-                    progress(self.watcher.periods - start_count, samples)
-                if time.perf_counter() - t0 > timeout:
-                    raise TimeoutError(
-                        'run did not complete: %d of %d periods'
-                        % (self.watcher.periods - start_count, samples))
-                spin_for(self.executor, 0.5, until=reached)
+            # The executor runs in its own loop and returns as soon as the
+            # watcher counts the last sample (the future), or a check fails.
+            spin_while(self.executor, self.watcher, lambda: not failed,
+                       period=0.5, until=reached, tick=tick)
         finally:
             self.watcher.target = None
+        if failed:
+            raise failed[0]
         return time.perf_counter() - t0
 
     def wait_for_file(self, path, newer_than, timeout=30.0):

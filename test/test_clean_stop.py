@@ -105,3 +105,71 @@ def test_a_stop_that_hangs_is_ended_with_its_stacks(flushed):
     assert 'hung in teardown (destroy_node)' in out.stderr
     assert 'most recent call first' in out.stderr      # the stacks
     assert 'time.sleep' in out.stderr or '<string>' in out.stderr
+
+
+@pytest.mark.parametrize('executor', ['events', 'single'])
+def test_one_node_stops_at_once_while_the_loop_runs_on(domain_id, tmp_path,
+                                                       executor):
+    """
+    SIGINT to one node of a running real-time loop: it stops within 2 s.
+
+    The others go on publishing at 200 Hz, so its executor is never idle
+    (rclpy 7.1.6's EventsExecutor then ignores a spin's timeout; the
+    runner's own timer brings it back to the stop flag).
+    """
+    setup = experiment.paper_setup(move=dict(repeat=50))
+    cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
+                                realtime=True)
+    b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
+                        executor=executor, workdir=str(tmp_path / 'w'))
+    os.makedirs(b.workdir, exist_ok=True)
+    with b:
+        b.wait_for_graph(60)
+        b.reset()
+        start = b.watcher.periods
+        assert b.spin_until(lambda: b.watcher.periods - start >= 200, 60)
+        for name in ('trajectory_node', 'feedback_node'):
+            proc, _ = b.procs[name]
+            t0 = time.monotonic()
+            proc.send_signal(signal.SIGINT)
+            while proc.poll() is None and time.monotonic() - t0 < 10:
+                b.spin_until(lambda: False, 0.05)
+            took = time.monotonic() - t0
+            assert proc.returncode == 0, (name, proc.returncode)
+            assert took < 2.0, (name, took)
+            log = open(os.path.join(b.workdir, name + '.log'),
+                       errors='replace').read()
+            assert 'stop did not finish' not in log and 'samples,' in log
+
+
+def test_spin_while_returns_under_a_steady_stream(domain_id):
+    """A chain of messages that never lets the executor idle."""
+    import rclpy
+    import threading
+    from ff_snap_ros.nodes.common import make_executor, spin_while
+    from rclpy.node import Node
+    from std_msgs.msg import Empty
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    try:
+        node = Node('stream', context=ctx)
+        ex = make_executor('events', context=ctx)
+        ex.add_node(node)
+        pub = node.create_publisher(Empty, 'chain', 10)
+        count = [0]
+
+        def again(msg):
+            count[0] += 1
+            pub.publish(msg)
+        node.create_subscription(Empty, 'chain', again, 10)
+        stop = threading.Event()
+        threading.Timer(0.5, stop.set).start()
+        t0 = time.monotonic()
+        pub.publish(Empty())
+        spin_while(ex, node, lambda: not stop.is_set(), period=0.1)
+        took = time.monotonic() - t0
+        assert count[0] > 100 and 0.45 < took < 1.5, (count[0], took)
+        ex.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -27,7 +27,7 @@ from ff_snap_ros.core.errors import ConfigurationError
 
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
            'drain', 'make_executor', 'matched_endpoints', 'result', 'run',
-           'spin_for', 'spin_until']
+           'spin_until', 'spin_while']
 
 #: The loop's own topics: reliable, keep-last 1000 and transient-local, so
 #: that no sample of the lockstep loop is lost -- not one published before a
@@ -127,18 +127,38 @@ def spin_until(executor, done, timeout, step=0.05):
     return done()
 
 
-def spin_for(executor, seconds, until=None):
+def spin_while(executor, node, keep_going, period=0.1, until=None,
+               tick=None):
     """
-    Run the executor for ``seconds`` (or until the future ``until`` is done).
+    Spin in the executor's own loop while ``keep_going()`` is true.
 
-    The events go through the executor's own loop (in C++ for the
-    EventsExecutor), not one ``spin_once`` call from Python per event:
-    about 10 us less per message in the lockstep loop.  The timeout is
-    always finite (the EventsExecutor's pitfall).
+    The events go through the executor's loop (in C++ for the
+    EventsExecutor), not one ``spin_once`` call from Python per event: in
+    the lockstep loop that is about a quarter of the wall time.  But the
+    EventsExecutor of rclpy 7.1.6 honours the timeout of
+    ``spin_until_future_complete`` only while idle: under a steady stream
+    of messages it never returns (measured: a 0.5 s spin returned after
+    the whole 3.8 s run).  It does interleave timer events, so a steady-
+    clock timer on ``node`` calls ``tick()`` (if given) every ``period``
+    seconds and ends the spin once ``keep_going()`` is false; a callback
+    that completes the future ``until`` ends it at once.
     """
+    from rclpy.clock import Clock, ClockType
     from rclpy.task import Future
-    executor.spin_until_future_complete(
-        Future() if until is None else until, timeout_sec=seconds)
+    done = Future() if until is None else until
+
+    def check():
+        if tick is not None:
+            tick()
+        if not keep_going() and not done.done():
+            done.set_result(None)
+    timer = node.create_timer(period, check,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while keep_going() and not done.done():
+            executor.spin_until_future_complete(done, timeout_sec=period)
+    finally:
+        node.destroy_timer(timer)
 
 
 def drain(node, executor):
@@ -262,8 +282,8 @@ def run(node_factory, args=None):
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
-            spin_for(executor, 0.1)
+        spin_while(executor, node,
+                   lambda: not stop.is_set() and rclpy.ok())
         watch.stage = 'drain'
         drain(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
