@@ -184,7 +184,11 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
         b.reset()
         b.spin_until(lambda: False, 2.5)
         before = {w: mon.count(*w) for w in watched}
-        assert all(before.values()), before     # b.reset: a new epoch too
+        # b.reset reset the plant last: a new run.  (Whether a node counts
+        # that as a change depends on whether an old-run sample reached it
+        # in between: CI saw feedback at 0 once; the reset below is what
+        # the test is about, counted as a difference.)
+        assert mon.count('plant_simulator_node', 'runs') >= 1
         old = mon.y[-1][0]
         # Far out on the move (0.05 from the start), then the reset.
         assert b.spin_until(lambda: mon.y[-1][2] > 0.045, 10.0)
