@@ -43,6 +43,7 @@ message of the type raises :class:`InterfaceError`, and every count is
 checked against the bytes that are left before anything is allocated.
 """
 
+import re
 import struct
 
 import numpy as np
@@ -50,10 +51,11 @@ import numpy as np
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = ['ClockView', 'DECODERS', 'JointStateView', 'JointTrajectoryView',
-           'MultiArrayView', 'PointView', 'decode', 'decode_clock',
+           'MultiArrayView', 'PointView', 'decode_clock',
            'decode_joint_state', 'decode_joint_trajectory',
            'decode_multiarray', 'encode_clock', 'encode_joint_state',
-           'encode_joint_trajectory', 'encode_multiarray']
+           'decoder_for', 'encode_joint_trajectory', 'encode_multiarray',
+           'type_name']
 
 _LE = b'\x00\x01\x00\x00'
 _ORDERS = {b'\x00\x01': '<', b'\x00\x00': '>'}
@@ -439,6 +441,20 @@ def encode_clock(ns):
     return w.done()
 
 
+_TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$')
+
+
+def type_name(msg_type):
+    """``'pkg/msg/Type'`` of a message class, instance or type name."""
+    if isinstance(msg_type, str):
+        m = _TYPE_NAME.match(msg_type)
+        if not m:
+            raise ValueError('not a message type name: %r' % msg_type)
+        return '%s/msg/%s' % m.groups()
+    cls = msg_type if isinstance(msg_type, type) else type(msg_type)
+    return '%s/msg/%s' % (cls.__module__.split('.')[0], cls.__name__)
+
+
 #: Type name -> decoder, for the types read from bytes.
 DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state,
             'std_msgs/msg/Float64MultiArray': decode_multiarray,
@@ -446,9 +462,6 @@ DECODERS = {'sensor_msgs/msg/JointState': decode_joint_state,
             'rosgraph_msgs/msg/Clock': decode_clock}
 
 
-def decode(type_name, data):
-    """Read a message of ``type_name`` (``pkg/msg/Name``) from its bytes."""
-    try:
-        return DECODERS[type_name](data)
-    except KeyError:
-        raise InterfaceError('no CDR reader for %s' % type_name) from None
+def decoder_for(msg_type):
+    """Return the reader of a message type (class or name), or None."""
+    return DECODERS.get(type_name(msg_type))

@@ -78,6 +78,8 @@ from mcap.writer import CompressionType, Writer
 import numpy as np
 import yaml
 
+from ff_snap_ros.cdr import type_name
+
 __all__ = [
     'BackgroundWriter', 'BagWriter', 'FINE_TOPICS', 'LOOP_TOPICS',
     'ProcessWriter', 'WriterProcess',
@@ -125,21 +127,9 @@ _PRIMITIVES = frozenset((
     'uint16', 'int32', 'uint32', 'int64', 'uint64', 'string', 'wstring'))
 # rosbag2_cpp's LocalMessageDefinitionSource field-type pattern.
 _FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
-_TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$')
 
 
 # -- message types and definitions --------------------------------------------
-
-def type_name(msg_type):
-    """``'pkg/msg/Type'`` of a message class, instance or type name."""
-    if isinstance(msg_type, str):
-        m = _TYPE_NAME.match(msg_type)
-        if not m:
-            raise ValueError('not a message type name: %r' % msg_type)
-        return '%s/msg/%s' % m.groups()
-    cls = msg_type if isinstance(msg_type, type) else type(msg_type)
-    return '%s/msg/%s' % (cls.__module__.split('.')[0], cls.__name__)
-
 
 def message_class(name):
     """Return the installed Python class of a message type name."""

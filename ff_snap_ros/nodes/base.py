@@ -203,8 +203,7 @@ class LoopNode(Node):
         graph is ``msg_type`` as before: writers and tools see no change.
         A type without a reader there is subscribed as messages.
         """
-        decode = cdr.DECODERS.get('%s/msg/%s' % (
-            msg_type.__module__.split('.')[0], msg_type.__name__))
+        decode = cdr.decoder_for(msg_type)
         if decode is None:
             return self.create_subscription(msg_type, topic, callback, qos)
 
