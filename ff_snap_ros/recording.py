@@ -509,9 +509,7 @@ class BagWriter:
         if self.closed:
             raise ValueError('bag is closed')
         info = self.topics[topic]
-        if not isinstance(data, (bytes, bytearray, memoryview)):
-            from rclpy.serialization import serialize_message
-            data = serialize_message(data)
+        data = _cdr(data)
         if info['cls'] is not None:
             data = cdr_clean(data, info['cls'])
         log_time_ns = int(log_time_ns)
@@ -611,6 +609,21 @@ class BagWriter:
         self.close()
 
 
+def _cdr(data):
+    """Return a message's CDR bytes: bytes as given, a message serialized."""
+    if isinstance(data, (bytes, bytearray, memoryview)):
+        return data
+    from rclpy.serialization import serialize_message
+    return serialize_message(data)
+
+
+def _queued_cdr(topics, topic, data):
+    """Return what a queued writer queues: the bytes of a registered topic."""
+    if topic not in topics:
+        raise KeyError('topic %s is not registered on the bag' % topic)
+    return _cdr(data)
+
+
 class BackgroundWriter:
     """
     A :class:`BagWriter` fed through a bounded queue by any thread.
@@ -669,11 +682,7 @@ class BackgroundWriter:
         serialized here (so a reused message may be changed right after).
         ``topic`` must be registered on the bag (else ``KeyError``).
         """
-        if topic not in self.bag.topics:
-            raise KeyError('topic %s is not registered on the bag' % topic)
-        if not isinstance(data, (bytes, bytearray)):
-            from rclpy.serialization import serialize_message
-            data = serialize_message(data)
+        data = _queued_cdr(self.bag.topics, topic, data)
         n = len(data)
         with self._cond:
             self.submitted += 1
@@ -1006,11 +1015,7 @@ class ProcessWriter:
 
     def submit(self, topic, data, log_time_ns, publish_time_ns=None):
         """Queue one message; False if it was dropped (and counted)."""
-        if topic not in self.bag.topics:
-            raise KeyError('topic %s is not registered on the bag' % topic)
-        if not isinstance(data, (bytes, bytearray)):
-            from rclpy.serialization import serialize_message
-            data = serialize_message(data)
+        data = _queued_cdr(self.bag.topics, topic, data)
         n = len(data)
         with self._lock:
             self.submitted += 1
