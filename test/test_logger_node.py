@@ -275,6 +275,20 @@ def _y(k, epoch):
                                                [signal(k)[1][0]]), epoch)
 
 
+def _logger_with_a_run(ros, tmp_path, epoch):
+    """Return a logger (no plots) that has recorded periods 0..3 of ``epoch``."""
+    ctx, _ = ros
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(tmp_path)),
+        Parameter('plot', value=False)])
+    ref, out = _grids(0, 4, epoch)
+    node._on_value(_y(0, epoch), 'joint_states')
+    node._on_ref_fine(ref)
+    node._on_out_fine(out)
+    return node
+
+
 def test_the_plant_s_old_run_is_not_recorded_in_its_new_one(ros, tmp_path):
     """
     A plant reset: what still comes of the run before is refused.
@@ -283,16 +297,8 @@ def test_the_plant_s_old_run_is_not_recorded_in_its_new_one(ros, tmp_path):
     epoch's first measurement (two topics), and trajectory_node's old
     stream goes on until it follows: neither may pair with the new run.
     """
-    ctx, _ = ros
-    node = LoggerNode(context=ctx, parameter_overrides=[
-        Parameter('joints', value=JOINTS),
-        Parameter('output_dir', value=str(tmp_path)),
-        Parameter('plot', value=False)])
     old, new = 'a1' * 6, 'b2' * 6
-    ref, out = _grids(0, 4, old)
-    node._on_value(_y(0, old), 'joint_states')
-    node._on_ref_fine(ref)
-    node._on_out_fine(out)
+    node = _logger_with_a_run(ros, tmp_path, old)
     assert node.complete == 4 and node.runs == 1
     node._on_value(_y(10, new), 'joint_states')   # the plant was reset
     assert node.runs == 2 and node.complete == 0
@@ -317,16 +323,8 @@ def test_a_reset_just_before_the_plant_s_new_run_is_that_run(ros, tmp_path):
     the reference, which came before the plant's first message): it is
     the plant's new run.
     """
-    ctx, _ = ros
-    node = LoggerNode(context=ctx, parameter_overrides=[
-        Parameter('joints', value=JOINTS),
-        Parameter('output_dir', value=str(tmp_path)),
-        Parameter('plot', value=False)])
     old, new = 'a1' * 6, 'b2' * 6
-    ref, out = _grids(0, 4, old)
-    node._on_value(_y(0, old), 'joint_states')
-    node._on_ref_fine(ref)
-    node._on_out_fine(out)
+    node = _logger_with_a_run(ros, tmp_path, old)
     node.on_reset()
     name, runs = node.run_name, node.runs
     ref, out = _grids(10, 4, new)

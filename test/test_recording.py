@@ -20,6 +20,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import recording as rc
@@ -406,15 +407,19 @@ def test_message_definition_format():
         Float64MultiArray
 
 
-def test_killed_writer_loses_only_the_open_chunk(tmp_path):
-    # A real crash: SIGKILL while the writer thread is mid-run.
+def kill_while_recording(path, open_writer):
+    """
+    SIGKILL a process that records; return the values it wrote.
+
+    ``open_writer``: the lines that make ``w`` (a writer of topic ``/x``)
+    at ``sys.argv[1]``.  The process writes 500 messages, flushes, then
+    goes on writing until it is killed 0.3 s later.
+    """
     script = textwrap.dedent("""
         import sys, time
         from ff_snap_ros import recording as rc
         from std_msgs.msg import Float64MultiArray
-        bag = rc.BagWriter(sys.argv[1])
-        bag.add_topic('/x', Float64MultiArray)
-        w = rc.BackgroundWriter(bag, flush_period=0.05)
+    """) + textwrap.dedent(open_writer) + textwrap.dedent("""
         for i in range(500):
             w.submit('/x', Float64MultiArray(data=[float(i)]), i)
         w.flush()
@@ -428,17 +433,24 @@ def test_killed_writer_loses_only_the_open_chunk(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [os.path.dirname(os.path.dirname(os.path.abspath(__file__)))]
         + sys.path))
-    proc = subprocess.Popen([sys.executable, '-c', script,
-                             str(tmp_path / 'k')], stdout=subprocess.PIPE,
-                            env=env, text=True)
+    proc = subprocess.Popen([sys.executable, '-c', script, str(path)],
+                            stdout=subprocess.PIPE, env=env, text=True)
     try:
         assert proc.stdout.readline().strip() == 'flushed'
         proc.stdout.close()
-        import time
         time.sleep(0.3)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
+
+
+def test_killed_writer_loses_only_the_open_chunk(tmp_path):
+    # A real crash: SIGKILL while the writer thread is mid-run.
+    kill_while_recording(tmp_path / 'k', """
+        bag = rc.BagWriter(sys.argv[1])
+        bag.add_topic('/x', Float64MultiArray)
+        w = rc.BackgroundWriter(bag, flush_period=0.05)
+    """)
     got = [m.data[0] for _, m, _ in rc.read_messages(tmp_path / 'k')]
     assert len(got) >= 500
     assert got == [float(i) for i in range(len(got))]
@@ -502,37 +514,10 @@ def test_process_writer_writes_what_the_thread_writer_writes(tmp_path, run):
 def test_process_writer_closes_the_bag_when_its_owner_is_killed(tmp_path):
     # SIGKILL of the process that records: its writer process sees the
     # pipe close and finishes the bag (metadata.yaml and all).
-    script = textwrap.dedent("""
-        import sys, time
-        from ff_snap_ros import recording as rc
-        from std_msgs.msg import Float64MultiArray
+    kill_while_recording(tmp_path / 'k', """
         w = rc.ProcessWriter(sys.argv[1], [('/x', Float64MultiArray, [])])
-        for i in range(500):
-            w.submit('/x', Float64MultiArray(data=[float(i)]), i)
-        w.flush()
-        print('flushed', flush=True)
-        i = 500
-        while True:
-            w.submit('/x', Float64MultiArray(data=[float(i)]), i)
-            i += 1
-            time.sleep(0.001)
     """)
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        [os.path.dirname(os.path.dirname(os.path.abspath(__file__)))]
-        + sys.path))
-    proc = subprocess.Popen([sys.executable, '-c', script,
-                             str(tmp_path / 'k')], stdout=subprocess.PIPE,
-                            env=env, text=True)
-    try:
-        assert proc.stdout.readline().strip() == 'flushed'
-        proc.stdout.close()
-        import time
-        time.sleep(0.3)
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
     meta = tmp_path / 'k' / 'metadata.yaml'
-    import time
     end = time.monotonic() + 30
     while not meta.exists() and time.monotonic() < end:
         time.sleep(0.05)
