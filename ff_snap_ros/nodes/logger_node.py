@@ -200,6 +200,10 @@ class LoggerNode(LoopNode):
                 JointState, topic,
                 lambda m, topic=topic: self._on_value(m, topic), DATA_QOS,
                 topic)
+        # The resolved names, as the bag records them (rclpy's topic_name
+        # is a call into C each time).
+        self._topic_names = {topic: sub.topic_name
+                             for topic, sub in self._subs.items()}
         self.create_service(Trigger, '~/save', self._on_save)
         # The live error: e(t) of each period as it is computed (the
         # fine-grid layout) and the running RMS and max |e| of the run.
@@ -270,11 +274,9 @@ class LoggerNode(LoopNode):
                                             self.substeps)
         types = recording.loop_topics(self.fine_layout)
         self._err_topic = self.resolve_topic_name('error_fine')
-        topics = [(sub.topic_name, types[topic], DATA_QOS)
-                  for topic, sub in self._subs.items()]
+        topics = [(name, types[topic], DATA_QOS)
+                  for topic, name in self._topic_names.items()]
         topics.append((self._err_topic, types['error_fine'], DATA_QOS))
-        self._topic_names = {topic: sub.topic_name
-                             for topic, sub in self._subs.items()}
         if self.params['bag_writer'] == 'process':
             self.writer = recording.ProcessWriter(self.base, topics,
                                                   custom_data=custom)
@@ -555,8 +557,8 @@ class LoggerNode(LoopNode):
         for name, recent in self._recent.items():
             for ep, old in recent:
                 if ep == epoch:                # recorded in the new run too
-                    self.writer.submit(self._subs[name].topic_name,
-                                       _wire(old), now)
+                    self.writer.submit(self._topic_names[name], _wire(old),
+                                       now)
                     self._run_epochs.add(ep)
         return True
 
