@@ -244,3 +244,39 @@ def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
     assert itf.unpack_joint_values(cmds[0], JOINTS, TS_NS, 'effort')[0] == \
         fresh
     assert node.diagnostic_values()['stale'] == 1
+
+
+def test_bytes_that_are_no_message_are_counted_and_lose_nothing(ros,
+                                                                executor):
+    """
+    The raw (bytes) inputs: garbage on each is rejected, then served.
+
+    Truncated CDR, a wrong encapsulation and a sequence count beyond the
+    bytes, on the measurement, the reference and u_ff: each is counted
+    under its input, the node keeps running, and clean samples afterwards
+    give exactly K e + u_ff.
+    """
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    good = itf.wire_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0])
+    bad = [good[:17], b'\x00\x07\x00\x00' + good[4:],
+           b'\x00\x01\x00\x00' + bytes(12) + b'\xff\xff\xff\x7f']
+    for pub in (y, ref, ff):
+        for data in bad:
+            pub.publish(data)
+    spin(executor, lambda: sum(node.counters[w] for w in (
+        'measurement', 'reference', 'feedforward')) == 9)
+    assert {w: node.counters[w] for w in ('measurement', 'reference',
+                                          'feedforward')} == \
+        {'measurement': 3, 'reference': 3, 'feedforward': 3}
+    assert cmds == [] and node.pending is None
+    x = reference(2)
+    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
+    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
+    spin_for(executor, 0.2)
+    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.001, -0.002]))
+    spin(executor, lambda: len(cmds) == 1)
+    b, a = ct.design(ct.ControllerDesign(), 0.005)
+    k = ct.Controller(b, a, 2)
+    expect = k.step(x[0, :, 0] - np.array([0.001, -0.002])) + [1.0, 2.0]
+    np.testing.assert_allclose(cmds[0].effort, expect, rtol=1e-15)
