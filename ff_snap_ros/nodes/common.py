@@ -199,6 +199,9 @@ class _StopWatch:
     stage it hung, and the process ends: with code 0 if the node had
     already flushed its data and printed its summary (only rclpy's own
     teardown hung), else 1.  A stop that never ends is worse than either.
+    It is a Python thread: a hang inside rclpy's C code that keeps the
+    interpreter lock (seen once in destroy_node) holds it off too; then
+    only ``kill -USR1`` (faulthandler, no lock needed) shows the stacks.
     """
 
     def __init__(self, limit):
@@ -303,14 +306,17 @@ def run(node_factory, args=None):
             if hook is not None:
                 hook()
             watch.flushed = True
-            watch.stage = 'teardown (remove_node)'
-            if executor is not None:
-                executor.remove_node(node)
-            watch.stage = 'teardown (destroy_node)'
-            node.destroy_node()
+        # rclpy's own order (ros2/examples): the executor is shut down
+        # before its nodes are destroyed.  A stop in CI once hung for good
+        # in destroy_node (rclpy's destroy_when_not_in_use, holding the
+        # interpreter lock, so that the watchdog thread could not run
+        # either) after remove_node with the executor still alive.
         if executor is not None:
             watch.stage = 'teardown (executor.shutdown)'
             executor.shutdown()
+        if node is not None:
+            watch.stage = 'teardown (destroy_node)'
+            node.destroy_node()
         watch.stage = 'teardown (rclpy shutdown)'
         rclpy.try_shutdown()
         watch.done()
