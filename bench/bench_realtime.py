@@ -20,8 +20,11 @@ Each configuration runs the five nodes as ``ros2 run`` processes on the
 wall clock (trajectory on its phase-locked timer, the plant in real time,
 feedback without waiting) for ``--seconds``, after the graph has matched
 and every node was reset.  Per node it reports what the node itself
-publishes on ``/diagnostics`` (samples, missed, lateness p50/p99/max over
-the last window and the largest since the start), and what the kernel
+publishes on ``/diagnostics``: samples and missed over the run, and the
+lateness over the whole run from every report's window (the last 1000
+samples): the median window p50, the largest window p99 (an upper bound
+of the run's p99, since the windows cover the run) and the largest
+lateness; the last window's p99 beside them.  And what the kernel
 says of the process (CPU % over the run, RSS at the end).  Lateness is
 against the k Ts grid for timer-driven nodes and the response time for
 event-driven ones (docs/interfaces.md, "Diagnostics").  The tracking RMS
@@ -29,13 +32,18 @@ of the logger's run is printed beside the lockstep (offline) value for the
 same move.
 
     python bench/bench_realtime.py [--seconds 60] [--json]
-        [--config 1x5ms 6x5ms 1x1ms] [--stress 20]
+        [--config 1x5ms 6x5ms 1x1ms] [--stress 20] [--priority 50]
 
 ``--stress S`` runs two bounded busy processes (one per core) for S
-seconds in the middle of each run.
+seconds in the middle of each run.  The loop's nodes run under
+``SCHED_FIFO``, as a robot computer runs its control loop, at
+``bringup.PRIORITIES`` (plant 80, feedforward 75, feedback 70, trajectory
+60; the logger normal); ``--priority P`` gives all four P instead, 0 the
+normal scheduler.
 """
 
 import argparse
+import collections
 import json
 import math
 import multiprocessing
@@ -50,8 +58,11 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
 from ff_snap_ros.core import experiment, loop  # noqa: E402
+from ff_snap_ros.core.deadlines import DeadlineMonitor  # noqa: E402
 
 CONFIGS = {'1x5ms': (1, 5e-3), '6x5ms': (6, 5e-3), '1x1ms': (1, 1e-3)}
+#: Samples in a node's diagnostics window.
+WINDOW = DeadlineMonitor(1.0).window
 FIELDS = ('samples', 'missed', 'lateness_p50_ms', 'lateness_p99_ms',
           'lateness_max_total_ms')
 
@@ -88,22 +99,42 @@ def setup_for(joints, ts, seconds):
         move=dict(repeat=repeat), samples=int(seconds / ts))
 
 
-def run_config(name, seconds, stress, domain_id):
-    """Run one configuration; return the per-node results."""
+def run_config(name, seconds, stress, domain_id, priority=0):
+    """
+    Run one configuration; return the per-node results.
+
+    ``priority``: the loop nodes' ``thread_priority``, one int for all or
+    ``{exe: priority}``.
+    """
     joints, ts = CONFIGS[name]
     setup = setup_for(joints, ts, seconds)
     out = tempfile.mkdtemp(prefix='bench_rt_')
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True)
+    cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True,
+                                thread_priority=priority)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                         workdir=os.path.join(out, 'w'))
     os.makedirs(b.workdir, exist_ok=True)
     last = {}
+    # Every report's window (the last WINDOW samples) from the moment the
+    # windows hold only samples of the measured run: together they cover
+    # it, so the largest window p99 bounds the run's p99 from above, and
+    # the largest window max is the run's max.
+    windows = collections.defaultdict(list)
+    collect_from = [math.inf]
+
+    def on_report(msg):
+        now = time.monotonic()
+        for st in msg.status:
+            values = {kv.key: kv.value for kv in st.values}
+            last[st.hardware_id] = values
+            if now >= collect_from[0] and float(values.get('window', 0)):
+                windows[st.hardware_id].append(tuple(
+                    float(values.get(k, 'nan')) for k in (
+                        'lateness_p50_ms', 'lateness_p99_ms',
+                        'lateness_max_ms')))
     with b:
-        b.watcher.create_subscription(
-            DiagnosticArray, '/diagnostics',
-            lambda m: last.update({s.hardware_id: {
-                kv.key: kv.value for kv in s.values} for s in m.status}),
-            10)
+        b.watcher.create_subscription(DiagnosticArray, '/diagnostics',
+                                      on_report, 10)
         b.wait_for_graph(60)
         # The plant last: its new epoch restarts the loop from one instant.
         # Reset first (issue 10), it ran from its initial state on the
@@ -117,6 +148,7 @@ def run_config(name, seconds, stress, domain_id):
         pids = {n: p.pid for n, (p, _) in b.procs.items()}
         cpu0 = {n: _proc_cpu_s(pid) for n, pid in pids.items()}
         t0 = time.monotonic()
+        collect_from[0] = t0 + WINDOW * ts
         workers = []
         if stress:
             b.spin_until(lambda: False, max(0.0, (seconds - stress) / 2))
@@ -139,19 +171,28 @@ def run_config(name, seconds, stress, domain_id):
         row = {k: float(d.get(k, 'nan')) for k in FIELDS}
         for k in ('samples', 'missed'):
             row[k] = int(float(d.get(k, 0))) - int(float(d0.get(k, 0)))
-        # The largest lateness over the run: the window's, the last
-        # report's (the total includes the start-up before the reset).
-        row['lateness_max_ms'] = float(d.get('lateness_max_ms', 'nan'))
-        row.pop('lateness_max_total_ms')
+        row.pop('lateness_max_total_ms')   # includes the start-up
+        row['lateness_p99_last_window_ms'] = row['lateness_p99_ms']
+        row['lateness_max_ms'] = math.nan
+        w = np.array(windows.get('/' + n, []), dtype=float).reshape(-1, 3)
+        if len(w):
+            # Over the whole run (see on_report): the median window p50,
+            # the largest window p99 (an upper bound), the largest max.
+            row['lateness_p50_ms'] = float(np.median(w[:, 0]))
+            row['lateness_p99_ms'] = float(np.max(w[:, 1]))
+            row['lateness_max_ms'] = float(np.max(w[:, 2]))
+        row['windows'] = len(w)
         row['cpu_percent'] = cpu[n]
         row['rss_mb'] = rss[n]
         extra = {k: v for k, v in d.items() if k.startswith(
             ('late_', 'dropped', 'measurement_gaps', 'samples_missed',
-             'periods_without_input', 'late_inputs', 'input_phase'))}
+             'periods_without_input', 'late_inputs', 'input_phase',
+             'gc_', 'scheduler'))}
         row['counters'] = extra
         nodes[n] = row
     result = {'joints': joints, 'ts_ms': ts * 1e3, 'seconds': seconds,
-              'stress_s': stress, 'nodes': nodes}
+              'stress_s': stress, 'thread_priority': priority,
+              'nodes': nodes}
     # The run after the reset is the newest (mr was the start-up, mr-1 the
     # moment between the logger's reset and the plant's).
     runs = sorted((f for f in os.listdir(out) if f.startswith('mr')
@@ -212,13 +253,18 @@ def main(argv=None):
     p.add_argument('--stress', type=float, default=0.0,
                    help='seconds of two busy processes mid-run')
     p.add_argument('--domain-id', type=int, default=77)
+    p.add_argument('--priority', type=int, default=None,
+                   help="one SCHED_FIFO priority for the loop's nodes (0: "
+                   'the normal scheduler); default: bringup.PRIORITIES')
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
     results = {}
     for c in args.config:
         try:
             results[c] = run_config(c, args.seconds, args.stress,
-                                    args.domain_id)
+                                    args.domain_id,
+                                    bringup.PRIORITIES if args.priority
+                                    is None else args.priority)
         except (TimeoutError, RuntimeError) as exc:
             # A configuration the machine cannot run is a result too.
             results[c] = {'error': str(exc)[:2000], 'nodes': {}}

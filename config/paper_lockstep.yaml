@@ -13,6 +13,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     substeps: 20
     fine_layout: 'compact'
     fine_batch: 8
@@ -32,6 +33,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     substeps: 20
     fine_layout: 'compact'
     fine_batch: 8
@@ -57,6 +59,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     controller.bandwidth: 8.0
     controller.mass: 0.0004
     controller.alpha: 3.0
@@ -83,6 +86,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     differentiator: 'mr'
     orders: [1, 2, 4]
     timed_output: false

@@ -108,6 +108,18 @@ NODES = {k.exe: k for k in (
 )}
 
 
+#: ``SCHED_FIFO`` priorities for the loop in real time (``node_configs(
+#: thread_priority=PRIORITIES)``; bench/bench_realtime.py), the order
+#: measured best on a 2-core machine (docs/benchmarks.md): the plant
+#: highest, since it stands for hardware that never waits for a computer;
+#: feedforward next, its work is short (about 0.1 ms) but at a lower
+#: priority its response was stretched behind the others; then feedback,
+#: the y -> u path; the trajectory last, its reference is previewed.
+#: ros2_control's controller manager takes 50.
+PRIORITIES = {'plant_simulator_node': 80, 'feedforward_node': 75,
+              'feedback_node': 70, 'trajectory_node': 60}
+
+
 @dataclass
 class NodeConfig:
     """One node of the bringup: executable, name, parameters, remaps."""
@@ -141,7 +153,8 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  output_dir='ff_snap_ros_runs', run_name=None,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
                  realtime=False, fine_layout='compact',
-                 fine_batch=paper.FINE_BATCH, reference_batch=None):
+                 fine_batch=paper.FINE_BATCH, reference_batch=None,
+                 thread_priority=0):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -184,6 +197,12 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         lockstep (an eighth of the reference messages; a goal takes effect
         up to 7 samples later than with 1), 1 in real time (a goal as soon
         as the preview allows).
+    thread_priority : int or dict
+        ``SCHED_FIFO`` priority of the loop's nodes: one for all four
+        (trajectory, feedforward, feedback, plant; 0: the normal
+        scheduler), or ``{exe: priority}`` such as :data:`PRIORITIES`.
+        The logger keeps the normal scheduler: it records, it is no part
+        of the loop's deadlines.
 
     Returns
     -------
@@ -198,17 +217,23 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         raise ConfigurationError('an injection trial needs a feedforward '
                                  'method')
     common = dict(joints=list(setup.joints), ts=setup.ts)
+    if not isinstance(thread_priority, dict):
+        thread_priority = dict.fromkeys(PRIORITIES, int(thread_priority))
+
+    def loop(exe):
+        # The loop's own nodes; the logger has only ``common``.
+        return dict(common, thread_priority=int(thread_priority.get(exe, 0)))
     if reference_batch is None:
         reference_batch = 1 if realtime else paper.FINE_BATCH
     fine = dict(substeps=setup.substeps, fine_layout=fine_layout,
                 fine_batch=int(fine_batch))
-    traj = dict(common, **fine,
+    traj = dict(loop('trajectory_node'), **fine,
                 sync='timer' if realtime else 'measurement',
                 preview=int(preview), reference_batch=int(reference_batch),
                 scale=list(setup.scale),
                 start=list(setup.start), **setup.move)
     _per_joint(traj, ('scale', 'start'))
-    plant = dict(common, **fine,
+    plant = dict(loop('plant_simulator_node'), **fine,
                  mode='realtime' if realtime else 'lockstep',
                  input_timeout=float(timeout), samples=int(setup.samples),
                  autostart=False, command_transient_local=False,
@@ -220,7 +245,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     _per_joint(plant, ('mass_scale', 'frequency_scale', 'initial_position'))
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
-    fb = dict(common, use_feedforward=m.feedforward,
+    fb = dict(loop('feedback_node'), use_feedforward=m.feedforward,
               input_timeout=0.0 if realtime else float(timeout) / 2,
               **feedback_node.CONTROLLER.values_of(setup.controller))
     if realtime:
@@ -249,12 +274,12 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     if m.feedforward:
         if m.inversion is not None:
             # The whole u_ff from the nominal model (no basis, no theta).
-            ff = dict(common, inversion=m.inversion, timed_output=False,
+            ff = dict(loop('feedforward_node'), inversion=m.inversion, timed_output=False,
                       **feedforward_node.MODEL.values_of(setup.nominal))
         else:
             th = setup.theta(orders) if theta is None else np.asarray(theta)
             th = ffm.check_theta(th, len(setup.joints), len(orders))
-            ff = dict(common, differentiator=m.differentiator,
+            ff = dict(loop('feedforward_node'), differentiator=m.differentiator,
                       orders=list(orders), theta=th.reshape(-1).tolist(),
                       timed_output=False)
         remaps = {}

@@ -7,6 +7,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     controller.bandwidth: 8.0
     controller.mass: 0.0004
     controller.alpha: 3.0

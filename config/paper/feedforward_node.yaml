@@ -7,6 +7,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     differentiator: 'mr'
     orders: [1, 2, 4]
     timed_output: false

@@ -7,6 +7,7 @@
   ros__parameters:
     joints: ['joint1']
     ts: 0.005
+    thread_priority: 0
     substeps: 20
     fine_layout: 'compact'
     fine_batch: 8

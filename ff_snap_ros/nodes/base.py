@@ -54,6 +54,7 @@ from ff_snap_ros.core import paper
 from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
 from ff_snap_ros.core.stamps import StampGate
+from ff_snap_ros.nodes import scheduling
 from ff_snap_ros.nodes.common import matched_endpoints, run
 from ff_snap_ros.nodes.parameters import Param
 
@@ -72,7 +73,7 @@ TIMING = (
           'consecutive agreeing messages move the stream); also the most '
           'samples one message may carry [samples].', low=1,
           high=1000000),
-)
+) + scheduling.SCHEDULING
 
 #: The fine grid, for the nodes that publish or record it.
 FINE = (
@@ -131,6 +132,11 @@ class LoopNode(Node):
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()
         self._warned = {}            # what -> last warning [s, monotonic]
+        self.scheduling, refused = scheduling.apply(
+            self.params['thread_priority'], self.params['lock_memory'])
+        for text in refused:
+            self.get_logger().warn(text)
+        scheduling.GC_WATCH.install()
         self._gates = {}
         # This process's epoch id (restart detection downstream) and the
         # epoch last seen on each input stream.
@@ -350,6 +356,8 @@ class LoopNode(Node):
         values.update(('epoch_changes.%s' % k, v)
                       for k, v in sorted(self.epoch_changes.items()))
         values.update(self.diagnostic_values())
+        values.update(self.scheduling)
+        values.update(scheduling.GC_WATCH.values())
         status = DiagnosticStatus()
         status.level = bytes([level])
         status.name = '%s: deadlines' % self.get_fully_qualified_name()
@@ -369,8 +377,11 @@ class LoopNode(Node):
     def shutdown_summary(self):
         """Return the one-line shutdown summary."""
         extra = self.diagnostic_values()
+        gc_ = scheduling.GC_WATCH
         parts = [self.deadlines.summary(),
-                 'rejected %d %s' % (self.rejected, dict(self.counters))]
+                 'rejected %d %s' % (self.rejected, dict(self.counters)),
+                 '%s, gc pauses > 1 ms %d (max %.1f ms)'
+                 % (self.scheduling['scheduler'], gc_.over_1ms, gc_.max_ms)]
         if extra:
             parts.append(', '.join('%s %s' % (k, _fmt(v))
                                    for k, v in extra.items()))

@@ -24,6 +24,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
 from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.nodes.scheduling import freeze_startup
 
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
            'drain', 'make_executor', 'matched_endpoints', 'result', 'run',
@@ -281,6 +282,7 @@ def run(node_factory, args=None):
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = node_factory()
+        freeze_startup()
         watch.limit = getattr(node, 'STOP_LIMIT', STOP_LIMIT)
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))

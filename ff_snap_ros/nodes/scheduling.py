@@ -1,0 +1,190 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+The operating system's side of real time: scheduling, memory, collector.
+
+What ros2_control's ``ros2_control_node`` offers its control thread, for a
+node of this loop:
+
+* ``thread_priority`` > 0 puts every thread of the process under
+  ``SCHED_FIFO`` at that priority -- the executor's and the middleware's
+  receive threads alike, since a sample reaches the callback through both
+  -- and threads created later inherit it.  0 (the default) leaves the
+  normal scheduler.  A refusal (no ``CAP_SYS_NICE`` or ``rtprio`` limit)
+  is logged and reported on ``/diagnostics``; the node runs on.
+* ``lock_memory`` locks the process's pages in RAM (``mlockall``), so that
+  no page fault stalls a period.
+* The cyclic garbage collector: the node runner freezes what exists after
+  start-up (``gc.freeze``), so that a full collection no longer walks the
+  ~80 000 objects of rclpy, numpy and scipy (50-60 ms on the machine of
+  2026-12-15: ten periods), and :class:`GcWatch` measures every pause,
+  reported on ``/diagnostics`` beside the deadlines.
+
+Nothing here is numerics; it is no part of :mod:`ff_snap_ros.core`.
+"""
+
+import ctypes
+import ctypes.util
+import gc
+import os
+import time
+
+from ff_snap_ros.nodes.parameters import Param
+
+__all__ = ['GC_WATCH', 'GcWatch', 'SCHEDULING', 'apply', 'freeze_startup']
+
+#: The scheduling parameters every node has (ros2_control's names).
+SCHEDULING = (
+    Param('thread_priority', 0, 'SCHED_FIFO priority of every thread of '
+          "the node's process (1-99; 0: the normal scheduler). Needs "
+          'CAP_SYS_NICE or an rtprio limit; refused, it is logged and '
+          'reported on /diagnostics.', low=0, high=99),
+    Param('lock_memory', False, "Lock the process's memory in RAM "
+          '(mlockall) so no page fault stalls a period; needs '
+          'CAP_IPC_LOCK or a memlock limit.'),
+)
+
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+def apply(thread_priority, lock_memory):
+    """
+    Apply the scheduling parameters to this process.
+
+    Returns ``(state, problems)``: ``state`` is ``{'scheduler': ...,
+    'memory_locked': ...}`` as it now is, ``problems`` a list of
+    sentences for each request the system refused (empty when all took).
+    """
+    problems = []
+    if thread_priority > 0:
+        param = os.sched_param(int(thread_priority))
+        tids = _threads()
+        done = 0
+        for tid in tids:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+                done += 1
+            except ProcessLookupError:
+                done += 1             # a thread that ended meanwhile
+            except OSError as exc:
+                problems.append('SCHED_FIFO %d refused: %s (needs '
+                                'CAP_SYS_NICE or an rtprio limit)'
+                                % (thread_priority, exc.strerror))
+                break
+    if lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library('c'), use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:
+            problems.append('mlockall refused: %s (needs CAP_IPC_LOCK or '
+                            'a memlock limit)'
+                            % os.strerror(ctypes.get_errno()))
+    return state(), problems
+
+
+def state():
+    """Return this thread's scheduler and whether memory is locked."""
+    policy = os.sched_getscheduler(0)
+    if policy == os.SCHED_FIFO:
+        scheduler = 'SCHED_FIFO %d' % os.sched_getparam(0).sched_priority
+    else:
+        scheduler = 'normal'
+    return {'scheduler': scheduler, 'memory_locked': _locked_kb() > 0}
+
+
+def _threads():
+    try:
+        return [int(t) for t in os.listdir('/proc/self/task')]
+    except OSError:
+        return [0]
+
+
+def _locked_kb():
+    try:
+        with open('/proc/self/status') as f:
+            for line in f:
+                if line.startswith('VmLck:'):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+class GcWatch:
+    """
+    Every pause of the cyclic garbage collector, measured.
+
+    Installed once per process (:meth:`install`, idempotent); O(1) per
+    collection.  ``max_ms`` is the longest pause, ``over_1ms`` how many
+    exceeded a millisecond, ``full`` how many were full (generation 2).
+    """
+
+    def __init__(self):
+        self.collections = 0
+        self.full = 0
+        self.over_1ms = 0
+        self.max_ms = 0.0
+        self.installed = False
+        self._t0 = None
+
+    def reset(self):
+        """Forget the pauses so far (the start-up's own collection)."""
+        self.collections = self.full = self.over_1ms = 0
+        self.max_ms = 0.0
+
+    def install(self):
+        """Start measuring (once per process)."""
+        if not self.installed:
+            gc.callbacks.append(self._callback)
+            self.installed = True
+
+    def _callback(self, phase, info):
+        if phase == 'start':
+            self._t0 = time.perf_counter()
+            return
+        if self._t0 is None:
+            return
+        ms = 1e3 * (time.perf_counter() - self._t0)
+        self._t0 = None
+        self.collections += 1
+        if info.get('generation') == 2:
+            self.full += 1
+        if ms > 1.0:
+            self.over_1ms += 1
+        if ms > self.max_ms:
+            self.max_ms = ms
+
+    def values(self):
+        """Return the figures for /diagnostics."""
+        return {'gc_collections': self.collections,
+                'gc_full_collections': self.full,
+                'gc_pauses_over_1ms': self.over_1ms,
+                'gc_pause_max_ms': self.max_ms}
+
+
+#: The process's collector watch (installed by the first loop node).
+GC_WATCH = GcWatch()
+
+
+def freeze_startup():
+    """
+    Move every object alive now out of the collector's reach.
+
+    Called by the node runner once the node is built: modules, the node
+    and its tables live for the whole process, so collections (full ones
+    above all) need not walk them again and again.  The pauses measured
+    so far (this collection's among them) are forgotten.
+    """
+    gc.collect()
+    gc.freeze()
+    GC_WATCH.reset()
