@@ -37,8 +37,8 @@ same move.
 ``--stress S`` runs two bounded busy processes (one per core) for S
 seconds in the middle of each run.  The loop's nodes run under
 ``SCHED_FIFO``, as a robot computer runs its control loop, at
-``bringup.PRIORITIES`` (plant 80, feedforward 75, feedback 70, trajectory
-60; the logger normal); ``--priority P`` gives all four P instead, 0 the
+``bringup.PRIORITIES`` (plant 80, feedforward 75, trajectory 72, feedback
+70; the logger normal); ``--priority P`` gives all four P instead, 0 the
 normal scheduler.
 """
 
@@ -78,6 +78,13 @@ def _proc_cpu_s(pid):
     with open('/proc/%d/stat' % pid) as f:
         parts = f.read().rsplit(')', 1)[1].split()
     return (int(parts[11]) + int(parts[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _steal_ticks():
+    """Return (steal, total) CPU ticks of the machine (/proc/stat)."""
+    with open('/proc/stat') as f:
+        v = [int(x) for x in f.readline().split()[1:9]]
+    return v[7], sum(v)
 
 
 def _proc_rss_mb(pid):
@@ -147,6 +154,7 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         base = {n: dict(d) for n, d in last.items()}
         pids = {n: p.pid for n, (p, _) in b.procs.items()}
         cpu0 = {n: _proc_cpu_s(pid) for n, pid in pids.items()}
+        steal0 = _steal_ticks()
         t0 = time.monotonic()
         collect_from[0] = t0 + WINDOW * ts
         workers = []
@@ -160,6 +168,7 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         for w in workers:
             w.join()
         wall = time.monotonic() - t0
+        steal1 = _steal_ticks()
         b.spin_until(lambda: False, 1.5)     # one more diagnostics report
         cpu = {n: 100.0 * (_proc_cpu_s(pid) - cpu0[n]) / wall
                for n, pid in pids.items()}
@@ -192,6 +201,10 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         nodes[n] = row
     result = {'joints': joints, 'ts_ms': ts * 1e3, 'seconds': seconds,
               'stress_s': stress, 'thread_priority': priority,
+              # CPU time the hypervisor gave other guests: on a virtual
+              # machine, time no priority can win back.
+              'steal_percent': 100.0 * (steal1[0] - steal0[0])
+              / max(1, steal1[1] - steal0[1]),
               'nodes': nodes}
     # The run after the reset is the newest (mr was the start-up, mr-1 the
     # moment between the logger's reset and the plant's).

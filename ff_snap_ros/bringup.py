@@ -112,12 +112,12 @@ NODES = {k.exe: k for k in (
 #: thread_priority=PRIORITIES)``; bench/bench_realtime.py), the order
 #: measured best on a 2-core machine (docs/benchmarks.md): the plant
 #: highest, since it stands for hardware that never waits for a computer;
-#: feedforward next, its work is short (about 0.1 ms) but at a lower
-#: priority its response was stretched behind the others; then feedback,
-#: the y -> u path; the trajectory last, its reference is previewed.
-#: ros2_control's controller manager takes 50.
+#: then the two short tasks that at a lower priority were stretched behind
+#: the others at each k Ts, feedforward (about 0.1 ms per sample) and the
+#: trajectory's tick; feedback, the y -> u path, last.  ros2_control's
+#: controller manager takes 50.
 PRIORITIES = {'plant_simulator_node': 80, 'feedforward_node': 75,
-              'feedback_node': 70, 'trajectory_node': 60}
+              'trajectory_node': 72, 'feedback_node': 70}
 
 
 @dataclass

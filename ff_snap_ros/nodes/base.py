@@ -429,19 +429,21 @@ class PhaseLockedTimer:
     """
     Call ``callback(k, lateness, skipped)`` at every sample ``k Ts``.
 
-    An rclpy timer keeps the phase of the instant it was created, which is
-    arbitrary: sample k would then go out anywhere in ``[k Ts, (k+1) Ts)``.
-    Here a one-shot timer waits for the next grid instant ``k Ts`` and
-    starts the periodic timer there, so each tick comes just after its
-    sample instant; when the ticks drift late (20 in a row later than
-    ``realign`` of a period, at most once a second), it aligns again.
-    Both timers are created once and re-armed (period exchange and reset),
-    never destroyed and created anew: rclpy defers destroying a timer that
-    is in use, and a timer destroyed from its own callback was never freed
-    (the clock's timer list grew without bound at 1 kHz).  Each tick
-    computes k from the clock, so a late tick serves the right sample; a
-    tick for a sample already served (jitter) is ignored and counted;
-    samples with no tick are passed as ``skipped``.
+    An rclpy timer keeps the phase of the instant it was (re)started: a
+    periodic timer started by a callback that itself ran late would tick
+    that much late for ever (on a loaded 2-core machine 0.2-0.6 ms at
+    every sample, the larger part of the plant's and the trajectory's
+    lateness).  So each tick re-arms the timer for the next grid instant
+    ``(k+1) Ts``, computed from the clock before the callback runs: the
+    ticks stay on the grid, and a late tick never makes the next one late.
+    The first tick comes the same way, at the grid instant after the timer
+    is made.  The timer is created once and re-armed (period exchange and
+    reset), never destroyed and created anew: rclpy defers destroying a
+    timer that is in use, and a timer destroyed from its own callback was
+    never freed (the clock's timer list grew without bound at 1 kHz).
+    Each tick computes k from the clock, so a late tick serves the right
+    sample; a tick for a sample already served (jitter) is ignored and
+    counted; samples with no tick are passed as ``skipped``.
 
     Parameters
     ----------
@@ -450,55 +452,37 @@ class PhaseLockedTimer:
         The grid [ns].
     callback : callable
         ``callback(k, lateness_s, skipped)``.
-    realign : float
-        Fraction of a period beyond which a tick counts as drifted.
 
     """
 
-    def __init__(self, node, period_ns, callback, realign=0.2):
+    def __init__(self, node, period_ns, callback):
         self.node = node
         self.period_ns = int(period_ns)
         self.callback = callback
-        self.realign = float(realign)
         self.last_k = None
         self.jitter = 0
-        self.alignments = 0
-        self._late_run = 0
-        self._last_align = None
-        self._timer = node.create_timer(self.period_ns * 1e-9, self._tick)
-        self._timer.cancel()
-        self._oneshot = node.create_timer(self._wait() * 1e-9, self._first)
+        self._timer = node.create_timer(self._wait(self._now()) * 1e-9,
+                                        self._tick)
 
     def _now(self):
         return self.node.get_clock().now().nanoseconds
 
-    def _wait(self):
-        """Return the time to the next grid instant [ns], > 0."""
-        return self.period_ns - self._now() % self.period_ns
-
-    def _align(self):
-        self._timer.cancel()
-        self._oneshot.timer_period_ns = self._wait()
-        self._oneshot.reset()
-
-    def _first(self):
-        try:
-            self._oneshot.cancel()
-        except InvalidHandle:
-            # The node was destroyed while this firing was already queued.
-            return
-        self.alignments += 1
-        self._last_align = self._now()
-        self._timer.reset()
-        self._tick()
+    def _wait(self, now):
+        """Return the time from ``now`` to the next grid instant [ns], > 0."""
+        return self.period_ns - now % self.period_ns
 
     def cancel(self):
         """Stop ticking."""
         self._timer.cancel()
-        self._oneshot.cancel()
 
     def _tick(self):
         now = self._now()
+        try:
+            self._timer.timer_period_ns = self._wait(now)
+            self._timer.reset()
+        except InvalidHandle:
+            # The node was destroyed while this firing was already queued.
+            return
         k = now // self.period_ns
         lateness_ns = now - k * self.period_ns
         if self.last_k is not None and k <= self.last_k:
@@ -507,10 +491,3 @@ class PhaseLockedTimer:
         skipped = 0 if self.last_k is None else k - self.last_k - 1
         self.last_k = k
         self.callback(k, lateness_ns * 1e-9, skipped)
-        if lateness_ns > self.realign * self.period_ns:
-            self._late_run += 1
-            if self._late_run >= 20 and now - self._last_align > 10 ** 9:
-                self._late_run = 0
-                self._align()
-        else:
-            self._late_run = 0
