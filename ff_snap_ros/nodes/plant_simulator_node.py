@@ -568,15 +568,16 @@ class RealtimeEngine:
         node.deadlines.miss(skipped)
         if got is None:
             return                   # jitter: this sample is out already
-        for kk, values in self.plant.completed():
-            node.publish_fine(kk, values)
         k, y = got
         node.steps += 1
+        # y[k] first: the loop waits for it; the fine grid is the logger's.
         node.publish_y(k, y)
         self.between_runs = False
         if node.pub_hw is not None:
             _, velocity, effort = self.plant.true_state(k)
             node.publish_hardware_state(k, y, velocity, effort)
+        for kk, values in self.plant.completed():
+            node.publish_fine(kk, values)
 
     def diagnostic_values(self):
         """Return the real-time plant's counters and input phases."""
