@@ -303,7 +303,13 @@ def test_readme_example_runs_with_the_plugin_defaults(ros, executor,
         assert sorted(last.name) == sorted(joints)
         assert list(last.effort) == [0.05] * len(joints)
         assert last.position[0] > 0 and last.velocity[0] > 0
-        assert len(measured) >= 3 and not default
+        # Nothing of this plant's on /joint_states.  (A message of another
+        # joint set there is an earlier test's: an in-process node whose
+        # participant outlived its test hands its transient-local history
+        # to a new reader when the session reuses its domain id; seen once,
+        # joints ['x', 'y'] at sim time 0.)
+        assert len(measured) >= 3
+        assert not [m for m in default if sorted(m.name) == sorted(joints)]
     finally:
         code = stop_process(proc)
         out = proc.stdout.read()
