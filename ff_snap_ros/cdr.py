@@ -50,8 +50,9 @@ import numpy as np
 
 from ff_snap_ros.core.errors import InterfaceError
 
-__all__ = ['ClockView', 'DECODERS', 'JointStateView', 'JointTrajectoryView',
-           'MultiArrayView', 'PointView', 'decode_clock',
+__all__ = ['ClockView', 'DECODERS', 'JointStateStream', 'JointStateView',
+           'JointTrajectoryView', 'MultiArrayView', 'PointView',
+           'decode_clock',
            'decode_joint_state', 'decode_joint_trajectory',
            'decode_multiarray', 'encode_clock', 'encode_joint_state',
            'decoder_for', 'encode_joint_trajectory', 'encode_multiarray',
@@ -159,6 +160,7 @@ _U32 = {'<': struct.Struct('<I').unpack_from,
         '>': struct.Struct('>I').unpack_from}
 _I32 = {'<': struct.Struct('<i').unpack_from,
         '>': struct.Struct('>i').unpack_from}
+_STAMP_LE = struct.Struct('<iI').unpack_from
 _EMPTY = np.empty(0)
 _EMPTY.flags.writeable = False
 
@@ -282,6 +284,84 @@ def decode_joint_state(data):
     header = _Header(stamp, frame_id)
     return JointStateView(header, list(names), r.doubles(), r.doubles(),
                           r.doubles(), data)
+
+
+class JointStateStream:
+    """
+    The messages of one JointState stream whose layout is known: fast reads.
+
+    A stream's messages differ only in the stamp and the values of one
+    field: once :meth:`learn` has seen a message that decoded and
+    validated cleanly, :meth:`read` takes the next ones by comparing
+    every other byte with it (frame_id, names, the counts, the padding)
+    and reading the stamp and the values where they were; no view is
+    built.  Anything else (another layout, another frame_id, values that
+    are not finite) returns None: the caller then takes the full path,
+    which decides and says why.
+    """
+
+    __slots__ = ('_len', '_head', '_mid', '_tail', '_off', '_end',
+                 '_values', 'frame_id')
+
+    def __init__(self):
+        self._len = None
+        self.frame_id = None
+
+    def learn(self, data, field, count):
+        """
+        Take ``data`` (a valid message) as the stream's layout.
+
+        ``field``: the one field with ``count`` values; the other two
+        must be empty.  Returns whether the layout was taken.
+        """
+        data = bytes(data)
+        try:
+            view = decode_joint_state(data)
+        except InterfaceError:
+            return False
+        fields = ('position', 'velocity', 'effort')
+        if data[:4] != _LE or any(
+                len(getattr(view, f)) != (count if f == field else 0)
+                for f in fields):
+            return False
+        # The values' offset: the field's count is the last uint32 before
+        # them (8-aligned after the header); the others are empty.
+        r = _Reader(data, 'JointState')
+        r.stamp()
+        r.string()
+        r.strings()
+        for f in fields:
+            if f == field:
+                r.count(8)
+                off = 4 + r.pos + (-r.pos & 7)
+                break
+            r.count(8)
+        end = off + 8 * count
+        self._len = len(data)
+        self._head = data[:4]
+        self._mid = data[12:off]
+        self._tail = data[end:]
+        self._off, self._end = off, end
+        self._values = struct.Struct('<%dd' % count).unpack_from
+        self.frame_id = view.header.frame_id
+        return True
+
+    def read(self, data):
+        """
+        Return ``(stamp_ns, values)`` of a message of the learnt layout.
+
+        ``values`` is a tuple of finite floats; None if ``data`` is not of
+        that layout or holds a value that is not finite.
+        """
+        if len(data) != self._len or data[12:self._off] != self._mid or \
+                data[self._end:] != self._tail or data[:4] != self._head:
+            return None
+        values = self._values(data, self._off)
+        for v in values:
+            if v - v != 0.0:                      # inf or nan
+                return None
+        sec, nsec = _STAMP_LE(data, 4)
+        return sec * 1_000_000_000 + nsec, values
 
 
 def decode_multiarray(data):

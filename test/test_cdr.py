@@ -288,3 +288,35 @@ def test_joint_trajectory_both_ways():
             cdr.decode_joint_trajectory(good[:n])
         except InterfaceError:
             pass
+
+
+@pytest.mark.parametrize('field', ['position', 'effort'])
+def test_a_stream_reads_only_its_learnt_layout(field):
+    """
+    JointStateStream reads the stamp and values of its layout, and only it.
+
+    Another frame_id, names, field, count or length, a non-finite value,
+    or bytes of another encapsulation return None (the full path decides).
+    """
+    def wire(ns, values, frame='a1b2c3d4e5f6', names=('j1', 'j2'),
+             fld=field):
+        return cdr.encode_joint_state(ns, frame, names, **{fld: values})
+
+    stream = cdr.JointStateStream()
+    assert stream.read(wire(5, [1.0, 2.0])) is None       # nothing learnt
+    assert stream.learn(wire(5, [1.0, 2.0]), field, 2)
+    assert stream.frame_id == 'a1b2c3d4e5f6'
+    assert stream.read(wire(3_000_000_007, [-0.5, 7e300])) == (
+        3_000_000_007, (-0.5, 7e300))
+    other = 'effort' if field == 'position' else 'position'
+    for data in (wire(5, [1.0, 2.0], frame='a1b2c3d4e5f7'),
+                 wire(5, [1.0, 2.0], names=('j2', 'j1')),
+                 wire(5, [1.0, 2.0], fld=other),
+                 wire(5, [1.0]), wire(5, [1.0, 2.0, 3.0]),
+                 wire(5, [1.0, float('nan')]), wire(5, [float('inf'), 1.0]),
+                 wire(5, [1.0, 2.0]) + b'\0\0\0\0',
+                 b'\x00\x00' + wire(5, [1.0, 2.0])[2:]):
+        assert stream.read(data) is None
+    # A layout with values in two fields is not one to read fast.
+    both = cdr.encode_joint_state(5, '', ['j1'], [1.0], [], [2.0])
+    assert not cdr.JointStateStream().learn(both, field, 1)

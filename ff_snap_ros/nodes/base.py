@@ -271,7 +271,10 @@ class LoopNode(Node):
         caller drops what it holds from the old epoch.  The first epoch
         seen is not a change.
         """
-        epoch = itf.epoch_of(msg)
+        return self.new_epoch_id(what, itf.epoch_of(msg))
+
+    def new_epoch_id(self, what, epoch):
+        """Return :meth:`new_epoch` of a message whose epoch id is ``epoch``."""
         old = self._epochs.get(what)
         if old == epoch:
             return False
@@ -315,7 +318,14 @@ class LoopNode(Node):
         mark = self._previous_run.get(what)
         if mark is None:
             return False
-        if itf.epoch_of(msg) != mark[0]:
+        return self.of_previous_run_id(what, itf.epoch_of(msg))
+
+    def of_previous_run_id(self, what, epoch):
+        """Return :meth:`of_previous_run` of a message of epoch ``epoch``."""
+        mark = self._previous_run.get(what)
+        if mark is None:
+            return False
+        if epoch != mark[0]:
             del self._previous_run[what]
             return False
         self.reject(what, "of the plant's previous run (epoch %r): its "
@@ -376,10 +386,11 @@ class LoopNode(Node):
                                    for k, v in extra.items()))
         return '%s: %s' % (self.get_name(), '; '.join(parts))
 
-    def fine_packer_for(self):
+    def fine_packer_for(self, wire=False):
         """Return a fine-grid stream in this node's layout and batch."""
         return itf.FinePacker(self.joints, self.ts_ns, self.h_ns,
-                              self.fine_layout, self.params['fine_batch'])
+                              self.fine_layout, self.params['fine_batch'],
+                              wire)
 
     def on_shutdown(self):
         """Flush what the node holds (override; called once at stop)."""

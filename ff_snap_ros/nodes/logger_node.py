@@ -90,10 +90,11 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from ff_snap_ros import cdr
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, recording, records
 from ff_snap_ros.core import metrics
-from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
 from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import Param, ParameterTable
@@ -138,6 +139,7 @@ CLOSE_GRACE = 1.0
 VALUES = (('joint_states', 'position'),
           ('feedforward_stamped', 'effort'),
           ('effort_command_stamped', 'effort'))
+_FIELD = dict(VALUES)
 
 _NAME = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_.-]*$')
 
@@ -195,11 +197,16 @@ class LoggerNode(LoopNode):
         self._subs['output_fine'] = fine_sub(
             self.fine_type, 'output_fine', self._on_out_fine, DATA_QOS,
             'output_fine')
-        for topic, fld in VALUES:
-            self._subs[topic] = self.create_raw_subscription(
+        # The per-sample values: bytes, read by their stream's known
+        # layout (cdr.JointStateStream) when they have it, else decoded
+        # and validated in full (_on_value).
+        self._streams = {}
+        for topic, _ in VALUES:
+            self._streams[topic] = cdr.JointStateStream()
+            self._subs[topic] = self.create_subscription(
                 JointState, topic,
-                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS,
-                topic)
+                lambda data, topic=topic: self._on_value_bytes(data, topic),
+                DATA_QOS, raw=True)
         # The resolved names, as the bag records them (rclpy's topic_name
         # is a call into C each time).
         self._topic_names = {topic: sub.topic_name
@@ -389,19 +396,20 @@ class LoggerNode(LoopNode):
 
     # -- intake ----------------------------------------------------------------
 
-    def _record(self, topic, msg):
+    def _record(self, topic, msg, epoch):
+        """Record an accepted input (a message or its bytes) of ``epoch``."""
         self.received += 1
         if self.writer is None:
             self.after_run += 1          # the run is complete: not recorded
             return
         now = self.get_clock().now().nanoseconds
-        self.writer.submit(self._topic_names[topic], _wire(msg), now)
-        epoch = itf.epoch_of(msg)
+        data = _wire(msg)
+        self.writer.submit(self._topic_names[topic], data, now)
         self._run_epochs.add(epoch)
         if epoch != self._epochs.get('plant'):
             # Only a message of another epoch than the plant's can belong
             # to a run that has not begun yet (_plant_epoch).
-            self._recent[topic].append((epoch, msg))
+            self._recent[topic].append((epoch, data))
 
     def _on_ref_fine(self, msg):
         try:
@@ -411,11 +419,12 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference_fine', exc)
             return
-        if self.of_previous_run('reference_fine', msg):
+        epoch = itf.epoch_of(msg)
+        if self.of_previous_run_id('reference_fine', epoch):
             return
-        if self.new_epoch('reference_fine', msg):
+        if self.new_epoch_id('reference_fine', epoch):
             self.ref.clear()                  # trajectory_node restarted
-        self._ref_epoch = itf.epoch_of(msg)
+        self._ref_epoch = epoch
         periods = len(vals) // self.substeps
         if not self.plausible('reference_fine', k, periods) or \
                 not self.within('reference_fine', vals[:, :, 0],
@@ -426,7 +435,7 @@ class LoggerNode(LoopNode):
         self._reference_restart(k, vals)
         if not self._fresh('reference_fine', k, periods):
             return
-        self._record('reference_fine', msg)
+        self._record('reference_fine', msg, epoch)
         self._take(self.ref, k, vals)          # (N, J, 3) per period
 
     def _reference_restart(self, k, vals):
@@ -463,14 +472,15 @@ class LoggerNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('output_fine', exc)
             return
-        if not self._plant_epoch(msg, 'output_fine'):
+        epoch = itf.epoch_of(msg)
+        if not self._plant_epoch(epoch, 'output_fine'):
             return
         periods = len(vals) // self.substeps
         if not self.plausible('output_fine', k, periods) or \
                 not self.within('output_fine', vals, 'position_limit') or \
                 not self._fresh('output_fine', k, periods):
             return
-        self._record('output_fine', msg)
+        self._record('output_fine', msg, epoch)
         self._take(self.out, k, vals)          # (N, J) per period
 
     def _take(self, half, k, vals):
@@ -519,9 +529,9 @@ class LoggerNode(LoopNode):
             self._block(ready[i:j])
             i = j
 
-    def _plant_epoch(self, msg, topic):
+    def _plant_epoch(self, epoch, topic):
         """
-        Start a new run when the plant's epoch changes; False: refuse msg.
+        Start a new run when the plant's epoch changes; False: refuse it.
 
         Checked on the plant's two topics, ``joint_states`` and
         ``output_fine``, whichever comes first.  The old run ends there
@@ -532,13 +542,12 @@ class LoggerNode(LoopNode):
         old run can come after the new run's first measurement: two
         topics, no order between them) is refused.
         """
-        epoch = itf.epoch_of(msg)
         if epoch in self._past_plant:
             self.reject(topic, "of the plant's previous run (epoch %r), "
                         'after its new run began: not recorded' % epoch)
             return False
         before = self._epochs.get('plant')
-        if not self.new_epoch('plant', msg):
+        if not self.new_epoch_id('plant', epoch):
             return True
         self._past_plant.append(before)
         for what in ('output_fine', 'joint_states'):
@@ -557,32 +566,77 @@ class LoggerNode(LoopNode):
         for name, recent in self._recent.items():
             for ep, old in recent:
                 if ep == epoch:                # recorded in the new run too
-                    self.writer.submit(self._topic_names[name], _wire(old),
-                                       now)
+                    self.writer.submit(self._topic_names[name], old, now)
                     self._run_epochs.add(ep)
         return True
 
-    def _on_value(self, msg, topic):
-        field = dict(VALUES)[topic]
-        if topic == 'joint_states':
-            if not self._plant_epoch(msg, topic):
+    def _on_value_bytes(self, data, topic):
+        """
+        Take a per-sample value's bytes (y[k], u_ff[k], u[k]).
+
+        A message of its stream's known layout (the one before it, but for
+        the stamp and the values) is read where its values lie; any other
+        is decoded and validated in full (:meth:`_on_value`), which then
+        learns its layout.  Both reach the same checks.
+        """
+        stream = self._streams[topic]
+        got = stream.read(data)
+        if got is not None:
+            k, rest = divmod(got[0], self.ts_ns)
+            if not rest:
+                epoch = itf.epoch_id(stream.frame_id)
+                if self._value_epoch(topic, epoch):
+                    self._take_value(topic, epoch, k, got[1], data)
                 return
-            self.plant_sample()
-        elif self.of_previous_run(topic, msg):
+        try:
+            msg = cdr.decode_joint_state(data)
+        except InterfaceError as exc:
+            self.reject(topic, exc)
             return
-        else:
-            self.new_epoch(topic, msg)        # its stamps start anew
+        self._on_value(msg, topic)
+
+    def _on_value(self, msg, topic):
+        field = _FIELD[topic]
+        epoch = itf.epoch_of(msg)
+        if not self._value_epoch(topic, epoch):
+            return
         try:
             k, vals = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
                                               field)
         except itf.InterfaceError as exc:
             self.reject(topic, exc)
             return
-        limit = 'max_effort' if field == 'effort' else 'position_limit'
-        if not self.plausible(topic, k) or not self.within(
-                topic, vals, limit) or not self._fresh(topic, k):
+        raw = getattr(msg, 'raw', None)
+        if raw is not None and list(msg.name) == self.joints:
+            self._streams[topic].learn(raw, field, self._j)
+        self._take_value(topic, epoch, k, vals, msg)
+
+    def _value_epoch(self, topic, epoch):
+        """Follow the epoch of a per-sample value; False: refuse it."""
+        if topic == 'joint_states':
+            if not self._plant_epoch(epoch, topic):
+                return False
+            self.plant_sample()
+        elif self.of_previous_run_id(topic, epoch):
+            return False
+        else:
+            self.new_epoch_id(topic, epoch)   # its stamps start anew
+        return True
+
+    def _take_value(self, topic, epoch, k, vals, msg):
+        """Check a valid per-sample value (finite, in order) and record it."""
+        limit = 'max_effort' if _FIELD[topic] == 'effort' \
+            else 'position_limit'
+        if not self.plausible(topic, k):
             return
-        self._record(topic, msg)
+        # The values are finite: the largest |value| decides (within()
+        # says why when it is too large).
+        if max(map(abs, vals)) > self.params[limit] and \
+                not self.within(topic, np.asarray(vals), limit):
+            return
+        if not self._fresh(topic, k):
+            return
+        self._record(topic, msg, epoch)
         if self.finished and self.writer is not None and self._values_in():
             self._end_run()                   # the last value came in
 
