@@ -107,7 +107,8 @@ __all__ = [
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
     'unpack_fine',
     'unpack_joint_command', 'unpack_joint_values', 'unpack_reference',
-    'wire_clock', 'wire_command', 'wire_joint_values', 'wire_reference',
+    'wire_clock', 'wire_command', 'wire_fine', 'wire_joint_values',
+    'wire_reference',
 ]
 
 STATE_WIDTH = 5  # r, r', r'', r''', r''''
@@ -512,14 +513,8 @@ def pack_fine(names, index, ts_ns, h_ns, values, layout='trajectory',
         The epoch id (``header.frame_id``; in the compact header).
 
     """
-    values = np.asarray(values, dtype=float)
-    if values.ndim == 2:
-        values = values[:, :, None]
+    values, n = _fine_values(names, ts_ns, h_ns, values)
     n_pts, j, d = values.shape
-    n = ts_ns // h_ns
-    if n_pts % n or not n_pts or j != len(names) or not 1 <= d <= 3:
-        raise ValueError('fine values must have shape (P %d, %d[, <=3]), got'
-                         ' %s' % (n, len(names), values.shape))
     if fine_layout(layout) == 'compact':
         periods = n_pts // n
         msg = Float64MultiArray()
@@ -551,6 +546,47 @@ def pack_fine(names, index, ts_ns, h_ns, values, layout='trajectory',
     return msg
 
 
+def _fine_values(names, ts_ns, h_ns, values):
+    """Return fine values as (P N, J, d) floats and N, or raise."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 2:
+        values = values[:, :, None]
+    n_pts, j, d = values.shape
+    n = ts_ns // h_ns
+    if n_pts % n or not n_pts or j != len(names) or not 1 <= d <= 3:
+        raise ValueError('fine values must have shape (P %d, %d[, <=3]), got'
+                         ' %s' % (n, len(names), values.shape))
+    return values, n
+
+
+def wire_fine(names, index, ts_ns, h_ns, values, layout='trajectory',
+              epoch=''):
+    """
+    Return the CDR bytes of :func:`pack_fine`, written directly.
+
+    The same message (:mod:`ff_snap_ros.cdr`), with no Python message
+    built: what a node publishes and records of its fine grids.
+    """
+    values, n = _fine_values(names, ts_ns, h_ns, values)
+    n_pts, j, d = values.shape
+    if fine_layout(layout) == 'compact':
+        sizes, strides = _compact_dims(n_pts // n, n, j, d)
+        flat = np.empty(COMPACT_HEADER + values.size)
+        flat[0] = int(index)
+        flat[1] = int(ts_ns)
+        flat[2] = _epoch_number(epoch)
+        flat[COMPACT_HEADER:] = values.reshape(-1)
+        return cdr.encode_multiarray(
+            tuple(zip(_compact_labels(names, d), sizes, strides)),
+            COMPACT_HEADER, flat)
+    empty = ()
+    cols = [values[:, :, c] for c in range(d)] + [None] * (3 - d)
+    return cdr.encode_joint_trajectory(
+        int(index) * ts_ns, epoch, names,
+        [tuple(empty if c is None else c[i] for c in cols)
+         + (empty, i * h_ns) for i in range(n_pts)])
+
+
 class FinePacker:
     """
     The fine-grid stream of one publisher: whole periods, ``batch`` a message.
@@ -560,11 +596,14 @@ class FinePacker:
     periods of one epoch per message.  A period that does not follow the
     last one, or of another epoch, first closes the pending message.
     :meth:`flush` returns the pending periods as a last, shorter message
-    (at the end of a run).
+    (at the end of a run).  ``wire``: the messages as their CDR bytes
+    (:func:`wire_fine`), to publish or record as they are.
     """
 
-    def __init__(self, names, ts_ns, h_ns, layout='trajectory', batch=1):
+    def __init__(self, names, ts_ns, h_ns, layout='trajectory', batch=1,
+                 wire=False):
         self.names = list(names)
+        self.wire = bool(wire)
         self.ts_ns, self.h_ns = int(ts_ns), int(h_ns)
         self.layout = fine_layout(layout)
         if int(batch) < 1:
@@ -602,8 +641,9 @@ class FinePacker:
             return []
         values = np.concatenate(self._rows) if len(self._rows) > 1 \
             else self._rows[0]
-        msg = pack_fine(self.names, self._first, self.ts_ns, self.h_ns,
-                        values, self.layout, self._epoch)
+        pack = wire_fine if self.wire else pack_fine
+        msg = pack(self.names, self._first, self.ts_ns, self.h_ns, values,
+                   self.layout, self._epoch)
         self._rows = []
         return [msg]
 

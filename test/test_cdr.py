@@ -320,3 +320,18 @@ def test_a_stream_reads_only_its_learnt_layout(field):
     # A layout with values in two fields is not one to read fast.
     both = cdr.encode_joint_state(5, '', ['j1'], [1.0], [], [2.0])
     assert not cdr.JointStateStream().learn(both, field, 1)
+
+
+@pytest.mark.parametrize('layout', ['compact', 'trajectory'])
+@pytest.mark.parametrize('d', [1, 3])
+def test_the_fine_grid_bytes_are_the_packed_message(layout, d):
+    """interfaces.wire_fine writes what pack_fine builds (both layouts)."""
+    from ff_snap_ros import interfaces as itf
+    names = ['j1', 'joint_two']
+    values = np.random.default_rng(d).standard_normal((2 * 4, 2, d))
+    want = itf.pack_fine(names, 9, 5_000_000, 1_250_000, values, layout,
+                         'a1b2c3d4e5f6')
+    got = deserialize_message(itf.wire_fine(
+        names, 9, 5_000_000, 1_250_000, values, layout, 'a1b2c3d4e5f6'),
+        itf.FINE_TYPES[layout])
+    assert got == want

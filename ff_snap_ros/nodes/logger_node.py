@@ -218,7 +218,7 @@ class LoggerNode(LoopNode):
                                                'tracking_error', DATA_QOS)
         self.pub_rms = self.create_publisher(JointState,
                                              'tracking_error_rms', DATA_QOS)
-        self._err = self.fine_packer_for()
+        self._err = self.fine_packer_for(wire=True)     # bytes
         self.saved = []
         self._closing = []           # threads writing finished runs
         self.received = 0
@@ -744,9 +744,8 @@ class LoggerNode(LoopNode):
             if live:
                 self.pub_error.publish(msg)
         rms = np.sqrt(self._sq / (self.complete * self.substeps))
-        msg = itf.pack_joint_values(self.joints, self.last, self.ts_ns, rms)
-        msg.effort = self._peak.tolist()
-        self.pub_rms.publish(msg)
+        self.pub_rms.publish(cdr.encode_joint_state(
+            self.last * self.ts_ns, '', self.joints, rms, (), self._peak))
 
     def diagnostic_values(self):
         """Return the recording's figures: periods, drops, queue."""
