@@ -148,3 +148,26 @@ def test_empty_summary():
     got = metrics.RunningSummary(20).result()
     assert got['joints'] == []
     assert all(math.isnan(x) for x in got['all'].values())
+
+
+@pytest.mark.parametrize('capacity', [4, 6, 20000])
+def test_an_envelope_takes_blocks_as_it_takes_periods(capacity):
+    """add_periods(m periods) leaves the envelope that m add() calls do."""
+    rng = np.random.default_rng(capacity)
+    one = metrics.Envelope(2, capacity)
+    many = metrics.Envelope(2, capacity)
+    k = 0
+    for m in [1, 8, 3, 8, 8, 1, 2, 8, 5, 8, 8, 8, 7]:
+        e = rng.standard_normal((2, m, 20))
+        t0 = (k + np.arange(m)) * 0.005
+        ph = rng.integers(0, 3, m).astype(np.int8)
+        for p in range(m):
+            one.add(t0[p], t0[p] + 0.004, e[:, p], int(ph[p]))
+        many.add_periods(t0, t0 + 0.004, e, ph)
+        k += m
+        for a, b in zip(one.curves(), many.curves()):
+            np.testing.assert_array_equal(a, b)
+        assert (one.size, one.span, one._open) == \
+            (many.size, many.span, many._open)
+    with pytest.raises(ValueError):
+        many.add_periods([0.0], [0.004], np.full((2, 1, 20), np.nan), [2])

@@ -433,6 +433,52 @@ class Envelope:
         self.size += 1
         self._open = 1
 
+    def add_periods(self, t0, t1, e, phases):
+        """
+        Add m consecutive periods at once, as m calls of :meth:`add`.
+
+        ``t0``, ``t1``: (m,) times [s]; ``e``: (J, m, N); ``phases``:
+        (m,).  Raises ``ValueError`` on non-finite values (nothing added).
+        """
+        e = np.asarray(e, dtype=float)
+        if not np.all(np.isfinite(e)):
+            raise ValueError('e contains non-finite values')
+        lo, hi = e.min(axis=-1).T, e.max(axis=-1).T        # (m, J)
+        m, p = len(lo), 0
+        while p < m:
+            if self._open and self._open < self.span:
+                # Into the open bucket, as far as it has room.
+                q = min(m - p, self.span - self._open)
+                i = self.size - 1
+                self.t[i, 1] = t1[p + q - 1]
+                np.minimum(self.lo[i], lo[p:p + q].min(axis=0),
+                           out=self.lo[i])
+                np.maximum(self.hi[i], hi[p:p + q].max(axis=0),
+                           out=self.hi[i])
+                self._open += q
+                p += q
+                continue
+            if self.size == self.capacity:
+                self._halve()
+                continue
+            # New buckets of ``span`` periods each, as many as fit.
+            s = self.span
+            g = min(-(-(m - p) // s), self.capacity - self.size)
+            take = min(m - p, g * s)
+            first = np.arange(p, p + take, s)
+            last = np.minimum(first + s, p + take) - 1
+            i = self.size
+            self.t[i:i + g, 0] = np.asarray(t0)[first]
+            self.t[i:i + g, 1] = np.asarray(t1)[last]
+            self.lo[i:i + g] = np.minimum.reduceat(lo[p:p + take],
+                                                   first - p)
+            self.hi[i:i + g] = np.maximum.reduceat(hi[p:p + take],
+                                                   first - p)
+            self.phase[i:i + g] = np.asarray(phases)[first]
+            self.size += g
+            self._open = take - (g - 1) * s
+            p += take
+
     def _halve(self):
         n = self.size // 2
         self.t[:n, 0] = self.t[0:2 * n:2, 0]

@@ -699,10 +699,10 @@ class LoggerNode(LoopNode):
         phases = _first_point_phases(ref[::n, 0, 1], ref[::n, 0, 2])
         span = self.ts * (1 - 1 / n)
         for p in range(m):
-            ep = e[:, p * n:(p + 1) * n]
-            self._record_error(k0 + p, ep)
-            rel = (k0 + p - self.first) * self.ts
-            self.envelope.add(rel, rel + span, ep, int(phases[p]))
+            self._record_error(k0 + p, e[:, p * n:(p + 1) * n])
+        rel = (k0 - self.first + np.arange(m)) * self.ts
+        self.envelope.add_periods(rel, rel + span,
+                                  e.reshape(self._j, m, n), phases)
         # The run ends with its last period (periods lost on the way are
         # counted as gaps, and do not keep the run open forever).
         if self.samples and self.last - self.first + 1 >= self.samples \
