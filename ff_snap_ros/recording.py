@@ -1027,7 +1027,9 @@ class ProcessWriter:
             self._queue.append((topic, bytes(data), int(log_time_ns),
                                 publish_time_ns))
             self._queued_bytes += n
-            full = len(self._queue) >= 512
+            # Wake the sender once, as the batch fills (not at each
+            # message after: setting an Event costs more than the rest).
+            full = len(self._queue) == 512
         if full:
             self._service.wake()
         return True
