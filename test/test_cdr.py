@@ -293,7 +293,7 @@ def test_joint_trajectory_both_ways():
 @pytest.mark.parametrize('field', ['position', 'effort'])
 def test_a_stream_reads_only_its_learnt_layout(field):
     """
-    JointStateStream reads the stamp and values of its layout, and only it.
+    A JointStateStream reads the stamp and values of its layout only.
 
     Another frame_id, names, field, count or length, a non-finite value,
     or bytes of another encapsulation return None (the full path decides).

@@ -217,7 +217,7 @@ class PlantSimulatorNode(LoopNode):
                 DATA_QOS if p['command_transient_local'] else INPUT_QOS,
                 'command')
         self.create_service(Trigger, '~/start', self._on_start)
-        self.fine_packer = self.fine_packer_for(wire=True)      # bytes
+        self.fine_packer = self.fine_packer_for()
         self.steps = 0
         self.run_epoch = self.session    # the epoch of the plant's run
         self.runs = 0                    # runs begun since the start

@@ -243,7 +243,7 @@ class TrajectoryNode(LoopNode):
         self.last_tick = None
         self._fine_offsets = np.arange(self.substeps) * (self.ts
                                                          / self.substeps)
-        self._fine = self.fine_packer_for(wire=True)    # bytes
+        self._fine = self.fine_packer_for()
         self.next_fine = None        # first period whose fine grid is due
         self.create_subscription(JointTrajectory, 'goal', self._on_goal,
                                  GOAL_QOS)
