@@ -288,3 +288,50 @@ def test_joint_trajectory_both_ways():
             cdr.decode_joint_trajectory(good[:n])
         except InterfaceError:
             pass
+
+
+@pytest.mark.parametrize('field', ['position', 'effort'])
+def test_a_stream_reads_only_its_learnt_layout(field):
+    """
+    A JointStateStream reads the stamp and values of its layout only.
+
+    Another frame_id, names, field, count or length, a non-finite value,
+    or bytes of another encapsulation return None (the full path decides).
+    """
+    def wire(ns, values, frame='a1b2c3d4e5f6', names=('j1', 'j2'),
+             fld=field):
+        return cdr.encode_joint_state(ns, frame, names, **{fld: values})
+
+    stream = cdr.JointStateStream()
+    assert stream.read(wire(5, [1.0, 2.0])) is None       # nothing learnt
+    assert stream.learn(wire(5, [1.0, 2.0]), field, 2)
+    assert stream.frame_id == 'a1b2c3d4e5f6'
+    assert stream.read(wire(3_000_000_007, [-0.5, 7e300])) == (
+        3_000_000_007, (-0.5, 7e300))
+    other = 'effort' if field == 'position' else 'position'
+    for data in (wire(5, [1.0, 2.0], frame='a1b2c3d4e5f7'),
+                 wire(5, [1.0, 2.0], names=('j2', 'j1')),
+                 wire(5, [1.0, 2.0], fld=other),
+                 wire(5, [1.0]), wire(5, [1.0, 2.0, 3.0]),
+                 wire(5, [1.0, float('nan')]), wire(5, [float('inf'), 1.0]),
+                 wire(5, [1.0, 2.0]) + b'\0\0\0\0',
+                 b'\x00\x00' + wire(5, [1.0, 2.0])[2:]):
+        assert stream.read(data) is None
+    # A layout with values in two fields is not one to read fast.
+    both = cdr.encode_joint_state(5, '', ['j1'], [1.0], [], [2.0])
+    assert not cdr.JointStateStream().learn(both, field, 1)
+
+
+@pytest.mark.parametrize('layout', ['compact', 'trajectory'])
+@pytest.mark.parametrize('d', [1, 3])
+def test_the_fine_grid_bytes_are_the_packed_message(layout, d):
+    """interfaces.wire_fine writes what pack_fine builds (both layouts)."""
+    from ff_snap_ros import interfaces as itf
+    names = ['j1', 'joint_two']
+    values = np.random.default_rng(d).standard_normal((2 * 4, 2, d))
+    want = itf.pack_fine(names, 9, 5_000_000, 1_250_000, values, layout,
+                         'a1b2c3d4e5f6')
+    got = deserialize_message(itf.wire_fine(
+        names, 9, 5_000_000, 1_250_000, values, layout, 'a1b2c3d4e5f6'),
+        itf.FINE_TYPES[layout])
+    assert got == want
