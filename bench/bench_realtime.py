@@ -196,7 +196,7 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         extra = {k: v for k, v in d.items() if k.startswith(
             ('late_', 'dropped', 'measurement_gaps', 'samples_missed',
              'periods_without_input', 'late_inputs', 'input_phase',
-             'gc_', 'scheduler'))}
+             'gc_', 'scheduler', 'stale'))}
         row['counters'] = extra
         nodes[n] = row
     result = {'joints': joints, 'ts_ms': ts * 1e3, 'seconds': seconds,
