@@ -143,6 +143,11 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         b.watcher.create_subscription(DiagnosticArray, '/diagnostics',
                                       on_report, 10)
         b.wait_for_graph(60)
+        # Matching hands each late reader the transient-local history of
+        # the writers (up to 1000 samples of reference and u_ff, refused
+        # as old): let that start-up flood drain before the measured run.
+        # It once kept feedback busy into the run: 130 stale measurements.
+        b.spin_until(lambda: False, 3.0)
         # The plant last: its new epoch restarts the loop from one instant.
         # Reset first (issue 10), it ran from its initial state on the
         # other nodes' stale state until their resets came in.
