@@ -70,14 +70,11 @@ def apply(thread_priority, lock_memory):
     problems = []
     if thread_priority > 0:
         param = os.sched_param(int(thread_priority))
-        tids = _threads()
-        done = 0
-        for tid in tids:
+        for tid in _threads():
             try:
                 os.sched_setscheduler(tid, os.SCHED_FIFO, param)
-                done += 1
             except ProcessLookupError:
-                done += 1             # a thread that ended meanwhile
+                pass                  # a thread that ended meanwhile
             except OSError as exc:
                 problems.append('SCHED_FIFO %d refused: %s (needs '
                                 'CAP_SYS_NICE or an rtprio limit)'
