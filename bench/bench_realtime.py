@@ -120,7 +120,6 @@ def run_config(name, seconds, stress, domain_id, priority=0):
                                 thread_priority=priority)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                         workdir=os.path.join(out, 'w'))
-    os.makedirs(b.workdir, exist_ok=True)
     last = {}
     # Every report's window (the last WINDOW samples) from the moment the
     # windows hold only samples of the measured run: together they cover

@@ -365,7 +365,8 @@ class Bringup:
         ROS_DOMAIN_ID of the loop (default: the environment's).
     executor : {'events', 'single'}
     workdir : str, optional
-        Where params files and process logs go (default: a temp folder).
+        Where params files and process logs go, made if missing
+        (default: a temp folder).
     remaps : dict, optional
         Topic remaps applied to every node (and to the bringup's own
         watcher), e.g. ``{'effort_command': '/effort_controller/commands'}``;
@@ -407,6 +408,7 @@ class Bringup:
         self.domain_id = domain_id
         self.executor_kind = executor
         self.workdir = workdir or tempfile.mkdtemp(prefix='ff_snap_ros_')
+        os.makedirs(self.workdir, exist_ok=True)
         self.context = None
         self.nodes = {}
         self.procs = {}

@@ -37,15 +37,21 @@ import pytest
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
+def _loop(domain_id, tmp_path, executor, realtime=False):
+    """Return the paper move (50 repeats) and its loop as processes."""
+    setup = experiment.paper_setup(move=dict(repeat=50))
+    cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
+                                realtime=realtime)
+    return setup, bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
+                                  executor=executor,
+                                  workdir=str(tmp_path / 'w'))
+
+
 @pytest.mark.parametrize('executor', ['events', 'single'])
 @pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
 def test_every_node_stops_cleanly_mid_run(domain_id, tmp_path, executor,
                                           sig):
-    setup = experiment.paper_setup(move=dict(repeat=50))
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path))
-    b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
-                        executor=executor, workdir=str(tmp_path / 'w'))
-    os.makedirs(b.workdir, exist_ok=True)
+    setup, b = _loop(domain_id, tmp_path, executor)
     with b:
         b.wait_for_graph(60)
         b.reset()
@@ -117,12 +123,7 @@ def test_one_node_stops_at_once_while_the_loop_runs_on(domain_id, tmp_path,
     (rclpy 7.1.6's EventsExecutor then ignores a spin's timeout; the
     runner's own timer brings it back to the stop flag).
     """
-    setup = experiment.paper_setup(move=dict(repeat=50))
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
-                                realtime=True)
-    b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
-                        executor=executor, workdir=str(tmp_path / 'w'))
-    os.makedirs(b.workdir, exist_ok=True)
+    _, b = _loop(domain_id, tmp_path, executor, realtime=True)
     with b:
         b.wait_for_graph(60)
         b.reset()

@@ -55,11 +55,12 @@ def feedback_loop(ctx, executor, timeout):
     return node, cmds, ref, ff, y
 
 
-def test_feedback_node_rules(ros, executor):
-    """Check u = K e + u_ff; a missing u_ff uses 0 (counted), no raise."""
-    ctx, _ = ros
-    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
-    x = reference(10)
+def serve_sample_0(executor, cmds, ref, ff, y, x):
+    """
+    Send r, u_ff and y of sample 0; check u[0] = K e + u_ff exactly.
+
+    Returns the controller K after that sample, to check later ones.
+    """
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
     ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
     spin_for(executor, 0.2)
@@ -69,6 +70,15 @@ def test_feedback_node_rules(ros, executor):
     k = ct.Controller(b, a, 2)
     expect = k.step(x[0, :, 0] - np.array([0.001, -0.002])) + [1.0, 2.0]
     np.testing.assert_allclose(cmds[0].effort, expect, rtol=1e-15)
+    return k
+
+
+def test_feedback_node_rules(ros, executor):
+    """Check u = K e + u_ff; a missing u_ff uses 0 (counted), no raise."""
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    x = reference(10)
+    k = serve_sample_0(executor, cmds, ref, ff, y, x)
     # Sample 1 without u_ff: feedback only, counted.
     y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: len(cmds) == 2)
@@ -270,13 +280,4 @@ def test_bytes_that_are_no_message_are_counted_and_lose_nothing(ros,
                                           'feedforward')} == \
         {'measurement': 3, 'reference': 3, 'feedforward': 3}
     assert cmds == [] and node.pending is None
-    x = reference(2)
-    ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
-    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
-    spin_for(executor, 0.2)
-    y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.001, -0.002]))
-    spin(executor, lambda: len(cmds) == 1)
-    b, a = ct.design(ct.ControllerDesign(), 0.005)
-    k = ct.Controller(b, a, 2)
-    expect = k.step(x[0, :, 0] - np.array([0.001, -0.002])) + [1.0, 2.0]
-    np.testing.assert_allclose(cmds[0].effort, expect, rtol=1e-15)
+    serve_sample_0(executor, cmds, ref, ff, y, reference(2))

@@ -172,7 +172,6 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
             cfg.params['plot'] = False
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                         workdir=str(tmp_path / 'w'))
-    os.makedirs(b.workdir, exist_ok=True)
     watched = (('feedback_node', 'epoch_changes.measurement'),
                ('trajectory_node', 'epoch_changes.measurement'),
                ('feedforward_node', 'epoch_changes.reference'),

@@ -52,7 +52,6 @@ def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
                                 realtime=True)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                         workdir=str(tmp_path / 'w'))
-    os.makedirs(b.workdir, exist_ok=True)
     seen = []
     reports = {}
     from diagnostic_msgs.msg import DiagnosticArray
