@@ -300,8 +300,8 @@ class JointStateStream:
     which decides and says why.
     """
 
-    __slots__ = ('_len', '_head', '_mid', '_tail', '_off', '_end',
-                 '_values', 'frame_id')
+    __slots__ = ('_len', '_mid', '_tail', '_off', '_end', '_values',
+                 'frame_id')
 
     def __init__(self):
         self._len = None
@@ -338,7 +338,6 @@ class JointStateStream:
             r.count(8)
         end = off + 8 * count
         self._len = len(data)
-        self._head = data[:4]
         self._mid = data[12:off]
         self._tail = data[end:]
         self._off, self._end = off, end
@@ -354,7 +353,7 @@ class JointStateStream:
         that layout or holds a value that is not finite.
         """
         if len(data) != self._len or data[12:self._off] != self._mid or \
-                data[self._end:] != self._tail or data[:4] != self._head:
+                data[self._end:] != self._tail or data[:4] != _LE:
             return None
         values = self._values(data, self._off)
         for v in values:

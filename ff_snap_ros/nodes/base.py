@@ -196,7 +196,8 @@ class LoopNode(Node):
             self._warned[key] = now
             self.get_logger().warn(text)
 
-    def create_raw_subscription(self, msg_type, topic, callback, qos, what):
+    def create_raw_subscription(self, msg_type, topic, callback, qos, what,
+                                fast=None):
         """
         Subscribe to ``topic`` taking bytes: ``callback(view)``.
 
@@ -208,12 +209,18 @@ class LoopNode(Node):
         under ``what`` like any other bad input.  The topic's type on the
         graph is ``msg_type`` as before: writers and tools see no change.
         A type without a reader there is subscribed as messages.
+
+        ``fast(data)``, if given, sees the bytes first and returns True when
+        it has dealt with them (a reader that knows its stream's layout);
+        otherwise they are read and checked as above.
         """
         decode = cdr.decoder_for(msg_type)
         if decode is None:
             return self.create_subscription(msg_type, topic, callback, qos)
 
         def take(data):
+            if fast is not None and fast(data):
+                return
             try:
                 view = decode(data)
             except InterfaceError as exc:

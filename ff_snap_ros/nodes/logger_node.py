@@ -94,7 +94,7 @@ from ff_snap_ros import cdr
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, recording, records
 from ff_snap_ros.core import metrics
-from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
+from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import Param, ParameterTable
@@ -203,10 +203,12 @@ class LoggerNode(LoopNode):
         self._streams = {}
         for topic, _ in VALUES:
             self._streams[topic] = cdr.JointStateStream()
-            self._subs[topic] = self.create_subscription(
+            self._subs[topic] = self.create_raw_subscription(
                 JointState, topic,
-                lambda data, topic=topic: self._on_value_bytes(data, topic),
-                DATA_QOS, raw=True)
+                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS,
+                topic,
+                fast=lambda data, topic=topic: self._on_known_value(data,
+                                                                    topic))
         # The resolved names, as the bag records them (rclpy's topic_name
         # is a call into C each time).
         self._topic_names = {topic: sub.topic_name
@@ -570,30 +572,27 @@ class LoggerNode(LoopNode):
                     self._run_epochs.add(ep)
         return True
 
-    def _on_value_bytes(self, data, topic):
+    def _on_known_value(self, data, topic):
         """
-        Take a per-sample value's bytes (y[k], u_ff[k], u[k]).
+        Take a per-sample value's bytes (y[k], u_ff[k], u[k]) if it can.
 
         A message of its stream's known layout (the one before it, but for
-        the stamp and the values) is read where its values lie; any other
-        is decoded and validated in full (:meth:`_on_value`), which then
-        learns its layout.  Both reach the same checks.
+        the stamp and the values) on the sample grid is read where its
+        values lie: True.  Any other returns False, and is decoded and
+        validated in full (:meth:`_on_value`), which then learns its
+        layout.  Both reach the same checks.
         """
         stream = self._streams[topic]
         got = stream.read(data)
-        if got is not None:
-            k, rest = divmod(got[0], self.ts_ns)
-            if not rest:
-                epoch = itf.epoch_id(stream.frame_id)
-                if self._value_epoch(topic, epoch):
-                    self._take_value(topic, epoch, k, got[1], data)
-                return
-        try:
-            msg = cdr.decode_joint_state(data)
-        except InterfaceError as exc:
-            self.reject(topic, exc)
-            return
-        self._on_value(msg, topic)
+        if got is None:
+            return False
+        k, rest = divmod(got[0], self.ts_ns)
+        if rest:
+            return False
+        epoch = itf.epoch_id(stream.frame_id)
+        if self._value_epoch(topic, epoch):
+            self._take_value(topic, epoch, k, got[1], data)
+        return True
 
     def _on_value(self, msg, topic):
         field = _FIELD[topic]
