@@ -569,7 +569,7 @@ class Bringup:
         while True:
             self.check_processes()
             reports = {c.name: json.loads(self.call(
-                '/%s/matched' % c.name, timeout=timeout).message)
+                '/%s/matched' % c.name, timeout=timeout, resend=2.0).message)
                 for c in self.configs}
             reports['(bringup)'] = matched_endpoints(self.watcher)
             writers, readers = {}, {}
@@ -628,16 +628,40 @@ class Bringup:
             self._clients[name] = self.watcher.create_client(Trigger, name)
         return self._clients[name].service_is_ready()
 
-    def call(self, service, timeout=10.0):
-        """Call a Trigger service and return its response."""
+    def call(self, service, timeout=10.0, resend=None):
+        """
+        Call a Trigger service and return its response.
+
+        ``resend`` [s], for a query that may be asked twice (``~/matched``):
+        the request is sent again every ``resend`` seconds until one is
+        answered or ``timeout`` has passed.  A service whose server has just
+        matched the client can drop the first request (its reply writer not
+        yet matched with the client's reader): a clean-clone CI run once
+        waited 60 s for an answer that never came.  An action (``~/reset``,
+        ``~/start``) is sent once.
+        """
         self._service_ready(service)
         client = self._clients[service]
+        end = time.monotonic() + timeout
         if not self.spin_until(client.service_is_ready, timeout):
             raise TimeoutError('service %s not available' % service)
-        fut = client.call_async(Trigger.Request())
-        if not self.spin_until(fut.done, timeout):
-            raise TimeoutError('service %s did not answer' % service)
-        return fut.result()
+        pending = []
+        try:
+            while True:
+                pending.append(client.call_async(Trigger.Request()))
+                left = end - time.monotonic()
+                step = left if resend is None else min(resend, left)
+                if self.spin_until(lambda: any(f.done() for f in pending),
+                                   max(step, 0.0)):
+                    return next(f for f in pending if f.done()).result()
+                if time.monotonic() >= end or resend is None:
+                    raise TimeoutError('service %s did not answer in %.0f s'
+                                       ' (%d requests)' % (service, timeout,
+                                                           len(pending)))
+        finally:
+            for f in pending:
+                if not f.done():
+                    client.remove_pending_request(f)
 
     def reset(self, timeout=10.0):
         """
