@@ -22,6 +22,7 @@ ROS graphs on the host never meet.
 """
 
 import fcntl
+import gc
 import itertools
 import os
 import tempfile
@@ -31,8 +32,8 @@ import pytest
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
-BLOCK = 20           # domain ids per test session
-BLOCKS = 11          # 1 ... 220; Fast DDS accepts up to 232
+BLOCK = 70           # domain ids per test session (reused after 70 tests)
+BLOCKS = 3           # 1 ... 210; Fast DDS accepts up to 232
 
 
 def _claim_block():
@@ -83,6 +84,7 @@ def ros(domain_id):
         yield ctx, domain_id
     finally:
         rclpy.try_shutdown(context=ctx)
+        gc.collect()            # frees what is left of it, its participant
 
 
 @pytest.fixture
@@ -91,7 +93,14 @@ def executor(ros):
     from ff_snap_ros.nodes.common import make_executor
     ex = make_executor('events', ros[0])
     yield ex
+    # Destroy the test's nodes with it.  A node left to the garbage
+    # collector keeps its DDS writers alive after the context is shut down,
+    # and a transient-local writer hands its history to every new reader:
+    # a later test on a reused domain id got an earlier test's joints.
+    nodes = ex.get_nodes()
     ex.shutdown()
+    for node in nodes:
+        node.destroy_node()     # a no-op when the test already did
 
 
 @pytest.fixture
