@@ -14,18 +14,23 @@
 
 
 """
-Real time under stress: two busy processes load both cores for a while.
+Real time under stress: busy processes load both cores, and the plant stalls.
 
-The loop runs on the wall clock as processes.  An independent subscriber
-counts the measurements y[k] that never came; the plant's own
-``/diagnostics`` must count at least as many missed samples, no node may
-die, the measurements must keep coming after the stress, and every node
-stops with exit 0.
+The loop runs on the wall clock as processes.  Two busy processes load
+both cores for 8 s; in the middle of it the plant process is stopped
+(SIGSTOP) for 0.3 s, as a host that stalls would stop it.  The load alone
+does not always make the plant miss a sample under the normal scheduler (a
+clean-clone CI run once got through it without one), the stall always
+does: 60 samples.  An independent subscriber counts the measurements y[k]
+that never came; the plant's own ``/diagnostics`` must count at least as
+many missed samples, no node may die, the measurements must keep coming
+after the stress, and every node stops with exit 0.
 """
 
 import multiprocessing
 import os
 import re
+import signal
 import time
 
 from ff_snap_ros import bringup
@@ -37,6 +42,7 @@ from sensor_msgs.msg import JointState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 STRESS_S = 8.0
+STALL_S = 0.3
 
 
 def _busy(seconds):
@@ -74,7 +80,14 @@ def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
                    for _ in range(os.cpu_count() or 2)]
         for w in workers:
             w.start()
-        b.spin_until(lambda: False, STRESS_S)
+        b.spin_until(lambda: False, STRESS_S / 2)
+        plant = b.procs['plant_simulator_node'][0]
+        os.kill(plant.pid, signal.SIGSTOP)
+        try:
+            time.sleep(STALL_S)
+        finally:
+            os.kill(plant.pid, signal.SIGCONT)
+        b.spin_until(lambda: False, STRESS_S / 2 - STALL_S)
         for w in workers:
             w.join()
         n_after = len(seen)
@@ -82,7 +95,11 @@ def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
         b.check_processes()                   # nobody died
         assert len(seen) - n_after > 300      # ~200 Hz again
         assert len(seen) > k0
-        assert int(float(reports['/plant_simulator_node']['missed'])) > 0
+        b.spin_until(lambda: '/plant_simulator_node' in reports and int(
+            float(reports['/plant_simulator_node']['missed'])) >= STALL_S
+            / 5e-3 - 2, 5.0)
+        assert int(float(reports['/plant_simulator_node']['missed'])) >= \
+            STALL_S / 5e-3 - 2, reports['/plant_simulator_node']
     # This run's plant only (its epoch: the last message's).  A clean-clone
     # CI run once saw a sample index near 0 among this run's (about 3.6e11
     # on the wall clock): most likely a lockstep writer of an earlier test
