@@ -132,6 +132,8 @@ def test_jtc_example_runs(ros, executor, sub_env, tmp_path):
         ahead.append(stamp + int(times[-1]) - t_rx)
     # Ends ahead of its arrival: the newest sample at most 7 ahead (mr's
     # frame completes one sample after it; preview 8), less the latency.
+    # How many arrive before they end is latency, not structure: a loaded
+    # clean-clone CI run once had 9 of 40 held up to 222 ms.  So only one
+    # is required to, which no window could without its preview.
     assert max(ahead) <= 8 * ts_ns + offset
-    late = [a for a in ahead if a <= 0]
-    assert len(late) <= len(ahead) // 10, sorted(ahead)[:10]
+    assert max(ahead) > 0, sorted(ahead)
