@@ -64,7 +64,7 @@ CONFIGS = {'1x5ms': (1, 5e-3), '6x5ms': (6, 5e-3), '1x1ms': (1, 1e-3)}
 #: Samples in a node's diagnostics window.
 WINDOW = DeadlineMonitor(1.0).window
 FIELDS = ('samples', 'missed', 'lateness_p50_ms', 'lateness_p99_ms',
-          'lateness_max_total_ms')
+          'lateness_max_total_ms', 'late_over_warn', 'warn_ms')
 
 
 def _busy(seconds):
@@ -182,8 +182,12 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         d = last.get('/' + n, {})
         d0 = base.get('/' + n, {})
         row = {k: float(d.get(k, 'nan')) for k in FIELDS}
-        for k in ('samples', 'missed'):
+        for k in ('samples', 'missed', 'late_over_warn'):
             row[k] = int(float(d.get(k, 0))) - int(float(d0.get(k, 0)))
+        # Exact over the run: its p99 is within warn (Ts/5) exactly when
+        # at most 1 % of its samples are later than that.
+        row['late_over_warn_percent'] = 100.0 * row['late_over_warn'] / max(
+            1, row['samples'])
         row.pop('lateness_max_total_ms')   # includes the start-up
         row['lateness_p99_last_window_ms'] = row['lateness_p99_ms']
         row['lateness_max_ms'] = math.nan
@@ -239,19 +243,21 @@ def run_config(name, seconds, stress, domain_id, priority=0):
 
 def table(results):
     """Return the results as a text table."""
-    lines = ['%-7s %-22s %8s %7s %9s %9s %9s %6s %7s' % (
+    lines = ['%-7s %-22s %8s %7s %9s %9s %9s %8s %6s %7s' % (
         'config', 'node', 'samples', 'missed', 'p50 [ms]', 'p99 [ms]',
-        'max [ms]', 'cpu %', 'RSS MB')]
+        'max [ms]', '>Ts/5 %', 'cpu %', 'RSS MB')]
     for name, res in results.items():
         if 'error' in res:
             lines.append('%-7s failed: %s' % (name, res['error'][:300]))
             continue
         for n, r in res['nodes'].items():
-            lines.append('%-7s %-22s %8d %7d %9.3f %9.3f %9.3f %6.1f %7.1f'
-                         % (name, n, r['samples'], r['missed'],
-                            r['lateness_p50_ms'], r['lateness_p99_ms'],
-                            r['lateness_max_ms'], r['cpu_percent'],
-                            r['rss_mb']))
+            lines.append('%-7s %-22s %8d %7d %9.3f %9.3f %9.3f %8.3f %6.1f '
+                         '%7.1f' % (name, n, r['samples'], r['missed'],
+                                    r['lateness_p50_ms'],
+                                    r['lateness_p99_ms'],
+                                    r['lateness_max_ms'],
+                                    r['late_over_warn_percent'],
+                                    r['cpu_percent'], r['rss_mb']))
         lines.append('%-7s tracking RMS e(t): real time %.3e, lockstep %.3e;'
                      ' commands act %.3f ms after k Ts (p50), which '
                      'explains %.3e' % (name, res['tracking_rms_realtime'],

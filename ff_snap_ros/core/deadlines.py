@@ -74,6 +74,7 @@ class DeadlineMonitor:
         self._n = 0                  # latenesses recorded in total
         self.samples = 0
         self.missed = 0
+        self.over_warn = 0           # samples later than warn, in total
         self.max_lateness = 0.0
         self._missed_at_report = 0
         self.recent_missed = 0
@@ -95,6 +96,8 @@ class DeadlineMonitor:
         self.samples += 1
         if lateness > self.max_lateness:
             self.max_lateness = lateness
+        if lateness > self.warn:
+            self.over_warn += 1
         if lateness > self.error:
             self.missed += 1
 
@@ -121,7 +124,10 @@ class DeadlineMonitor:
         dict
             ``samples``, ``missed`` (totals), ``window`` (values in it),
             ``lateness_p50_ms``, ``lateness_p99_ms``, ``lateness_max_ms``
-            (over the window; NaN when empty), ``lateness_max_total_ms``.
+            (over the window; NaN when empty), ``lateness_max_total_ms``,
+            ``late_over_warn`` (samples later than ``warn``, in total: the
+            run's p99 is at most ``warn`` exactly when at most 1 % of its
+            samples are, whatever the window saw) and ``warn_ms``.
 
         """
         lat = self.recent()
@@ -135,7 +141,9 @@ class DeadlineMonitor:
                     lateness_p50_ms=1e3 * float(p50),
                     lateness_p99_ms=1e3 * float(p99),
                     lateness_max_ms=1e3 * mx,
-                    lateness_max_total_ms=1e3 * self.max_lateness)
+                    lateness_max_total_ms=1e3 * self.max_lateness,
+                    late_over_warn=self.over_warn,
+                    warn_ms=1e3 * self.warn)
 
     def report(self):
         """
@@ -158,6 +166,7 @@ class DeadlineMonitor:
         """Return a one-line summary of the totals and the window."""
         s = self.stats()
         return ('%d samples, %d missed, lateness p50 %.3f / p99 %.3f / max '
-                '%.3f ms' % (s['samples'], s['missed'], s['lateness_p50_ms'],
-                             s['lateness_p99_ms'],
-                             s['lateness_max_total_ms']))
+                '%.3f ms, %d later than %.3f ms'
+                % (s['samples'], s['missed'], s['lateness_p50_ms'],
+                   s['lateness_p99_ms'], s['lateness_max_total_ms'],
+                   s['late_over_warn'], s['warn_ms']))
