@@ -207,7 +207,7 @@ def name_permutation(msg_names, expected):
 
 def _finite(values, what):
     arr = np.asarray(values, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():      # the method: no dispatch wrapper
         raise InterfaceError('%s contains non-finite values' % what)
     return arr
 

@@ -295,7 +295,7 @@ class FeedforwardStream:
                 'reference sample must have shape (%d, >=%d), '
                 'got %s' %
                 (self.n_joints, self.width, x.shape))
-        if not np.all(np.isfinite(x[:, :self.width])):
+        if not np.isfinite(x[:, :self.width]).all():
             raise ConfigurationError(
                 'reference sample %d contains non-finite values' %
                 self.received)

@@ -90,6 +90,19 @@ FINE = (
 )
 
 
+def now_ns(node):
+    """
+    Return ``node``'s ROS clock time [ns] (sim time when it uses it).
+
+    ``get_clock().now().nanoseconds`` without the ``Time`` object it builds
+    and drops: 1.6 against 4.3 us here, and the loop reads the clock a few
+    times per sample.
+    """
+    handle = node.get_clock().handle
+    with handle:
+        return handle.get_now().nanoseconds
+
+
 class LoopNode(Node):
     """
     A node of the loop; subclasses set ``NAME`` and ``PARAMETERS``.
@@ -240,7 +253,7 @@ class LoopNode(Node):
         Otherwise the input is rejected (counted under ``what``, logged
         with the largest value) before it reaches any state.
         """
-        peak = float(np.max(np.abs(values)))
+        peak = float(np.abs(values).max())
         bound = self.params[limit]
         if peak > bound:
             self.reject(what, '|value| %.3g beyond %s %.3g'
@@ -483,7 +496,7 @@ class PhaseLockedTimer:
                                         self._tick)
 
     def _now(self):
-        return self.node.get_clock().now().nanoseconds
+        return now_ns(self.node)
 
     def _wait(self, now):
         """Return the time from ``now`` to the next grid instant [ns], > 0."""

@@ -60,7 +60,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
-from ff_snap_ros.nodes.base import LoopNode, TIMING
+from ff_snap_ros.nodes.base import LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable)
@@ -277,7 +277,7 @@ class FeedbackNode(LoopNode):
         counted (stale, missed), a sample still waiting is dropped, and
         the node serves the next fresh one.
         """
-        age = self.get_clock().now().nanoseconds - k * self.ts_ns
+        age = now_ns(self) - k * self.ts_ns
         if age <= self._max_age_ns:
             return False
         self.stale += 1
@@ -372,7 +372,7 @@ class FeedbackNode(LoopNode):
                 else:
                     uff = got
             u = self.controller.step(r - y) + uff
-            if not np.all(np.isfinite(u)):
+            if not np.isfinite(u).all():
                 self.get_logger().error('non-finite command at %d: held'
                                         % k)
                 u = self.last_u

@@ -93,7 +93,7 @@ from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import jtc
 from ff_snap_ros.core import ptc
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.nodes.base import LoopNode, PhaseLockedTimer, TIMING
+from ff_snap_ros.nodes.base import LoopNode, now_ns, PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           plant_model_group)
@@ -355,7 +355,7 @@ class FeedforwardNode(LoopNode):
             return
         k_first, traj = got
         stamp = k_first * self.ts_ns + self.jtc_offset_ns
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self)
         if stamp + int(traj.times_ns[-1]) < now:
             # Ended already (a backlog of reference messages, e.g. the
             # transient-local history at start): JTC would refuse it.

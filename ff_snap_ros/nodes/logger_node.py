@@ -95,7 +95,7 @@ from ff_snap_ros import interfaces as itf
 from ff_snap_ros import plots, recording, records
 from ff_snap_ros.core import metrics
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.nodes.base import FINE, LoopNode, TIMING
+from ff_snap_ros.nodes.base import FINE, LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import Param, ParameterTable
 
@@ -404,7 +404,7 @@ class LoggerNode(LoopNode):
         if self.writer is None:
             self.after_run += 1          # the run is complete: not recorded
             return
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self)
         data = _wire(msg)
         self.writer.submit(self._topic_names[topic], data, now)
         self._run_epochs.add(epoch)
@@ -564,7 +564,7 @@ class LoggerNode(LoopNode):
             self._close_run(light=True)
         self._start_run()
         self.ref.update(keep)
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self)
         for name, recent in self._recent.items():
             for ep, old in recent:
                 if ep == epoch:                # recorded in the new run too
@@ -736,7 +736,7 @@ class LoggerNode(LoopNode):
         """Record and publish finished error messages, and the running RMS."""
         if not msgs or self.writer is None:
             return
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self)
         live = self.pub_error.get_subscription_count() > 0
         for msg in msgs:
             self.writer.submit(self._err_topic, msg, now)

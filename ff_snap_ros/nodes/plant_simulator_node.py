@@ -101,7 +101,8 @@ from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.realtime import RealtimePlant
 from ff_snap_ros.core.stamps import ArrivalStampCheck
-from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
+from ff_snap_ros.nodes.base import FINE, LoopNode, now_ns, PhaseLockedTimer, \
+    TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable, per_joint_list,
@@ -326,7 +327,7 @@ class PlantSimulatorNode(LoopNode):
 
     def _on_joint_command(self, msg):
         """Take a command of topic-based hardware (the module docstring)."""
-        now = self.get_clock().now().nanoseconds
+        now = now_ns(self)
         keep = '; keeping the last valid input'
         try:
             stamp, u = itf.unpack_joint_command(msg, self.joints)
@@ -555,7 +556,7 @@ class RealtimeEngine:
             self.commands_before_run += 1
             return
         if now is None:
-            now = self.node.get_clock().now().nanoseconds
+            now = now_ns(self.node)
         self.plant.input(now, u)
         self.input_events.append((now, u.copy()))
         self.input_phase.record((now % self.node.ts_ns) * 1e-9)

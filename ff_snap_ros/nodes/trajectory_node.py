@@ -86,7 +86,8 @@ from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
-from ff_snap_ros.nodes.base import FINE, LoopNode, PhaseLockedTimer, TIMING
+from ff_snap_ros.nodes.base import FINE, LoopNode, now_ns, PhaseLockedTimer, \
+    TIMING
 from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS,
                                       INPUT_QOS, result, STATUS_QOS)
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
@@ -395,7 +396,7 @@ class TrajectoryNode(LoopNode):
     # -- goals -------------------------------------------------------------
 
     def _now_ns(self):
-        return self.get_clock().now().nanoseconds
+        return now_ns(self)
 
     def _on_goal(self, msg):
         gid, _ = itf.goal_id_of(msg)
