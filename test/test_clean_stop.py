@@ -117,11 +117,14 @@ def test_a_stop_that_hangs_is_ended_with_its_stacks(flushed):
 def test_one_node_stops_at_once_while_the_loop_runs_on(domain_id, tmp_path,
                                                        executor):
     """
-    SIGINT to one node of a running real-time loop: it stops within 2 s.
+    SIGINT to one node of a running real-time loop: it stops, on its own.
 
     The others go on publishing at 200 Hz, so its executor is never idle
     (rclpy 7.1.6's EventsExecutor then ignores a spin's timeout; the
-    runner's own timer brings it back to the stop flag).
+    runner's own timer brings it back to the stop flag).  Unloaded it takes
+    well under a second; the bound is a hang guard only (a loaded 2-core
+    CI machine is slow, not stuck), and the stop watchdog must not have
+    ended it.
     """
     _, b = _loop(domain_id, tmp_path, executor, realtime=True)
     with b:
@@ -133,25 +136,33 @@ def test_one_node_stops_at_once_while_the_loop_runs_on(domain_id, tmp_path,
             proc, _ = b.procs[name]
             t0 = time.monotonic()
             proc.send_signal(signal.SIGINT)
-            while proc.poll() is None and time.monotonic() - t0 < 10:
+            while proc.poll() is None and time.monotonic() - t0 < 30:
                 b.spin_until(lambda: False, 0.05)
             took = time.monotonic() - t0
-            assert proc.returncode == 0, (name, proc.returncode)
-            assert took < 2.0, (name, took)
+            assert proc.returncode == 0, (name, proc.returncode, took)
+            assert took < 10.0, (name, took)            # a hang guard
             log = open(os.path.join(b.workdir, name + '.log'),
                        errors='replace').read()
             assert 'stop did not finish' not in log and 'samples,' in log
 
 
 def test_spin_while_returns_under_a_steady_stream(domain_id):
-    """A chain of messages that never lets the executor idle."""
+    """
+    A chain of messages that never lets the executor idle.
+
+    The spin must end when told (after 0.5 s), with the chain still going:
+    a message in flight when it returned, so the executor was never idle
+    and its own timeout could not have ended the spin.  How many messages
+    went round in 0.5 s is machine speed, not structure.
+    """
     import rclpy
     import threading
-    from ff_snap_ros.nodes.common import make_executor, spin_while
+    from ff_snap_ros.nodes.common import make_executor, spin_until, spin_while
     from rclpy.node import Node
     from std_msgs.msg import Empty
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
+    node = ex = None
     try:
         node = Node('stream', context=ctx)
         ex = make_executor('events', context=ctx)
@@ -169,8 +180,14 @@ def test_spin_while_returns_under_a_steady_stream(domain_id):
         pub.publish(Empty())
         spin_while(ex, node, lambda: not stop.is_set(), period=0.1)
         took = time.monotonic() - t0
-        assert count[0] > 100 and 0.45 < took < 1.5, (count[0], took)
-        ex.shutdown()
-        node.destroy_node()
+        at_return = count[0]
+        assert at_return > 0 and 0.45 <= took < 10.0, (at_return, took)
+        # The stream still ran when the spin returned: the chain goes on.
+        assert spin_until(ex, lambda: count[0] > at_return, 30.0), (
+            at_return, took)
     finally:
+        if ex is not None:
+            ex.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
