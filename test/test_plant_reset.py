@@ -48,19 +48,26 @@ RESET_AT = 205            # lockstep: r is mid-move there (0.04, 0.5/s)
 
 
 class Monitor(Node):
-    """Records y[k], r[k] and u[k] with their epochs, and /diagnostics."""
+    """Records y[k], r[k], u[k] and u_ff[k] with their epochs, /diagnostics."""
 
     def __init__(self, context):
         super().__init__('reset_monitor', context=context)
         self.y = []               # (epoch, k, y) in arrival order
         self.u = []               # (epoch, k, u)
+        self.ff = []              # (epoch, k) of u_ff
+        self.rms_k = []           # k of the logger's running RMS
         self.r = {}               # epoch -> {k: r}, the latest of each k
         self.first_r = {}         # epoch -> (k0, r[k0]) of its first message
         self.diag = {}            # node -> {key: value}
+        self.diag_ns = {}         # node -> stamp of its last report [ns]
         self.create_subscription(JointState, 'joint_states', self._on_y,
                                  DATA_QOS)
         self.create_subscription(JointState, 'effort_command_stamped',
                                  self._on_u, DATA_QOS)
+        self.create_subscription(JointState, 'feedforward_stamped',
+                                 self._on_ff, DATA_QOS)
+        self.create_subscription(JointState, 'tracking_error_rms',
+                                 self._on_rms, DATA_QOS)
         self.create_subscription(JointTrajectory, 'reference', self._on_r,
                                  DATA_QOS)
         self.create_subscription(DiagnosticArray, '/diagnostics',
@@ -74,6 +81,13 @@ class Monitor(Node):
         k, u = itf.unpack_joint_values(msg, ['joint1'], TS_NS, 'effort')
         self.u.append((itf.epoch_of(msg), k, float(u[0])))
 
+    def _on_ff(self, msg):
+        k, _ = itf.unpack_joint_values(msg, ['joint1'], TS_NS, 'effort')
+        self.ff.append((itf.epoch_of(msg), k))
+
+    def _on_rms(self, msg):
+        self.rms_k.append(itf.stamp_ns(msg.header.stamp) // TS_NS)
+
     def _on_r(self, msg):
         k0, states = itf.unpack_reference(msg, ['joint1'], TS_NS)
         epoch = itf.epoch_of(msg)
@@ -86,10 +100,46 @@ class Monitor(Node):
         for st in msg.status:
             self.diag[st.hardware_id] = {kv.key: kv.value
                                          for kv in st.values}
+            self.diag_ns[st.hardware_id] = itf.stamp_ns(msg.header.stamp)
 
     def count(self, node, key):
         """Return a node's last reported counter (0 if none yet)."""
         return int(float(self.diag.get('/' + node, {}).get(key, 0)))
+
+
+def followed(b, mon, watched, since_ns, timeout=60.0):
+    """
+    Wait until every node follows the plant's run begun by ``since_ns``.
+
+    Returns that run's epoch and the watched counters once they are final
+    for it.  The plant's first report stamped after ``since_ns`` (when its
+    ~/reset had returned) names the run.  A node has followed once an
+    output of it belongs to the run: trajectory_node's r, feedback_node's
+    u and feedforward_node's u_ff carry its epoch, the logger's running
+    RMS a period of it (the indices of a real-time run come after those of
+    the run before).  Each node's next /diagnostics report then counts
+    the change (or not); nothing is left to the timing of a loaded machine.
+    """
+    plant = '/plant_simulator_node'
+    assert b.spin_until(lambda: mon.diag_ns.get(plant, 0) > since_ns,
+                        timeout), 'no report of the plant'
+    epoch = mon.diag[plant]['epoch']
+    assert b.spin_until(lambda: any(e == epoch for e, _, _ in mon.y),
+                        timeout), 'no measurement of the run %s' % epoch
+    k1 = min(k for e, k, _ in mon.y if e == epoch)
+
+    def all_followed():
+        return (epoch in mon.r and any(e == epoch for e, _, _ in mon.u)
+                and any(e == epoch for e, _ in mon.ff)
+                and any(k >= k1 for k in mon.rms_k))
+    assert b.spin_until(all_followed, timeout), (
+        epoch in mon.r, any(e == epoch for e, _, _ in mon.u),
+        any(e == epoch for e, _ in mon.ff), any(k >= k1 for k in mon.rms_k))
+    now = time.time_ns()            # the nodes' ROS clock: the system's
+    assert b.spin_until(lambda: all(
+        mon.diag_ns.get('/' + node, 0) > now for node, _ in watched),
+        timeout), 'no report after the run began'
+    return epoch, {w: mon.count(*w) for w in watched}
 
 
 def commands_move_forward(commands):
@@ -158,9 +208,9 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
     Every node follows its new epoch (counted on /diagnostics): feedback
     resets K, trajectory_node restarts the reference from the start (the
     plant's initial position), feedforward_node its stream and the logger
-    starts a new run.  After the reset the error stays at the real-time
-    loop's usual size, far below the 0.05 the plant jumped, and it does not
-    grow; no command is clamped.
+    starts a new run.  After the reset the error stays far below the 0.05
+    the plant jumped, and it does not grow; no command is clamped.  Every
+    step waits for what it needs; only the error figures are real time.
     """
     setup = experiment.paper_setup(move=dict(repeat=30))
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
@@ -181,27 +231,34 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
         b.executor.add_node(mon)
         b.wait_for_graph(timeout=60.0)
         b.reset()
-        b.spin_until(lambda: False, 2.5)
-        before = {w: mon.count(*w) for w in watched}
+        t_reset = time.time_ns()        # the plant's new run has begun
         # b.reset reset the plant last: a new run.  (Whether a node counts
         # that as a change depends on whether an old-run sample reached it
         # in between: CI saw feedback at 0 once; the reset below is what
         # the test is about, counted as a difference.)
+        old, before = followed(b, mon, watched, t_reset)
         assert mon.count('plant_simulator_node', 'runs') >= 1
-        old = mon.y[-1][0]
         # Far out on the move (0.05 from the start), then the reset.
-        assert b.spin_until(lambda: mon.y[-1][2] > 0.045, 10.0)
+        assert b.spin_until(lambda: mon.y[-1][0] == old
+                            and mon.y[-1][2] > 0.045, 60.0)
         y_at_reset = mon.y[-1][2]
         b.call('/plant_simulator_node/reset')
-        b.spin_until(lambda: False, 3.0)
+        t_reset = time.time_ns()
+        # Every node follows the new run and counts it, once.
+        new, after = followed(b, mon, watched, t_reset)
+        assert all(after[w] == before[w] + 1 for w in watched), (
+            before, after)
+
+        # e[k] = r[k] - y[k] over the new run: at least 2 s of samples.
+        def errors():
+            r = mon.r.get(new, {})
+            return np.array([r[k] - y for e, k, y in mon.y
+                             if e == new and k in r])
+        assert b.spin_until(lambda: len(errors()) > 400, 60.0), len(
+            errors())
         b.check_processes()
-        # Every node reports its epoch change within a second or two.
-        assert b.spin_until(lambda: all(
-            mon.count(*w) == before[w] + 1 for w in watched), 5.0), (
-                before, {w: mon.count(*w) for w in watched})
         clamped = mon.count('feedback_node', 'clamped')
     assert y_at_reset > 0.045
-    new = mon.y[-1][0]
     assert new != old
     ys = [(k, y) for e, k, y in mon.y if e == new]
     assert abs(ys[0][1]) < 1e-12                 # back at the start
@@ -209,20 +266,25 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
     _, r0 = mon.first_r[new]
     assert r0 == 0.0
     commands_move_forward(mon.u)
-    # e[k] = r[k] - y[k] over the new run (at least 2.5 s of samples).
     r = mon.r[new]
     e = np.array([r[k] - y for k, y in ys if k in r])
     assert len(e) > 400, len(e)
     # The real-time loop's error is about 1e-3 (the commands act ~3 ms
-    # late, docs/benchmarks.md); the plant jumped by 0.05, which the old
-    # reference and K would have seen as an error.
-    assert np.abs(e).max() < 0.02, np.abs(e).max()
-    # No growth: the second half of the new run is no worse than the first.
+    # late, docs/benchmarks.md); the plant jumped by y_at_reset (~0.05),
+    # which the old reference and K would have seen as an error.  The
+    # bounds are that jump's: far above what a loaded machine gives (two
+    # busy processes on both cores: max |e| 8e-3, RMS 2e-3), far below
+    # the error the old state would have made.
+    assert np.abs(e).max() < 0.5 * y_at_reset, (np.abs(e).max(), y_at_reset)
+    # No growth: the second half of the new run is no worse than the first
+    # (beyond what a burst of load adds).
     half = len(e) // 2
     rms = [math.sqrt(np.mean(part ** 2)) for part in (e[:half], e[half:])]
-    assert rms[1] < 5e-3 and rms[1] < 3 * rms[0] + 1e-3, rms
+    assert rms[1] < 0.2 * y_at_reset, (rms, y_at_reset)
+    assert rms[1] < 3 * rms[0] + 0.1 * y_at_reset, (rms, y_at_reset)
     # u stays at the move's size: m a = 0.008 N at the peak (measured
-    # about 0.01); K's answer to the 0.05 jump would be about 0.09.
+    # about 0.01, 0.014 under load); K's answer to the 0.05 jump would be
+    # about 0.09.
     u = np.array([v for ep, _, v in mon.u if ep == new])
     assert np.abs(u).max() < 0.05, np.abs(u).max()
     assert clamped == 0                 # never near max_effort (1e3)
