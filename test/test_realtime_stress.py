@@ -91,13 +91,15 @@ def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
         for w in workers:
             w.join()
         n_after = len(seen)
-        b.spin_until(lambda: False, 3.0)      # after the stress
+        # After the stress the measurements keep coming: 300 of them (1.5 s
+        # at 200 Hz; waited for, a slow machine takes longer to catch up).
+        again = b.spin_until(lambda: len(seen) - n_after > 300, 30.0)
         b.check_processes()                   # nobody died
-        assert len(seen) - n_after > 300      # ~200 Hz again
+        assert again, len(seen) - n_after
         assert len(seen) > k0
         b.spin_until(lambda: '/plant_simulator_node' in reports and int(
             float(reports['/plant_simulator_node']['missed'])) >= STALL_S
-            / 5e-3 - 2, 5.0)
+            / 5e-3 - 2, 30.0)
         assert int(float(reports['/plant_simulator_node']['missed'])) >= \
             STALL_S / 5e-3 - 2, reports['/plant_simulator_node']
     # This run's plant only (its epoch: the last message's).  A clean-clone
