@@ -55,15 +55,22 @@ def feedback_loop(ctx, executor, timeout):
     return node, cmds, ref, ff, y
 
 
-def serve_sample_0(executor, cmds, ref, ff, y, x):
+def holds(node, *ks):
+    """Return whether the node holds r[k] and u_ff[k] of every k given."""
+    return all(k in node.r and k in node.u_ff for k in ks)
+
+
+def serve_sample_0(executor, node, cmds, ref, ff, y, x):
     """
     Send r, u_ff and y of sample 0; check u[0] = K e + u_ff exactly.
 
-    Returns the controller K after that sample, to check later ones.
+    y goes out once the node holds r[0] and u_ff[0]: with input_timeout 0
+    it serves y[0] with whatever it holds when y[0] arrives.  Returns the
+    controller K after that sample, to check later ones.
     """
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
     ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
-    spin_for(executor, 0.2)
+    spin(executor, lambda: holds(node, 0), 30)
     y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.001, -0.002]))
     spin(executor, lambda: len(cmds) == 1)
     b, a = ct.design(ct.ControllerDesign(), 0.005)
@@ -78,7 +85,7 @@ def test_feedback_node_rules(ros, executor):
     ctx, _ = ros
     node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
     x = reference(10)
-    k = serve_sample_0(executor, cmds, ref, ff, y, x)
+    k = serve_sample_0(executor, node, cmds, ref, ff, y, x)
     # Sample 1 without u_ff: feedback only, counted.
     y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: len(cmds) == 2)
@@ -149,7 +156,7 @@ def test_new_plant_epoch_restarts_k_and_refuses_old_inputs(ros, executor):
     for k in range(2):
         ff.publish(tagged(itf.pack_joint_values(JOINTS, k, TS_NS, [1.0, 1.0],
                                                 'effort'), writer))
-    spin_for(executor, 0.2)
+    spin(executor, lambda: holds(node, 0, 1), 30)
     for k in range(2):
         y.publish(tagged(itf.pack_joint_values(JOINTS, k, TS_NS,
                                                [0.0, 0.0]), plant))
@@ -172,7 +179,7 @@ def test_new_plant_epoch_restarts_k_and_refuses_old_inputs(ros, executor):
     ref.publish(tagged(itf.pack_reference(JOINTS, 3, TS_NS, rest), plant2))
     ff.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [0.5, 0.5],
                                             'effort'), plant2))
-    spin_for(executor, 0.2)
+    spin(executor, lambda: holds(node, 3), 30)
     y.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [0.001, 0.0]),
                      plant2))
     spin(executor, lambda: len(cmds) == 4)
@@ -233,7 +240,7 @@ def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
         Parameter('joints', value=JOINTS),
         Parameter('use_feedforward', value=False),
         Parameter('max_measurement_age', value=0.010),
-        Parameter('stamp_window', value=2000)])
+        Parameter('stamp_window', value=20000)])
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
@@ -246,9 +253,11 @@ def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
     y.publish(itf.pack_joint_values(JOINTS, old, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: node.stale == 1)
     assert cmds == [] and node.deadlines.missed >= 1
-    fresh = node.get_clock().now().nanoseconds // TS_NS + 100  # ahead
+    # Fresh: stamped 30 s ahead (within the 100 s stamp window), so it is
+    # still fresh when it arrives however slow the machine.
+    fresh = old + 20 + 6000
     ref.publish(itf.pack_reference(JOINTS, fresh, TS_NS, reference(3)))
-    spin_for(executor, 0.2)
+    spin(executor, lambda: fresh in node.r, 30)
     y.publish(itf.pack_joint_values(JOINTS, fresh, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: len(cmds) == 1)
     assert itf.unpack_joint_values(cmds[0], JOINTS, TS_NS, 'effort')[0] == \
@@ -280,4 +289,4 @@ def test_bytes_that_are_no_message_are_counted_and_lose_nothing(ros,
                                           'feedforward')} == \
         {'measurement': 3, 'reference': 3, 'feedforward': 3}
     assert cmds == [] and node.pending is None
-    serve_sample_0(executor, cmds, ref, ff, y, reference(2))
+    serve_sample_0(executor, node, cmds, ref, ff, y, reference(2))
