@@ -70,6 +70,17 @@ def bring_up(ctx, executor, params):
     return node, probe
 
 
+def fine_periods(msgs, batch):
+    """Return the periods the fine-grid messages carry; check each size."""
+    ks = []
+    for m in msgs:
+        k, v = itf.unpack_fine(m, ['a', 'b'], TS_NS, 250_000, derivatives=3)
+        p = len(v) // 20
+        assert p <= min(batch, 6 + 1)
+        ks += range(k, k + p)
+    return ks
+
+
 def check_against_planner(samples, epoch, ref):
     ks = sorted(samples)
     x = np.stack([samples[k] for k in ks])            # (K, J, 5)
@@ -98,15 +109,12 @@ def test_in_process_samples_match_planner(ros, executor, layout, batch):
     check_against_planner(samples, 1000, planned())
     # Fine grid: exact r(t) at k Ts + i h, sent ahead in whole batches (at
     # most preview + 1 periods: a period is final once its sample is out).
-    spin(executor, lambda: len(fine) >= 1)
-    spin_for(executor, 0.2)
-    ks, vals = [], []
-    for m in fine:
-        k, v = itf.unpack_fine(m, ['a', 'b'], TS_NS, 250_000, derivatives=3)
-        p = len(v) // 20
-        assert p <= min(batch, 6 + 1)
-        ks += range(k, k + p)
-        vals.append(v)
+    # Waited for: the last grids may come after the last reference.
+    spin(executor, lambda: (fine_periods(fine, batch) or [0])[-1] >= 1059,
+         30)
+    ks = fine_periods(fine, batch)
+    vals = [itf.unpack_fine(m, ['a', 'b'], TS_NS, 250_000, derivatives=3)[1]
+            for m in fine]
     assert ks == list(range(1000, ks[-1] + 1)) and ks[-1] >= 1059
     t = (np.array(ks)[:, None] - 1000) * 0.005 + np.arange(20) * 0.00025
     np.testing.assert_allclose(np.concatenate(vals),
@@ -126,9 +134,9 @@ def test_timer_mode_on_sim_time(ros, executor):
     for k in range(200, 240):
         clock.publish(Clock(clock=itf.to_time(k * TS_NS)))
         spin_for(executor, 0.01)
+    # Waited for: on a slow machine the last ticks come later.
+    spin(executor, lambda: max(received_samples(got), default=0) >= 230, 30)
     samples = received_samples(got)
-    assert samples, 'no reference on sim time'
-    assert max(samples) >= 230
     check_against_planner(samples, min(samples), planned())
 
 
@@ -224,15 +232,20 @@ def test_a_foreign_frame_id_on_the_measurement_is_served(ros):
     node = TrajectoryNode(context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in dict(
             PARAMS, fine_layout='compact', fine_batch=4).items()])
-    fine = []
-    node.pub_fine.publish = fine.append
-    for k, frame in enumerate(['0123456789ab', 'base_link', 'base_link']):
-        msg = itf.pack_joint_values(['a', 'b'], 1000 + k, TS_NS, [0.0, 0.0])
-        msg.header.frame_id = frame
-        node._on_measurement(msg)
-    assert node.last_tick == 1002
-    assert {itf.epoch_of(m) for m in fine[1:]} == {itf.epoch_id('base_link')}
-    node.destroy_node()
+    try:
+        fine = []
+        node.pub_fine.publish = fine.append
+        for k, frame in enumerate(['0123456789ab', 'base_link',
+                                   'base_link']):
+            msg = itf.pack_joint_values(['a', 'b'], 1000 + k, TS_NS,
+                                        [0.0, 0.0])
+            msg.header.frame_id = frame
+            node._on_measurement(msg)
+        assert node.last_tick == 1002
+        assert {itf.epoch_of(m) for m in fine[1:]} == {
+            itf.epoch_id('base_link')}
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
 
 
 def test_timer_mode_restarts_on_the_plant_s_new_run_only(ros):
@@ -248,30 +261,33 @@ def test_timer_mode_restarts_on_the_plant_s_new_run_only(ros):
     node = TrajectoryNode(context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in dict(PARAMS,
                                                sync='timer').items()])
-    got = []                       # the reference, read back from its bytes
-    node.pub.publish = lambda data: got.append(
-        cdr.decode_joint_trajectory(data))
+    try:
+        got = []                   # the reference, read back from its bytes
+        node.pub.publish = lambda data: got.append(
+            cdr.decode_joint_trajectory(data))
 
-    def y(frame, names=('a', 'b')):
-        msg = itf.pack_joint_values(list(names), 0, TS_NS, [0.0] * len(names))
-        msg.header.frame_id = frame
-        return msg
-    for frame in ('base_link', 'odom', 'a1' * 6):
-        node._on_measurement(y(frame))
-    for k in range(100, 140):
-        node.tick(k)
-    assert node.epoch == 100 and not node.epoch_changes
-    assert {itf.epoch_of(m) for m in got} == {node.session}
-    node._on_measurement(y('c3' * 6, names=('a',)))      # other joints
-    assert node.rejected == 1 and node.epoch == 100
-    node._on_measurement(y('b2' * 6))                    # the plant reset
-    assert node.epoch_changes['measurement'] == 1 and node.epoch is None
-    n = len(got)
-    node.tick(140)
-    k0, x = itf.unpack_reference(got[n], ['a', 'b'], TS_NS)
-    assert k0 == 140 and itf.epoch_of(got[n]) == 'b2' * 6
-    np.testing.assert_array_equal(x[0, :, 0], [0.1, 0.0])   # the start
-    node.destroy_node()
+        def y(frame, names=('a', 'b')):
+            msg = itf.pack_joint_values(list(names), 0, TS_NS,
+                                        [0.0] * len(names))
+            msg.header.frame_id = frame
+            return msg
+        for frame in ('base_link', 'odom', 'a1' * 6):
+            node._on_measurement(y(frame))
+        for k in range(100, 140):
+            node.tick(k)
+        assert node.epoch == 100 and not node.epoch_changes
+        assert {itf.epoch_of(m) for m in got} == {node.session}
+        node._on_measurement(y('c3' * 6, names=('a',)))  # other joints
+        assert node.rejected == 1 and node.epoch == 100
+        node._on_measurement(y('b2' * 6))                # the plant reset
+        assert node.epoch_changes['measurement'] == 1 and node.epoch is None
+        n = len(got)
+        node.tick(140)
+        k0, x = itf.unpack_reference(got[n], ['a', 'b'], TS_NS)
+        assert k0 == 140 and itf.epoch_of(got[n]) == 'b2' * 6
+        np.testing.assert_array_equal(x[0, :, 0], [0.1, 0.0])   # the start
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
 
 
 def test_fine_batch_beyond_stamp_window_is_refused_at_start(ros):
