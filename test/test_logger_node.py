@@ -14,17 +14,19 @@
 
 """logger_node: e(t) against the exact r(t); files survive Ctrl-C."""
 
+import gc
 import json
 import os
 import subprocess
 
+from diagnostic_msgs.msg import DiagnosticArray
 from ff_snap_ros import bringup, records, recording
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.nodes.logger_node import LoggerNode
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from rosutil import Probe, spin, spin_for, stop_process
+from rosutil import Probe, spin, stop_process
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -51,6 +53,15 @@ def setup_probe(ctx, executor):
     probe.publisher(Float64MultiArray, 'output_fine')      # layout
     probe.publisher(JointState, 'joint_states')
     return probe
+
+
+def logged_periods(reports):
+    """Return the periods the logger reported last on /diagnostics."""
+    for msg in reversed(reports):
+        for st in msg.status:
+            if st.hardware_id == '/logger_node':
+                return int({kv.key: kv.value for kv in st.values}['periods'])
+    return None
 
 
 def signal(k):
@@ -126,11 +137,15 @@ def test_a_signal_flushes_the_run(ros, executor, sub_env, tmp_path, sig):
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         probe = setup_probe(ctx, executor)
+        reports = probe.listen(DiagnosticArray, '/diagnostics', qos=10)
         spin(executor, lambda: probe.matched('/output_fine', subscribers=1)
              and probe.matched('/reference_fine', subscribers=1), 30)
         for k in range(40):
             publish_period(probe, k, *signal(k))
-        spin_for(executor, 1.0)       # let the process receive it all
+        # The signal comes once the process has taken all 40 periods (its
+        # /diagnostics say so): what is tested is the flush, not how fast
+        # a loaded machine delivers.
+        spin(executor, lambda: logged_periods(reports) == 40, 30)
     finally:
         code = stop_process(proc, sig=getattr(subprocess.signal, sig))
     out = proc.stdout.read().decode(errors='replace')
@@ -154,16 +169,21 @@ def test_unusable_folder_refused_at_start_and_at_run_time(ros, tmp_path):
         LoggerNode(context=ctx, parameter_overrides=[
             Parameter('joints', value=JOINTS),
             Parameter('output_dir', value=str(blocker / 'runs'))])
+    # The half-made node (its subscriptions and publishers were made before
+    # the folder was tried) is garbage now; collected, it leaves the graph.
+    gc.collect()
     node = LoggerNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
         Parameter('output_dir', value=str(tmp_path))])
-    res = node.set_parameters([Parameter('output_dir',
-                                         value=str(blocker / 'x'))])
-    assert not res[0].successful and 'not usable' in res[0].reason
-    for bad in ('../escaped', 'a/b', '.', '', '/abs'):
-        res = node.set_parameters([Parameter('run_name', value=bad)])
-        assert not res[0].successful, bad
-    node.destroy_node()
+    try:
+        res = node.set_parameters([Parameter('output_dir',
+                                             value=str(blocker / 'x'))])
+        assert not res[0].successful and 'not usable' in res[0].reason
+        for bad in ('../escaped', 'a/b', '.', '', '/abs'):
+            res = node.set_parameters([Parameter('run_name', value=bad)])
+            assert not res[0].successful, bad
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
 
 
 def test_a_run_never_overwrites_another(ros, executor, tmp_path):
@@ -197,31 +217,33 @@ def test_reference_sent_ahead_is_replaced_when_it_restarts(ros, tmp_path):
         Parameter('joints', value=JOINTS),
         Parameter('output_dir', value=str(tmp_path)),
         Parameter('plot', value=False)])
-    epoch = 'ab' * 6
+    try:
+        epoch = 'ab' * 6
 
-    def ref(k0, periods, offset):
-        r = np.concatenate([signal(k)[0] for k in range(k0, k0 + periods)])
-        x = np.stack([r + offset, np.ones_like(r), np.zeros_like(r)], 1)
-        return itf.pack_fine(JOINTS, k0, TS_NS, H_NS, x[:, None], 'compact',
-                             epoch)
+        def ref(k0, periods, offset):
+            r = np.concatenate([signal(k)[0] for k in range(k0, k0 + periods)])
+            x = np.stack([r + offset, np.ones_like(r), np.zeros_like(r)], 1)
+            return itf.pack_fine(JOINTS, k0, TS_NS, H_NS, x[:, None], 'compact',
+                                 epoch)
 
-    def out(k):
-        return itf.pack_fine(JOINTS, k, TS_NS, H_NS, signal(k)[1][:, None],
-                             'compact', epoch)
-    node._on_ref_fine(ref(0, 8, 0.0))             # sent ahead: 0 .. 7
-    for k in range(3):
-        node._on_out_fine(out(k))
-    node._on_ref_fine(ref(0, 8, 0.0))             # a replay: refused
-    assert node.counters and node.complete == 3
-    rejected = node.rejected
-    node._on_ref_fine(ref(5, 8, 1.0))             # restarted at 5
-    assert node.reference_restarts == 1 and node.rejected == rejected
-    for k in range(3, 13):
-        node._on_out_fine(out(k))
-    assert node.complete == 13
-    # Periods 5 on are paired with the new reference (offset by 1).
-    assert node.summary.result()['all']['max'] > 0.5
-    node.destroy_node()
+        def out(k):
+            return itf.pack_fine(JOINTS, k, TS_NS, H_NS, signal(k)[1][:, None],
+                                 'compact', epoch)
+        node._on_ref_fine(ref(0, 8, 0.0))             # sent ahead: 0 .. 7
+        for k in range(3):
+            node._on_out_fine(out(k))
+        node._on_ref_fine(ref(0, 8, 0.0))             # a replay: refused
+        assert node.counters and node.complete == 3
+        rejected = node.rejected
+        node._on_ref_fine(ref(5, 8, 1.0))             # restarted at 5
+        assert node.reference_restarts == 1 and node.rejected == rejected
+        for k in range(3, 13):
+            node._on_out_fine(out(k))
+        assert node.complete == 13
+        # Periods 5 on are paired with the new reference (offset by 1).
+        assert node.summary.result()['all']['max'] > 0.5
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
 
 
 def test_a_run_ending_inside_a_batch_keeps_its_own_periods(ros, tmp_path):
@@ -232,18 +254,20 @@ def test_a_run_ending_inside_a_batch_keeps_its_own_periods(ros, tmp_path):
         Parameter('output_dir', value=str(tmp_path)),
         Parameter('run_name', value='short'), Parameter('samples', value=10),
         Parameter('npz', value=True), Parameter('plot', value=False)])
-    r = np.concatenate([signal(k)[0] for k in range(16)])
-    y = np.concatenate([signal(k)[1] for k in range(16)])
-    x = np.stack([r, np.ones_like(r), np.zeros_like(r)], 1)[:, None]
-    node._on_ref_fine(itf.pack_fine(JOINTS, 0, TS_NS, H_NS, x, 'compact'))
-    for k0 in (0, 8):
-        node._on_out_fine(itf.pack_fine(
-            JOINTS, k0, TS_NS, H_NS, y[k0 * N:(k0 + 8) * N, None], 'compact'))
-    assert node.complete == 10
-    node.shutdown()
-    data = records.load_run(tmp_path / 'short.npz')
-    assert data['k'].size == 10 and data['e_fine'].shape == (1, 10 * N)
-    node.destroy_node()
+    try:
+        r = np.concatenate([signal(k)[0] for k in range(16)])
+        y = np.concatenate([signal(k)[1] for k in range(16)])
+        x = np.stack([r, np.ones_like(r), np.zeros_like(r)], 1)[:, None]
+        node._on_ref_fine(itf.pack_fine(JOINTS, 0, TS_NS, H_NS, x, 'compact'))
+        for k0 in (0, 8):
+            node._on_out_fine(itf.pack_fine(
+                JOINTS, k0, TS_NS, H_NS, y[k0 * N:(k0 + 8) * N, None], 'compact'))
+        assert node.complete == 10
+        node.shutdown()
+        data = records.load_run(tmp_path / 'short.npz')
+        assert data['k'].size == 10 and data['e_fine'].shape == (1, 10 * N)
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
 
 
 def test_phases_of_period_starts_are_those_of_single_points():
@@ -282,10 +306,14 @@ def _logger_with_a_run(ros, tmp_path, epoch):
         Parameter('joints', value=JOINTS),
         Parameter('output_dir', value=str(tmp_path)),
         Parameter('plot', value=False)])
-    ref, out = _grids(0, 4, epoch)
-    node._on_value(_y(0, epoch), 'joint_states')
-    node._on_ref_fine(ref)
-    node._on_out_fine(out)
+    try:
+        ref, out = _grids(0, 4, epoch)
+        node._on_value(_y(0, epoch), 'joint_states')
+        node._on_ref_fine(ref)
+        node._on_out_fine(out)
+    except BaseException:
+        node.destroy_node()
+        raise
     return node
 
 
@@ -299,20 +327,22 @@ def test_the_plant_s_old_run_is_not_recorded_in_its_new_one(ros, tmp_path):
     """
     old, new = 'a1' * 6, 'b2' * 6
     node = _logger_with_a_run(ros, tmp_path, old)
-    assert node.complete == 4 and node.runs == 1
-    node._on_value(_y(10, new), 'joint_states')   # the plant was reset
-    assert node.runs == 2 and node.complete == 0
-    rejected = node.rejected
-    ref, out = _grids(10, 4, old, offset=1.0)
-    node._on_out_fine(out)                        # its last grids, late
-    node._on_ref_fine(ref)                        # the old reference
-    assert node.rejected == rejected + 2 and not node.ref and not node.out
-    ref, out = _grids(11, 4, new)
-    node._on_ref_fine(ref)
-    node._on_out_fine(out)
-    assert node.complete == 4 and node.first == 11
-    assert node.summary.result()['all']['max'] < 0.01   # nothing of +1
-    node.destroy_node()
+    try:
+        assert node.complete == 4 and node.runs == 1
+        node._on_value(_y(10, new), 'joint_states')   # the plant was reset
+        assert node.runs == 2 and node.complete == 0
+        rejected = node.rejected
+        ref, out = _grids(10, 4, old, offset=1.0)
+        node._on_out_fine(out)                        # its last grids, late
+        node._on_ref_fine(ref)                        # the old reference
+        assert node.rejected == rejected + 2 and not node.ref and not node.out
+        ref, out = _grids(11, 4, new)
+        node._on_ref_fine(ref)
+        node._on_out_fine(out)
+        assert node.complete == 4 and node.first == 11
+        assert node.summary.result()['all']['max'] < 0.01   # nothing of +1
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
 
 
 def test_a_reset_just_before_the_plant_s_new_run_is_that_run(ros, tmp_path):
@@ -325,15 +355,17 @@ def test_a_reset_just_before_the_plant_s_new_run_is_that_run(ros, tmp_path):
     """
     old, new = 'a1' * 6, 'b2' * 6
     node = _logger_with_a_run(ros, tmp_path, old)
-    node.on_reset()
-    name, runs = node.run_name, node.runs
-    ref, out = _grids(10, 4, new)
-    node._on_ref_fine(ref)
-    node._on_value(_y(10, new), 'joint_states')
-    node._on_out_fine(out)
-    assert (node.run_name, node.runs) == (name, runs)
-    assert node.complete == 4 and node.first == 10
-    node.shutdown()
-    assert json.loads((tmp_path / (name + '.json')).read_text())[
-        'samples'] == 4
-    node.destroy_node()
+    try:
+        node.on_reset()
+        name, runs = node.run_name, node.runs
+        ref, out = _grids(10, 4, new)
+        node._on_ref_fine(ref)
+        node._on_value(_y(10, new), 'joint_states')
+        node._on_out_fine(out)
+        assert (node.run_name, node.runs) == (name, runs)
+        assert node.complete == 4 and node.first == 10
+        node.shutdown()
+        assert json.loads((tmp_path / (name + '.json')).read_text())[
+            'samples'] == 4
+    finally:
+        node.destroy_node()      # even on a failure: no writer outlives it
