@@ -143,26 +143,30 @@ def test_plugin_commands_drive_the_plant_and_states_match_the_core(
     sent = []
 
     def controller():            # a 7 ms update loop: off the 5 ms grid
-        if len(sent) < 25:
+        # The plugin's writer keeps one sample: a command published before
+        # the last one was taken could replace it.  So a tick sends the
+        # next command only once the plant has applied the one before
+        # (on a loaded machine some ticks send nothing): every command
+        # arrives, whatever the machine's speed.
+        if len(sent) < 25 and len(node.engine.input_events) == len(sent):
             n = len(sent)
             u = np.array([0.02 * np.sin(0.4 * n), -0.015 * np.cos(0.3 * n)])
             sent.append(u)
             pub.publish(plugin_command(probe, [u[1], u[0]]))   # y, x
     timer = probe.create_timer(0.007, controller)
-    spin(executor, lambda: len(sent) >= 25, 20)
+    spin(executor, lambda: len(node.engine.input_events) >= 25, 60)
     timer.cancel()
     n = len(states)
-    spin(executor, lambda: len(states) >= n + 10)
+    spin(executor, lambda: len(states) >= n + 10, 30)
     assert node.rejected == 0
-    # Reordered into our joint order, in the order sent.  (The plugin's
-    # writer keeps one sample, so a loaded machine may lose a command: the
-    # applied ones are then a subsequence of those sent.)
+    # Reordered into our joint order, each command applied once, in order.
     applied = [u.tolist() for _, u in node.engine.input_events]
-    rest = iter([u.tolist() for u in sent])
-    assert len(applied) >= 20 and all(u in rest for u in applied)
+    assert applied == [u.tolist() for u in sent]
     phases = {t % TS_NS for t, _ in node.engine.input_events}
     assert len(phases) > 5                       # not on our sample grid
-    k_last = node.engine.plant.k
+    # The last state received (the plant may have published more since,
+    # still in flight, and the states' QoS is best effort).
+    k_last = itf.index_of(itf.stamp_ns(states[-1].header.stamp), TS_NS)
     expect = replay(node, k_last)
     run_scale = np.max([np.abs(v).max(axis=1) for v in expect.values()],
                        axis=0)[:, None]
@@ -297,8 +301,16 @@ def test_readme_example_runs_with_the_plugin_defaults(ros, executor,
             pub.publish(plugin_command(probe, [0.05] * len(joints),
                                        names=joints[::-1]))
             spin_for(executor, 0.02)
-        n = len(states)
-        spin(executor, lambda: len(states) >= n + 5)
+
+        # Until the state shows the command applied and the plant moving
+        # (a fixed count of states may all come before it on a slow
+        # machine).
+        def moving():
+            last = states[-1]
+            return list(last.effort) == [0.05] * len(joints) and \
+                last.position[0] > 0 and last.velocity[0] > 0
+        spin(executor, moving, 30)
+        spin(executor, lambda: len(measured) >= 3, 30)
         last = states[-1]
         assert sorted(last.name) == sorted(joints)
         assert list(last.effort) == [0.05] * len(joints)
