@@ -152,15 +152,22 @@ def test_bad_commands_are_rejected_and_loop_goes_on(ros, executor):
 
 
 def test_missing_input_holds_last_after_timeout(ros, executor):
+    """
+    Samples 5 and 6 get no input: each is held after the timeout.
+
+    The timeout (2 s) is far above a normal round trip, even on a loaded
+    machine: only the two skipped samples may time out (with 0.2 s a
+    slow answer could count as missed too).
+    """
     ctx, _ = ros
     node, probe = bring_up(ctx, executor, dict(PARAMS, samples=12,
-                                               input_timeout=0.2))
+                                               input_timeout=2.0))
     drv = Driver(probe, skip=(5, 6))
     probe.create_subscription(JointState, 'joint_states', drv, 200)
     fine = probe.listen(JointTrajectory, 'output_fine')
     spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
     start(executor, probe)
-    spin(executor, lambda: len(fine) >= 12, 30)
+    spin(executor, lambda: len(fine) >= 12, 60)
     assert node.engine.missed_inputs == 2
     # Offline: samples 5 and 6 hold u[4]; then the script goes on.
     sims = [pl.PlantSimulator(pl.ModalModel().scaled(mass=ms, frequency=fs),
