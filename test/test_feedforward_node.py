@@ -14,6 +14,7 @@
 
 """feedforward_node over real DDS."""
 
+import gc
 import time
 
 from ff_snap_ros import interfaces as itf
@@ -240,7 +241,10 @@ def test_joint_trajectory_output_equals_the_offline_feedforward(ros,
     msgs = probe.listen(JointTrajectory, JTC_TOPIC, JTC_QOS)
     spin(executor, lambda: node.pub_jtc.get_subscription_count() >= 1)
     x = reference(61)
-    k0 = time.time_ns() // TS_NS + 2000   # 10 s ahead: no window has ended
+    # An hour ahead: no window has ended by the node's clock however long
+    # the 61 rounds take.  (The reference's stamp window only bounds each
+    # message against the stream's last, not against the clock.)
+    k0 = time.time_ns() // TS_NS + 720_000
     for i in range(61):
         # One at a time: the topic keeps the newest 10 messages only.
         pub.publish(itf.pack_reference(JOINTS, k0 + i, TS_NS, x[i:i + 1]))
@@ -320,3 +324,7 @@ def test_joint_trajectory_is_off_by_default_and_checked(ros, executor):
             FeedforwardNode(context=ctx, parameter_overrides=[
                 Parameter('jtc_output', value=True),
                 Parameter(name, value=value)])
+        # The half-made node (its feedforward writers and reference reader
+        # were made before the check) is garbage: collected, it leaves the
+        # graph now, not at the end of the test.
+        gc.collect()
