@@ -40,6 +40,7 @@ from ff_snap_ros.nodes.trajectory_node import TrajectoryNode
 import numpy as np
 import pytest
 import rclpy
+from rclpy.duration import Duration as Span
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -112,6 +113,11 @@ def test_three_goals_through_the_loop_match_offline(domain_id, tmp_path):
             assert b.spin_until(lambda k=k: b.watcher.periods - start >= k,
                                 60.0)
             client.pub.publish(goal_msg(names, target, goal_id=gid))
+            # Held until trajectory_node's reader has the goal: the loop
+            # runs in this thread's executor, so it stands still meanwhile
+            # and each goal is planned within a few samples of k, however
+            # slow the machine (goal 2 must come while goal 1 moves).
+            assert client.pub.wait_for_all_acked(Span(seconds=30.0))
         assert b.spin_until(lambda: b.watcher.periods - start >= SAMPLES,
                             120.0)
         b.wait_for_file(os.path.join(str(tmp_path), 'mr.json'), t_start)
@@ -157,6 +163,7 @@ def test_three_goals_through_the_loop_match_offline(domain_id, tmp_path):
 def test_bad_goals_are_rejected_and_the_motion_goes_on(domain_id):
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
+    ex = node = client = None
     try:
         ex = make_executor('single', ctx)
         node = TrajectoryNode(context=ctx, parameter_overrides=[
@@ -199,10 +206,13 @@ def test_bad_goals_are_rejected_and_the_motion_goes_on(domain_id):
                           == GoalStatus.STATUS_SUCCEEDED, 20.0)
         x = node.reference.evaluate(np.array([1e3]))[:, 0, 0]
         assert np.array_equal(x, [0.1, 0.2])
-        node.destroy_node()
-        client.destroy_node()
-        ex.shutdown()
     finally:
+        # Even on a failure: no transient-local writer outlives the test.
+        for n in (node, client):
+            if n is not None:
+                n.destroy_node()
+        if ex is not None:
+            ex.shutdown()
         rclpy.try_shutdown(context=ctx)
 
 
@@ -219,6 +229,7 @@ def test_a_goal_changes_nothing_before_its_switch(domain_id, goal_frame,
     from ff_snap_ros import interfaces as itf
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
+    node = None
     try:
         node = TrajectoryNode(context=ctx, parameter_overrides=[
             Parameter(k, value=v) for k, v in dict(
@@ -262,6 +273,7 @@ def test_a_goal_changes_nothing_before_its_switch(domain_id, goal_frame,
                 np.testing.assert_allclose(v[sel], want, rtol=0, atol=1e-12)
                 checked += 1
         assert checked > 0
-        node.destroy_node()
     finally:
+        if node is not None:     # even on a failure: no writer outlives it
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
