@@ -14,7 +14,6 @@
 
 """feedforward_node over real DDS."""
 
-import gc
 import time
 
 from ff_snap_ros import interfaces as itf
@@ -325,6 +324,5 @@ def test_joint_trajectory_is_off_by_default_and_checked(ros, executor):
                 Parameter('jtc_output', value=True),
                 Parameter(name, value=value)])
         # The half-made node (its feedforward writers and reference reader
-        # were made before the check) is garbage: collected, it leaves the
-        # graph now, not at the end of the test.
-        gc.collect()
+        # were made before the check) destroyed itself before the error
+        # went on (LoopNode.__init_subclass__): nothing of it is left.

@@ -14,7 +14,6 @@
 
 """logger_node: e(t) against the exact r(t); files survive Ctrl-C."""
 
-import gc
 import json
 import os
 import subprocess
@@ -160,18 +159,29 @@ def test_a_signal_flushes_the_run(ros, executor, sub_env, tmp_path, sig):
     assert not leftovers
 
 
-def test_unusable_folder_refused_at_start_and_at_run_time(ros, tmp_path):
+def test_unusable_folder_refused_at_start_and_at_run_time(ros, executor,
+                                                          tmp_path):
     from ff_snap_ros.core.errors import ConfigurationError
     ctx, _ = ros
     blocker = tmp_path / 'not_a_dir'
     blocker.write_text('a file where the folder should be')
-    with pytest.raises(ConfigurationError, match='not usable'):
+    probe = setup_probe(ctx, executor)
+    with pytest.raises(ConfigurationError, match='not usable') as info:
         LoggerNode(context=ctx, parameter_overrides=[
             Parameter('joints', value=JOINTS),
             Parameter('output_dir', value=str(blocker / 'runs'))])
-    # The half-made node (its subscriptions and publishers were made before
-    # the folder was tried) is garbage now; collected, it leaves the graph.
-    gc.collect()
+    # Its publishers and subscriptions were made before the folder was
+    # tried.  The node destroyed them before the error went on: none is on
+    # the graph, although the traceback (held in ``info``) still holds the
+    # half-made node, and nothing was collected.
+    assert info.traceback
+    spin(executor, lambda: probe.count_publishers('/tracking_error') == 0
+         and probe.count_subscribers('/output_fine') == 0
+         and not any(n == 'logger_node'
+                     for n, _ in probe.get_node_names_and_namespaces()),
+         timeout=10.0)
+    assert probe.count_publishers('/tracking_error') == 0
+    assert probe.count_subscribers('/output_fine') == 0
     node = LoggerNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
         Parameter('output_dir', value=str(tmp_path))])

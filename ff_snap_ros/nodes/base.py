@@ -37,6 +37,7 @@ The base of the loop's nodes: what every node of the loop shares.
 """
 
 import collections
+import functools
 import json
 import time
 
@@ -115,8 +116,40 @@ class LoopNode(Node):
     NAME = None
     PARAMETERS = None
 
+    def __init_subclass__(cls, **kwargs):
+        """
+        Make a node that fails to build destroy what it has made.
+
+        A constructor that raises half-way (a bad parameter, an unusable
+        output_dir) has already made publishers, services and a timer; left
+        to the garbage collector they stay on the graph, and a transient-
+        local writer among them serves its history to new readers.  A
+        script that builds nodes in its own process (bringup, tests) would
+        then match endpoints of a node that does not exist.  So the
+        outermost constructor destroys the node before the error goes on.
+        """
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get('__init__')
+        if init is None:
+            return
+
+        @functools.wraps(init)
+        def guarded(self, *args, **kw):
+            depth = self.__dict__.get('_init_depth', 0)
+            self._init_depth = depth + 1
+            try:
+                init(self, *args, **kw)
+            except BaseException:
+                if depth == 0 and self.__dict__.get('_built_node'):
+                    self.destroy_node()
+                raise
+            finally:
+                self._init_depth = depth
+        cls.__init__ = guarded
+
     def __init__(self, **kwargs):
         super().__init__(self.NAME, **kwargs)
+        self._built_node = True      # rclpy's Node exists: destroyable
         self.params = self.PARAMETERS.declare(self)
         self.joints = list(self.params['joints'])
         self.ts = self.params['ts']
