@@ -20,6 +20,7 @@ import time
 from ff_snap_ros.nodes.common import DATA_QOS, spin_until
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 
 class Probe(Node):
@@ -63,6 +64,18 @@ def set_params(node, **values):
     """Set parameters on an in-process node; return the results."""
     return node.set_parameters([Parameter(k, value=v)
                                 for k, v in values.items()])
+
+
+def deliver(node, topic, msg):
+    """
+    Hand ``msg`` to ``node``'s subscription of ``topic``, as DDS would.
+
+    What the subscription's callback gets from rclpy: the message's CDR
+    bytes for a raw subscription, else the message.
+    """
+    sub = next(s for s in node.subscriptions
+               if s.topic_name.rsplit('/', 1)[-1] == topic)
+    sub.callback(serialize_message(msg) if sub.raw else msg)
 
 
 def stop_process(proc, timeout=15.0, sig=subprocess.signal.SIGINT):

@@ -290,3 +290,64 @@ def test_bytes_that_are_no_message_are_counted_and_lose_nothing(ros,
         {'measurement': 3, 'reference': 3, 'feedforward': 3}
     assert cmds == [] and node.pending is None
     serve_sample_0(executor, node, cmds, ref, ff, y, reference(2))
+
+
+def test_values_subscription_fast_path_gives_what_the_full_path_gives(ros):
+    """
+    A per-sample JointState input: the fast path equals full validation.
+
+    ``create_values_subscription`` (what feedback_node and trajectory_node
+    read y[k] and u_ff[k] with) reads a stream's messages where their
+    stamp and values lie once it knows the stream's layout.  Each message
+    below reaches the callback with what ``unpack_joint_values`` and
+    ``epoch_of`` say of it, or is rejected as they would reject it; the
+    fast path is taken exactly where the layout is the one learnt.
+    """
+    from rosutil import deliver
+    ctx, _ = ros
+    node = FeedbackNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS)])
+    try:
+        got = []
+        node.create_values_subscription(
+            'probe_values', lambda k, v, e, view: got.append(
+                (k, v, e, view is None)), 10, 'probe')
+
+        def js(k, values, frame='ab' * 6, names=JOINTS, velocity=()):
+            msg = itf.pack_joint_values(list(names), k, TS_NS, values)
+            msg.header.frame_id = frame
+            msg.velocity = list(velocity)
+            return msg
+        cases = [  # message, taken on the fast path?
+            (js(7, [0.1, 0.2]), False),            # learns the layout
+            (js(8, [0.3, -0.4]), True),
+            (js(9, [0.5, 0.6], names=['b', 'a']), False),   # permuted
+            (js(10, [np.nan, 0.6]), None),        # rejected: not finite
+            (js(11, [0.7, 0.8]), True),
+            (js(-3, [0.7, 0.8]), True),            # negative, on the grid
+            (js(12, [0.9, 1.0], frame='cd' * 6), False),    # a new epoch
+            (js(13, [1.1, 1.2], frame='cd' * 6), True),
+            (js(14, [1.3, 1.4], frame='ab' * 6), False),    # the old one
+            (js(15, [1.5, 1.6], frame='base_link'), False),
+            (js(16, [1.7, 1.8], frame='base_link'), True),
+            (js(17, [1.9, 2.0], velocity=[0.0, 0.0]), False),  # a robot's
+            (js(18, [2.1, 2.2], velocity=[0.0, 0.0]), False),  # never learnt
+        ]
+        off_grid = js(19, [1.0, 1.0])
+        off_grid.header.stamp.nanosec += 1
+        cases.append((off_grid, None))
+        cases.append((js(20, [1.0, 1.0], names=['a']), None))   # a joint less
+        for msg, fast in cases:
+            n, rejected = len(got), node.rejected
+            deliver(node, 'probe_values', msg)
+            if fast is None:
+                assert len(got) == n and node.rejected == rejected + 1
+                continue
+            k, vals = itf.unpack_joint_values(msg, JOINTS, TS_NS)
+            assert len(got) == n + 1
+            gk, gv, ge, gfast = got[-1]
+            assert gk == k and ge == itf.epoch_of(msg) and gfast == fast
+            assert gv.dtype == float and gv.shape == (2,)
+            np.testing.assert_array_equal(gv, vals)
+    finally:
+        node.destroy_node()

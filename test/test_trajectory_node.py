@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from rosutil import Probe, set_params, spin, spin_for, stop_process
+from rosutil import deliver, Probe, set_params, spin, spin_for, stop_process
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -240,7 +240,7 @@ def test_a_foreign_frame_id_on_the_measurement_is_served(ros):
             msg = itf.pack_joint_values(['a', 'b'], 1000 + k, TS_NS,
                                         [0.0, 0.0])
             msg.header.frame_id = frame
-            node._on_measurement(msg)
+            deliver(node, 'joint_states', msg)
         assert node.last_tick == 1002
         assert {itf.epoch_of(m) for m in fine[1:]} == {
             itf.epoch_id('base_link')}
@@ -272,14 +272,14 @@ def test_timer_mode_restarts_on_the_plant_s_new_run_only(ros):
             msg.header.frame_id = frame
             return msg
         for frame in ('base_link', 'odom', 'a1' * 6):
-            node._on_measurement(y(frame))
+            deliver(node, 'joint_states', y(frame))
         for k in range(100, 140):
             node.tick(k)
         assert node.epoch == 100 and not node.epoch_changes
         assert {itf.epoch_of(m) for m in got} == {node.session}
-        node._on_measurement(y('c3' * 6, names=('a',)))  # other joints
+        deliver(node, 'joint_states', y('c3' * 6, names=('a',)))  # other joints
         assert node.rejected == 1 and node.epoch == 100
-        node._on_measurement(y('b2' * 6))                # the plant reset
+        deliver(node, 'joint_states', y('b2' * 6))                # the plant reset
         assert node.epoch_changes['measurement'] == 1 and node.epoch is None
         n = len(got)
         node.tick(140)

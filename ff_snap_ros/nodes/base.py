@@ -47,6 +47,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ff_snap_ros import cdr
@@ -274,6 +275,56 @@ class LoopNode(Node):
                 return
             callback(view)
         return self.create_subscription(msg_type, topic, take, qos, raw=True)
+
+    def create_values_subscription(self, topic, callback, qos, what,
+                                   field='position'):
+        """
+        Subscribe to a per-sample ``JointState`` input of the node's joints.
+
+        ``callback(k, values, epoch, view)``: sample ``k``, the ``field``
+        values in joint order (a fresh float array), the message's epoch
+        id (:func:`interfaces.epoch_of`) and its view, or None when it was
+        taken on the fast path.  A message is validated in full
+        (:func:`interfaces.unpack_joint_values`; a failure is rejected
+        under ``what``) until one in the node's joint order has been
+        seen; from then on, messages of that stream's layout (the same
+        bytes but for the stamp and the values: :class:`cdr.JointStateStream`)
+        are read where their stamp and values lie, and any other message
+        takes the full path again.  Both paths give the same arguments.
+        """
+        stream = cdr.JointStateStream()
+        joints = self.joints
+        ts_ns = self.ts_ns
+        known = []                   # the learnt stream's epoch id
+
+        def fast(data):
+            got = stream.read(data) if known else None
+            if got is None:
+                return False
+            k, rest = divmod(got[0], ts_ns)
+            if rest:
+                return False         # the full path says why
+            callback(k, np.array(got[1], dtype=float), known[0], None)
+            return True
+
+        def full(view):
+            try:
+                k, vals = itf.unpack_joint_values(view, joints, ts_ns, field)
+            except InterfaceError as exc:
+                self.reject(what, exc)
+                return
+            # Learn the layout of a stream in joint order with only the
+            # one field (a robot's joint_states with all three stays on
+            # the full path).
+            raw = getattr(view, 'raw', None)
+            if raw is not None and list(view.name) == joints and \
+                    len(view.position) + len(view.velocity) + \
+                    len(view.effort) == len(joints) and \
+                    stream.learn(raw, field, len(joints)):
+                known[:] = [itf.epoch_id(stream.frame_id)]
+            callback(k, vals, itf.epoch_of(view), view)
+        return self.create_raw_subscription(JointState, topic, full, qos,
+                                            what, fast=fast)
 
     def on_reset(self):
         """Return to the initial state; return a message for the reply."""

@@ -111,16 +111,16 @@ class FeedbackNode(LoopNode):
         # Volatile: a restarted node acts only on live measurements, never
         # on a transient-local writer's history (r and u_ff are data keyed
         # by sample, so their history is welcome).
-        self.create_raw_subscription(JointState, 'joint_states',
-                                     self._on_measurement, INPUT_QOS,
-                                     'measurement')
+        self.create_values_subscription('joint_states',
+                                        self._on_measurement, INPUT_QOS,
+                                        'measurement')
         self.create_raw_subscription(JointTrajectory, 'reference',
                                      self._on_reference, DATA_QOS,
                                      'reference')
         if self.use_ff:
-            self.create_raw_subscription(JointState, 'feedforward_stamped',
-                                         self._on_feedforward, DATA_QOS,
-                                         'feedforward')
+            self.create_values_subscription('feedforward_stamped',
+                                            self._on_feedforward, DATA_QOS,
+                                            'feedforward', field='effort')
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
         self.r = {}
@@ -169,7 +169,7 @@ class FeedbackNode(LoopNode):
         except itf.InterfaceError as exc:
             self.reject('reference', exc)
             return
-        if not self._data(msg, 'reference', self.r):
+        if not self._data(itf.epoch_of(msg), 'reference', self.r):
             return
         if not self.plausible('reference', k0, states.shape[0]):
             return
@@ -194,14 +194,8 @@ class FeedbackNode(LoopNode):
         self._trim(self.r)
         self._try()
 
-    def _on_feedforward(self, msg):
-        try:
-            k, u = itf.unpack_joint_values(msg, self.joints, self.ts_ns,
-                                           'effort')
-        except itf.InterfaceError as exc:
-            self.reject('feedforward', exc)
-            return
-        if not self._data(msg, 'feedforward', self.u_ff):
+    def _on_feedforward(self, k, u, epoch, msg):
+        if not self._data(epoch, 'feedforward', self.u_ff):
             return
         if not self.plausible('feedforward', k):
             return
@@ -217,14 +211,8 @@ class FeedbackNode(LoopNode):
         self._trim(self.u_ff)
         self._try()
 
-    def _on_measurement(self, msg):
-        try:
-            k, y = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
-        except itf.InterfaceError as exc:
-            self.reject('measurement', exc)
-            return
-        epoch = itf.epoch_of(msg)
-        if self.new_epoch('measurement', msg):
+    def _on_measurement(self, k, y, epoch, msg):
+        if self.new_epoch_id('measurement', epoch):
             # The plant restarted or was reset: a new run.  K starts from
             # rest; inputs not of the new run are dropped (the old run's,
             # or a timer-mode writer's own epoch), the new run's are kept,
@@ -294,18 +282,18 @@ class FeedbackNode(LoopNode):
                                              self.stale)))
         return True
 
-    def _data(self, msg, what, buf):
+    def _data(self, epoch, what, buf):
         """
         Follow an input's epoch; return False to refuse the message.
 
         Refused: the rest of the plant's previous run.  The buffer is
         dropped when the input's writer starts a new epoch.
         """
-        if self.of_previous_run(what, msg):
+        if self.of_previous_run_id(what, epoch):
             return False
-        if self.new_epoch(what, msg):
+        if self.new_epoch_id(what, epoch):
             buf.clear()
-        self._data_epoch[what] = itf.epoch_of(msg)
+        self._data_epoch[what] = epoch
         return True
 
     @staticmethod

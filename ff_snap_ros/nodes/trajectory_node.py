@@ -260,9 +260,14 @@ class TrajectoryNode(LoopNode):
         # Volatile: a restarted node must not tick on the history of a
         # transient-local writer, only on live measurements.  In timer mode
         # the measurement only tells when the plant begins a new run.
-        self.create_raw_subscription(JointState, 'joint_states',
-                                     self._on_measurement, INPUT_QOS,
-                                     'measurement')
+        if self.sync == 'measurement':
+            self.create_values_subscription('joint_states',
+                                            self._on_measurement, INPUT_QOS,
+                                            'measurement')
+        else:
+            self.create_raw_subscription(JointState, 'joint_states',
+                                         self._follow_plant, INPUT_QOS,
+                                         'measurement')
         if self.sync != 'measurement':
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
         self.get_logger().info(
@@ -534,20 +539,12 @@ class TrajectoryNode(LoopNode):
             self.on_reset('the plant began a new run')
             self.run_epoch = itf.epoch_of(msg)
 
-    def _on_measurement(self, msg):
-        if self.sync != 'measurement':
-            self._follow_plant(msg)
-            return
-        try:
-            k, _ = itf.unpack_joint_values(msg, self.joints, self.ts_ns)
-        except itf.InterfaceError as exc:
-            self.reject('measurement', exc)
-            return
-        if self.new_epoch('measurement', msg):
+    def _on_measurement(self, k, _, epoch, msg):
+        if self.new_epoch_id('measurement', epoch):
             # The plant restarted or was reset: its new run gets a
             # reference from the start.
             self.on_reset('the plant began a new run')
-        self.run_epoch = itf.epoch_of(msg)
+        self.run_epoch = epoch
         if not self.plausible('measurement', k):
             return
         if self.last_tick is not None and k <= self.last_tick:
