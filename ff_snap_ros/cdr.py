@@ -55,6 +55,7 @@ __all__ = ['ClockView', 'DECODERS', 'JointStateStream', 'JointStateView',
            'decode_clock',
            'decode_joint_state', 'decode_joint_trajectory',
            'decode_multiarray', 'encode_clock', 'encode_joint_state',
+           'encode_joint_values', 'flat_multiarray_reader',
            'decoder_for', 'encode_joint_trajectory', 'encode_multiarray',
            'type_name']
 
@@ -475,6 +476,39 @@ def encode_joint_state(stamp_ns, frame_id, names, position=(), velocity=(),
     return bytes(out)
 
 
+#: The per-sample streams' templates: (frame_id, names, field, count) ->
+#: (the bytes between the stamp and the values, the bytes after them,
+#: the values' packer).
+_JV_TEMPLATE = {}
+
+
+def encode_joint_values(stamp_ns, frame_id, names, field, values):
+    """
+    :func:`encode_joint_state` of one field of ``values``, the others empty.
+
+    The same bytes, from a template of the stream (its frame_id, names and
+    counts, written once by :func:`encode_joint_state`): only the stamp and
+    the values are written per message.
+    """
+    key = (frame_id, tuple(names), field, len(values))
+    tpl = _JV_TEMPLATE.get(key)
+    if tpl is None:
+        if not len(values):              # no values: nothing to align
+            return encode_joint_state(stamp_ns, frame_id, names)
+        data = encode_joint_state(0, frame_id, names,
+                                  **{field: [0.0] * len(values)})
+        stream = JointStateStream()
+        stream.learn(data, field, len(values))
+        tpl = (stream._mid, stream._tail,
+               struct.Struct('<%dd' % len(values)).pack)
+        if len(_JV_TEMPLATE) >= _PREFIXES:
+            _JV_TEMPLATE.clear()
+        _JV_TEMPLATE[key] = tpl
+    ns = int(stamp_ns)
+    return b''.join((_LE, _STAMP(ns // 1_000_000_000, ns % 1_000_000_000),
+                     tpl[0], tpl[2](*values), tpl[1]))
+
+
 def encode_multiarray(dims, data_offset, data):
     """
     Write a ``std_msgs/Float64MultiArray`` as CDR bytes (little endian).
@@ -490,6 +524,36 @@ def encode_multiarray(dims, data_offset, data):
     w.u32(data_offset)
     w.doubles(data)
     return w.done()
+
+
+def flat_multiarray_reader(count):
+    """
+    Return ``read(data)``: the values of a flat ``Float64MultiArray``, fast.
+
+    For a stream of ``count`` values with an empty layout (the forward
+    command controllers' layout, :func:`interfaces.pack_command`):
+    ``read`` returns the values (a tuple of finite floats) of bytes that
+    are exactly such a message in little-endian CDR (the padding
+    included), else None, and the caller takes the full path
+    (:func:`decode_multiarray`), which decides and says why.
+    """
+    if count < 1:
+        raise ValueError('a flat array reader needs count >= 1')
+    head = encode_multiarray((), 0, [0.0] * count)
+    off = len(head) - 8 * count
+    prefix = head[:off]
+    size = len(head)
+    values = struct.Struct('<%dd' % count).unpack_from
+
+    def read(data):
+        if len(data) != size or data[:off] != prefix:
+            return None
+        got = values(data, off)
+        for v in got:
+            if v - v != 0.0:                      # inf or nan
+                return None
+        return got
+    return read
 
 
 def encode_joint_trajectory(stamp_ns, frame_id, names, points):

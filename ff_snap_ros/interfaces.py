@@ -107,7 +107,8 @@ __all__ = [
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
     'unpack_fine',
     'unpack_joint_command', 'unpack_joint_values', 'unpack_reference',
-    'wire_clock', 'wire_command', 'wire_fine', 'wire_joint_values',
+    'command_reader', 'wire_clock', 'wire_command', 'wire_fine',
+    'wire_joint_values',
     'wire_reference',
 ]
 
@@ -801,11 +802,8 @@ def wire_joint_values(names, index, ts_ns, values, field='position',
     The same message, written directly (:mod:`ff_snap_ros.cdr`): what the
     loop publishes per sample, with no Python message built.
     """
-    fields = {field: values}
-    return cdr.encode_joint_state(index * ts_ns, epoch, names,
-                                  fields.get('position', ()),
-                                  fields.get('velocity', ()),
-                                  fields.get('effort', ()))
+    return cdr.encode_joint_values(index * ts_ns, epoch, names, field,
+                                   values)
 
 
 def unpack_joint_values(msg, names, ts_ns, field='position'):
@@ -834,6 +832,22 @@ def pack_command(values):
 def wire_command(values):
     """Return the CDR bytes of :func:`pack_command` (written directly)."""
     return cdr.encode_multiarray((), 0, values)
+
+
+def command_reader(joints):
+    """
+    Return ``read(data)``: an effort command's values from its bytes, fast.
+
+    ``read`` gives what :func:`unpack_command` gives (a fresh array of
+    ``joints`` finite values) for the bytes of a command of this layout,
+    and None for any other bytes: decode and validate those in full.
+    """
+    flat = cdr.flat_multiarray_reader(joints)
+
+    def read(data):
+        got = flat(data)
+        return None if got is None else np.array(got, dtype=float)
+    return read
 
 
 def wire_clock(ns):

@@ -30,7 +30,8 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, \
+    MultiArrayLayout
 
 
 def _text(rng):
@@ -220,6 +221,42 @@ def test_the_wire_packers_send_the_packed_messages():
     assert (got.clock.sec, got.clock.nanosec) == (12_345, 5)
 
 
+def test_the_per_sample_template_writes_rclpy_s_bytes():
+    """
+    encode_joint_values (one field from a stream's template) is exact.
+
+    Random streams (names of any length, frame_ids whose length moves the
+    alignment, 0-7 joints, each field, stamps of either sign, a stream
+    seen again after others) give the same JointState as rclpy reads it
+    (rclpy's own bytes hold uninitialised padding, so the
+    message read back is compared), and encode_joint_state's bytes.
+    """
+    rng = np.random.default_rng(5)
+    streams = []
+    for _ in range(40):
+        n = int(rng.integers(0, 8))
+        names = ['j' * int(rng.integers(1, 9)) + str(i) for i in range(n)]
+        frame = 'f' * int(rng.integers(0, 14))
+        streams.append((frame, names, str(rng.choice(
+            ['position', 'velocity', 'effort']))))
+    for i in range(400):
+        frame, names, field = streams[int(rng.integers(len(streams)))]
+        values = rng.normal(size=len(names)) * 10.0 ** rng.integers(-300,
+                                                                    300)
+        ns = int(rng.integers(-2 ** 60, 2 ** 60))    # sec within int32
+        m = JointState()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns,
+                                                            1_000_000_000)
+        m.header.frame_id = frame
+        m.name = names
+        setattr(m, field, values.tolist())
+        data = cdr.encode_joint_values(ns, frame, names, field,
+                                       values if i % 2 else values.tolist())
+        assert data == cdr.encode_joint_state(ns, frame, names,
+                                              **{field: values})
+        assert deserialize_message(data, JointState) == m
+
+
 def test_a_view_unpacks_like_its_message():
     """The unpacking and validation of interfaces take views unchanged."""
     from ff_snap_ros import interfaces as itf
@@ -335,3 +372,39 @@ def test_the_fine_grid_bytes_are_the_packed_message(layout, d):
         names, 9, 5_000_000, 1_250_000, values, layout, 'a1b2c3d4e5f6'),
         itf.FINE_TYPES[layout])
     assert got == want
+
+
+def test_the_command_reader_takes_exactly_the_flat_layout():
+    """
+    interfaces.command_reader: what unpack_command gives, or None.
+
+    None (the full path) for anything but a flat command of the reader's
+    length in little-endian CDR: another count, a layout, a data_offset,
+    non-finite values, big-endian bytes, truncated or padded bytes.
+    """
+    from ff_snap_ros import interfaces as itf
+    rng = np.random.default_rng(9)
+    for joints in (1, 2, 6, 16):
+        read = itf.command_reader(joints)
+        for _ in range(50):
+            u = rng.normal(size=joints) * 10.0 ** rng.integers(-300, 300)
+            got = read(itf.wire_command(u))
+            want = itf.unpack_command(deserialize_message(
+                itf.wire_command(u), Float64MultiArray), joints)
+            assert got.dtype == float
+            np.testing.assert_array_equal(got, want)
+        u = np.ones(joints)
+        good = itf.wire_command(u)
+        bad_values = np.array(u)
+        bad_values[-1] = np.nan
+        laid_out = serialize_message(Float64MultiArray(
+            layout=MultiArrayLayout(dim=[MultiArrayDimension(
+                label='x', size=joints, stride=joints)]), data=u.tolist()))
+        offset = cdr.encode_multiarray((), 1, u)
+        big = b'\x00\x00\x00\x00' + good[4:]
+        for data in (itf.wire_command(np.ones(joints + 1)),
+                     itf.wire_command(bad_values), laid_out, offset, big,
+                     good[:-1], good + bytes(4), b''):
+            assert read(data) is None
+    with pytest.raises(ValueError):
+        cdr.flat_multiarray_reader(0)

@@ -25,7 +25,8 @@ Topics (relative, remappable)
     ``output_fine`` (out, the fine-grid layout ``fine_layout``): the true
     y(t) on the fine grid, ``fine_batch`` periods a message (the last,
     shorter one when a run ends), for the logger.
-    ``/clock`` (out, rosgraph_msgs/Clock): in lockstep mode only.
+    ``/clock`` (out, rosgraph_msgs/Clock): in lockstep mode only, while it
+    has a subscriber.
 
 Lockstep mode (default, :class:`LockstepEngine`).  The simulator owns
 time.  For each sample k it publishes ``/clock = k Ts`` and y[k], then
@@ -213,10 +214,13 @@ class PlantSimulatorNode(LoopNode):
         if self.command_interface == 'topic_based':
             self._topic_based(p)
         else:
+            # A command of the flat layout is read where its values lie;
+            # any other bytes take the full path (decoded and validated).
+            read = itf.command_reader(len(self.joints))
             self.create_raw_subscription(
                 Float64MultiArray, 'effort_command', self._on_command,
                 DATA_QOS if p['command_transient_local'] else INPUT_QOS,
-                'command')
+                'command', fast=lambda data: self._on_flat_command(read(data)))
         self.create_service(Trigger, '~/start', self._on_start)
         self.fine_packer = self.fine_packer_for()
         self.steps = 0
@@ -315,12 +319,22 @@ class PlantSimulatorNode(LoopNode):
             out['commands_unset'] = self.commands_unset
         return out
 
+    def _on_flat_command(self, values):
+        """Take a command read on the fast path; False: take the full one."""
+        if values is None:
+            return False
+        self._take_command(values)
+        return True
+
     def _on_command(self, msg):
         try:
             u = itf.unpack_command(msg, len(self.joints))
         except itf.InterfaceError as exc:
             self.reject('command', '%s; keeping the last valid input' % exc)
             return
+        self._take_command(u)
+
+    def _take_command(self, u):
         if not self.within('command', u, 'max_effort'):
             return                   # the last valid input is kept
         self.engine.command(u)
@@ -446,7 +460,10 @@ class LockstepEngine:
         self.node.flush_fine()
 
     def _publish_sample(self):
-        self.pub_clock.publish(itf.wire_clock(self.k * self.node.ts_ns))
+        # Only while a node on sim time listens (the loop's own nodes do
+        # not): a publish without a reader costs as much as with one.
+        if self.pub_clock.get_subscription_count():
+            self.pub_clock.publish(itf.wire_clock(self.k * self.node.ts_ns))
         self.node.publish_y(self.k, self.node.plants.measure())
         self._t_y = time.perf_counter()
         self.waiting = True
