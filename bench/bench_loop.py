@@ -24,6 +24,10 @@ self-describing one (``JointTrajectory``, one period a message, the layout
 before 2026-12-15).  Speeds are simulated seconds per wall second
 (``rt_factor``); the ratios to the offline loop are what to compare across
 machines.  In one process the callbacks are timed by wrapping them.
+The targets of issue 14 are judged on ``--runs`` rounds (default 3) of
+the offline loop, the loop in one process and as processes, run back to
+back and not instrumented: the median of the rounds' ratios decides, and
+each loop's best round is reported as its speed.
 ``--json`` prints one JSON object instead of markdown (``--out PATH``
 also writes it there).
 """
@@ -34,6 +38,7 @@ import json
 import os
 import re
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -190,7 +195,6 @@ def floor(domain, samples=2000, raw=False):
 
 def ilc_trial(domain, layout, trials=3):
     """Median wall time of one ILC trial of the paper move over ROS [s]."""
-    import statistics
     from ff_snap_ros import tuner
     setup = experiment.paper_setup()
     theta = setup.theta()
@@ -209,7 +213,6 @@ def ilc_trial(domain, layout, trials=3):
 
 def offline_trial(trials=3):
     """Median wall time of one offline ILC trial of the paper move [s]."""
-    import statistics
     setup = experiment.paper_setup()
     theta = setup.theta()
     times = []
@@ -220,14 +223,38 @@ def offline_trial(trials=3):
     return statistics.median(times)
 
 
-def measure(setup, domain=150):
+def rounds(setup, runs, domain):
+    """
+    The targets' three loops, one after the other, ``runs`` times.
+
+    Each round measures the offline loop (best of 3), the ROS loop in one
+    process and as processes, back to back, so that each round's ratios
+    compare loops run within seconds of each other on a machine whose
+    speed drifts (by up to 2x within minutes on the shared machine of
+    2026-12-15).  Nothing is instrumented here.
+    """
+    out = []
+    for i in range(runs):
+        off = offline(setup)
+        one = run(setup, False, domain + 2 * i)['rt_factor']
+        many = run(setup, True, domain + 2 * i + 1)['rt_factor']
+        out.append(dict(offline_rt_factor=off, in_process_rt_factor=one,
+                        processes_rt_factor=many,
+                        in_process_over_offline=one / off,
+                        processes_over_offline=many / off))
+    return out
+
+
+def measure(setup, domain=150, runs=3):
     """Every configuration, side by side; return the JSON object."""
     res = dict(machine=machine(), samples=setup.samples,
                simulated_s=setup.samples * setup.ts, method='mr',
-               offline_rt_factor=offline(setup),
                floor_us_per_message=floor(domain + 20),
                floor_raw_us_per_message=floor(domain + 21, raw=True),
                layouts={})
+    res['rounds'] = rounds(setup, runs, domain + 30)
+    res['offline_rt_factor'] = max(r['offline_rt_factor']
+                                   for r in res['rounds'])
     instrument()
     for i, layout in enumerate(LAYOUTS):
         res['layouts'][layout] = dict(
@@ -246,15 +273,18 @@ def measure(setup, domain=150):
         **{'ros_in_process_%s' % layout: ilc_trial(domain + 10 + i, layout)
            for i, layout in enumerate(LAYOUTS)})
     new = res['layouts']['compact']
-    res['in_process_rt_factor'] = new['in_process']['rt_factor']
-    res['processes_rt_factor'] = new['processes']['rt_factor']
     res['breakdown_us_per_sample'] = new['in_process'][
         'breakdown_us_per_sample']
+    # The targets: each loop's best round, and the median of the rounds'
+    # own ratios (paired in time), which decides.
     for key, target in TARGETS.items():
-        got = res['%s_rt_factor' % key] / res['offline_rt_factor']
-        res['%s_over_offline' % key] = got
+        speeds = [r['%s_rt_factor' % key] for r in res['rounds']]
+        ratios = [r['%s_over_offline' % key] for r in res['rounds']]
+        res['%s_rt_factor' % key] = max(speeds)
+        res['%s_over_offline' % key] = statistics.median(ratios)
+        res['%s_over_offline_range' % key] = [min(ratios), max(ratios)]
         res['%s_target' % key] = target
-        res['%s_target_met' % key] = got >= target
+        res['%s_target_met' % key] = res['%s_over_offline' % key] >= target
     return res
 
 
@@ -289,21 +319,35 @@ def markdown(res):
     print(md_table(['configuration', 'sim s / wall s', 'wall per sample '
                     '[us]', 'median y -> u round trip [us]',
                     'speed / offline'], rows))
-    print('\nTargets (issue 14): in one process >= 1/10 of offline: %s '
-          '(1/%.1f); as processes >= 1/20: %s (1/%.1f).'
+    print('\n(One run each, the in-process ones with every callback timed;'
+          ' the targets are judged on the rounds below.)\n')
+    rows = [[str(i + 1), '%.1f' % r['offline_rt_factor'],
+             '%.2f' % r['in_process_rt_factor'],
+             '1/%.1f' % (1 / r['in_process_over_offline']),
+             '%.2f' % r['processes_rt_factor'],
+             '1/%.1f' % (1 / r['processes_over_offline'])]
+            for i, r in enumerate(res['rounds'])]
+    print(md_table(['round', 'offline', 'one process', '/ offline',
+                    'processes', '/ offline'], rows))
+    lo, hi = res['in_process_over_offline_range']
+    plo, phi = res['processes_over_offline_range']
+    print('\nTargets (issue 14), the median of the rounds\' ratios: in one '
+          'process >= 1/10 of offline: %s (1/%.1f; rounds 1/%.1f-1/%.1f); '
+          'as processes >= 1/20: %s (1/%.1f; rounds 1/%.1f-1/%.1f).'
           % ('met' if res['in_process_target_met'] else 'NOT met',
-             1 / res['in_process_over_offline'],
+             1 / res['in_process_over_offline'], 1 / hi, 1 / lo,
              'met' if res['processes_target_met'] else 'NOT met',
-             1 / res['processes_over_offline']))
+             1 / res['processes_over_offline'], 1 / phi, 1 / plo))
     print('\nThe rclpy floor here: one JointState delivered between two nodes'
           ' in one process costs %.0f us as a message, %.0f us as bytes '
           '(raw subscriptions, as the loop sends its per-sample messages; '
           'publish, DDS, take, callback; a bare ping-pong).  Per sample the '
-          'loop delivers y[k] 4 times, u_ff[k] twice, u[k] and its stamped '
-          'twin once each, and half a batched message (reference, fine '
-          'grids): 8.5 deliveries, %.0f us at the bytes price.'
+          'loop delivers y[k] 3 times, u_ff[k] twice, u[k] and its stamped '
+          'twin once each, and 5/8 of a batched message (reference to 2 '
+          'readers, reference_fine to 1, output_fine to 2): 7.6 '
+          'deliveries, %.0f us at the bytes price.'
           % (res['floor_us_per_message'], res['floor_raw_us_per_message'],
-             8.5 * res['floor_raw_us_per_message']))
+             7.6 * res['floor_raw_us_per_message']))
     t = res['ilc_trial_s']
     print('\nOne ILC trial of the paper move (%d samples; the run, its bag,'
           ' NPZ and summary): offline %.2f s; over ROS in one process %s.'
@@ -332,9 +376,12 @@ def main(argv=None):
     p.add_argument('--out', help='also write the JSON object here')
     p.add_argument('--repeat', type=int, default=5,
                    help='repeats of the paper move (default 5)')
+    p.add_argument('--runs', type=int, default=3, choices=range(1, 21),
+                   metavar='1..20',
+                   help='rounds of the targets\' loops (default 3)')
     args = p.parse_args(argv)
     setup = experiment.paper_setup(move=dict(repeat=args.repeat))
-    res = measure(setup)
+    res = measure(setup, runs=args.runs)
     if args.out:
         with open(args.out, 'w') as f:
             json.dump(res, f, indent=1)
