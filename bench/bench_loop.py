@@ -225,7 +225,7 @@ def offline_trial(trials=3):
 
 def rounds(setup, runs, domain):
     """
-    The targets' three loops, one after the other, ``runs`` times.
+    Measure the targets' three loops one after the other, ``runs`` times.
 
     Each round measures the offline loop (best of 3), the ROS loop in one
     process and as processes, back to back, so that each round's ratios

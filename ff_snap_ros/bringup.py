@@ -635,7 +635,7 @@ class Bringup:
         return {t: tuple(v) for t, v in graph.items()}
 
     def _progress_topic(self):
-        """The plant's compact ``output_fine`` (resolved), or None."""
+        """Return the plant's compact ``output_fine`` (resolved), or None."""
         for cfg in self.configs:
             if cfg.exe == 'plant_simulator_node' and \
                     cfg.all_params()['fine_layout'] == 'compact':
