@@ -342,12 +342,11 @@ def markdown(res):
           ' in one process costs %.0f us as a message, %.0f us as bytes '
           '(raw subscriptions, as the loop sends its per-sample messages; '
           'publish, DDS, take, callback; a bare ping-pong).  Per sample the '
-          'loop delivers y[k] 3 times, u_ff[k] twice, u[k] and its stamped '
-          'twin once each, and 5/8 of a batched message (reference to 2 '
-          'readers, reference_fine to 1, output_fine to 2): 7.6 '
-          'deliveries, %.0f us at the bytes price.'
+          'loop delivers y[k] 4 times, u_ff[k] twice, u[k] and its stamped '
+          'twin once each, and half a batched message (reference, fine '
+          'grids): 8.5 deliveries, %.0f us at the bytes price.'
           % (res['floor_us_per_message'], res['floor_raw_us_per_message'],
-             7.6 * res['floor_raw_us_per_message']))
+             8.5 * res['floor_raw_us_per_message']))
     t = res['ilc_trial_s']
     print('\nOne ILC trial of the paper move (%d samples; the run, its bag,'
           ' NPZ and summary): offline %.2f s; over ROS in one process %s.'

@@ -44,14 +44,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from ff_snap_ros import cdr, records
+from ff_snap_ros import records
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
-from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
+from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
                                       matched_endpoints, spin_until,
                                       spin_while)
@@ -333,38 +332,20 @@ class _Watcher(Node):
     """
     Bringup's own node: graph queries, service calls, progress.
 
-    Progress is counted in the plant's periods, taken as bytes (a raw
-    subscription: no message is built for it).  With the compact fine
-    layout they are counted on ``output_fine`` (``fine_topic``), which
-    carries ``fine_batch`` periods a message and the rest when a run ends:
-    an eighth of the messages the measurement would cost the plant's
-    writer at the default batch.  Otherwise (the self-describing layout,
-    or no plant of ours) on ``joint_states``: one measurement per sample.
+    Progress is counted on the light ``joint_states`` topic: one
+    measurement per sample, taken as bytes (a raw subscription) since
+    only their number matters: no message is built for it.
     """
 
-    def __init__(self, fine_topic=None, **kwargs):
+    def __init__(self, **kwargs):
         super().__init__('ff_snap_ros_bringup', **kwargs)
         self.periods = 0
         self.target = None           # (periods, future) of Bringup.run
-        if fine_topic is not None:
-            self.create_subscription(Float64MultiArray, fine_topic,
-                                     self._on_fine, DATA_QOS, raw=True)
-        else:
-            self.create_subscription(JointState, 'joint_states', self._on_y,
-                                     DATA_QOS, raw=True)
-
-    def _on_fine(self, data):
-        try:
-            dims = cdr.decode_multiarray(data).layout.dim
-        except InterfaceError:
-            return                   # not the plant's: the logger says so
-        self._count(dims[0].size if dims else 0)
+        self.create_subscription(JointState, 'joint_states', self._on_y,
+                                 DATA_QOS, raw=True)
 
     def _on_y(self, msg):
-        self._count(1)
-
-    def _count(self, periods):
-        self.periods += periods
+        self.periods += 1
         if self.target is not None and self.periods >= self.target[0]:
             if not self.target[1].done():
                 self.target[1].set_result(self.periods)
@@ -455,8 +436,7 @@ class Bringup:
         args = ['--ros-args']
         for a, b in self.remaps.items():
             args += ['-r', '%s:=%s' % (a, b)]
-        self.watcher = _Watcher(fine_topic=self._progress_topic(),
-                                context=self.context, cli_args=args)
+        self.watcher = _Watcher(context=self.context, cli_args=args)
         self.executor.add_node(self.watcher)
         if self.processes:
             self._start_processes()
@@ -629,18 +609,10 @@ class Bringup:
                     count = graph.setdefault(
                         self._resolved(t, cfg.remaps), [0, 0])
                     count[side] += 1
-        # The bringup's own watcher reads the plant's progress.
-        graph.setdefault(self._progress_topic() or self._resolved(
-            'joint_states', self.remaps), [0, 0])[1] += 1
+        # The bringup's own watcher reads the measurement.
+        graph.setdefault(self._resolved('joint_states', self.remaps),
+                         [0, 0])[1] += 1
         return {t: tuple(v) for t, v in graph.items()}
-
-    def _progress_topic(self):
-        """Return the plant's compact ``output_fine`` (resolved), or None."""
-        for cfg in self.configs:
-            if cfg.exe == 'plant_simulator_node' and \
-                    cfg.all_params()['fine_layout'] == 'compact':
-                return self._resolved('output_fine', cfg.remaps)
-        return None
 
     def _services(self):
         out = []
@@ -716,11 +688,7 @@ class Bringup:
 
     def run(self, samples, timeout=600.0, progress=None):
         """
-        Start the plant and spin until it has done ``samples`` periods.
-
-        Periods are counted as :class:`_Watcher` says: its fine grids when
-        they are compact (the last of a run comes when the run ends), else
-        its measurements.
+        Start the plant and spin until ``samples`` samples are measured.
 
         Returns the wall time of the run [s].
         """

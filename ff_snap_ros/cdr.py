@@ -55,7 +55,9 @@ __all__ = ['ClockView', 'DECODERS', 'JointStateStream', 'JointStateView',
            'decode_clock',
            'decode_joint_state', 'decode_joint_trajectory',
            'decode_multiarray', 'encode_clock', 'encode_joint_state',
-           'encode_joint_values', 'flat_multiarray_reader',
+           'encode_flat_multiarray', 'encode_joint_values',
+           'encode_uniform_trajectory',
+           'flat_multiarray_reader',
            'decoder_for', 'encode_joint_trajectory', 'encode_multiarray',
            'type_name']
 
@@ -137,15 +139,35 @@ class PointView:
 
 
 class JointTrajectoryView:
-    """A decoded ``trajectory_msgs/JointTrajectory``."""
+    """
+    A decoded ``trajectory_msgs/JointTrajectory``.
 
-    __slots__ = ('header', 'joint_names', 'points', 'raw')
+    ``arrays``, when the points are uniform (every point has J positions,
+    velocities and accelerations and 2J efforts, J >= 1: the loop's
+    reference), holds them as arrays read in one go: ``(positions (P, J),
+    velocities, accelerations, effort (P, 2J), time_from_start_ns (P,))``;
+    ``points`` is then built from them only if asked for.  None otherwise.
+    """
 
-    def __init__(self, header, joint_names, points, raw=None):
+    __slots__ = ('header', 'joint_names', '_points', 'raw', 'arrays')
+
+    def __init__(self, header, joint_names, points, raw=None, arrays=None):
         self.header = header
         self.joint_names = joint_names
-        self.points = points
+        self._points = points
         self.raw = raw          # the bytes it was read from
+        self.arrays = arrays
+
+    @property
+    def points(self):
+        """Return the PointViews, built from ``arrays`` when first asked."""
+        if self._points is None:
+            pos, vel, acc, eff, t_ns = self.arrays
+            self._points = [
+                PointView(pos[p], vel[p], acc[p], eff[p],
+                          _Stamp(*divmod(int(t), 1_000_000_000)))
+                for p, t in enumerate(t_ns)]
+        return self._points
 
 
 class ClockView:
@@ -378,9 +400,49 @@ def decode_joint_trajectory(data):
     header = _Header(r.stamp(), r.string())
     names = r.strings()
     # A point is at least four counts and a duration: 24 bytes.
+    count = r.count(24)
+    if r.order == '<':
+        arrays = _uniform_points(r.buf, r.pos, r.end, count)
+        if arrays is not None:
+            return JointTrajectoryView(header, names, None, data, arrays)
     points = [PointView(r.doubles(), r.doubles(), r.doubles(), r.doubles(),
-                        r.stamp()) for _ in range(r.count(24))]
+                        r.stamp()) for _ in range(count)]
     return JointTrajectoryView(header, names, points, data)
+
+
+def _uniform_points(buf, pos, end, count):
+    """
+    Read ``count`` uniform points starting at ``pos`` at once, or None.
+
+    Uniform: every point has J >= 1 positions, velocities and
+    accelerations and 2J efforts (little endian).  After the first
+    count, every field starts 8-aligned, so the points are records of
+    5J + 5 words: [count, pad] J values, three times, [count, pad] 2J
+    values, [sec, nanosec].  The first count sits in the first or the
+    second half of the first word, as ``pos`` is 8-aligned or not (a
+    sequence's padding is skipped, whatever its bytes).  Anything else
+    returns None, and the caller reads the points one by one.
+    """
+    if count < 1 or pos + 4 > end:
+        return None
+    j = _U32['<'](buf, pos)[0]
+    words = 5 * j + 5
+    base = pos - (pos & 7)
+    if j < 1 or base + 8 * words * count > end:
+        return None
+    u = np.frombuffer(buf, dtype='<u4', count=2 * words * count,
+                      offset=base).reshape(count, 2 * words)
+    counts = u[:, (0, 2 * j + 2, 4 * j + 4, 6 * j + 6)]      # a copy
+    if pos & 7:                          # the first count: second half
+        counts[0, 0] = u[0, 1]
+    if (counts != (j, j, j, 2 * j)).any():
+        return None
+    f = np.frombuffer(buf, dtype='<f8', count=words * count,
+                      offset=base).reshape(count, words)
+    t = u[:, 2 * (5 * j + 4):].astype(np.int64)
+    sec = t[:, 0] - ((t[:, 0] >> 31) << 32)            # int32
+    return (f[:, 1:j + 1], f[:, j + 2:2 * j + 2], f[:, 2 * j + 3:3 * j + 3],
+            f[:, 3 * j + 4:5 * j + 4], sec * 1_000_000_000 + t[:, 1])
 
 
 def decode_clock(data):
@@ -526,6 +588,27 @@ def encode_multiarray(dims, data_offset, data):
     return w.done()
 
 
+_FLAT = {}
+
+
+def encode_flat_multiarray(values):
+    """
+    :func:`encode_multiarray` with an empty layout: the same bytes, fast.
+
+    The bytes before the values depend only on their count (written once
+    per count by :func:`encode_multiarray`); the values are packed after.
+    """
+    n = len(values)
+    tpl = _FLAT.get(n)
+    if tpl is None:
+        if len(_FLAT) >= _PREFIXES:
+            _FLAT.clear()
+        head = encode_multiarray((), 0, [0.0] * n)
+        tpl = _FLAT[n] = (head[:len(head) - 8 * n],
+                          struct.Struct('<%dd' % n).pack)
+    return tpl[0] + tpl[1](*values)
+
+
 def flat_multiarray_reader(count):
     """
     Return ``read(data)``: the values of a flat ``Float64MultiArray``, fast.
@@ -574,6 +657,48 @@ def encode_joint_trajectory(stamp_ns, frame_id, names, points):
         w.doubles(accelerations)
         w.doubles(effort)
         w.stamp(t_ns)
+    return w.done()
+
+
+def encode_uniform_trajectory(stamp_ns, frame_id, names, positions,
+                              velocities, accelerations, effort, times_ns):
+    """
+    :func:`encode_joint_trajectory` of uniform points, written at once.
+
+    ``positions``, ``velocities``, ``accelerations``: (P, J), J >= 1;
+    ``effort``: (P, 2J); ``times_ns``: (P,) time_from_start.  The same
+    bytes, from one record array (the layout :func:`_uniform_points`
+    reads) instead of a write per field.
+    """
+    pos = np.asarray(positions, dtype=float)
+    count, j = pos.shape
+    if not count or not j:
+        raise ValueError('uniform points need P >= 1 and J >= 1')
+    w = _Writer()
+    w.stamp(stamp_ns)
+    w.string(frame_id)
+    w.strings(names)
+    w.u32(count)
+    at = len(w.out) - 4                  # the points' start, 4-aligned
+    words = 5 * j + 5
+    rec = np.zeros((count, words), dtype='<f8')
+    u = rec.view('<u4')
+    first = (at & 7) >> 2
+    u[:, 0] = j
+    if first:                            # the first count, then no pad
+        u[0, :2] = (0, j)
+    u[:, 2 * (j + 1)] = j
+    u[:, 2 * (2 * j + 2)] = j
+    u[:, 2 * (3 * j + 3)] = 2 * j
+    rec[:, 1:j + 1] = pos
+    rec[:, j + 2:2 * j + 2] = velocities
+    rec[:, 2 * j + 3:3 * j + 3] = accelerations
+    rec[:, 3 * j + 4:5 * j + 4] = effort
+    t = np.asarray(times_ns, dtype=np.int64)
+    u[:, 2 * (5 * j + 4)] = (t // 1_000_000_000).astype('<i4').view('<u4')
+    u[:, 2 * (5 * j + 4) + 1] = t % 1_000_000_000
+    body = rec.tobytes()
+    w.out += body[4:] if first else body
     return w.done()
 
 

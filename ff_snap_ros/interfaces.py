@@ -257,10 +257,11 @@ def wire_reference(names, first_index, ts_ns, states, epoch=''):
     point objects built.
     """
     states = np.asarray(states, dtype=float)
-    pts = [(s[:, 0], s[:, 1], s[:, 2], s[:, 3:5].T, p * ts_ns)
-           for p, s in enumerate(states)]
-    return cdr.encode_joint_trajectory(first_index * ts_ns, epoch, names,
-                                       pts)
+    return cdr.encode_uniform_trajectory(
+        first_index * ts_ns, epoch, names, states[:, :, 0], states[:, :, 1],
+        states[:, :, 2], np.concatenate([states[:, :, 3], states[:, :, 4]],
+                                        axis=1),
+        np.arange(len(states)) * ts_ns)
 
 
 def unpack_reference(msg, names, ts_ns):
@@ -282,6 +283,19 @@ def unpack_reference(msg, names, ts_ns):
     perm = name_permutation(msg.joint_names, names)
     j = len(names)
     k0 = index_of(stamp_ns(msg.header.stamp), ts_ns)
+    arrays = getattr(msg, 'arrays', None)
+    if arrays is not None and arrays[0].shape[1] == j and np.array_equal(
+            arrays[4], np.arange(len(arrays[4])) * ts_ns):
+        # Read at once (cdr): the same checks and values as point by point.
+        pos, vel, acc, eff, _ = arrays
+        out = np.empty((len(pos), j, STATE_WIDTH))
+        out[:, :, 0] = pos
+        out[:, :, 1] = vel
+        out[:, :, 2] = acc
+        out[:, :, 3] = eff[:, :j]
+        out[:, :, 4] = eff[:, j:]
+        _finite(out, 'reference')
+        return k0, (out if perm is None else out[:, perm, :])
     if not msg.points:
         raise InterfaceError('reference message has no points')
     out = np.empty((len(msg.points), j, STATE_WIDTH))
@@ -831,7 +845,7 @@ def pack_command(values):
 
 def wire_command(values):
     """Return the CDR bytes of :func:`pack_command` (written directly)."""
-    return cdr.encode_multiarray((), 0, values)
+    return cdr.encode_flat_multiarray(values)
 
 
 def command_reader(joints):

@@ -327,6 +327,106 @@ def test_joint_trajectory_both_ways():
             pass
 
 
+def _trajectory(rng, j, p, uniform=True):
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    m = JointTrajectory()
+    m.header.stamp.sec = int(rng.integers(-2 ** 31, 2 ** 31))
+    m.header.stamp.nanosec = int(rng.integers(0, 10 ** 9))
+    m.header.frame_id = 'f' * int(rng.integers(0, 14))   # moves alignment
+    m.joint_names = ['n' * int(rng.integers(1, 6)) for _ in range(j)]
+    for _ in range(p):
+        pt = JointTrajectoryPoint()
+        pt.positions = rng.normal(size=j).tolist()
+        pt.velocities = rng.normal(size=j).tolist()
+        pt.accelerations = rng.normal(size=j).tolist()
+        pt.effort = rng.normal(size=2 * j).tolist()
+        pt.time_from_start.sec = int(rng.integers(-2 ** 31, 2 ** 31))
+        pt.time_from_start.nanosec = int(rng.integers(0, 2 ** 32))
+        m.points.append(pt)
+    if not uniform:          # one field of one point of another length
+        pt = m.points[int(rng.integers(p))]
+        field = str(rng.choice(['positions', 'velocities', 'accelerations',
+                                'effort']))
+        n = len(getattr(pt, field))
+        setattr(pt, field, rng.normal(size=int(rng.choice(
+            [x for x in range(0, 2 * j + 3) if x != n]))).tolist())
+    return m
+
+
+def test_uniform_points_are_read_and_written_at_once_exactly():
+    """
+    The reference's points as one record array: the same as point by point.
+
+    Uniform trajectories (every point J, J, J, 2J values; J 1-7, 1-20
+    points, frame_ids that move the points' alignment, times of any sign
+    and nanoseconds beyond 1e9) from rclpy's serializer are read at once
+    (``arrays``) with the values rclpy reads; their ``points`` are built
+    to match.  One odd field anywhere makes the reader go point by point,
+    with the same result.  encode_uniform_trajectory writes
+    encode_joint_trajectory's bytes.  unpack_reference gives the same on
+    both paths, and the same error where a time is off the grid.
+    """
+    from ff_snap_ros import interfaces as itf
+    from trajectory_msgs.msg import JointTrajectory
+    rng = np.random.default_rng(23)
+
+    def check(v, m):
+        assert len(v.points) == len(m.points)
+        for a, b in zip(v.points, m.points):
+            for f in ('positions', 'velocities', 'accelerations', 'effort'):
+                assert np.array_equal(getattr(a, f), getattr(b, f)), f
+            assert itf.duration_ns(a.time_from_start) == itf.duration_ns(
+                b.time_from_start)
+    for _ in range(200):
+        j, p = int(rng.integers(1, 8)), int(rng.integers(1, 21))
+        m = _trajectory(rng, j, p)
+        v = cdr.decode_joint_trajectory(serialize_message(m))
+        assert v.arrays is not None
+        check(v, m)
+        ours = cdr.encode_uniform_trajectory(
+            itf.stamp_ns(m.header.stamp), m.header.frame_id, m.joint_names,
+            [pt.positions for pt in m.points],
+            [pt.velocities for pt in m.points],
+            [pt.accelerations for pt in m.points],
+            [pt.effort for pt in m.points],
+            [itf.duration_ns(pt.time_from_start) for pt in m.points])
+        want = deserialize_message(ours, JointTrajectory)
+        assert itf.stamp_ns(want.header.stamp) == itf.stamp_ns(
+            m.header.stamp)
+        check(cdr.decode_joint_trajectory(ours), want)
+        assert ours == cdr.encode_joint_trajectory(
+            itf.stamp_ns(m.header.stamp), m.header.frame_id, m.joint_names,
+            [(pt.positions, pt.velocities, pt.accelerations, pt.effort,
+              itf.duration_ns(pt.time_from_start)) for pt in m.points])
+        odd = _trajectory(rng, j, p, uniform=False)
+        v = cdr.decode_joint_trajectory(serialize_message(odd))
+        assert v.arrays is None
+        check(v, odd)
+    for j, p in ((1, 9), (6, 16), (2, 2)):
+        states = rng.normal(size=(p, j, 5))
+        names = ['j%d' % i for i in range(j)]
+        data = itf.wire_reference(names, 40, 5_000_000, states, 'ab' * 6)
+        fast = cdr.decode_joint_trajectory(data)
+        slow = cdr.decode_joint_trajectory(data)
+        slow.points                                     # built, then:
+        slow.arrays = None                              # point by point
+        for order in (names, names[::-1]):
+            a = itf.unpack_reference(fast, order, 5_000_000)
+            b = itf.unpack_reference(slow, order, 5_000_000)
+            assert a[0] == b[0] == 40 and np.array_equal(a[1], b[1])
+        for bad in (5_000_001, 2_500_000):              # times off the grid
+            msgs = []
+            for v in (fast, slow):
+                with pytest.raises(InterfaceError) as err:
+                    itf.unpack_reference(v, names, bad)
+                msgs.append(str(err.value))
+            assert msgs[0] == msgs[1]
+    with pytest.raises(ValueError):
+        cdr.encode_uniform_trajectory(0, '', [], np.zeros((1, 0)),
+                                      np.zeros((1, 0)), np.zeros((1, 0)),
+                                      np.zeros((1, 0)), [0])
+
+
 @pytest.mark.parametrize('field', ['position', 'effort'])
 def test_a_stream_reads_only_its_learnt_layout(field):
     """
@@ -408,3 +508,7 @@ def test_the_command_reader_takes_exactly_the_flat_layout():
             assert read(data) is None
     with pytest.raises(ValueError):
         cdr.flat_multiarray_reader(0)
+    for n in list(range(0, 20)) * 3:         # the writer: the same bytes
+        u = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300)
+        assert cdr.encode_flat_multiarray(u) == cdr.encode_multiarray(
+            (), 0, u) == cdr.encode_flat_multiarray(u.tolist())

@@ -149,8 +149,7 @@ def test_expected_graph_from_the_node_endpoints():
     b = bringup.Bringup(bringup.node_configs(setup, 'mr'),
                         remaps={'effort_command': '/cmd'})
     graph = b._expected_graph()
-    assert graph['/joint_states'] == (1, 3)   # feedback, traj, logger
-    assert graph['/output_fine'] == (1, 2)    # logger, us (the progress)
+    assert graph['/joint_states'] == (1, 4)   # feedback, traj, logger, us
     assert graph['/cmd'] == (1, 1)
     assert graph['/reference'] == (1, 2)
     assert graph['/feedforward_stamped'] == (1, 2)
@@ -162,11 +161,6 @@ def test_expected_graph_from_the_node_endpoints():
             for c in bringup.node_configs(setup, 'mr')]
     graph = bringup.Bringup(cfgs)._expected_graph()
     assert graph['/jtc/joint_trajectory'] == (1, 0)   # a writer, no reader
-    # The self-describing fine layout: progress on the measurement.
-    graph = bringup.Bringup(bringup.node_configs(
-        setup, 'mr', fine_layout='trajectory', fine_batch=1,
-        reference_batch=1))._expected_graph()
-    assert graph['/joint_states'] == (1, 4) and graph['/output_fine'] == (1, 1)
 
 
 def test_process_prefix_and_environment_per_node(monkeypatch, tmp_path):

@@ -87,10 +87,9 @@ def test_kill_and_restart_a_node_mid_run(victim, domain_id, tmp_path):
         b.spin_until(lambda: False, 1.5)
         extra = ()
         if victim == 'plant_simulator_node':
-            # A new run, by itself, once the loop's three readers have
-            # matched the new process (the bringup counts the plant's
-            # fine grids, a transient-local topic: it misses none).
-            extra = ('-p', 'autostart:=true', '-p', 'autostart_readers:=3')
+            # A new run, by itself, once the loop's three readers and
+            # the bringup's have matched the new process.
+            extra = ('-p', 'autostart:=true', '-p', 'autostart_readers:=4')
         b.restart(victim, extra)
         if victim == 'plant_simulator_node':
             # The restarted plant runs SAMPLES anew; every node follows,
