@@ -135,7 +135,8 @@ PARAMETERS = ParameterTable(
     Param('samples', 0, 'Run length [samples] (0: forever).', low=0,
           high=2 ** 31 - 1),
     Param('autostart', True, 'Start when effort_command has a publisher '
-          'and joint_states at least autostart_readers matched readers, '
+          "matched to the plant's reader and joint_states at least "
+          'autostart_readers matched readers, '
           'once no new one has matched for 1 s.'),
     Param('autostart_readers', 1, 'Readers of joint_states autostart waits'
           ' for (the loop has 3: trajectory, feedback, logger).', low=1,
@@ -211,13 +212,14 @@ class PlantSimulatorNode(LoopNode):
         self.pub_fine = self.create_publisher(self.fine_type, 'output_fine',
                                               DATA_QOS)
         self.pub_hw = None
+        self.command_sub = None
         if self.command_interface == 'topic_based':
             self._topic_based(p)
         else:
             # A command of the flat layout is read where its values lie;
             # any other bytes take the full path (decoded and validated).
             read = itf.command_reader(len(self.joints))
-            self.create_raw_subscription(
+            self.command_sub = self.create_raw_subscription(
                 Float64MultiArray, 'effort_command', self._on_command,
                 DATA_QOS if p['command_transient_local'] else INPUT_QOS,
                 'command', fast=lambda data: self._on_flat_command(read(data)))
@@ -419,8 +421,11 @@ class LockstepEngine:
             # measurement triggers are volatile).
             self._auto_readers, self._auto_since = readers, now
             return
-        if node.count_publishers(node.resolve_topic_name(
-                'effort_command')) > 0 and \
+        # A writer of effort_command matched to our reader, not only on
+        # the graph: a command sent before the match is lost (volatile),
+        # and the plant would wait input_timeout for each such sample.
+        sub = node.command_sub
+        if sub is not None and sub.get_publisher_count() > 0 and \
                 readers >= node.params['autostart_readers'] and \
                 now - self._auto_since >= AUTOSTART_SETTLE:
             node.destroy_timer(self._auto)
