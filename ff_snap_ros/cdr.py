@@ -149,24 +149,28 @@ class JointTrajectoryView:
     ``points`` is then built from them only if asked for.  None otherwise.
     """
 
-    __slots__ = ('header', 'joint_names', '_points', 'raw', 'arrays')
+    __slots__ = ('header', 'joint_names', '_points', 'raw', 'arrays',
+                 '_stamps')
 
-    def __init__(self, header, joint_names, points, raw=None, arrays=None):
+    def __init__(self, header, joint_names, points, raw=None, arrays=None,
+                 stamps=None):
         self.header = header
         self.joint_names = joint_names
         self._points = points
         self.raw = raw          # the bytes it was read from
         self.arrays = arrays
+        self._stamps = stamps   # with arrays: (sec, nanosec) as written
 
     @property
     def points(self):
         """Return the PointViews, built from ``arrays`` when first asked."""
         if self._points is None:
-            pos, vel, acc, eff, t_ns = self.arrays
+            pos, vel, acc, eff, _ = self.arrays
+            sec, nsec = self._stamps
             self._points = [
                 PointView(pos[p], vel[p], acc[p], eff[p],
-                          _Stamp(*divmod(int(t), 1_000_000_000)))
-                for p, t in enumerate(t_ns)]
+                          _Stamp(int(sec[p]), int(nsec[p])))
+                for p in range(len(pos))]
         return self._points
 
 
@@ -402,9 +406,10 @@ def decode_joint_trajectory(data):
     # A point is at least four counts and a duration: 24 bytes.
     count = r.count(24)
     if r.order == '<':
-        arrays = _uniform_points(r.buf, r.pos, r.end, count)
-        if arrays is not None:
-            return JointTrajectoryView(header, names, None, data, arrays)
+        got = _uniform_points(r.buf, r.pos, r.end, count)
+        if got is not None:
+            return JointTrajectoryView(header, names, None, data, got[:5],
+                                       got[5:])
     points = [PointView(r.doubles(), r.doubles(), r.doubles(), r.doubles(),
                         r.stamp()) for _ in range(count)]
     return JointTrajectoryView(header, names, points, data)
@@ -413,6 +418,9 @@ def decode_joint_trajectory(data):
 def _uniform_points(buf, pos, end, count):
     """
     Read ``count`` uniform points starting at ``pos`` at once, or None.
+
+    Returns ``(positions, velocities, accelerations, effort,
+    time_from_start_ns, sec, nanosec)``, the last two as written.
 
     Uniform: every point has J >= 1 positions, velocities and
     accelerations and 2J efforts (little endian).  After the first
@@ -442,7 +450,8 @@ def _uniform_points(buf, pos, end, count):
     t = u[:, 2 * (5 * j + 4):].astype(np.int64)
     sec = t[:, 0] - ((t[:, 0] >> 31) << 32)            # int32
     return (f[:, 1:j + 1], f[:, j + 2:2 * j + 2], f[:, 2 * j + 3:3 * j + 3],
-            f[:, 3 * j + 4:5 * j + 4], sec * 1_000_000_000 + t[:, 1])
+            f[:, 3 * j + 4:5 * j + 4], sec * 1_000_000_000 + t[:, 1], sec,
+            t[:, 1])
 
 
 def decode_clock(data):

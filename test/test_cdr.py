@@ -375,8 +375,8 @@ def test_uniform_points_are_read_and_written_at_once_exactly():
         for a, b in zip(v.points, m.points):
             for f in ('positions', 'velocities', 'accelerations', 'effort'):
                 assert np.array_equal(getattr(a, f), getattr(b, f)), f
-            assert itf.duration_ns(a.time_from_start) == itf.duration_ns(
-                b.time_from_start)
+            assert (a.time_from_start.sec, a.time_from_start.nanosec) == (
+                b.time_from_start.sec, b.time_from_start.nanosec)
     for _ in range(200):
         j, p = int(rng.integers(1, 8)), int(rng.integers(1, 21))
         m = _trajectory(rng, j, p)
