@@ -383,11 +383,18 @@ class JointStateStream:
                 data[self._end:] != self._tail or data[:4] != _LE:
             return None
         values = self._values(data, self._off)
-        for v in values:
-            if v - v != 0.0:                      # inf or nan
-                return None
+        if not _all_finite(values):
+            return None
         sec, nsec = _STAMP_LE(data, 4)
         return sec * 1_000_000_000 + nsec, values
+
+
+def _all_finite(values):
+    """Whether every float of a (short) tuple is finite (no numpy call)."""
+    for v in values:
+        if v - v != 0.0:                          # inf or nan
+            return False
+    return True
 
 
 def decode_multiarray(data):
@@ -434,24 +441,39 @@ def _uniform_points(buf, pos, end, count):
     if count < 1 or pos + 4 > end:
         return None
     j = _U32['<'](buf, pos)[0]
-    words = 5 * j + 5
+    if j < 1:
+        return None
+    words, fields, time = _point_record(j)
     base = pos - (pos & 7)
-    if j < 1 or base + 8 * words * count > end:
+    if base + 8 * words * count > end:
         return None
     u = np.frombuffer(buf, dtype='<u4', count=2 * words * count,
                       offset=base).reshape(count, 2 * words)
-    counts = u[:, (0, 2 * j + 2, 4 * j + 4, 6 * j + 6)]      # a copy
+    counts = u[:, [2 * w for w, _ in fields]]               # a copy
     if pos & 7:                          # the first count: second half
         counts[0, 0] = u[0, 1]
-    if (counts != (j, j, j, 2 * j)).any():
+    if (counts != [n for _, n in fields]).any():
         return None
     f = np.frombuffer(buf, dtype='<f8', count=words * count,
                       offset=base).reshape(count, words)
-    t = u[:, 2 * (5 * j + 4):].astype(np.int64)
+    t = u[:, 2 * time:].astype(np.int64)
     sec = t[:, 0] - ((t[:, 0] >> 31) << 32)            # int32
-    return (f[:, 1:j + 1], f[:, j + 2:2 * j + 2], f[:, 2 * j + 3:3 * j + 3],
-            f[:, 3 * j + 4:5 * j + 4], sec * 1_000_000_000 + t[:, 1], sec,
-            t[:, 1])
+    return tuple(f[:, w + 1:w + 1 + n] for w, n in fields) + (
+        sec * 1_000_000_000 + t[:, 1], sec, t[:, 1])
+
+
+def _point_record(j):
+    """
+    Return the words of a uniform point record of J joints.
+
+    ``(words, fields, time)``: its length in 8-byte words; for positions,
+    velocities, accelerations and effort, the word of the field's count
+    (its values follow) and their number; the word of time_from_start.
+    The one layout :func:`_uniform_points` reads and
+    :func:`encode_uniform_trajectory` writes.
+    """
+    fields = ((0, j), (j + 1, j), (2 * j + 2, j), (3 * j + 3, 2 * j))
+    return 5 * j + 5, fields, 5 * j + 4
 
 
 def decode_clock(data):
@@ -607,15 +629,20 @@ def encode_flat_multiarray(values):
     The bytes before the values depend only on their count (written once
     per count by :func:`encode_multiarray`); the values are packed after.
     """
-    n = len(values)
+    prefix, values_struct = _flat_template(len(values))
+    return prefix + values_struct.pack(*values)
+
+
+def _flat_template(n):
+    """Return the bytes before a flat array's n values, and their Struct."""
     tpl = _FLAT.get(n)
     if tpl is None:
         if len(_FLAT) >= _PREFIXES:
             _FLAT.clear()
         head = encode_multiarray((), 0, [0.0] * n)
         tpl = _FLAT[n] = (head[:len(head) - 8 * n],
-                          struct.Struct('<%dd' % n).pack)
-    return tpl[0] + tpl[1](*values)
+                          struct.Struct('<%dd' % n))
+    return tpl
 
 
 def flat_multiarray_reader(count):
@@ -631,20 +658,16 @@ def flat_multiarray_reader(count):
     """
     if count < 1:
         raise ValueError('a flat array reader needs count >= 1')
-    head = encode_multiarray((), 0, [0.0] * count)
-    off = len(head) - 8 * count
-    prefix = head[:off]
-    size = len(head)
-    values = struct.Struct('<%dd' % count).unpack_from
+    prefix, values_struct = _flat_template(count)
+    off = len(prefix)
+    size = off + values_struct.size
+    values = values_struct.unpack_from
 
     def read(data):
         if len(data) != size or data[:off] != prefix:
             return None
         got = values(data, off)
-        for v in got:
-            if v - v != 0.0:                      # inf or nan
-                return None
-        return got
+        return got if _all_finite(got) else None
     return read
 
 
@@ -689,23 +712,19 @@ def encode_uniform_trajectory(stamp_ns, frame_id, names, positions,
     w.strings(names)
     w.u32(count)
     at = len(w.out) - 4                  # the points' start, 4-aligned
-    words = 5 * j + 5
+    words, fields, time = _point_record(j)
     rec = np.zeros((count, words), dtype='<f8')
     u = rec.view('<u4')
     first = (at & 7) >> 2
-    u[:, 0] = j
+    for (word, n), values in zip(fields, (pos, velocities, accelerations,
+                                          effort)):
+        u[:, 2 * word] = n
+        rec[:, word + 1:word + 1 + n] = values
     if first:                            # the first count, then no pad
         u[0, :2] = (0, j)
-    u[:, 2 * (j + 1)] = j
-    u[:, 2 * (2 * j + 2)] = j
-    u[:, 2 * (3 * j + 3)] = 2 * j
-    rec[:, 1:j + 1] = pos
-    rec[:, j + 2:2 * j + 2] = velocities
-    rec[:, 2 * j + 3:3 * j + 3] = accelerations
-    rec[:, 3 * j + 4:5 * j + 4] = effort
     t = np.asarray(times_ns, dtype=np.int64)
-    u[:, 2 * (5 * j + 4)] = (t // 1_000_000_000).astype('<i4').view('<u4')
-    u[:, 2 * (5 * j + 4) + 1] = t % 1_000_000_000
+    u[:, 2 * time] = (t // 1_000_000_000).astype('<i4').view('<u4')
+    u[:, 2 * time + 1] = t % 1_000_000_000
     body = rec.tobytes()
     w.out += body[4:] if first else body
     return w.done()

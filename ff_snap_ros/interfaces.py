@@ -283,23 +283,28 @@ def unpack_reference(msg, names, ts_ns):
     perm = name_permutation(msg.joint_names, names)
     j = len(names)
     k0 = index_of(stamp_ns(msg.header.stamp), ts_ns)
-    arrays = getattr(msg, 'arrays', None)
-    if arrays is not None and arrays[0].shape[1] == j and np.array_equal(
+    arrays = getattr(msg, 'arrays', None)       # read at once (cdr)
+    if arrays is None or arrays[0].shape[1] != j or not np.array_equal(
             arrays[4], np.arange(len(arrays[4])) * ts_ns):
-        # Read at once (cdr): the same checks and values as point by point.
-        pos, vel, acc, eff, _ = arrays
-        out = np.empty((len(pos), j, STATE_WIDTH))
-        out[:, :, 0] = pos
-        out[:, :, 1] = vel
-        out[:, :, 2] = acc
-        out[:, :, 3] = eff[:, :j]
-        out[:, :, 4] = eff[:, j:]
-        _finite(out, 'reference')
-        return k0, (out if perm is None else out[:, perm, :])
-    if not msg.points:
+        arrays = _reference_points(msg.points, j, ts_ns)
+    pos, vel, acc, eff = arrays[:4]
+    out = np.empty((len(pos), j, STATE_WIDTH))
+    out[:, :, 0] = pos
+    out[:, :, 1] = vel
+    out[:, :, 2] = acc
+    out[:, :, 3] = eff[:, :j]
+    out[:, :, 4] = eff[:, j:]
+    _finite(out, 'reference')
+    if perm is not None:
+        out = out[:, perm, :]
+    return k0, out
+
+
+def _reference_points(points, j, ts_ns):
+    """Check a reference's points one by one; their fields as arrays."""
+    if not points:
         raise InterfaceError('reference message has no points')
-    out = np.empty((len(msg.points), j, STATE_WIDTH))
-    for p, pt in enumerate(msg.points):
+    for p, pt in enumerate(points):
         if duration_ns(pt.time_from_start) != p * ts_ns:
             raise InterfaceError('point %d: time_from_start must be %d ns'
                                  % (p, p * ts_ns))
@@ -308,16 +313,9 @@ def unpack_reference(msg, names, ts_ns):
             raise InterfaceError(
                 'point %d: expected %d positions, velocities, accelerations '
                 'and %d effort (jerk, snap) values' % (p, j, 2 * j))
-        out[p, :, 0] = pt.positions
-        out[p, :, 1] = pt.velocities
-        out[p, :, 2] = pt.accelerations
-        eff = np.asarray(pt.effort)
-        out[p, :, 3] = eff[:j]
-        out[p, :, 4] = eff[j:]
-    _finite(out, 'reference')
-    if perm is not None:
-        out = out[:, perm, :]
-    return k0, out
+    return tuple(np.array([getattr(pt, f) for pt in points], dtype=float)
+                 for f in ('positions', 'velocities', 'accelerations',
+                           'effort'))
 
 
 # -- runtime goals -------------------------------------------------------------
