@@ -406,7 +406,7 @@ class LoopNode(Node):
         reset: the plant is back at its initial state).  Every input whose
         epoch is another one (the old run's, or its writer's own) is still
         of the run before: the tail of its old stream is refused (see
-        :meth:`of_previous_run`) until its writer follows the plant to a
+        :meth:`of_previous_run_id`) until its writer follows the plant to a
         new epoch.  A writer that has not followed after ``stamp_window``
         of the plant's samples does not follow the plant's epochs (an
         outside writer): its epoch is then accepted again, with a warning
@@ -418,20 +418,13 @@ class LoopNode(Node):
             if old is not None and old != epoch:
                 self._previous_run[what] = [old, left]
 
-    def of_previous_run(self, what, msg):
+    def of_previous_run_id(self, what, epoch):
         """
-        Return whether input ``what`` is still of the plant's previous run.
+        Return whether input ``what`` of ``epoch`` is of the previous run.
 
         Such a message is refused and counted (``rejected.<what>``); the
         caller drops it.  A message of another epoch ends the mark.
         """
-        mark = self._previous_run.get(what)
-        if mark is None:
-            return False
-        return self.of_previous_run_id(what, itf.epoch_of(msg))
-
-    def of_previous_run_id(self, what, epoch):
-        """Return :meth:`of_previous_run` of a message of epoch ``epoch``."""
         mark = self._previous_run.get(what)
         if mark is None:
             return False
