@@ -15,6 +15,8 @@
 
 """feedback_node over real DDS: u = K (r - y) + u_ff and its input rules."""
 
+import time
+
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros.core import control as ct
 from ff_snap_ros.core import trajectory as tr
@@ -22,7 +24,7 @@ from ff_snap_ros.nodes.feedback_node import FeedbackNode
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from rosutil import Probe, spin, spin_for
+from rosutil import deliver, Probe, spin, spin_for
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -265,6 +267,41 @@ def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
     assert node.diagnostic_values()['stale'] == 1
 
 
+def test_a_flood_of_stale_measurements_logs_once_a_second(ros):
+    """
+    Throttled warnings cost a clock reading, not a log call, per sample.
+
+    500 stale measurements (an overloaded loop warns per sample): each is
+    counted, but the warning is formatted and logged at most once a
+    second, and never through rclpy's own throttle, which looks up the
+    caller's source line on every call.
+    """
+    ctx, _ = ros
+    node = FeedbackNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('use_feedforward', value=False),
+        Parameter('max_measurement_age', value=0.010),
+        Parameter('stamp_window', value=20000)])
+    logged = []
+
+    class Logger:
+        def warn(self, text, **kw):
+            assert not kw, 'rclpy throttle used: %r' % kw
+            logged.append(text)
+
+    node.get_logger = Logger
+    old = node.get_clock().now().nanoseconds // TS_NS - 1000   # 5 s old
+    t0 = time.monotonic()
+    for i in range(500):
+        deliver(node, 'joint_states',
+                itf.pack_joint_values(JOINTS, old + i, TS_NS, [0.0, 0.0]))
+    elapsed = time.monotonic() - t0
+    assert node.stale == 500
+    assert 1 <= len(logged) <= 1 + elapsed
+    assert logged[0].startswith('measurement %d is ' % old)
+    node.destroy_node()
+
+
 def test_bytes_that_are_no_message_are_counted_and_lose_nothing(ros,
                                                                 executor):
     """
@@ -303,7 +340,6 @@ def test_values_subscription_fast_path_gives_what_the_full_path_gives(ros):
     ``epoch_of`` say of it, or is rejected as they would reject it; the
     fast path is taken exactly where the layout is the one learnt.
     """
-    from rosutil import deliver
     ctx, _ = ros
     node = FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS)])

@@ -235,12 +235,34 @@ class LoopNode(Node):
         self.counters[what] += 1
         self.warn_throttled(what, '%s rejected: %s' % (what, reason))
 
-    def warn_throttled(self, key, text):
-        """Log a warning at most once a second per ``key`` (cheaply)."""
+    def warn_throttled(self, key, text, level='warn'):
+        """
+        Log ``text`` at most once a second per ``key`` (cheaply).
+
+        Every throttled message of the nodes goes through here, not
+        through rclpy's ``throttle_duration_sec``: that one looks up the
+        caller's source line (``inspect``, a ``stat`` of the file) on
+        every call, also the ones it then drops.  A node that warns per
+        sample when overloaded paid that for every sample (15 % of
+        feedback_node's profile in a loaded real-time run), which made
+        the overload worse.  ``text`` may be a callable, formatted only
+        when it is logged.
+        """
+        if level not in ('info', 'warn', 'error'):
+            raise ValueError('level: info, warn or error, got %r' % (level,))
         now = time.monotonic()
         last = self._warned.get(key)
-        if last is None or now - last >= 1.0:
-            self._warned[key] = now
+        if last is not None and now - last < 1.0:
+            return
+        self._warned[key] = now
+        text = text() if callable(text) else text
+        # One call site per severity: rclpy refuses a call site whose
+        # severity changes between calls.
+        if level == 'info':
+            self.get_logger().info(text)
+        elif level == 'error':
+            self.get_logger().error(text)
+        else:
             self.get_logger().warn(text)
 
     def create_raw_subscription(self, msg_type, topic, callback, qos, what,

@@ -246,10 +246,9 @@ class FeedbackNode(LoopNode):
             # would be taken for the newer sample, so drop it.
             self.dropped += 1
             self.deadlines.miss()
-            self.get_logger().warn(
+            self.warn_throttled('dropped', lambda: (
                 'sample %d overtaken by %d before its inputs arrived: '
-                'dropped (%d so far)' % (self.pending[0], k, self.dropped),
-                throttle_duration_sec=1.0)
+                'dropped (%d so far)' % (self.pending[0], k, self.dropped)))
             self._cancel_wait()
         self.pending = (k, y)
         if not self._try():
@@ -275,7 +274,7 @@ class FeedbackNode(LoopNode):
             self._cancel_wait()
             self.pending = None
         self.last_k = k
-        self.warn_throttled('stale', (
+        self.warn_throttled('stale', lambda: (
             'measurement %d is %.1f ms old (max_measurement_age %.1f ms): '
             'not served; %d stale so far' % (k, age * 1e-6,
                                              self._max_age_ns * 1e-6,
@@ -361,15 +360,15 @@ class FeedbackNode(LoopNode):
                     uff = got
             u = self.controller.step(r - y) + uff
             if not np.isfinite(u).all():
-                self.get_logger().error('non-finite command at %d: held'
-                                        % k)
+                self.warn_throttled('non_finite', lambda: (
+                    'non-finite command at %d: held' % k), level='error')
                 u = self.last_u
             lim = self.params['max_effort']
             if np.abs(u).max() > lim:
                 self.clamped += 1
-                self.get_logger().warn('u[%d] clamped to max_effort %g (%d '
-                                       'so far)' % (k, lim, self.clamped),
-                                       throttle_duration_sec=1.0)
+                self.warn_throttled('clamped', lambda: (
+                    'u[%d] clamped to max_effort %g (%d so far)'
+                    % (k, lim, self.clamped)))
                 u = np.clip(u, -lim, lim)
         self.last_u = np.array(u, dtype=float)
         self.last_k = k
@@ -405,9 +404,9 @@ class FeedbackNode(LoopNode):
         else:
             self.late_feedforward += 1
             count = self.late_feedforward
-        self.get_logger().warn('%s of sample %d missing: %s (%d so far)'
-                               % (what, k, action, count),
-                               throttle_duration_sec=1.0)
+        self.warn_throttled('late_' + what, lambda: (
+            '%s of sample %d missing: %s (%d so far)'
+            % (what, k, action, count)))
 
     def diagnostic_values(self):
         """Return the late inputs, dropped samples and measurement gaps."""

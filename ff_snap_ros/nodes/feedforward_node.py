@@ -360,11 +360,10 @@ class FeedforwardNode(LoopNode):
             # Ended already (a backlog of reference messages, e.g. the
             # transient-local history at start): JTC would refuse it.
             self.jtc_stale += 1
-            self.get_logger().info(
+            self.warn_throttled('jtc_stale', lambda: (
                 'joint_trajectory: window of samples %d..%d has ended; not '
                 'sent (%d so far)' % (k_first, k_first + len(traj) // 2 - 1,
-                                      self.jtc_stale),
-                throttle_duration_sec=1.0)
+                                      self.jtc_stale)), level='info')
             return
         self.pub_jtc.publish(itf.pack_controller_trajectory(
             self.joints, stamp, traj.times_ns, traj.positions,
@@ -383,9 +382,9 @@ class FeedforwardNode(LoopNode):
             if self.ff.start is not None:
                 self.late += 1
                 self.deadlines.miss()
-                self.get_logger().warn(
+                self.warn_throttled('late', lambda: (
                     'u_ff[%d] not ready (reference late): sent zeros; %d late'
-                    ' so far' % (k, self.late), throttle_duration_sec=1.0)
+                    ' so far' % (k, self.late)))
         self.pub.publish(itf.wire_command(u))
 
     def diagnostic_values(self):

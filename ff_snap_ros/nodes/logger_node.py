@@ -462,9 +462,9 @@ class LoggerNode(LoopNode):
             return                            # a replay: _fresh refuses it
         self.reference_restarts += 1
         self._last['reference_fine'] = k - 1
-        self.get_logger().info(
+        self.warn_throttled('reference_restarts', lambda: (
             'reference_fine restarted at period %d (grids sent ahead up to %d'
-            ' replaced)' % (k, last), throttle_duration_sec=1.0)
+            ' replaced)' % (k, last)), level='info')
 
     def _on_out_fine(self, msg):
         try:

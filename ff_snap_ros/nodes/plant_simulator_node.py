@@ -491,10 +491,9 @@ class LockstepEngine:
             return
         self.missed_inputs += 1
         self.node.deadlines.miss()
-        self.node.get_logger().warn(
+        self.node.warn_throttled('missed_inputs', lambda: (
             'no command for sample %d within %.3f s: held the last input (%d'
-            ' missed)' % (self.k, self.timeout, self.missed_inputs),
-            throttle_duration_sec=1.0)
+            ' missed)' % (self.k, self.timeout, self.missed_inputs)))
         self._advance()
 
     def _advance(self):
