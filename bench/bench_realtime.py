@@ -54,6 +54,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import machine  # noqa: E402
+from stall_probe import near, StallProbe  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
@@ -106,12 +107,14 @@ def setup_for(joints, ts, seconds):
         move=dict(repeat=repeat), samples=int(seconds / ts))
 
 
-def run_config(name, seconds, stress, domain_id, priority=0):
+def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
     """
     Run one configuration; return the per-node results.
 
     ``priority``: the loop nodes' ``thread_priority``, one int for all or
-    ``{exe: priority}``.
+    ``{exe: priority}``.  ``probe``: run :class:`stall_probe.StallProbe`
+    beside the loop and set each report of new misses beside the moments
+    the CPU was gone.
     """
     joints, ts = CONFIGS[name]
     setup = setup_for(joints, ts, seconds)
@@ -127,12 +130,20 @@ def run_config(name, seconds, stress, domain_id, priority=0):
     # the largest window max is the run's max.
     windows = collections.defaultdict(list)
     collect_from = [math.inf]
+    # When each node reported new misses (monotonic s, how many).
+    miss_reports = collections.defaultdict(list)
 
     def on_report(msg):
         now = time.monotonic()
         for st in msg.status:
             values = {kv.key: kv.value for kv in st.values}
+            before = last.get(st.hardware_id)
             last[st.hardware_id] = values
+            if before is not None and now >= collect_from[0]:
+                added = int(float(values.get('missed', 0))) - int(
+                    float(before.get('missed', 0)))
+                if added > 0:
+                    miss_reports[st.hardware_id].append((now, added))
             if now >= collect_from[0] and float(values.get('window', 0)):
                 windows[st.hardware_id].append(tuple(
                     float(values.get(k, 'nan')) for k in (
@@ -161,6 +172,8 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         steal0 = _steal_ticks()
         t0 = time.monotonic()
         collect_from[0] = t0 + WINDOW * ts
+        # To the last report: misses are reported up to 1.5 s after it.
+        probes = StallProbe(seconds + 2.0).start() if probe else None
         workers = []
         if stress:
             b.spin_until(lambda: False, max(0.0, (seconds - stress) / 2))
@@ -177,6 +190,7 @@ def run_config(name, seconds, stress, domain_id, priority=0):
         cpu = {n: 100.0 * (_proc_cpu_s(pid) - cpu0[n]) / wall
                for n, pid in pids.items()}
         rss = {n: _proc_rss_mb(pid) for n, pid in pids.items()}
+        probed = probes.join() if probes is not None else None
     nodes = {}
     for n in pids:
         d = last.get('/' + n, {})
@@ -206,6 +220,8 @@ def run_config(name, seconds, stress, domain_id, priority=0):
              'periods_without_input', 'late_inputs', 'input_phase',
              'gc_', 'scheduler', 'stale'))}
         row['counters'] = extra
+        row['miss_reports'] = [(round(t - t0, 3), k)
+                               for t, k in miss_reports.get('/' + n, [])]
         nodes[n] = row
     result = {'joints': joints, 'ts_ms': ts * 1e3, 'seconds': seconds,
               'stress_s': stress, 'thread_priority': priority,
@@ -214,6 +230,21 @@ def run_config(name, seconds, stress, domain_id, priority=0):
               'steal_percent': 100.0 * (steal1[0] - steal0[0])
               / max(1, steal1[1] - steal0[1]),
               'nodes': nodes}
+    if probed is not None:
+        stalls = sorted((s for r in probed.values() for s in r['stalls']),
+                        key=lambda s: s['t'])
+        result['probe'] = {
+            'per_cpu': {cpu: {k: v for k, v in r.items() if k != 'stalls'}
+                        for cpu, r in probed.items()},
+            'stalls': [dict(s, t=round(s['t'] - t0, 4)) for s in stalls],
+            # Reports of new misses that came within 2 s after the probe
+            # found a CPU gone for at least half a period.
+            'miss_reports_after_stall': {
+                n: near([t for t, _ in miss_reports.get('/' + n, [])],
+                        stalls, min_ms=0.5 * ts * 1e3)
+                for n in pids},
+            'miss_reports': {n: len(miss_reports.get('/' + n, []))
+                             for n in pids}}
     # The run after the reset is the newest (mr was the start-up, mr-1 the
     # moment between the logger's reset and the plant's).
     runs = sorted((f for f in os.listdir(out) if f.startswith('mr')
@@ -264,6 +295,19 @@ def table(results):
                                         res['tracking_rms_lockstep'],
                                         res['input_phase_p50_ms'],
                                         res['tracking_rms_explained']))
+        pr = res.get('probe')
+        if pr:
+            for cpu, r in sorted(pr['per_cpu'].items()):
+                lines.append('%-7s probe cpu %s: max wake-up lateness %.3f '
+                             'ms; later than %s' % (
+                                 name, cpu, r['max_ms'], ', '.join(
+                                     '%s ms: %d' % kv
+                                     for kv in r['over_ms'].items())))
+            lines.append('%-7s reports of new misses after a stall of the '
+                         'CPU >= Ts/2 (2 s before): %s' % (name, ', '.join(
+                             '%s %d of %d' % (n, pr['miss_reports_after_stall']
+                                              [n], pr['miss_reports'][n])
+                             for n in pr['miss_reports'])))
     return '\n'.join(lines)
 
 
@@ -279,6 +323,9 @@ def main(argv=None):
     p.add_argument('--priority', type=int, default=None,
                    help="one SCHED_FIFO priority for the loop's nodes (0: "
                    'the normal scheduler); default: bringup.PRIORITIES')
+    p.add_argument('--probe', action='store_true',
+                   help='run a SCHED_FIFO 99 wake-up probe per CPU beside '
+                   'the loop (bench/stall_probe.py)')
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
     results = {}
@@ -287,7 +334,8 @@ def main(argv=None):
             results[c] = run_config(c, args.seconds, args.stress,
                                     args.domain_id,
                                     bringup.PRIORITIES if args.priority
-                                    is None else args.priority)
+                                    is None else args.priority,
+                                    probe=args.probe)
         except (TimeoutError, RuntimeError) as exc:
             # A configuration the machine cannot run is a result too.
             results[c] = {'error': str(exc)[:2000], 'nodes': {}}
