@@ -28,9 +28,10 @@ benchmark can set the loop's misses beside the moments the CPU was gone.
 
     python bench/stall_probe.py [--seconds 60] [--json]
 
-The probe costs one short wake-up per period per CPU (about 2 % of a
-core at 1 ms here).  ``cyclictest -t2 -a -p99 -i1000`` (rt-tests) measures
-the same thing; this one also says when.
+The probe costs one short wake-up per period per CPU (at 1 ms, 1.7 s of
+CPU in 20 s for the two probes here: 4 % of each core).
+``cyclictest -t2 -a -p99 -i1000`` (rt-tests) measures the same thing;
+this one also says when.
 """
 
 import argparse
