@@ -133,6 +133,7 @@ class FeedbackNode(LoopNode):
         self.dropped = 0
         self.measurement_gaps = 0
         self.clamped = 0
+        self.non_finite = 0
         self.stale = 0
         self._max_age_ns = int(round(self.params['max_measurement_age']
                                      * 1e9))
@@ -360,8 +361,10 @@ class FeedbackNode(LoopNode):
                     uff = got
             u = self.controller.step(r - y) + uff
             if not np.isfinite(u).all():
+                self.non_finite += 1
                 self.warn_throttled('non_finite', lambda: (
-                    'non-finite command at %d: held' % k), level='error')
+                    'non-finite command at %d: held the last one (%d so far)'
+                    % (k, self.non_finite)), level='error')
                 u = self.last_u
             lim = self.params['max_effort']
             if np.abs(u).max() > lim:
@@ -415,6 +418,7 @@ class FeedbackNode(LoopNode):
                     waiting_reference=self.waiting['reference'],
                     waiting_feedforward=self.waiting['feedforward'],
                     dropped=self.dropped, clamped=self.clamped,
+                    non_finite=self.non_finite,
                     measurement_gaps=self.measurement_gaps,
                     stale=self.stale)
 
