@@ -38,6 +38,7 @@ import argparse
 import json
 import multiprocessing
 import os
+import subprocess
 import sys
 import time
 
@@ -53,13 +54,16 @@ def _rss_mb():
     return float('nan')
 
 
-def _publish(domain_id, seconds, rate, start):
+def _publish(domain_id, seconds, rate, start, sent):
     import rclpy
     from std_msgs.msg import Float64MultiArray
     rclpy.init(domain_id=domain_id)
     node = rclpy.create_node('overload_publisher')
     pub = node.create_publisher(Float64MultiArray, 'overload', 10)
+    give_up = time.monotonic() + 30.0
     while pub.get_subscription_count() == 0:
+        if time.monotonic() > give_up:
+            raise SystemExit('no subscriber matched in 30 s')
         time.sleep(0.01)
     start.set()
     msg = Float64MultiArray(data=[1.0] * 8)
@@ -67,6 +71,7 @@ def _publish(domain_id, seconds, rate, start):
     end = t + seconds
     while t < end:
         pub.publish(msg)
+        sent.value += 1
         t += 1.0 / rate
         wait = t - time.monotonic()
         if wait > 0:
@@ -95,10 +100,14 @@ def run(kind, seconds, rate, cost, domain_id):
     executor.add_node(node)
     spawn = multiprocessing.get_context('spawn')
     start = spawn.Event()
+    sent = spawn.Value('q', 0, lock=False)
     pub = spawn.Process(target=_publish,
-                        args=(domain_id, seconds, rate, start))
+                        args=(domain_id, seconds, rate, start, sent))
     pub.start()
     while not start.is_set():
+        if not pub.is_alive():
+            raise RuntimeError('the publisher process ended before it '
+                               'started (exit %s)' % pub.exitcode)
         executor.spin_once(timeout_sec=0.01)
     t0 = time.monotonic()
     rss0 = _rss_mb()
@@ -108,7 +117,9 @@ def run(kind, seconds, rate, cost, domain_id):
         t = time.monotonic() - t0
         if not samples or t - samples[-1][0] >= 1.0:
             samples.append((round(t, 2), round(_rss_mb(), 1), served[0]))
-    pub.join()
+    pub.join(seconds + 30.0)
+    if pub.is_alive():
+        pub.terminate()
     executor.shutdown()
     node.destroy_node()
     rclpy.shutdown(context=ctx)
@@ -118,7 +129,7 @@ def run(kind, seconds, rate, cost, domain_id):
     return dict(executor=kind, rss_start_mb=rss0, rss_end_mb=samples[-1][1],
                 growth_mb_per_s=growth,
                 served_per_s=samples[-1][2] / samples[-1][0],
-                sent_per_s=rate, samples=samples)
+                sent_per_s=sent.value / seconds, samples=samples)
 
 
 def main(argv=None):
@@ -128,10 +139,25 @@ def main(argv=None):
     p.add_argument('--rate', type=float, default=2000.0)
     p.add_argument('--cost', type=float, default=0.002)
     p.add_argument('--domain-id', type=int, default=95)
+    p.add_argument('--executor', choices=('events', 'single'),
+                   help='run only this one, in this process (default: '
+                   'each in a fresh process of its own)')
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
-    results = [run(kind, args.seconds, args.rate, args.cost, args.domain_id)
-               for kind in ('events', 'single')]
+    if args.executor:
+        results = [run(args.executor, args.seconds, args.rate, args.cost,
+                       args.domain_id)]
+    else:
+        # A fresh process each: no heap left over from the other run.
+        results = []
+        for kind in ('events', 'single'):
+            out = subprocess.run(
+                [sys.executable, __file__, '--executor', kind, '--json',
+                 '--seconds', str(args.seconds), '--rate', str(args.rate),
+                 '--cost', str(args.cost), '--domain-id',
+                 str(args.domain_id)],
+                check=True, capture_output=True, text=True).stdout
+            results += json.loads(out)['results']
     if args.json:
         print(json.dumps({'machine': machine(), 'seconds': args.seconds,
                           'rate': args.rate, 'cost_s': args.cost,

@@ -130,8 +130,10 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
     # the largest window max is the run's max.
     windows = collections.defaultdict(list)
     collect_from = [math.inf]
-    # When each node reported new misses (monotonic s, how many).
+    # When each node reported new misses (monotonic s, how many), from
+    # the baseline on, as the totals count them.
     miss_reports = collections.defaultdict(list)
+    misses_from = [math.inf]
 
     def on_report(msg):
         now = time.monotonic()
@@ -139,7 +141,7 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
             values = {kv.key: kv.value for kv in st.values}
             before = last.get(st.hardware_id)
             last[st.hardware_id] = values
-            if before is not None and now >= collect_from[0]:
+            if before is not None and now >= misses_from[0]:
                 added = int(float(values.get('missed', 0))) - int(
                     float(before.get('missed', 0)))
                 if added > 0:
@@ -172,25 +174,33 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
         steal0 = _steal_ticks()
         t0 = time.monotonic()
         collect_from[0] = t0 + WINDOW * ts
+        misses_from[0] = t0
         # To the last report: misses are reported up to 1.5 s after it.
         probes = StallProbe(seconds + 2.0).start() if probe else None
-        workers = []
-        if stress:
-            b.spin_until(lambda: False, max(0.0, (seconds - stress) / 2))
-            workers = [multiprocessing.Process(target=_busy, args=(stress,))
-                       for _ in range(os.cpu_count() or 2)]
+        try:
+            workers = []
+            if stress:
+                b.spin_until(lambda: False,
+                             max(0.0, (seconds - stress) / 2))
+                workers = [multiprocessing.Process(target=_busy,
+                                                   args=(stress,))
+                           for _ in range(os.cpu_count() or 2)]
+                for w in workers:
+                    w.start()
+            b.spin_until(lambda: False, seconds - (time.monotonic() - t0))
             for w in workers:
-                w.start()
-        b.spin_until(lambda: False, seconds - (time.monotonic() - t0))
-        for w in workers:
-            w.join()
-        wall = time.monotonic() - t0
-        steal1 = _steal_ticks()
-        b.spin_until(lambda: False, 1.5)     # one more diagnostics report
-        cpu = {n: 100.0 * (_proc_cpu_s(pid) - cpu0[n]) / wall
-               for n, pid in pids.items()}
-        rss = {n: _proc_rss_mb(pid) for n, pid in pids.items()}
-        probed = probes.join() if probes is not None else None
+                w.join()
+            wall = time.monotonic() - t0
+            steal1 = _steal_ticks()
+            b.spin_until(lambda: False, 1.5)  # one more diagnostics report
+            cpu = {n: 100.0 * (_proc_cpu_s(pid) - cpu0[n]) / wall
+                   for n, pid in pids.items()}
+            rss = {n: _proc_rss_mb(pid) for n, pid in pids.items()}
+            probed = probes.join() if probes is not None else None
+        finally:
+            # A run that failed midway leaves no SCHED_FIFO 99 probe on.
+            if probes is not None:
+                probes.stop()
     nodes = {}
     for n in pids:
         d = last.get('/' + n, {})
@@ -237,7 +247,7 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
             'per_cpu': {cpu: {k: v for k, v in r.items() if k != 'stalls'}
                         for cpu, r in probed.items()},
             'stalls': [dict(s, t=round(s['t'] - t0, 4)) for s in stalls],
-            # Reports of new misses that came within 2 s after the probe
+            # Reports of new misses that came within 1.5 s after the probe
             # found a CPU gone for at least half a period.
             'miss_reports_after_stall': {
                 n: near([t for t, _ in miss_reports.get('/' + n, [])],
@@ -304,7 +314,7 @@ def table(results):
                                      '%s ms: %d' % kv
                                      for kv in r['over_ms'].items())))
             lines.append('%-7s reports of new misses after a stall of the '
-                         'CPU >= Ts/2 (2 s before): %s' % (name, ', '.join(
+                         'CPU >= Ts/2 (1.5 s before): %s' % (name, ', '.join(
                              '%s %d of %d' % (n, pr['miss_reports_after_stall']
                                               [n], pr['miss_reports'][n])
                              for n in pr['miss_reports'])))

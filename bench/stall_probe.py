@@ -23,8 +23,10 @@ but interrupts and the kernel's own non-preemptible work can delay it, so
 a wake-up several milliseconds late means the CPU was taken away: by the
 hypervisor (the host descheduled the virtual CPU) or by the kernel.  Each
 such stall is kept with its instant (``time.monotonic()``, the same clock
-in every process) and the CPU's steal ticks before and after, so that the
-benchmark can set the loop's misses beside the moments the CPU was gone.
+in every process) and the CPU's steal ticks (/proc/stat, 10 ms each)
+counted since the probe last read them, at most 0.1 s before the stall,
+so that the benchmark can set the loop's misses beside the moments the
+CPU was gone, and tell the hypervisor's part.
 
     python bench/stall_probe.py [--seconds 60] [--json]
 
@@ -35,6 +37,7 @@ this one also says when.
 """
 
 import argparse
+import gc
 import json
 import multiprocessing
 import os
@@ -55,7 +58,16 @@ def _steal(cpu):
     return -1
 
 
+#: Wake-ups between two readings of the steal counter when nothing stalls.
+STEAL_EVERY = 100
+#: Stalls kept per CPU (the rest only counted).
+MAX_KEPT = 2000
+
+
 def _probe(cpu, seconds, period, conn):
+    # Forked from the benchmark: no collection of its heap here, which
+    # would show as a stall of this CPU only.
+    gc.disable()
     os.sched_setaffinity(0, {cpu})
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
@@ -70,6 +82,7 @@ def _probe(cpu, seconds, period, conn):
     over = [0] * len(BINS)
     worst = 0
     stalls = []
+    dropped = 0
     steal = _steal(cpu)
     while target < end:
         wait = target - time.monotonic_ns()
@@ -84,14 +97,18 @@ def _probe(cpu, seconds, period, conn):
                 over[i] += 1
         if late > KEEP * 1e9:
             s = _steal(cpu)
-            if len(stalls) < 2000:
+            if len(stalls) < MAX_KEPT:
                 stalls.append(dict(t=woke * 1e-9, cpu=cpu,
                                    late_ms=late * 1e-6, steal_ticks=s - steal))
+            else:
+                dropped += 1
             steal = s
+        elif count % STEAL_EVERY == 0:
+            steal = _steal(cpu)
         # The next instant on the grid after now: a stall skips wake-ups.
         target += period_ns * max(1, (woke - target) // period_ns + 1)
     conn.send(dict(cpu=cpu, scheduler=sched, wakeups=count,
-                   max_ms=worst * 1e-6,
+                   max_ms=worst * 1e-6, stalls_not_kept=dropped,
                    over_ms={'%g' % (b * 1e3): n for b, n in zip(BINS, over)},
                    stalls=stalls))
     conn.close()
@@ -127,18 +144,25 @@ class StallProbe:
             p.join(1.0)
         return out
 
+    def stop(self):
+        """End the probes now (a benchmark that failed midway)."""
+        for p, _ in self._procs:
+            if p.is_alive():
+                p.terminate()
+                p.join(1.0)
 
-def near(events, stalls, before=2.0, after=0.2, min_ms=0.0):
+
+def near(events, stalls, before=1.5, min_ms=0.0):
     """
     Return how many ``events`` [s] follow a stall within ``before`` s.
 
     A node's diagnostics report at 1 Hz: a miss reported at ``t``
-    happened in the second before it.  ``after`` allows for the clock
-    reading of the report that saw it.
+    happened in the second before it (``before`` adds the delivery).  A
+    stall's instant is its wake-up, the end of the stall.
     """
     times = [s['t'] for s in stalls if s['late_ms'] >= min_ms]
     return sum(1 for t in events
-               if any(t - before <= s <= t + after for s in times))
+               if any(t - before <= s <= t for s in times))
 
 
 def main(argv=None):

@@ -25,11 +25,11 @@ def test_near_counts_events_that_follow_a_stall():
     """A report counts when a long enough stall came up to 2 s before."""
     stalls = [dict(t=10.0, cpu=0, late_ms=6.0),
               dict(t=20.0, cpu=1, late_ms=1.2)]
-    # 10.5 and 11.9 follow the 6 ms stall; 12.1 is too late; 9.95 is
-    # within the clock allowance; 20.5 follows a stall too short.
-    events = [10.5, 11.9, 12.1, 9.95, 20.5]
-    assert stall_probe.near(events, stalls, min_ms=2.5) == 3
-    assert stall_probe.near(events, stalls, min_ms=1.0) == 4
+    # 10.5 and 11.4 follow the 6 ms stall; 11.6 is too late; 9.95 came
+    # before it; 20.5 follows a stall too short.
+    events = [10.5, 11.4, 11.6, 9.95, 20.5]
+    assert stall_probe.near(events, stalls, min_ms=2.5) == 2
+    assert stall_probe.near(events, stalls, min_ms=1.0) == 3
     assert stall_probe.near([], stalls) == 0
 
 
@@ -42,3 +42,4 @@ def test_probe_reports_every_cpu():
         assert r['max_ms'] >= 0.0
         assert set(r['over_ms']) == {'0.5', '1', '2', '4', '8'}
         assert all(s['late_ms'] > 1.0 for s in r['stalls'])
+        assert r['stalls_not_kept'] == 0
