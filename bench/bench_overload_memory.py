@@ -43,15 +43,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine  # noqa: E402
-
-
-def _rss_mb():
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    return float('nan')
+from common import machine, rss_mb  # noqa: E402
 
 
 def _publish(domain_id, seconds, rate, start, sent):
@@ -110,13 +102,13 @@ def run(kind, seconds, rate, cost, domain_id):
                                'started (exit %s)' % pub.exitcode)
         executor.spin_once(timeout_sec=0.01)
     t0 = time.monotonic()
-    rss0 = _rss_mb()
+    rss0 = rss_mb()
     samples = []
     while time.monotonic() - t0 < seconds:
         executor.spin_once(timeout_sec=0.01)
         t = time.monotonic() - t0
         if not samples or t - samples[-1][0] >= 1.0:
-            samples.append((round(t, 2), round(_rss_mb(), 1), served[0]))
+            samples.append((round(t, 2), round(rss_mb(), 1), served[0]))
     pub.join(seconds + 30.0)
     if pub.is_alive():
         pub.terminate()

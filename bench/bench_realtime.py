@@ -53,7 +53,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine  # noqa: E402
+from common import machine, rss_mb  # noqa: E402
 from stall_probe import near, StallProbe  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
@@ -86,14 +86,6 @@ def _steal_ticks():
     with open('/proc/stat') as f:
         v = [int(x) for x in f.readline().split()[1:9]]
     return v[7], sum(v)
-
-
-def _proc_rss_mb(pid):
-    with open('/proc/%d/status' % pid) as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    return math.nan
 
 
 def setup_for(joints, ts, seconds):
@@ -195,7 +187,7 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
             b.spin_until(lambda: False, 1.5)  # one more diagnostics report
             cpu = {n: 100.0 * (_proc_cpu_s(pid) - cpu0[n]) / wall
                    for n, pid in pids.items()}
-            rss = {n: _proc_rss_mb(pid) for n, pid in pids.items()}
+            rss = {n: rss_mb(pid) for n, pid in pids.items()}
             probed = probes.join() if probes is not None else None
         finally:
             # A run that failed midway leaves no SCHED_FIFO 99 probe on.

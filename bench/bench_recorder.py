@@ -46,7 +46,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine  # noqa: E402
+from common import machine, rss_mb  # noqa: E402
 from ff_snap_ros import interfaces as itf  # noqa: E402
 from ff_snap_ros import recording as rc  # noqa: E402
 from ff_snap_ros.core import metrics  # noqa: E402
@@ -59,15 +59,6 @@ N = 20
 H_NS = TS_NS // N
 RATE = 200
 BLOCK = 2000               # periods of synthetic data made at once
-
-
-def rss_mb():
-    """Resident set size of this process [MB]."""
-    with open('/proc/self/status') as f:
-        for line in f:
-            if line.startswith('VmRSS:'):
-                return int(line.split()[1]) / 1024.0
-    return float('nan')
 
 
 def synthetic(j, k0, rng):

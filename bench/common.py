@@ -37,6 +37,15 @@ def machine():
         datetime.date.today().isoformat())
 
 
+def rss_mb(pid='self'):
+    """Return the resident set size of a process [MB] (NaN if unknown)."""
+    with open('/proc/%s/status' % pid) as f:
+        for line in f:
+            if line.startswith('VmRSS:'):
+                return int(line.split()[1]) / 1024.0
+    return float('nan')
+
+
 def best_of(fn, repeat=5, number=1):
     """Median and min wall time of ``fn()`` over ``repeat`` runs [s]."""
     times = []

@@ -235,14 +235,19 @@ def test_huge_values_are_refused_and_never_reach_the_state(ros, executor):
         np.testing.assert_allclose(cmds[k].effort, want, rtol=1e-15)
 
 
-def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
-    """max_measurement_age: an old y[k] is counted, a fresh one served."""
-    ctx, _ = ros
-    node = FeedbackNode(context=ctx, parameter_overrides=[
+def real_time_feedback(ctx):
+    """Return feedback_node as in real time: no u_ff, measurements <= 10 ms old."""
+    return FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
         Parameter('use_feedforward', value=False),
         Parameter('max_measurement_age', value=0.010),
         Parameter('stamp_window', value=20000)])
+
+
+def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):
+    """max_measurement_age: an old y[k] is counted, a fresh one served."""
+    ctx, _ = ros
+    node = real_time_feedback(ctx)
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
@@ -277,11 +282,7 @@ def test_a_flood_of_stale_measurements_logs_once_a_second(ros):
     caller's source line on every call.
     """
     ctx, _ = ros
-    node = FeedbackNode(context=ctx, parameter_overrides=[
-        Parameter('joints', value=JOINTS),
-        Parameter('use_feedforward', value=False),
-        Parameter('max_measurement_age', value=0.010),
-        Parameter('stamp_window', value=20000)])
+    node = real_time_feedback(ctx)
     logged = []
 
     class Logger:
