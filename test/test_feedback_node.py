@@ -99,6 +99,38 @@ def test_feedback_node_rules(ros, executor):
     spin(executor, lambda: node.rejected == 1)
 
 
+def test_a_non_finite_command_is_held_counted_and_the_next_one_clean(
+        ros, executor):
+    """
+    A command K e + u_ff that comes out non-finite is never sent.
+
+    The controller is made to return NaN for one sample: the node sends
+    the last command again, counts it (``non_finite`` on /diagnostics),
+    keeps running, and the next sample gives K e + u_ff exactly.
+    """
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
+    x = reference(10)
+    k = serve_sample_0(executor, node, cmds, ref, ff, y, x)
+    step = node.controller.step
+    node.controller.step = lambda e: np.full(len(JOINTS), np.nan)
+    ff.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [1.0, 2.0], 'effort'))
+    spin(executor, lambda: holds(node, 1))
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 2)
+    assert node.diagnostic_values()['non_finite'] == 1
+    np.testing.assert_array_equal(cmds[1].effort, cmds[0].effort)
+    node.controller.step = step
+    ff.publish(itf.pack_joint_values(JOINTS, 2, TS_NS, [3.0, 4.0], 'effort'))
+    spin(executor, lambda: holds(node, 2))
+    y.publish(itf.pack_joint_values(JOINTS, 2, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 3)
+    # The controller did not step at sample 1 (it was replaced there).
+    np.testing.assert_allclose(cmds[2].effort,
+                               k.step(x[2, :, 0]) + [3.0, 4.0], rtol=1e-15)
+    assert node.diagnostic_values()['non_finite'] == 1
+
+
 def test_feedback_drops_an_overtaken_sample(ros, executor):
     ctx, _ = ros
     node, cmds, ref, ff, y = feedback_loop(ctx, executor, 30.0)
