@@ -49,6 +49,7 @@ def _doc(text, low, high):
 
 
 __all__ = ['Controller', 'ControllerDesign', 'Margins', 'design',
+           'check_delay', 'largest_stable_delay',
            'loop_frequency_response', 'margins']
 
 
@@ -253,18 +254,18 @@ class Margins:
     peak_sensitivity_db: float
 
 
-def loop_frequency_response(model, b, a, ts, f):
-    """``L(e^{j 2 pi f Ts}) = K G_d`` at frequencies ``f`` [Hz]."""
+def loop_frequency_response(model, b, a, ts, f, delay=0.0):
+    """``L(e^{j 2 pi f Ts}) = K G_d`` at ``f`` [Hz], actuation ``delay`` [s]."""
     from .plant import frequency_response_d
     f = np.asarray(f, dtype=float)
     w = 2 * math.pi * f
     z = np.exp(1j * w * ts)
     k = np.polyval(b[::-1], 1 / z) / np.polyval(a[::-1], 1 / z)
-    return k * frequency_response_d(model, ts, w)
+    return k * frequency_response_d(model, ts, w, delay)
 
 
-def _closed_loop_poles(model, b, a, ts):
-    phi, gam, c = discretize(model, ts)
+def _closed_loop_poles(model, b, a, ts, delay=0.0):
+    phi, gam, c = discretize(model, ts, delay)
     ak, bk, ck, dk = signal.tf2ss(b, a)
     n, nk = phi.shape[0], ak.shape[0]
     # e = -y (r = 0): u = ck xk - dk y, xk+ = ak xk - bk y.
@@ -276,7 +277,7 @@ def _closed_loop_poles(model, b, a, ts):
     return np.linalg.eigvals(acl)
 
 
-def margins(model, b, a, ts, points=20000):
+def margins(model, b, a, ts, points=20000, delay=0.0):
     """
     Gain, phase and modulus margins of the sampled-data loop.
 
@@ -290,6 +291,9 @@ def margins(model, b, a, ts, points=20000):
         Sampling time [s].
     points : int
         Log-spaced frequency points up to the Nyquist frequency.
+    delay : float
+        Actuation delay D [s]: u[k] acts on ``[k Ts + D, (k+1) Ts + D)``
+        (:func:`~.plant.discretize`).
 
     Returns
     -------
@@ -297,10 +301,11 @@ def margins(model, b, a, ts, points=20000):
 
     """
     f = np.logspace(-2, math.log10(0.5 / ts), points)[:-1]
-    loop = loop_frequency_response(model, b, a, ts, f)
+    loop = loop_frequency_response(model, b, a, ts, f, delay)
     mag = np.abs(loop)
     ph = np.unwrap(np.angle(loop))
-    stable = bool(np.all(np.abs(_closed_loop_poles(model, b, a, ts)) < 1))
+    stable = bool(np.all(np.abs(_closed_loop_poles(model, b, a, ts,
+                                                   delay)) < 1))
     # Gain crossings |L| = 1.
     pms, xover = [], math.nan
     for i in np.nonzero(np.diff(np.sign(mag - 1.0)))[0]:
@@ -325,3 +330,43 @@ def margins(model, b, a, ts, points=20000):
                    phase_margin=min(pms) if pms else math.inf,
                    modulus_margin=mm, crossover=xover,
                    peak_sensitivity_db=-20 * math.log10(mm))
+
+
+def largest_stable_delay(model, b, a, ts, step=50e-6):
+    """
+    Return the largest D [s] up to which the loop stays stable, on a grid.
+
+    Scans the actuation delay from 0 in steps of ``step`` (whole ns) up
+    to :data:`~.plant.MAX_DELAY_PERIODS` periods and returns the last
+    delay before the first unstable one (0.0 if even D = 0 is unstable).
+    """
+    from .plant import MAX_DELAY_PERIODS
+    step_ns = max(1, round(step * 1e9))
+    last = None
+    for d_ns in range(0, round(MAX_DELAY_PERIODS * ts * 1e9) + 1, step_ns):
+        poles = _closed_loop_poles(model, b, a, ts, d_ns / 1e9)
+        if not np.all(np.abs(poles) < 1):
+            break
+        last = d_ns / 1e9
+    return 0.0 if last is None else last
+
+
+def check_delay(model, b, a, ts, delay):
+    """
+    Return the margins with actuation delay ``delay`` [s], or refuse it.
+
+    Raises
+    ------
+    ConfigurationError
+        The nominal loop with this delay is unstable; the message gives
+        the largest stable delay of this K.
+
+    """
+    m = margins(model, b, a, ts, points=4000, delay=delay)
+    if not m.stable:
+        raise ConfigurationError(
+            'actuation_delay %.6g s makes the nominal loop unstable (a '
+            'closed-loop pole outside the unit circle); the largest stable '
+            'delay with this K is about %.6g s' % (
+                delay, largest_stable_delay(model, b, a, ts)))
+    return m

@@ -32,7 +32,7 @@ import numpy as np
 from . import paper
 from .control import Controller, ControllerDesign, design
 from .feedforward import DEFAULT_ORDERS, physical_theta
-from .plant import ModalModel, PlantOptions, joint_plants
+from .plant import Actuation, ModalModel, PlantOptions, joint_plants
 from .trajectory import plan_joints
 
 __all__ = ['Setup', 'paper_setup']
@@ -70,6 +70,16 @@ class Setup:
         Fine-grid points per period.
     samples : int
         Run length K (0: ``ceil(duration / ts)`` samples of the reference).
+    actuation_delay : float
+        D [s]: the true plant applies u[k] on ``[k Ts + D, (k+1) Ts + D)``
+        (:class:`~.plant.Actuation`), as a drive with synchronous outputs.
+    compensated_delay : float or None
+        The D the reference timing and the feedforward are designed for
+        (None: ``actuation_delay``, i.e. compensated exactly).  The
+        feedforward sees ``r(k Ts + D)`` and every move starts ``D`` after
+        its sample, so that on the grid where the input acts the
+        experiment is the one of ``D = 0``; feedback still compares
+        ``y[k]`` with ``r(k Ts)``.
 
     """
 
@@ -86,6 +96,8 @@ class Setup:
     ts: float = paper.TS
     substeps: int = paper.SUBSTEPS
     samples: int = 0
+    actuation_delay: float = 0.0
+    compensated_delay: float = None
 
     def __post_init__(self):
         """Normalise the fields and fill the defaults that depend on others."""
@@ -99,8 +111,20 @@ class Setup:
             put('nominal', self.plant)
         if self.controller is None:
             put('controller', ControllerDesign(mass=self.nominal.mass))
+        put('actuation_delay', Actuation(self.ts,
+                                         self.actuation_delay).total)
+        if self.compensated_delay is not None:
+            put('compensated_delay',
+                Actuation(self.ts, self.compensated_delay).total)
         if not self.samples:
             put('samples', int(math.ceil(self.reference.duration / self.ts)))
+
+    @property
+    def compensation(self):
+        """Return the D the reference and feedforward are designed for [s]."""
+        if self.compensated_delay is None:
+            return self.actuation_delay
+        return self.compensated_delay
 
     @property
     def n_joints(self):
@@ -112,7 +136,8 @@ class Setup:
         return plan_joints(
             self.n_joints, moves, mv['v'], mv['a'], mv['j'], mv['d'],
             scale=list(self.scale), start=list(start), dwell=mv['dwell'],
-            delay=mv['start_delay'], repeat=mv['repeat'], ts=self.ts,
+            delay=mv['start_delay'] + self.compensation,
+            repeat=mv['repeat'], ts=self.ts,
             quantize=mv['quantize'])
 
     @functools.cached_property
@@ -136,7 +161,8 @@ class Setup:
         """Fresh simulators of the true plants, at rest (seed + j)."""
         return joint_plants(self.plant, self.n_joints, self.ts,
                             self.substeps, self.options, self.mass_scale,
-                            self.frequency_scale, self.start)
+                            self.frequency_scale, self.start,
+                            self.actuation_delay)
 
     def make_controller(self):
         """Return a fresh streaming K for all joints."""

@@ -25,8 +25,9 @@ the lockstep ROS loop runs them at every sample k:
 2. the feedforward stream receives the reference sample ``k + preview``
    and yields ``u_ff[k]``;
 3. ``u[k] = K (r[k] - y[k]) + u_ff[k]``;
-4. the plant holds ``u[k]`` over ``[k Ts, (k+1) Ts)``; the true output on
-   the fine grid is recorded;
+4. the plant holds ``u[k]`` over ``[k Ts + D, (k+1) Ts + D)`` (D: the
+   setup's ``actuation_delay``, 0 by default); the true output on the fine
+   grid is recorded;
 5. ``e(t) = r(t) - y(t)`` against the exact reference on the fine grid.
 
 Because both pipelines call the same objects in the same order, the ROS
@@ -112,7 +113,9 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
         None: feedback only.
     ff_shift : float
         Time shift of the reference the feedforward sees [s] (``Ts/2`` for
-        the half-sample baseline).
+        the half-sample baseline), on top of the setup's
+        ``compensation``: the feedforward of sample k is computed from
+        ``r(k Ts + compensation + ff_shift)``.
     plants : JointPlants, optional
         Simulators to use (default: fresh ones from the setup).
     injection : bool
@@ -138,7 +141,8 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
     planned = setup.reference if reference is None else reference
     ref = setup.rest_reference if injection else planned
     x_ref = reference_samples(ref, ts, kk)
-    x_ff = (reference_samples(planned, ts, kk + preview, ff_shift)
+    x_ff = (reference_samples(planned, ts, kk + preview,
+                              ff_shift + setup.compensation)
             if feedforward is not None else None)
     t_fine = (np.arange(kk)[:, None] * ts
               + np.arange(n)[None, :] * (ts / n)).reshape(-1)
@@ -232,8 +236,9 @@ def run_method(setup, method, theta=None, orders=DEFAULT_ORDERS,
         # itself (exact between samples); feedforward_node, which has the
         # samples only, reconstructs the same (test_ptc, to 1e-9).
         planned = setup.reference if reference is None else reference
-        ff = INVERSIONS[m.inversion](setup.nominal, setup.ts,
-                                     setup.n_joints, reference=planned)
+        ff = INVERSIONS[m.inversion](
+            setup.nominal, setup.ts, setup.n_joints, reference=planned,
+            shift=m.shift * setup.ts + setup.compensation)
         return run(setup, ff, ff_shift=m.shift * setup.ts,
                    injection=injection, reference=reference)
     theta = setup.theta(orders) if theta is None else theta

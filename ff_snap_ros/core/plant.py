@@ -43,7 +43,10 @@ from . import paper
 from .checks import integer, number, per_joint
 from .errors import ConfigurationError
 
-__all__ = ['JointPlants', 'ModalModel', 'PLANT_MODELS', 'PlantModel',
+#: Longest actuation delay, in control periods.
+MAX_DELAY_PERIODS = 4
+
+__all__ = ['Actuation', 'JointPlants', 'ModalModel', 'PLANT_MODELS', 'PlantModel',
            'PlantOptions', 'PlantSimulator', 'StateSpaceModel', 'discretize',
            'frequency_response', 'frequency_response_d', 'inverse_series',
            'joint_plants', 'plant_model', 'snap_coefficient', 'zoh']
@@ -498,16 +501,40 @@ def zoh(a, b, h):
     return phi, (gam[:, 0] if vec else gam)
 
 
-def discretize(model, ts):
-    """Exact ZOH discretisation ``G_d``: ``(Phi, Gamma, C)`` over ``ts``."""
+def discretize(model, ts, delay=0.0):
+    """
+    Exact ZOH discretisation ``G_d``: ``(Phi, Gamma, C)`` over ``ts``.
+
+    With an actuation ``delay`` D > 0 [s] (:class:`Actuation`) the state is
+    extended by the commands still on their way, ``[x; u[k-q-1] ...
+    u[k-1]]``, so that ``x[k+1] = Phi x[k] + (Gamma(Ts) - Gamma(Ts - d))
+    u[k-q-1] + Gamma(Ts - d) u[k-q]`` (``D = q Ts + d``) is again one
+    state-space model of input u[k]: the modified z-transform, exact.
+    """
     a, b, c = model.state_space()
     phi, gam = zoh(a, b, number('ts', ts, positive=True))
-    return phi, gam, c
+    act = Actuation(ts, delay)
+    if not act.delay_ns:
+        return phi, gam, c
+    n, m = phi.shape[0], act.whole + 1
+    g_late = zoh(a, b, ts - act.phase)[1]
+    g_early = gam - g_late
+    big = np.zeros((n + m, n + m))
+    big[:n, :n] = phi
+    big[:n, n] = g_early                     # u[k-q-1]
+    big[n:-1, n + 1:] = np.eye(m - 1)        # the line moves on
+    g_big = np.zeros(n + m)
+    g_big[-1] = 1.0                          # u[k] enters the line
+    if m > 1:
+        big[:n, n + 1] = g_late              # u[k-q]
+    else:
+        g_big[:n] = g_late                   # q = 0: u[k] itself
+    return big, g_big, np.concatenate([c, np.zeros(m)])
 
 
-def frequency_response_d(model, ts, w):
+def frequency_response_d(model, ts, w, delay=0.0):
     """``G_d(e^{j w Ts})`` of the ZOH-discretised model, ``w`` in rad/s."""
-    phi, gam, c = discretize(model, ts)
+    phi, gam, c = discretize(model, ts, delay)
     w = np.atleast_1d(np.asarray(w, dtype=float))
     z = np.exp(1j * w * ts)
     eye = np.eye(phi.shape[0])
@@ -572,6 +599,87 @@ class PlantOptions:
                 (self.seed,))
 
 
+class Actuation:
+    """
+    When a command acts: u[k] on ``[k Ts + D, (k+1) Ts + D)``.
+
+    A real drive applies its command at a fixed instant of its cycle
+    (synchronous outputs, a distributed clock's shift, ros2_control's write
+    in its update), so the input is a ZOH on a grid shifted by the constant
+    actuation delay ``D``.  ``D = q Ts + d`` with ``q`` whole samples and
+    the phase ``0 <= d < Ts``.
+
+    Parameters
+    ----------
+    ts : float
+        Control period [s].
+    delay : float
+        Actuation delay D [s], >= 0, a whole number of nanoseconds.
+    whole_samples : int
+        Whole periods added to ``delay`` (the plant's one-sample
+        computational delay option).
+
+    """
+
+    def __init__(self, ts, delay=0.0, whole_samples=0):
+        self.ts = number('ts', ts, positive=True)
+        delay = number('actuation_delay', delay, nonnegative=True)
+        ts_ns = round(self.ts * 1e9)
+        d_ns = round(delay * 1e9)
+        if abs(d_ns - delay * 1e9) > 1e-3:
+            raise ConfigurationError(
+                'actuation_delay must be a whole number of nanoseconds, got '
+                '%r s' % (delay,))
+        if d_ns > MAX_DELAY_PERIODS * ts_ns:
+            raise ConfigurationError(
+                'actuation_delay must be at most %d periods (%g s), got %r s'
+                % (MAX_DELAY_PERIODS, MAX_DELAY_PERIODS * self.ts, delay))
+        q, phase_ns = divmod(d_ns, ts_ns) if ts_ns else (0, 0)
+        self.delay_ns = d_ns
+        self.whole = int(q) + int(whole_samples)
+        self.phase_ns = int(phase_ns)
+        self.phase = phase_ns / 1e9
+
+    @property
+    def total(self):
+        """Return the whole delay ``whole Ts + phase`` [s]."""
+        return self.whole * self.ts + self.phase
+
+    def split_maps(self, a, b, c, substeps):
+        """
+        Return the maps of one period whose input changes at the phase.
+
+        Over ``[0, Ts)`` the input is ``u_before`` until ``d`` and
+        ``u_after`` from it: ``x(t) = Phi(t) x0 + (Gamma(t) - Gamma(t -
+        d)) u_before + Gamma(t - d) u_after`` for ``t > d`` (exact,
+        by matrix exponential).
+        """
+        d, ts = self.phase, self.ts
+        h = ts / substeps
+        out_before = np.empty(substeps)
+        out_after = np.zeros(substeps)
+        for i in range(substeps):
+            t = i * h
+            g_t = zoh(a, b, t)[1]
+            if t <= d:
+                out_before[i] = c @ g_t
+            else:
+                g_rest = zoh(a, b, t - d)[1]
+                out_before[i] = c @ (g_t - g_rest)
+                out_after[i] = c @ g_rest
+        g_ts = zoh(a, b, ts)[1]
+        g_rest = zoh(a, b, ts - d)[1]
+        return _SplitMaps(out_before, out_after, g_ts - g_rest, g_rest)
+
+
+@dataclass
+class _SplitMaps:
+    out_before: np.ndarray   # (N,)  C (Gamma(i h) - Gamma(i h - d))
+    out_after: np.ndarray    # (N,)  C Gamma(i h - d), 0 up to d
+    gam_before: np.ndarray   # (n,)  Gamma(Ts) - Gamma(Ts - d)
+    gam_after: np.ndarray    # (n,)  Gamma(Ts - d)
+
+
 @dataclass
 class _Maps:
     phi: np.ndarray          # (n, n)  over Ts
@@ -599,11 +707,14 @@ class PlantSimulator:
     options : PlantOptions
     x0 : array_like, shape (order,), optional
         Initial state (default: at rest at 0).
+    actuation_delay : float
+        D [s]: command u[k] acts on ``[k Ts + D, (k+1) Ts + D)``
+        (:class:`Actuation`; ``options.delay`` adds one period).
 
     """
 
     def __init__(self, model=None, ts=5e-3, substeps=20, options=None,
-                 x0=None):
+                 x0=None, actuation_delay=0.0):
         self.model = model if model is not None else ModalModel()
         self.ts = number('ts', ts, positive=True)
         self.substeps = integer('substeps', substeps)
@@ -622,6 +733,15 @@ class PlantSimulator:
         self._velocity = self.model.velocity_row()
         phi_h, gam_h = zoh(a, np.stack([b, bf], axis=1), self.h)
         self._maps = _Maps(phi, gam, out_x, out_u, phi_h, gam_h, c)
+        self.actuation = Actuation(self.ts, actuation_delay,
+                                   whole_samples=int(self.options.delay))
+        self._split = (self.actuation.split_maps(a, b, c, self.substeps)
+                       if self.actuation.phase else None)
+        if self._split is not None and self.options.coulomb > 0:
+            raise ConfigurationError(
+                'options.coulomb needs an actuation delay of whole samples '
+                '(Coulomb friction is evaluated per substep), got %r s'
+                % (actuation_delay,))
         self._x0 = self._check_state(x0)
         self.reset()
 
@@ -642,7 +762,7 @@ class PlantSimulator:
             self._x0 = self._check_state(x0)
         self.x = self._x0.copy()
         self.k = 0
-        self._held = 0.0
+        self._held = np.zeros(self.actuation.whole + 1)
         self.rng = np.random.default_rng(
             self.options.seed if seed is None else seed)
         self.saturated = 0
@@ -682,7 +802,11 @@ class PlantSimulator:
 
     def step(self, u, out=None):
         """
-        Hold command ``u`` over ``[k Ts, (k+1) Ts)`` and advance k.
+        Take command ``u`` for sample k, simulate ``[k Ts, (k+1) Ts)``.
+
+        Command u[k] acts on ``[k Ts + D, (k+1) Ts + D)`` (D: the
+        :attr:`actuation` delay, 0 by default); before its instant the
+        previous command is held.
 
         Parameters
         ----------
@@ -700,12 +824,24 @@ class PlantSimulator:
         if not math.isfinite(u):
             raise ConfigurationError('u must be finite, got %r' % (u,))
         u = self.applied_input(u)
-        if self.options.delay:
-            u, self._held = self._held, u
+        # held: u[k-q-1] ... u[k-1]; u[k-q-1] acts until the phase,
+        # u[k-q] from it on (the whole period when the phase is 0).
+        held = self._held
+        u_before = held[0]
+        held[:-1] = held[1:]
+        held[-1] = u
+        u = held[0]
         mp = self._maps
         if out is None:
             out = np.empty(self.substeps)
-        if self.options.coulomb > 0:
+        if self._split is not None:
+            sp = self._split
+            np.dot(mp.out_x, self.x, out=out)
+            out += sp.out_before * u_before
+            out += sp.out_after * u
+            self.x = mp.phi @ self.x + sp.gam_before * u_before \
+                + sp.gam_after * u
+        elif self.options.coulomb > 0:
             fc = self.options.coulomb
             x = self.x
             for i in range(self.substeps):
@@ -789,7 +925,7 @@ class JointPlants:
 
 
 def joint_plants(base, n_joints, ts, substeps, options=None, mass_scale=(),
-                 frequency_scale=(), initial_position=()):
+                 frequency_scale=(), initial_position=(), actuation_delay=0.0):
     """
     Build the simulators of J joints from one base model.
 
@@ -811,6 +947,8 @@ def joint_plants(base, n_joints, ts, substeps, options=None, mass_scale=(),
         Shared options (the seed is offset per joint).
     mass_scale, frequency_scale, initial_position : sequence of float
         Per joint; empty means 1, 1 and 0.
+    actuation_delay : float
+        D [s]: u[k] acts on ``[k Ts + D, (k+1) Ts + D)`` (:class:`Actuation`).
 
     Returns
     -------
@@ -828,5 +966,6 @@ def joint_plants(base, n_joints, ts, substeps, options=None, mass_scale=(),
         model = base.scaled(mass=ms, frequency=fs)
         x0 = model.rest_state(p0)
         joint_opts = PlantOptions(**{**opts.__dict__, 'seed': opts.seed + j})
-        sims.append(PlantSimulator(model, ts, substeps, joint_opts, x0))
+        sims.append(PlantSimulator(model, ts, substeps, joint_opts, x0,
+                                   actuation_delay))
     return JointPlants(sims)

@@ -294,12 +294,17 @@ class PtcStream:
         alone: the switches inside a sample are reconstructed from its two
         samples, exact with at most one per sample
         (:meth:`PtcDesign.eta_between`; counted in :attr:`switches`).
+    shift : float
+        The samples are the reference at ``k Ts + shift`` [s] (the
+        actuation delay, half a sample, ...): where ``reference`` is cut.
 
     """
 
     def __init__(self, model, ts, n_joints=1, keep_states=False,
-                 reference=None):
+                 reference=None, shift=0.0):
         self.design = ptc_design(model, ts)
+        #: Sample k is the reference at ``k Ts + shift`` [s].
+        self.shift = float(shift)
         self.n_joints = integer('n_joints', n_joints)
         self.preview = self.design.n
         self.frame = self.design.n
@@ -396,7 +401,7 @@ class PtcStream:
     def _exact_eta(self, k, w):
         """Eta at (k+1) Ts, piece by piece between the true switches."""
         d = self.design
-        t0, t1 = k * d.ts, (k + 1) * d.ts
+        t0, t1 = k * d.ts + self.shift, (k + 1) * d.ts + self.shift
         out = np.empty_like(self._eta)
         for j, seq in enumerate(self._seqs):
             bp = np.asarray(seq.breakpoints)

@@ -57,6 +57,7 @@ import numpy as np
 
 from .checks import integer
 from .errors import ConfigurationError
+from .plant import Actuation
 
 __all__ = ['ModalPropagator', 'RealtimeCounters', 'RealtimePlant']
 
@@ -368,6 +369,22 @@ class RealtimeCounters:
         Sample indices skipped between two measured samples.
     ticks_ignored : int
         Ticks for a sample that was measured already (timer jitter).
+    commands_on_time : int
+        Deterministic actuation: instants ``k Ts + D`` whose command u[k]
+        had arrived.
+    commands_late : int
+        Instants ``k Ts + D`` (from the first command on) whose command had
+        not arrived: the previous input stayed held.
+    late_arrivals : int
+        Commands that arrived after their instant.
+    late_applied : int
+        Of those, commands that acted at a later instant because no newer
+        command was due (the latch takes the newest command it has).
+    max_lateness_ns : int
+        Largest arrival after the instant [ns].
+    min_slack_ns : int
+        Smallest time between an on-time command's arrival and its instant
+        [ns] (-1: none yet): how much of D the loop has left.
 
     """
 
@@ -384,6 +401,12 @@ class RealtimeCounters:
     samples: int = 0
     samples_missed: int = 0
     ticks_ignored: int = 0
+    commands_on_time: int = 0
+    commands_late: int = 0
+    late_arrivals: int = 0
+    late_applied: int = 0
+    max_lateness_ns: int = 0
+    min_slack_ns: int = -1
 
     def as_dict(self):
         """Return the counters as a plain dict."""
@@ -405,6 +428,34 @@ def _ns(name, value):
             '%s must be integer nanoseconds, got %r'
             % (name, value))
     return int(value)
+
+
+def _check_realtime_options(sims):
+    """Refuse the lockstep-only plant options."""
+    for s in sims:
+        if s.options.coulomb > 0:
+            raise ConfigurationError(
+                'options.coulomb must be 0 in real time '
+                '(Coulomb friction is a lockstep option)')
+        if s.options.delay:
+            raise ConfigurationError(
+                'options.delay must be off in real time '
+                '(the one-sample delay is a lockstep '
+                'option; use actuation_delay)')
+
+
+def _period_ns(ts, substeps):
+    """Return ``ts`` in whole ns, divisible by ``substeps``, or raise."""
+    ts_ns = round(ts * 1e9)
+    if ts_ns < 1 or abs(ts_ns - ts * 1e9) > 1e-3:
+        raise ConfigurationError(
+            'ts must be a whole number of nanoseconds, got '
+            '%r' % (ts,))
+    if ts_ns % substeps:
+        raise ConfigurationError(
+            'ts must be a whole number of substeps ns, got '
+            'ts=%d ns, substeps=%d' % (ts_ns, substeps))
+    return ts_ns
 
 
 class RealtimePlant:
@@ -432,6 +483,13 @@ class RealtimePlant:
         and the one-sample delay are lockstep options and are refused.
     capacity : int
         Periods kept in the ring buffer, >= 2 (default 16).
+    actuation_delay : float or None
+        None (act on arrival): an input acts from the instant it arrives
+        (:meth:`input`), as a drive that writes whatever it is sent.  A
+        number D [s] (deterministic actuation): command u[k] acts on
+        exactly ``[k Ts + D, (k+1) Ts + D)`` (:meth:`command`), as a drive
+        with synchronous outputs; the input is then a ZOH on a fixed grid,
+        the one the feedforward is designed for.
 
     Notes
     -----
@@ -443,50 +501,43 @@ class RealtimePlant:
 
     """
 
-    def __init__(self, plants, capacity=16):
+    def __init__(self, plants, capacity=16, actuation_delay=None):
         self.plants = plants
-        sims = list(plants.sims)
-        for s in sims:
-            if s.options.coulomb > 0:
-                raise ConfigurationError(
-                    'options.coulomb must be 0 in real time '
-                    '(Coulomb friction is a lockstep option)')
-            if s.options.delay:
-                raise ConfigurationError(
-                    'options.delay must be off in real time '
-                    '(the one-sample delay is a lockstep '
-                    'option)')
-        self.propagator = ModalPropagator([s.model for s in sims])
-        self.n_joints = len(sims)
+        _check_realtime_options(plants.sims)
+        self.propagator = ModalPropagator([s.model for s in plants.sims])
+        self.n_joints = len(plants.sims)
         self.substeps = int(plants.substeps)
-        ts_ns = round(plants.ts * 1e9)
-        if ts_ns < 1 or abs(ts_ns - plants.ts * 1e9) > 1e-3:
-            raise ConfigurationError(
-                'ts must be a whole number of nanoseconds, got '
-                '%r' % (plants.ts,))
-        if ts_ns % self.substeps:
-            raise ConfigurationError(
-                'ts must be a whole number of substeps ns, got '
-                'ts=%d ns, substeps=%d' % (ts_ns, self.substeps))
-        self.ts_ns = ts_ns
-        self.h_ns = ts_ns // self.substeps
+        self.ts_ns = _period_ns(plants.ts, self.substeps)
+        self.h_ns = self.ts_ns // self.substeps
         self.capacity = integer('capacity', capacity, minimum=2)
-        n, r = self.substeps, self.capacity
-        # Preallocated: the ring of fine values, the interval scratch, the
-        # state and the held input.
-        self._values = np.zeros((r, n, self.n_joints))
+        #: None: each input acts from its arrival (:meth:`input`); else the
+        #: :class:`~.plant.Actuation` of :meth:`command`.
+        self.actuation = (None if actuation_delay is None
+                          else Actuation(plants.ts, actuation_delay))
+        self._allocate()
+        self.reset()
+
+    def _allocate(self):
+        """Preallocate the ring, the interval scratch, state and commands."""
+        n, r, jj = self.substeps, self.capacity, self.n_joints
+        self._values = np.zeros((r, n, jj))
         # Output rate and held input at each period's start (fine point 0).
-        self._rate0 = np.zeros((r, self.n_joints))
-        self._u0 = np.zeros((r, self.n_joints))
+        self._rate0 = np.zeros((r, jj))
+        self._u0 = np.zeros((r, jj))
         self._period = np.full(r, -1, dtype=np.int64)
         self._fill = np.zeros(r, dtype=np.int64)
         self._got_input = np.zeros(r, dtype=bool)
         self._steps_ns = np.arange(r * n + 1, dtype=np.int64) * self.h_ns
         self._dt = np.empty(r * n + 1)
         self._dt_ns = np.empty(r * n + 1, dtype=np.int64)
-        self.x = np.zeros((self.n_joints, self.propagator.order))
-        self.u = np.zeros(self.n_joints)
-        self.reset()
+        self.x = np.zeros((jj, self.propagator.order))
+        self.u = np.zeros(jj)
+        # Commands waiting for their instant, by sample index modulo the
+        # slots: at most whole + 2 can be due (u[k] needs y[k]).
+        slots = (self.actuation.whole + 3) if self.actuation else 1
+        self._cmd_k = np.full(slots, -1, dtype=np.int64)
+        self._cmd_u = np.zeros((slots, jj))
+        self._late_u = np.zeros(jj)
 
     # -- state ---------------------------------------------------------------
 
@@ -504,6 +555,11 @@ class RealtimePlant:
         self._got_input[:] = False
         self._next = 0             # first period not yet handed out
         self._last_complete = -1   # last complete period
+        self._cmd_k[:] = -1        # no command waiting
+        self._latch_k = None       # the command whose instant is next
+        self._applied_k = -1       # the command acting now
+        self._late_k = -1          # a late command waiting to act
+        self._first_k = None       # the first command received
         self.counters = RealtimeCounters()
 
     @property
@@ -524,6 +580,14 @@ class RealtimePlant:
         self.t_ns = self.t0_ns = t_ns
         if t_ns % self.ts_ns:
             self.counters.periods_partial += 1
+        if self.actuation is not None:
+            # The first instant k Ts + D (k >= 0) at or after the start.
+            self._latch_k = max(0, -(-(t_ns - self.actuation.delay_ns)
+                                     // self.ts_ns))
+
+    def instant_ns(self, k):
+        """Return the instant ``k Ts + D`` [ns] at which u[k] acts."""
+        return k * self.ts_ns + self.actuation.delay_ns
 
     # -- time ----------------------------------------------------------------
 
@@ -547,10 +611,10 @@ class RealtimePlant:
 
         """
         t_ns = _ns('t_ns', t_ns)
-        u = np.asarray(u, dtype=float).reshape(-1)
-        if u.size != self.n_joints or not np.all(np.isfinite(u)):
-            raise ValueError('u must be %d finite values, got %r'
-                             % (self.n_joints, u.tolist()))
+        if self.actuation is not None:
+            raise ValueError('input: this plant actuates deterministically; '
+                             'send commands with command(k, t_ns, u)')
+        u = self._checked(u)
         c = self.counters
         if not self.started:
             self.start(t_ns)
@@ -559,6 +623,100 @@ class RealtimePlant:
             c.max_late_ns = max(c.max_late_ns, self.t_ns - t_ns)
         else:
             self.advance(t_ns)
+        self._apply(u)
+        return self.t_ns
+
+    def _checked(self, u):
+        u = np.asarray(u, dtype=float).reshape(-1)
+        if u.size != self.n_joints or not np.all(np.isfinite(u)):
+            raise ValueError('u must be %d finite values, got %r'
+                             % (self.n_joints, u.tolist()))
+        return u
+
+    def command(self, k, t_ns, u):
+        """
+        Take command u[k], arriving at ``t_ns``, for its instant ``k Ts + D``.
+
+        Deterministic actuation only.  A command that arrives by its instant
+        waits for it and then acts for exactly one period.  One that arrives
+        after it is late: the previous input stayed held at the instant
+        (counted in ``commands_late``), and the late command acts from the
+        next instant, unless the command due there has arrived
+        (``late_applied``), as a drive latches the newest command at its
+        synchronisation instant.
+
+        Parameters
+        ----------
+        k : int
+            Sample index of the command.
+        t_ns : int
+            Arrival instant [ns].
+        u : array_like, shape (J,)
+            Command of each joint [N], finite; saturated as
+            :meth:`PlantSimulator.applied_input` does.
+
+        Returns
+        -------
+        bool
+            Whether the command arrived by its instant.
+
+        Raises
+        ------
+        ValueError
+            Not a deterministic plant; ``k`` older than the command acting
+            or further ahead than the commands still to act can be.
+
+        """
+        k, t_ns = _ns('k', k), _ns('t_ns', t_ns)
+        if self.actuation is None:
+            raise ValueError('command: this plant acts on arrival; send '
+                             'inputs with input(t_ns, u)')
+        u = self._checked(u)
+        self.advance(t_ns)               # starts the plant if need be
+        slots = self._cmd_k.size
+        if k <= self._applied_k or k >= self._latch_k + slots:
+            raise ValueError(
+                'k: command for sample %d, but sample %d acts and at most '
+                '%d can wait' % (k, self._applied_k, slots))
+        if self._first_k is None:
+            self._first_k = k
+        c = self.counters
+        if k >= self._latch_k:
+            slack = self.instant_ns(k) - t_ns
+            c.min_slack_ns = (slack if c.min_slack_ns < 0
+                              else min(c.min_slack_ns, slack))
+            self._cmd_k[k % slots] = k
+            self._cmd_u[k % slots] = u
+            return True
+        c.late_arrivals += 1
+        c.max_lateness_ns = max(c.max_lateness_ns,
+                                t_ns - self.instant_ns(k))
+        if k > self._late_k:
+            self._late_k = k
+            self._late_u[:] = u
+        return False
+
+    def _latch(self, k):
+        """At the instant of u[k] (the state is there): apply what is due."""
+        c = self.counters
+        slot = k % self._cmd_k.size
+        if self._cmd_k[slot] == k:
+            self._cmd_k[slot] = -1
+            self._applied_k = k
+            c.commands_on_time += 1
+            self._apply(self._cmd_u[slot])
+            return
+        if self._first_k is None or k < self._first_k:
+            return                      # before the loop's first command
+        c.commands_late += 1
+        if self._late_k > self._applied_k:
+            self._applied_k = self._late_k
+            c.late_applied += 1
+            self._apply(self._late_u)
+
+    def _apply(self, u):
+        """Hold ``u`` from the state time on (saturated), and count it."""
+        c = self.counters
         at = self.t_ns
         for j, s in enumerate(self.plants.sims):
             self.u[j] = s.applied_input(u[j])
@@ -570,7 +728,6 @@ class RealtimePlant:
         if self._period[slot] != period:
             self._open(period, slot)
         self._got_input[slot] = True
-        return at
 
     def advance(self, t_ns):
         """
@@ -589,6 +746,19 @@ class RealtimePlant:
         if not self.started:
             self.start(t_ns)
             return 0
+        if self.actuation is None:
+            return self._advance_held(t_ns)
+        count = 0
+        while True:
+            at = self.instant_ns(self._latch_k)
+            if at >= t_ns:
+                return count + self._advance_held(t_ns)
+            count += self._advance_held(at)
+            self._latch(self._latch_k)
+            self._latch_k += 1
+
+    def _advance_held(self, t_ns):
+        """Propagate to ``t_ns`` with the held input; record the fine grid."""
         if t_ns <= self.t_ns:
             return 0
         h, n, r = self.h_ns, self.substeps, self.capacity
