@@ -119,7 +119,8 @@ def test_realtime_on_time_commands_equal_the_lockstep_plant(delay):
         arrive = k * ts_ns + int(rng.integers(1, d_ns + 1))
         assert plant.command(k, arrive, u[k])
         fine.extend(plant.completed())
-    plant.advance(len(u) * ts_ns + d_ns + 1)       # every command acted
+    end = len(u) * ts_ns + d_ns                    # every command acted
+    plant.advance(end)
     fine.extend(plant.completed())
     got = np.concatenate([v for _, v in fine], axis=0)[:len(u) * N]
     sims = pl.joint_plants(pl.ModalModel(), 2, TS, N, actuation_delay=delay)
