@@ -20,6 +20,7 @@
     preview: 8
     reference_batch: 8
     sync: 'measurement'
+    actuation_delay: 0.0
     moves: [0.05, -0.05]
     v: 0.5
     a: 20.0
@@ -42,6 +43,8 @@
     samples: 186
     autostart: true
     command_transient_local: false
+    actuation_delay: 0.0
+    actuation: 'synchronous'
     model.type: 'modal'
     model.m: 0.0004
     model.k: [-1.0]

@@ -47,6 +47,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ff_snap_ros import records
+from ff_snap_ros.core import control as ctl
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
@@ -154,7 +155,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
                  realtime=False, fine_layout='compact',
                  fine_batch=paper.FINE_BATCH, reference_batch=None,
-                 thread_priority=0):
+                 thread_priority=0, actuation='synchronous'):
     """
     Build the nodes, parameters and remaps that run ``method`` on ``setup``.
 
@@ -203,6 +204,17 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         scheduler), or ``{exe: priority}`` such as :data:`PRIORITIES`.
         The logger keeps the normal scheduler: it records, it is no part
         of the loop's deadlines.
+    actuation : str
+        Real time: 'synchronous' (u[k] acts at ``k Ts +
+        setup.actuation_delay``, which must then be > 0) or 'on_arrival'
+        (each command acts when it arrives).
+
+    Raises
+    ------
+    ConfigurationError
+        An actuation delay that makes the nominal loop unstable (the
+        message names the largest stable one), or none in a synchronous
+        real-time loop.
 
     Returns
     -------
@@ -216,6 +228,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     if injection and not m.feedforward:
         raise ConfigurationError('an injection trial needs a feedforward '
                                  'method')
+    _check_actuation(setup, realtime, actuation)
     common = dict(joints=list(setup.joints), ts=setup.ts)
     if not isinstance(thread_priority, dict):
         thread_priority = dict.fromkeys(PRIORITIES, int(thread_priority))
@@ -228,6 +241,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     fine = dict(substeps=setup.substeps, fine_layout=fine_layout,
                 fine_batch=int(fine_batch))
     traj = dict(loop('trajectory_node'), **fine,
+                actuation_delay=setup.compensation,
                 sync='timer' if realtime else 'measurement',
                 preview=int(preview), reference_batch=int(reference_batch),
                 scale=list(setup.scale),
@@ -235,6 +249,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     _per_joint(traj, ('scale', 'start'))
     plant = dict(loop('plant_simulator_node'), **fine,
                  mode='realtime' if realtime else 'lockstep',
+                 actuation_delay=setup.actuation_delay, actuation=actuation,
                  input_timeout=float(timeout), samples=int(setup.samples),
                  autostart=False, command_transient_local=False,
                  mass_scale=list(setup.mass_scale),
@@ -288,11 +303,29 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                 'trajectory_node', 'trajectory_ff',
                 dict(traj, time_shift=m.shift * setup.ts),
                 {'reference': 'reference_ff',
+                 'actuation_reference': 'actuation_reference_ff',
                  'reference_fine': 'reference_ff_fine'}))
-            remaps = {'reference': 'reference_ff'}
+            remaps = {'actuation_reference': 'actuation_reference_ff'}
         nodes.append(NodeConfig('feedforward_node', 'feedforward_node', ff,
                                 remaps))
     return nodes
+
+
+def _check_actuation(setup, realtime, actuation):
+    """Refuse an actuation the loop cannot have (see :func:`node_configs`)."""
+    if actuation not in ('synchronous', 'on_arrival'):
+        raise ConfigurationError("actuation must be 'synchronous' or "
+                                 "'on_arrival', got %r" % (actuation,))
+    if realtime and actuation == 'synchronous' and \
+            not setup.actuation_delay > 0:
+        raise ConfigurationError(
+            'a synchronous real-time loop needs setup.actuation_delay > 0 '
+            '(u[k] is computed from y[k]; paper.ACTUATION_DELAY is the '
+            "measured default), or actuation='on_arrival'")
+    if setup.actuation_delay > 0:
+        b, a = ctl.design(setup.controller, setup.ts)
+        ctl.check_delay(setup.nominal, b, a, setup.ts,
+                        setup.actuation_delay)
 
 
 def _per_joint(params, names):

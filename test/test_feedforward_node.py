@@ -53,8 +53,9 @@ def make(ctx, executor, cli_args=None, **params):
     executor.add_node(node)
     executor.add_node(probe)
     out = probe.listen(JointState, 'feedforward_stamped')
-    pub = probe.publisher(JointTrajectory, 'reference')
-    spin(executor, lambda: probe.matched('/reference', subscribers=1)
+    pub = probe.publisher(JointTrajectory, 'actuation_reference')
+    spin(executor, lambda: probe.matched('/actuation_reference',
+                                         subscribers=1)
          and probe.matched('/feedforward_stamped', publishers=1))
     return node, probe, out, pub
 

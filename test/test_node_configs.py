@@ -52,7 +52,8 @@ def every_field():
                                        lowpass=200.0, notch=54.0),
         options=pl.PlantOptions(saturation=2.0, quantization=1e-7,
                                 noise_std=1e-8, seed=5),
-        ts=4e-3, substeps=16, samples=123)
+        ts=4e-3, substeps=16, samples=123, actuation_delay=1.5e-3,
+        compensated_delay=1.25e-3)
     names = {f.name for f in dataclasses.fields(experiment.Setup)}
     assert set(values) == names, 'a new Setup field needs a case here'
     return experiment.Setup(**values)
@@ -86,7 +87,10 @@ def test_every_setup_field_reaches_the_nodes(ros, tmp_path, monkeypatch):
         want = setup.make_plants()
         assert plant.substeps == setup.substeps
         assert plant.engine.samples == setup.samples
+        assert nodes['trajectory_node'].actuation_delay == 1.25e-3
         for got, exp in zip(plant.plants.sims, want.sims):
+            assert got.actuation.delay_ns == exp.actuation.delay_ns == \
+                1_500_000
             assert got.model == exp.model
             assert got.options == exp.options
             np.testing.assert_array_equal(got.x, exp.x)
@@ -151,7 +155,8 @@ def test_expected_graph_from_the_node_endpoints():
     graph = b._expected_graph()
     assert graph['/joint_states'] == (1, 4)   # feedback, traj, logger, us
     assert graph['/cmd'] == (1, 1)
-    assert graph['/reference'] == (1, 2)
+    assert graph['/reference'] == (1, 1)               # feedback
+    assert graph['/actuation_reference'] == (1, 1)    # feedforward
     assert graph['/feedforward_stamped'] == (1, 2)
     assert '/effort_command' not in graph
     assert '/joint_trajectory' not in graph          # jtc_output is off
@@ -203,3 +208,15 @@ def test_process_prefix_for_unknown_nodes_or_in_process_is_refused():
         bringup.Bringup(cfgs, prefix={'plant_simulator_node': ['x']})
     with pytest.raises(ConfigurationError, match='does not start'):
         bringup.Bringup(cfgs, processes=True, env={'nobody': {'A': 1}})
+
+
+def test_an_actuation_delay_the_loop_cannot_hold_is_refused():
+    setup = experiment.paper_setup(actuation_delay=10e-3)
+    with pytest.raises(ConfigurationError, match='unstable.*largest stable'):
+        bringup.node_configs(setup, 'mr')
+    with pytest.raises(ConfigurationError, match='actuation_delay > 0'):
+        bringup.node_configs(experiment.paper_setup(), 'mr', realtime=True)
+    cfgs = bringup.node_configs(experiment.paper_setup(), 'mr',
+                                realtime=True, actuation='on_arrival')
+    plant = next(c for c in cfgs if c.exe == 'plant_simulator_node')
+    assert plant.params['actuation'] == 'on_arrival'

@@ -256,10 +256,11 @@ def test_out_of_range_parameters_exit_2_without_traceback(arg, sub_env):
 
 
 def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
-    """Real time: inputs held from their arrival, propagated exactly."""
+    """Real time, on arrival: inputs held from then, propagated exactly."""
     ctx, _ = ros
     node, probe = bring_up(ctx, executor, dict(joints=JOINTS,
-                                               mode='realtime'))
+                                               mode='realtime',
+                                               actuation='on_arrival'))
     fine = probe.listen(Float64MultiArray, 'output_fine')     # the default
     ys = probe.listen(JointState, 'joint_states')
     pub = probe.publisher(Float64MultiArray, 'effort_command')
@@ -325,3 +326,59 @@ def test_realtime_refuses_lockstep_only_options(sub_env, tmp_path):
                           timeout=60)
     assert proc.returncode == 2
     assert 'lockstep options' in proc.stderr
+
+
+def test_realtime_synchronous_actuation_on_sim_time(ros, executor):
+    """u[k] acts on exactly [k Ts + D, ...): the lockstep plant's output."""
+    ctx, _ = ros
+    delay_ns = 2_000_000
+    node, probe = bring_up(ctx, executor, dict(
+        joints=JOINTS, mode='realtime', actuation_delay=delay_ns * 1e-9,
+        use_sim_time=True, fine_batch=1))
+    fine = probe.listen(Float64MultiArray, 'output_fine')
+    ys = probe.listen(JointState, 'joint_states')
+    pub = probe.publisher(Float64MultiArray, 'effort_command')
+    clock = probe.publisher(Clock, '/clock')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1)
+         and probe.matched('/clock', subscribers=1))
+    k0, count = 100, 12
+    u = np.random.default_rng(4).uniform(-0.02, 0.02, (count, 2))
+
+    def at(t_ns, until):
+        clock.publish(Clock(clock=itf.to_time(t_ns)))
+        spin(executor, until)
+    for i in range(count):
+        k = k0 + i
+        at(k * TS_NS, lambda k=k: any(
+            itf.unpack_joint_values(m, JOINTS, TS_NS)[0] == k for m in ys))
+        # The command arrives 1 ms after its sample, 1 ms before its instant.
+        at(k * TS_NS + 1_000_000, lambda k=k: node.get_clock().now()
+           .nanoseconds == k * TS_NS + 1_000_000)
+        pub.publish(itf.pack_command(u[i]))
+        spin(executor, lambda i=i: len(node.engine.input_events) == i + 1)
+    at((k0 + count) * TS_NS + delay_ns, lambda: any(
+        itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[0] == k0 + count - 1
+        for m in fine))
+    c = node.engine.plant.counters
+    assert (c.commands_on_time, c.commands_late) == (count, 0)
+    assert c.min_slack_ns == delay_ns - 1_000_000
+    got = {}
+    for m in fine:
+        k, vals = itf.unpack_fine(m, JOINTS, TS_NS, H_NS)
+        got[k] = vals
+    sims = pl.joint_plants(pl.ModalModel(), 2, 5e-3, 20,
+                           actuation_delay=delay_ns * 1e-9)
+    for i in range(count):
+        want = sims.step(u[i]).T
+        np.testing.assert_allclose(got[k0 + i], want, rtol=0,
+                                   atol=1e-12 * np.abs(want).max() + 1e-18)
+
+
+def test_a_delay_that_destabilises_the_loop_stops_the_plant(sub_env):
+    proc = subprocess.run([bringup.executable('plant_simulator_node'),
+                           '--ros-args', '-p', 'actuation_delay:=0.012'],
+                          env=sub_env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert 'unstable' in proc.stderr and 'largest stable' in proc.stderr
+    assert 'Traceback' not in proc.stderr

@@ -123,11 +123,38 @@ def test_in_process_samples_match_planner(ros, executor, layout, batch):
                                rtol=0, atol=1e-12)
 
 
+def test_actuation_reference_is_on_the_grid_where_the_input_acts(
+        ros, executor):
+    """D: moves start D later; actuation_reference is r(k Ts + D)."""
+    ctx, _ = ros
+    delay = 1.75e-3
+    node, probe = bring_up(ctx, executor, dict(PARAMS,
+                                               actuation_delay=delay))
+    got = probe.listen(JointTrajectory, 'reference')
+    act = probe.listen(JointTrajectory, 'actuation_reference')
+    probe.publisher(JointState, 'joint_states')
+    spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+         and probe.matched('/actuation_reference', publishers=1))
+    drive(executor, probe, act, 0, 40)
+    ref = tr.plan_joints(2, [0.02, -0.02], 0.5, 20.0, 2000.0, 4e5,
+                         scale=[1.0, -3.0], start=[0.1, 0.0], dwell=0.05,
+                         delay=0.01 + delay)
+    spin(executor, lambda: received_samples(got).get(45) is not None)
+    check_against_planner(received_samples(got), 0, ref)
+    samples = received_samples(act)
+    ks = sorted(samples)
+    expect = np.transpose(ref.evaluate(np.array(ks) * 0.005 + delay),
+                          (1, 0, 2))
+    np.testing.assert_allclose(np.stack([samples[k] for k in ks]), expect,
+                               rtol=1e-12, atol=1e-15)
+
+
 def test_timer_mode_on_sim_time(ros, executor):
     """sync=timer follows /clock with use_sim_time."""
     ctx, _ = ros
     node, probe = bring_up(ctx, executor, dict(PARAMS, sync='timer',
-                                               use_sim_time=True))
+                                               use_sim_time=True,
+                                               actuation_delay=0.0))
     got = probe.listen(JointTrajectory, 'reference')
     clock = probe.publisher(Clock, '/clock')
     spin(executor, lambda: probe.matched('/clock', subscribers=1))

@@ -16,6 +16,8 @@
     samples: 186
     autostart: true
     command_transient_local: false
+    actuation_delay: 0.0
+    actuation: 'synchronous'
     model.type: 'modal'
     model.m: 0.0004
     model.k: [-1.0]

@@ -14,6 +14,7 @@
     preview: 8
     reference_batch: 8
     sync: 'measurement'
+    actuation_delay: 0.0
     moves: [0.05, -0.05]
     v: 0.5
     a: 20.0

@@ -26,7 +26,8 @@ offline setup) reads these names.
 
 import math
 
-__all__ = ['CONTROLLER', 'FINE_BATCH', 'MODAL', 'MOVE', 'PREVIEW', 'SUBSTEPS', 'TS']
+__all__ = ['ACTUATION_DELAY', 'CONTROLLER', 'FINE_BATCH', 'MODAL', 'MOVE',
+           'PREVIEW', 'SUBSTEPS', 'TS']
 
 #: Control period [s].
 TS = 5e-3
@@ -54,6 +55,12 @@ PREVIEW = 8
 #: trajectory_node sends each batch as soon as it is final; 40 ms of
 #: delay for the logger's live error, an eighth of the messages.
 FINE_BATCH = PREVIEW
+
+#: The actuation delay D of the real-time loop [s]: u[k] acts at
+#: k Ts + D.  Not the paper's (its experiment has D = 0, and so has the
+#: offline setup); the nodes' default, chosen from the measured time from
+#: k Ts to a command's arrival in the real-time loop (docs/realtime.md).
+ACTUATION_DELAY = 2.5e-3
 
 #: Runtime goals switch on multiples of this many samples from the
 #: reference's start, so the mr differentiator's lifted frames (n = 2 for

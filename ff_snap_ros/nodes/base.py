@@ -77,6 +77,25 @@ TIMING = (
           high=1000000),
 ) + scheduling.SCHEDULING
 
+
+def _default_delay(values):
+    """Real time (plant mode, trajectory timer sync): D; lockstep: 0."""
+    realtime = values.get('mode', values.get('sync')) in ('realtime', 'timer')
+    return paper.ACTUATION_DELAY if realtime else 0.0
+
+
+#: The actuation delay D, for the plant (when its input acts) and for
+#: trajectory_node (the grid its actuation_reference is on): one default,
+#: declared after ``mode`` (plant) or ``sync`` (trajectory_node).
+ACTUATION_DELAY = Param(
+    'actuation_delay', _default_delay, 'D [s]: command u[k] acts on '
+    '[k Ts + D, (k+1) Ts + D).  The plant applies it so; trajectory_node '
+    'starts every move and goal D after its sample and publishes '
+    'actuation_reference, r(k Ts + D), for the feedforward.  Plant and '
+    'trajectory_node must agree (docs/realtime.md).', kind=float, low=0.0,
+    high=10.0, default_text='%g s in real time (mode:=realtime, '
+    'sync:=timer), 0 in lockstep' % paper.ACTUATION_DELAY)
+
 #: The fine grid, for the nodes that publish or record it.
 FINE = (
     Param('substeps', paper.SUBSTEPS, 'Fine-grid points per period.',

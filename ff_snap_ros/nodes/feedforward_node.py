@@ -200,7 +200,8 @@ class FeedforwardNode(LoopNode):
             JointState, 'feedforward_stamped', DATA_QOS)
         self.pub = self.create_publisher(Float64MultiArray, 'feedforward',
                                          DATA_QOS)
-        self.create_raw_subscription(JointTrajectory, 'reference',
+        # The reference on the grid where the input acts, k Ts + D.
+        self.create_raw_subscription(JointTrajectory, 'actuation_reference',
                                      self._on_reference, DATA_QOS,
                                      'reference')
         if self.timed:
@@ -238,13 +239,13 @@ class FeedforwardNode(LoopNode):
 
     @classmethod
     def endpoints(cls, params):
-        """Publish u_ff (stamped; timed, JTC if enabled); read r."""
+        """Publish u_ff (stamped; timed, JTC if enabled); read r(k Ts + D)."""
         pubs = ('feedforward_stamped',)
         if params['timed_output']:
             pubs += ('feedforward',)
         if params['jtc_output']:
             pubs += ('joint_trajectory',)
-        return pubs, ('reference',)
+        return pubs, ('actuation_reference',)
 
     @property
     def gaps(self):

@@ -97,13 +97,14 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ff_snap_ros import interfaces as itf
+from ff_snap_ros.core import control
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.realtime import RealtimePlant
 from ff_snap_ros.core.stamps import ArrivalStampCheck
-from ff_snap_ros.nodes.base import FINE, LoopNode, now_ns, PhaseLockedTimer, \
-    TIMING
+from ff_snap_ros.nodes.base import ACTUATION_DELAY, FINE, LoopNode, now_ns, \
+    PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable, per_joint_list,
@@ -114,6 +115,9 @@ OPTIONS = dataclass_group('options.', pl.PlantOptions)
 
 #: How commands come in (``command_interface``).
 COMMAND_INTERFACES = ('forward_command', 'topic_based')
+
+#: When a command acts in real time (``actuation``).
+ACTUATIONS = ('synchronous', 'on_arrival')
 
 #: Topic-based commands: the plugin writes them reliable, volatile, depth 1
 #: (``rclcpp::QoS(1)``); a few are kept in case the executor is busy.
@@ -169,6 +173,15 @@ PARAMETERS = ParameterTable(
           'beyond it is rejected (the last valid input is kept), counted '
           'and logged; options.saturation is the actuator limit.', low=0.0,
           high=1e12),
+    ACTUATION_DELAY,
+    Param('actuation', 'synchronous', "Real time: 'synchronous' (u[k] acts"
+          ' on exactly [k Ts + D, (k+1) Ts + D), D = actuation_delay, as a '
+          'drive with synchronous outputs; a command that arrives after '
+          'its instant is late: counted, the previous input held, and it '
+          "acts from the next instant unless the one due there arrived) or "
+          "'on_arrival' (each command acts from the instant it arrives: "
+          'the delay varies from sample to sample).  Lockstep and '
+          'topic_based commands always act as said there.'),
     MODEL,
     per_joint_list('mass_scale', 1.0, 'Per-joint mass factor (mismatch).',
                    1e-6, 1e6),
@@ -185,7 +198,8 @@ def plants_from(values):
     return pl.joint_plants(
         MODEL.build(values), len(values['joints']), values['ts'],
         values['substeps'], OPTIONS.build(values), values['mass_scale'],
-        values['frequency_scale'], values['initial_position'])
+        values['frequency_scale'], values['initial_position'],
+        values['actuation_delay'])
 
 
 class PlantSimulatorNode(LoopNode):
@@ -206,7 +220,16 @@ class PlantSimulatorNode(LoopNode):
             raise ConfigurationError('command_interface must be one of %s, '
                                      'got %r' % (list(COMMAND_INTERFACES),
                                                  self.command_interface))
+        if p['actuation'] not in ACTUATIONS:
+            raise ConfigurationError('actuation must be one of %s, got %r'
+                                     % (list(ACTUATIONS), p['actuation']))
+        if self.mode == 'realtime' and (p['options.coulomb'] > 0
+                                        or p['options.delay']):
+            raise ConfigurationError(
+                'options.coulomb and options.delay are lockstep options (real'
+                ' time propagates the linear model between input changes)')
         self.plants = plants_from(p)
+        self.margins = self._check_loop(p)
         self.pub_y = self.create_publisher(JointState, 'joint_states',
                                            DATA_QOS)
         self.pub_fine = self.create_publisher(self.fine_type, 'output_fine',
@@ -232,6 +255,22 @@ class PlantSimulatorNode(LoopNode):
         self.get_logger().info('plant: %d joints, %s, %s'
                                % (len(self.joints), self.mode,
                                   self.plants.sims[0].model))
+
+    def _check_loop(self, p):
+        """Refuse a D with which the paper's K would not hold this plant."""
+        act = self.plants.sims[0].actuation
+        if not act.total:
+            return None
+        model = self.plants.sims[0].model
+        b, a = control.design(control.ControllerDesign(mass=model.mass),
+                              self.ts)
+        m = control.check_delay(model, b, a, self.ts, act.total)
+        self.get_logger().info(
+            'actuation delay %.6g s: the nominal loop (the paper\'s K for '
+            'this plant) has gain margin %.1f dB, phase margin %.1f deg, '
+            'modulus margin %.2f' % (act.total, m.gain_margin_db,
+                                     m.phase_margin, m.modulus_margin))
+        return m
 
     def _topic_based(self, p):
         """Read JointState commands and publish hardware states."""
@@ -532,16 +571,23 @@ class LockstepEngine:
 
 
 class RealtimeEngine:
-    """A timer at Ts; inputs held from their arrival, exact propagation."""
+    """A timer at Ts; commands act at k Ts + D (or on arrival), exactly."""
 
     def __init__(self, node):
-        opts = node.plants.sims[0].options
-        if opts.coulomb > 0 or opts.delay:
-            raise ConfigurationError(
-                'options.coulomb and options.delay are lockstep options (real'
-                ' time propagates the linear model between input changes)')
         self.node = node
-        self.plant = RealtimePlant(node.plants)
+        p = node.params
+        #: Synchronous: u[k] acts at k Ts + D (commands from effort_command;
+        #: ros2_control's topic-based commands act as it writes them).
+        self.synchronous = (p['actuation'] == 'synchronous'
+                            and node.command_interface != 'topic_based')
+        if self.synchronous and not p['actuation_delay'] > 0:
+            raise ConfigurationError(
+                'actuation_delay must be > 0 with actuation:=synchronous in '
+                'real time: u[k] is computed from y[k], so it cannot act at '
+                'k Ts itself (or set actuation:=on_arrival)')
+        self.plant = RealtimePlant(
+            node.plants, actuation_delay=(p['actuation_delay']
+                                          if self.synchronous else None))
         # (arrival ns, input) of the recent accepted commands: for
         # diagnostics and for replaying a real-time run offline.
         self.input_events = collections.deque(maxlen=10000)
@@ -578,7 +624,19 @@ class RealtimeEngine:
             return
         if now is None:
             now = now_ns(self.node)
-        self.plant.input(now, u)
+        if self.synchronous:
+            # The command answers the newest measurement out: u[k].
+            k = self.plant.k
+            try:
+                if k is None:
+                    raise ValueError('no measurement is out yet')
+                self.plant.command(k, now, u)
+            except ValueError as exc:
+                self.node.reject('command', '%s; keeping the last valid '
+                                 'input' % exc)
+                return
+        else:
+            self.plant.input(now, u)
         self.input_events.append((now, u.copy()))
         self.input_phase.record((now % self.node.ts_ns) * 1e-9)
 

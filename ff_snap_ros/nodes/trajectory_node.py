@@ -86,8 +86,8 @@ from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
-from ff_snap_ros.nodes.base import FINE, LoopNode, now_ns, PhaseLockedTimer, \
-    TIMING
+from ff_snap_ros.nodes.base import ACTUATION_DELAY, FINE, LoopNode, now_ns, \
+    PhaseLockedTimer, TIMING
 from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS,
                                       INPUT_QOS, result, STATUS_QOS)
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
@@ -132,6 +132,7 @@ PARAMETERS = ParameterTable(
           '(Ts/2: the half-sample baseline).', low=-1.0, high=1.0),
     Param('sync', 'timer', "'timer' (ROS clock) or 'measurement' (lockstep"
           ' handshake on joint_states).'),
+    ACTUATION_DELAY,
     Param('goal_frame', paper.GOAL_FRAME, 'Goals switch on multiples of '
           'this many samples from the reference start (the mr frames: 4 '
           'for orders 2 and 4).', low=1, high=1000, read_only=False),
@@ -196,7 +197,8 @@ def reference_from(values, ts):
             len(values['joints']), moves, values['v'], values['a'],
             values['j'], values['d'], scale=list(values['scale']),
             start=list(values['start']), dwell=values['dwell'],
-            delay=values['start_delay'], repeat=values['repeat'], ts=ts,
+            delay=values['start_delay'] + values['actuation_delay'],
+            repeat=values['repeat'], ts=ts,
             quantize=values['quantize'])
     except RuntimeError as exc:
         # The planner's root finders can fail to converge on extreme
@@ -222,6 +224,7 @@ class TrajectoryNode(LoopNode):
         self.preview = p['preview']
         self.reference_batch = p['reference_batch']
         self.time_shift = p['time_shift']
+        self.actuation_delay = p['actuation_delay']
         self.sync = p['sync']
         if self.sync not in SYNCS:
             raise ConfigurationError('sync must be one of %s, got %r'
@@ -237,6 +240,8 @@ class TrajectoryNode(LoopNode):
         self.add_on_set_parameters_callback(self._on_set)
         self.pub = self.create_publisher(JointTrajectory, 'reference',
                                          DATA_QOS)
+        self.pub_act = self.create_publisher(
+            JointTrajectory, 'actuation_reference', DATA_QOS)
         self.pub_fine = self.create_publisher(self.fine_type,
                                               'reference_fine', DATA_QOS)
         self.epoch = None            # index of the reference's t = 0
@@ -278,12 +283,13 @@ class TrajectoryNode(LoopNode):
     @classmethod
     def endpoints(cls, params):
         """Publish r with preview and on the fine grid; read goals and y."""
-        return ('reference', 'reference_fine', 'goal_status',
-                'goal_events'), ('goal', 'joint_states')
+        return ('reference', 'actuation_reference', 'reference_fine',
+                'goal_status', 'goal_events'), ('goal', 'joint_states')
 
     def _plan_values(self, overrides=None):
         values = {n: self.get_parameter(n).value for n in PLAN_PARAMS}
         values['joints'] = self.joints
+        values['actuation_delay'] = self.actuation_delay
         for p in overrides or ():
             values[p.name] = p.value
         return values
@@ -360,16 +366,25 @@ class TrajectoryNode(LoopNode):
         if last >= first:              # the preview runs short: a batch
             last += self.reference_batch - 1
         periods = self._fine_periods(k, max(last, self.published))
-        # One exact evaluation for the new samples and the fine grids.
-        times = [self.sample_times(first, last)] if last >= first else []
+        # One exact evaluation for the new samples (on the measurement
+        # grid and on the actuation grid) and the fine grids.
+        n_new = max(0, last - first + 1)
+        times = []
+        if n_new:
+            at = self.sample_times(first, last)
+            times = [at, at + self.actuation_delay]
         times += [self.fine_times(kk) for kk in periods]
         x = self.states(np.concatenate(times)) if times else None
-        if last >= first:
-            n_new = last - first + 1
-            self.pub.publish(itf.wire_reference(
-                self.joints, first, self.ts_ns, x[:n_new], self.run_epoch))
+        if n_new:
+            msg = itf.wire_reference(self.joints, first, self.ts_ns,
+                                     x[:n_new], self.run_epoch)
+            self.pub.publish(msg)
+            if self.actuation_delay:
+                msg = itf.wire_reference(self.joints, first, self.ts_ns,
+                                         x[n_new:2 * n_new], self.run_epoch)
+            self.pub_act.publish(msg)
             self.published = last
-            x = x[n_new:]
+            x = x[2 * n_new:]
         n = self.substeps
         msgs = []
         for i, kk in enumerate(periods):
@@ -465,7 +480,9 @@ class TrajectoryNode(LoopNode):
                    + self.time_shift)
         t0 = time.perf_counter()
         try:
-            plan = gl.plan_goal(self.reference, goal, k_rel * self.ts,
+            # On the actuation grid: sample k_rel of actuation_reference.
+            plan = gl.plan_goal(self.reference, goal,
+                                k_rel * self.ts + self.actuation_delay,
                                 (p['v'], p['a'], p['j'], p['d']),
                                 (p['position_min'], p['position_max']),
                                 ts=self.ts, quantize=p['quantize'],
