@@ -209,7 +209,7 @@ def test_check_delay_refuses_an_unstable_loop_with_the_reason():
 
 @pytest.mark.parametrize('delay', (0.25e-3, 2.5e-3, 5e-3))
 def test_compensated_feedforward_is_as_good_as_no_delay(delay):
-    """mr and PTC within 1.1x of D = 0; uncompensated 10x worse at least."""
+    """With compensation mr and PTC stay within 1.1x of D = 0 (else 10x)."""
     s0 = experiment.paper_setup()
     comp = dataclasses.replace(s0, actuation_delay=delay)
     unc = dataclasses.replace(s0, actuation_delay=delay,
