@@ -44,6 +44,7 @@ normal scheduler.
 
 import argparse
 import collections
+import dataclasses
 import json
 import math
 import multiprocessing
@@ -58,7 +59,7 @@ from stall_probe import near, StallProbe  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
-from ff_snap_ros.core import experiment, loop  # noqa: E402
+from ff_snap_ros.core import experiment, loop, paper  # noqa: E402
 from ff_snap_ros.core.deadlines import DeadlineMonitor  # noqa: E402
 
 CONFIGS = {'1x5ms': (1, 5e-3), '6x5ms': (6, 5e-3), '1x1ms': (1, 1e-3)}
@@ -88,7 +89,7 @@ def _steal_ticks():
     return v[7], sum(v)
 
 
-def setup_for(joints, ts, seconds):
+def setup_for(joints, ts, seconds, delay=0.0):
     """Return the paper's move, repeated to fill the run, at this Ts."""
     substeps = max(1, round(ts / 250e-6))
     base = experiment.paper_setup(n_joints=joints, ts=ts,
@@ -96,23 +97,30 @@ def setup_for(joints, ts, seconds):
     repeat = int(math.ceil(seconds / (base.samples * ts))) + 1
     return experiment.paper_setup(
         n_joints=joints, ts=ts, substeps=substeps,
-        move=dict(repeat=repeat), samples=int(seconds / ts))
+        move=dict(repeat=repeat), samples=int(seconds / ts),
+        actuation_delay=delay)
 
 
-def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
+def run_config(name, seconds, stress, domain_id, priority=0, probe=False,
+               method='mr', delay=paper.ACTUATION_DELAY,
+               actuation='synchronous'):
     """
     Run one configuration; return the per-node results.
 
     ``priority``: the loop nodes' ``thread_priority``, one int for all or
     ``{exe: priority}``.  ``probe``: run :class:`stall_probe.StallProbe`
     beside the loop and set each report of new misses beside the moments
-    the CPU was gone.
+    the CPU was gone.  ``actuation``: 'synchronous' (u[k] acts at k Ts +
+    ``delay``, the feedforward compensated for it) or 'on_arrival' (each
+    command acts when it arrives, no compensation).
     """
     joints, ts = CONFIGS[name]
-    setup = setup_for(joints, ts, seconds)
+    setup = setup_for(joints, ts, seconds,
+                      delay if actuation == 'synchronous' else 0.0)
     out = tempfile.mkdtemp(prefix='bench_rt_')
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True,
-                                thread_priority=priority)
+    cfgs = bringup.node_configs(setup, method, output_dir=out,
+                                realtime=True, thread_priority=priority,
+                                actuation=actuation)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                         workdir=os.path.join(out, 'w'))
     last = {}
@@ -220,7 +228,8 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
         extra = {k: v for k, v in d.items() if k.startswith(
             ('late_', 'dropped', 'measurement_gaps', 'samples_missed',
              'periods_without_input', 'late_inputs', 'input_phase',
-             'gc_', 'scheduler', 'stale'))}
+             'gc_', 'scheduler', 'stale', 'commands_', 'min_slack',
+             'max_lateness'))}
         row['counters'] = extra
         row['miss_reports'] = [(round(t - t0, 3), k)
                                for t, k in miss_reports.get('/' + n, [])]
@@ -249,7 +258,7 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
                              for n in pids}}
     # The run after the reset is the newest (mr was the start-up, mr-1 the
     # moment between the logger's reset and the plant's).
-    runs = sorted((f for f in os.listdir(out) if f.startswith('mr')
+    runs = sorted((f for f in os.listdir(out) if f.startswith(method)
                    and f.endswith('.json')),
                   key=lambda f: os.path.getmtime(os.path.join(out, f)))
     try:
@@ -259,19 +268,37 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
         result['logged_samples'] = logged['samples']
     except (IndexError, OSError, KeyError, ValueError):
         result['tracking_rms_realtime'] = math.nan
-    lock_setup = experiment.paper_setup(n_joints=joints, ts=ts,
-                                        substeps=setup.substeps)
-    res = loop.run_method(lock_setup, 'mr')
-    result['tracking_rms_lockstep'] = res.summary()['all']['rms']
-    # First-order explanation: a command that acts delta after k Ts shifts
-    # the response by delta, e(t) grows by about delta r'(t).
-    phase = float(nodes.get('plant_simulator_node', {}).get(
-        'counters', {}).get('input_phase_p50_ms', 'nan')) * 1e-3
-    rms_v = float(np.sqrt(np.mean(res.v_fine ** 2)))
-    result['input_phase_p50_ms'] = phase * 1e3
-    result['tracking_rms_explained'] = math.hypot(
-        result['tracking_rms_lockstep'], phase * rms_v)
+    result.update(tracking(setup, method, nodes))
     return result
+
+
+def tracking(setup, method, nodes):
+    """Return the lockstep references of a real-time run, and its delays."""
+    out = {'method': method, 'actuation_delay_ms': setup.actuation_delay
+           * 1e3}
+    # The same reference and run length offline: with D = 0 (the paper's
+    # loop) and with the run's own D (what the run must equal when no
+    # command is late).
+    res = loop.run_method(dataclasses.replace(setup, actuation_delay=0.0),
+                          method)
+    out['tracking_rms_lockstep'] = res.summary()['all']['rms']
+    out['tracking_rms_lockstep_same_delay'] = loop.run_method(
+        setup, method).summary()['all']['rms']
+    plant = nodes.get('plant_simulator_node', {}).get('counters', {})
+    on_time = int(float(plant.get('commands_on_time', 0)))
+    late = int(float(plant.get('commands_late', 0)))
+    out['late_commands'] = late
+    out['late_commands_percent'] = 100.0 * late / max(1, on_time + late)
+    out['command_slack_min_ms'] = float(plant.get('min_slack_ns', -1)) / 1e6
+    out['command_lateness_max_ms'] = float(plant.get('max_lateness_ns',
+                                                     0)) / 1e6
+    # When in its period each command arrived (act on arrival: when it
+    # acts; synchronous: how much of D it used).
+    out['input_phase_p50_ms'] = float(plant.get('input_phase_p50_ms',
+                                                'nan'))
+    out['input_phase_p99_ms'] = float(plant.get('input_phase_p99_ms',
+                                                'nan'))
+    return out
 
 
 def table(results):
@@ -291,12 +318,18 @@ def table(results):
                                     r['lateness_max_ms'],
                                     r['late_over_warn_percent'],
                                     r['cpu_percent'], r['rss_mb']))
-        lines.append('%-7s tracking RMS e(t): real time %.3e, lockstep %.3e;'
-                     ' commands act %.3f ms after k Ts (p50), which '
-                     'explains %.3e' % (name, res['tracking_rms_realtime'],
-                                        res['tracking_rms_lockstep'],
-                                        res['input_phase_p50_ms'],
-                                        res['tracking_rms_explained']))
+        for m, r in [(res['method'], res)] + sorted(
+                res.get('other_methods', {}).items()):
+            lines.append(
+                '%-7s %-4s tracking RMS e(t): real time %.3e, lockstep '
+                '%.3e (D = 0), %.3e (D = %.3g ms); late commands %d (%.3f '
+                '%%), commands arrive %.3f / %.3f ms after k Ts (p50 / p99)'
+                % (name, m, r['tracking_rms_realtime'],
+                   r['tracking_rms_lockstep'],
+                   r['tracking_rms_lockstep_same_delay'],
+                   r['actuation_delay_ms'], r['late_commands'],
+                   r['late_commands_percent'], r['input_phase_p50_ms'],
+                   r['input_phase_p99_ms']))
         pr = res.get('probe')
         if pr:
             for cpu, r in sorted(pr['per_cpu'].items()):
@@ -328,19 +361,37 @@ def main(argv=None):
     p.add_argument('--probe', action='store_true',
                    help='run a SCHED_FIFO 99 wake-up probe per CPU beside '
                    'the loop (bench/stall_probe.py)')
+    p.add_argument('--methods', nargs='+', default=['mr', 'bd'],
+                   help='the first is the run reported per node; the '
+                   'others run after it, each its own loop, for their '
+                   'tracking (tracking_rms_realtime_<method>)')
+    p.add_argument('--actuation', default='synchronous',
+                   choices=['synchronous', 'on_arrival'])
+    p.add_argument('--delay', type=float, default=paper.ACTUATION_DELAY,
+                   help='the actuation delay D [s] (synchronous)')
     p.add_argument('--json', action='store_true')
     args = p.parse_args(argv)
     results = {}
     for c in args.config:
         try:
-            results[c] = run_config(c, args.seconds, args.stress,
-                                    args.domain_id,
-                                    bringup.PRIORITIES if args.priority
-                                    is None else args.priority,
-                                    probe=args.probe)
+            runs = {m: run_config(c, args.seconds, args.stress,
+                                  args.domain_id,
+                                  bringup.PRIORITIES if args.priority
+                                  is None else args.priority,
+                                  probe=args.probe, method=m,
+                                  delay=args.delay,
+                                  actuation=args.actuation)
+                    for m in args.methods}
         except (TimeoutError, RuntimeError) as exc:
             # A configuration the machine cannot run is a result too.
             results[c] = {'error': str(exc)[:2000], 'nodes': {}}
+        else:
+            first = runs.pop(args.methods[0])
+            first['other_methods'] = runs
+            for m, r in runs.items():
+                first['tracking_rms_realtime_' + m] = \
+                    r['tracking_rms_realtime']
+            results[c] = first
         print('%s done: %s' % (c, json.dumps(results[c])[:200]),
               file=sys.stderr)
     if args.json:

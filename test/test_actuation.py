@@ -171,16 +171,24 @@ def test_commands_out_of_order_or_too_far_ahead_are_refused():
     plant.start(0)
     assert plant.command(0, 10, [1.0])
     plant.advance(2_000_000)
-    with pytest.raises(ValueError, match='sample 0 acts'):
-        plant.command(0, 2_000_010, [1.0])
+    assert not plant.command(0, 2_000_010, [2.0])     # again: late
+    plant.advance(7_000_000)           # u[1] missing: the late one acts
+    assert plant.u[0] == 2.0
+    assert not plant.command(1, 7_000_000, [3.0])     # late
+    plant.advance(7_000_001)
+    assert plant.u[0] == 2.0                           # until instant 2
+    plant.advance(12_000_000)
+    assert plant.u[0] == 3.0
+    with pytest.raises(ValueError, match='sample 1 acts'):
+        plant.command(0, 12_000_010, [1.0])
     with pytest.raises(ValueError, match='can wait'):
-        plant.command(50, 2_000_020, [1.0])
+        plant.command(50, 7_000_020, [1.0])
     with pytest.raises(ValueError, match='finite'):
-        plant.command(1, 2_000_030, [np.nan])
+        plant.command(2, 7_000_030, [np.nan])
     with pytest.raises(ValueError, match='on arrival'):
         realtime_plant(None).command(0, 0, [1.0])
     with pytest.raises(ValueError, match='deterministically'):
-        plant.input(2_000_040, [1.0])
+        plant.input(7_000_040, [1.0])
 
 
 def test_margins_with_delay_match_the_one_sample_delay():

@@ -558,7 +558,8 @@ class RealtimePlant:
         self._cmd_k[:] = -1        # no command waiting
         self._latch_k = None       # the command whose instant is next
         self._applied_k = -1       # the command acting now
-        self._late_k = -1          # a late command waiting to act
+        self._late_k = -1          # the newest late command ...
+        self._late_pending = False  # ... and whether it still waits
         self._first_k = None       # the first command received
         self.counters = RealtimeCounters()
 
@@ -674,7 +675,7 @@ class RealtimePlant:
         u = self._checked(u)
         self.advance(t_ns)               # starts the plant if need be
         slots = self._cmd_k.size
-        if k <= self._applied_k or k >= self._latch_k + slots:
+        if k < self._applied_k or k >= self._latch_k + slots:
             raise ValueError(
                 'k: command for sample %d, but sample %d acts and at most '
                 '%d can wait' % (k, self._applied_k, slots))
@@ -688,12 +689,15 @@ class RealtimePlant:
             self._cmd_k[k % slots] = k
             self._cmd_u[k % slots] = u
             return True
+        # After its instant (also a second command for the sample acting,
+        # as when a command is taken for the newest measurement but
+        # answered the one before): the newest late one waits.
         c.late_arrivals += 1
         c.max_lateness_ns = max(c.max_lateness_ns,
                                 t_ns - self.instant_ns(k))
-        if k > self._late_k:
-            self._late_k = k
-            self._late_u[:] = u
+        self._late_k = k
+        self._late_u[:] = u
+        self._late_pending = True
         return False
 
     def _latch(self, k):
@@ -703,14 +707,16 @@ class RealtimePlant:
         if self._cmd_k[slot] == k:
             self._cmd_k[slot] = -1
             self._applied_k = k
+            self._late_pending &= self._late_k > k
             c.commands_on_time += 1
             self._apply(self._cmd_u[slot])
             return
         if self._first_k is None or k < self._first_k:
             return                      # before the loop's first command
         c.commands_late += 1
-        if self._late_k > self._applied_k:
-            self._applied_k = self._late_k
+        if self._late_pending:
+            self._late_pending = False
+            self._applied_k = max(self._applied_k, self._late_k)
             c.late_applied += 1
             self._apply(self._late_u)
 
