@@ -93,8 +93,12 @@ class Client(Node):
         return None
 
 
-def test_three_goals_through_the_loop_match_offline(domain_id, tmp_path):
-    setup = experiment.paper_setup(move=dict(moves=(0.0,)), samples=SAMPLES)
+@pytest.mark.parametrize('delay', [0.0, 2.5e-3])
+def test_three_goals_through_the_loop_match_offline(domain_id, tmp_path,
+                                                    delay):
+    """Goals switch on the actuation grid; the offline replay agrees."""
+    setup = experiment.paper_setup(move=dict(moves=(0.0,)), samples=SAMPLES,
+                                   actuation_delay=delay)
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path))
     names = setup.joints
     ids = [uuid.uuid4() for _ in range(3)]
@@ -137,7 +141,8 @@ def test_three_goals_through_the_loop_match_offline(domain_id, tmp_path):
         assert client.event(ids[1], 'accepted')[1]['method'] == 'stop'
     rec = records.load_run(os.path.join(str(tmp_path), 'mr.npz'))
     bounds = tuple(setup.move[k] for k in 'vajd')
-    ref, plans = gl.replay(setup.reference, switches, setup.ts, bounds)
+    ref, plans = gl.replay(setup.reference, switches, setup.ts, bounds,
+                           offset=delay)
     off = loop.run_method(setup, 'mr', reference=ref)
     scale = np.abs(off.e_fine).max()
     assert np.abs(rec['e_fine'] - off.e_fine).max() <= 1e-9 * scale

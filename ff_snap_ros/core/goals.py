@@ -1072,9 +1072,13 @@ def _headroom(motion, delta, bounds, latest=math.inf):
     return tuple(head) if np.all(head > 0) else None
 
 
-def replay(base, goals, ts, bounds, limits=None, quantize=False):
+def replay(base, goals, ts, bounds, limits=None, quantize=False,
+           offset=0.0):
     """
     Rebuild the reference from goals accepted at known samples (offline).
+
+    Goal k switches at ``k Ts + offset``: trajectory_node puts the switch
+    on the grid where the input acts, ``offset`` = its actuation_delay.
 
     Parameters
     ----------
@@ -1096,7 +1100,7 @@ def replay(base, goals, ts, bounds, limits=None, quantize=False):
     ref = GoalReference(base)
     plans = []
     for k, goal in goals:
-        plan = plan_goal(ref, goal, k * ts, bounds, limits, ts=ts,
+        plan = plan_goal(ref, goal, k * ts + offset, bounds, limits, ts=ts,
                          quantize=quantize)
         ref = plan.reference
         plans.append(plan)
