@@ -483,7 +483,7 @@ TABLES = {
     ('feedback', 'joint_states'): joint_state_cases('position'),
     ('feedback', 'reference'): reference_cases(back=10),
     ('feedback', 'feedforward_stamped'): joint_state_cases('effort'),
-    ('feedforward', 'reference'): reference_cases(back=5),
+    ('feedforward', 'actuation_reference'): reference_cases(back=5),
     ('plant', 'effort_command'): command_cases(),
     ('plant', '/robot_joint_commands'): hardware_command_cases(),
     # trajectory_node reads only the stamp of a measurement (the lockstep
@@ -746,7 +746,8 @@ class FeedbackDriver(Driver):
 class FeedforwardDriver(Driver):
     """feedforward_node: one reference sample per step; u_ff out."""
 
-    INPUTS = {'reference': (JointTrajectory, 'reference', DATA_QOS)}
+    INPUTS = {'actuation_reference': (JointTrajectory, 'reference',
+                                      DATA_QOS)}
 
     def __init__(self, ctx, executor):
         twin = Twin(ctx, executor, FeedforwardNode, lambda ns: dict(
@@ -759,7 +760,8 @@ class FeedforwardDriver(Driver):
         return itf.pack_reference(JOINTS, k, TS_NS, STATES[k:k + 1])
 
     def step(self, k, replace=None):
-        self.send('reference', k, (replace or {}).get('reference'))
+        self.send('actuation_reference', k,
+                  (replace or {}).get('actuation_reference'))
         nodes = self.twin.nodes
         self.twin.spin(lambda: all(n.ff.stream.received >= k + 1
                                    for n in nodes.values()),
@@ -1045,8 +1047,8 @@ def test_feedback_node(ros, executor, topic):
 
 def test_feedforward_node(ros, executor):
     ctx, _ = ros
-    run_matrix(FeedforwardDriver(ctx, executor), 'reference',
-               TABLES[('feedforward', 'reference')])
+    run_matrix(FeedforwardDriver(ctx, executor), 'actuation_reference',
+               TABLES[('feedforward', 'actuation_reference')])
 
 
 def test_plant_node(ros, executor):

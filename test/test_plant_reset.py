@@ -33,6 +33,7 @@ from ff_snap_ros import bringup
 from ff_snap_ros import interfaces as itf
 from ff_snap_ros import records
 from ff_snap_ros.core import experiment
+from ff_snap_ros.core import paper
 from ff_snap_ros.core import loop
 from ff_snap_ros.nodes.common import DATA_QOS
 import numpy as np
@@ -212,7 +213,8 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
     the plant jumped, and it does not grow; no command is clamped.  Every
     step waits for what it needs; only the error figures are real time.
     """
-    setup = experiment.paper_setup(move=dict(repeat=30))
+    setup = experiment.paper_setup(move=dict(repeat=30),
+                                   actuation_delay=paper.ACTUATION_DELAY)
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=True)
     for cfg in cfgs:

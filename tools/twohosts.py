@@ -369,6 +369,9 @@ def make_setup(spec):
         kw['move'] = dict(repeat=int(spec['repeat']))
     if spec.get('samples'):
         kw['samples'] = int(spec['samples'])
+    if seconds:
+        # Real time: u[k] acts at k Ts + D, the feedforward compensated.
+        kw['actuation_delay'] = experiment.paper.ACTUATION_DELAY
     return experiment.paper_setup(**kw)
 
 
