@@ -38,7 +38,7 @@ bench: setup
 
 # The lockstep loop's cost curve (joints 1-16, 1-100 s of motion; minutes).
 bench-cost: setup
-	$(ENV) python bench/bench_cost_curve.py --json bench/cost_curve_results.json --png docs/cost_curve.png
+	$(ENV) python bench/bench_cost_curve.py --json bench/results/cost-curve.json --png docs/cost_curve.png
 
 # The whole loop in real time, as processes (10 minutes per configuration
 # with BENCH_RT_ARGS="--seconds 600"); see docs/benchmarks.md.
@@ -56,17 +56,17 @@ bench-twohosts: setup
 # The tables of docs/evidence.md (issue 15), offline, about a minute:
 # printed as markdown and recorded with the machine and date in bench/*.json.
 evidence: setup
-	$(ENV) python bench/bench_baselines.py --json bench/baselines_results.json
-	$(ENV) python bench/bench_modes.py --json bench/modes_results.json
-	$(ENV) python bench/bench_flex.py --json bench/flex_results.json
+	$(ENV) python bench/bench_baselines.py --json bench/results/baselines.json
+	$(ENV) python bench/bench_modes.py --json bench/results/modes.json
+	$(ENV) python bench/bench_flex.py --json bench/results/flex.json
 
 # Task flexibility through the ROS loop (docs/evidence.md section 5): theta
 # learned by ILC over ROS on the paper's move, run unchanged on 9 unseen
 # moves (bd, mr, sampled half; PTC), about 3 minutes; tables printed,
-# out/flex/flex_<method>.png, every number in bench/flex_ros_results.json.
+# out/flex/flex_<method>.png, every number in bench/results/flex-ros.json.
 FLEX_ARGS ?=
 flex: setup
-	$(ENV) python bench/bench_flex_ros.py --json bench/flex_ros_results.json --out out/flex $(FLEX_ARGS)
+	$(ENV) python bench/bench_flex_ros.py --json bench/results/flex-ros.json --out out/flex $(FLEX_ARGS)
 
 # Regenerate requirements/jazzy.lock from requirements/jazzy.in.
 lock:

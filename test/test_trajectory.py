@@ -385,8 +385,8 @@ def test_recorded_sweep_of_1000_cases_still_holds():
     planner plans every case again: the same duration as recorded (so the
     record is of this planner) and never more than 0.5 % above the LP's.
     """
-    path = os.path.join(os.path.dirname(__file__), '..', 'bench',
-                        'planner_optimality_1000.json')
+    path = os.path.join(os.path.dirname(__file__), '..', 'bench', 'results',
+                        'planner-optimality.json')
     with open(path) as f:
         record = json.load(f)
     rows = record['rows']
