@@ -28,37 +28,41 @@ TUNE_ARGS ?=
 tune: setup
 	$(ENV) tools/ros2run ff_snap_ros tuner --out out/tuner $(TUNE_ARGS)
 
+# The speed benchmarks (docs/benchmarks.md), each recorded in its
+# bench/results/<benchmark>.json with machine, date, commit and command.
 bench: setup
-	$(ENV) python bench/bench_feedforward.py
-	$(ENV) python bench/bench_trajectory.py
-	$(ENV) python bench/bench_plant.py
-	$(ENV) python bench/bench_realtime_plant.py
-	$(ENV) python bench/bench_recorder.py
-	$(ENV) python bench/bench_loop.py
+	$(ENV) python bench/bench_feedforward.py --json
+	$(ENV) python bench/bench_trajectory.py --json
+	$(ENV) python bench/bench_plant.py --json
+	$(ENV) python bench/bench_realtime_plant.py --json
+	$(ENV) python bench/bench_recorder.py --json
+	$(ENV) python bench/bench_loop.py --json
 
 # The lockstep loop's cost curve (joints 1-16, 1-100 s of motion; minutes).
 bench-cost: setup
-	$(ENV) python bench/bench_cost_curve.py --json bench/results/cost-curve.json --png docs/cost_curve.png
+	$(ENV) python bench/bench_cost_curve.py --json --png docs/cost_curve.png
 
 # The whole loop in real time, as processes (10 minutes per configuration
-# with BENCH_RT_ARGS="--seconds 600"); see docs/benchmarks.md.
+# with BENCH_RT_ARGS="--seconds 600"; add --json to record it in
+# bench/results/realtime-<configuration>.json); see docs/realtime.md.
 BENCH_RT_ARGS ?=
 bench-realtime: setup
 	$(ENV) python bench/bench_realtime.py $(BENCH_RT_ARGS)
 
 # The loop with the plant across a lossy veth link between two network
 # namespaces (root; about 10 minutes, most of it Fast DDS's default timing
-# at 20 % loss: BENCH_2H_ARGS=--no-default skips that); docs/benchmarks.md.
+# at 20 % loss: BENCH_2H_ARGS=--no-default skips that); docs/reliability.md.
 BENCH_2H_ARGS ?=
 bench-twohosts: setup
 	$(ENV) python bench/bench_twohosts.py $(BENCH_2H_ARGS)
 
-# The tables of docs/evidence.md (issue 15), offline, about a minute:
-# printed as markdown and recorded with the machine and date in bench/*.json.
+# The tables of docs/evidence.md, offline, about a minute: printed as
+# markdown and recorded with machine, date, commit and command in
+# bench/results/{baselines,modes,flex}.json.
 evidence: setup
-	$(ENV) python bench/bench_baselines.py --json bench/results/baselines.json
-	$(ENV) python bench/bench_modes.py --json bench/results/modes.json
-	$(ENV) python bench/bench_flex.py --json bench/results/flex.json
+	$(ENV) python bench/bench_baselines.py --json
+	$(ENV) python bench/bench_modes.py --json
+	$(ENV) python bench/bench_flex.py --json
 
 # Task flexibility through the ROS loop (docs/evidence.md section 5): theta
 # learned by ILC over ROS on the paper's move, run unchanged on 9 unseen
@@ -66,7 +70,7 @@ evidence: setup
 # out/flex/flex_<method>.png, every number in bench/results/flex-ros.json.
 FLEX_ARGS ?=
 flex: setup
-	$(ENV) python bench/bench_flex_ros.py --json bench/results/flex-ros.json --out out/flex $(FLEX_ARGS)
+	$(ENV) python bench/bench_flex_ros.py --json --out out/flex $(FLEX_ARGS)
 
 # Regenerate requirements/jazzy.lock from requirements/jazzy.in.
 lock:

@@ -14,7 +14,7 @@
 
 
 """
-Baselines of issue 15: PTC under model mismatch, Ruckig's jerk limits.
+Baselines: PTC under model mismatch, Ruckig's jerk limits.
 
 PTC beside mr under model mismatch; Ruckig's jerk-limited reference
 against the snap-limited one ("why snap?").
@@ -22,8 +22,8 @@ against the snap-limited one ("why snap?").
 Offline loop (``core.loop``, the pipeline the ROS loop reproduces to
 1e-9), the paper's setup.  Every table also gives the free-u_ff lower
 bound (``core.ilc.lower_bound``: one free feedforward value per sample)
-of the loop it is about.  ``--json PATH`` writes every number with the
-machine and date.
+of the loop it is about.  ``--json [PATH]`` writes every number
+with the machine, date, commit and command (bench/results/baselines.json).
 
 1. The demo's comparison, offline (PTC is its last row), and the
    paper's qualitative claim per phase: acceleration phases (rigid body)
@@ -45,7 +45,8 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import error_figures, machine, md_table, write_json  # noqa: E402
+from common import error_figures, json_option, machine, md_table  # noqa: E402
+from common import write_result  # noqa: E402
 from ff_snap_ros.core import baselines  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import ilc  # noqa: E402
@@ -155,9 +156,9 @@ def _fmt(v):
 
 
 def main(argv=None):
-    """Print the tables (markdown); --json PATH writes them."""
+    """Print the tables (markdown); --json writes them."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    p.add_argument('--json', help='write the results here')
+    json_option(p, 'baselines')
     args = p.parse_args(argv)
     setup = experiment.paper_setup()
     res = dict(machine=machine(), demo=demo_table(setup),
@@ -193,7 +194,7 @@ def main(argv=None):
          r['theta']] + [_fmt(r.get(k, '')) for k in keys]
         for r in jt['rows']]))
     if args.json:
-        write_json(args.json, res)
+        write_result(args.json, res)
 
 
 if __name__ == '__main__':

@@ -21,8 +21,9 @@ Simulated seconds per wall second (``rt_factor``) of the five-node loop
 paper move twice) and for 1, 10 and 100 s of motion (one joint), in one
 process and as one process per node, each beside the offline loop on the
 same setup.  The 100 s run also gives the speed per tenth of the run: it
-must stay flat (no O(run) work per sample).  ``--json PATH`` writes every
-number with the machine and date; ``--png PATH`` draws the two curves.
+must stay flat (no O(run) work per sample).  ``--json [PATH]`` writes
+every number with the machine, date, commit and command
+(bench/results/cost-curve.json); ``--png PATH`` draws the two curves.
 """
 
 import argparse
@@ -32,7 +33,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from bench_loop import offline, run  # noqa: E402
-from common import machine, md_table, write_json  # noqa: E402
+from common import json_option, machine, md_table, write_result  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 
 JOINTS = (1, 2, 6, 16)
@@ -96,7 +97,7 @@ def plot(path, res):
 def main(argv=None):
     """Measure both curves; print markdown; --json and --png write them."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    p.add_argument('--json', help='write the results here')
+    json_option(p, 'cost-curve')
     p.add_argument('--png', help='draw the curves here')
     args = p.parse_args(argv)
     res = dict(machine=machine(), joints=[], length=[])
@@ -125,7 +126,7 @@ def main(argv=None):
     print('\nSpeed per tenth of the 100 s run (one process): %s'
           % ', '.join('%.2f' % v for v in t))
     if args.json:
-        write_json(args.json, res)
+        write_result(args.json, res)
     if args.png:
         plot(args.png, res)
 

@@ -14,13 +14,13 @@
 
 
 """
-Task flexibility offline (the hook of issue 15 item 1, not its ROS run).
+Task flexibility offline (its ROS run is bench_flex_ros.py).
 
 theta learned by converged ILC on the paper's move, applied unchanged to
 the unseen moves of ``core.transfer.move_family``; beside each move's own
 optimum and its free-u_ff lower bound.  Methods bd, mr and sampled half a
-sample later, basis (1, 2, 4).  ``--json PATH`` writes every number with
-the machine and date.
+sample later, basis (1, 2, 4).  ``--json [PATH]`` writes every number
+with the machine, date, commit and command (bench/results/flex.json).
 """
 
 import argparse
@@ -29,7 +29,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, md_table, write_json  # noqa: E402
+from common import json_option, machine, md_table, write_result  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import loop  # noqa: E402
 from ff_snap_ros.core import transfer  # noqa: E402
@@ -38,9 +38,9 @@ METHODS = ('bd', 'mr', 'sampled_half')
 
 
 def main(argv=None):
-    """Print one table per method (markdown); --json PATH writes them."""
+    """Print one table per method (markdown); --json writes them."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    p.add_argument('--json', help='write the results here')
+    json_option(p, 'flex')
     args = p.parse_args(argv)
     setup = experiment.paper_setup()
     family = transfer.move_family(setup)
@@ -66,7 +66,7 @@ def main(argv=None):
     print('\n### ptc (the nominal model, no theta to transfer)\n')
     print(md_table(['move', 'samples', 'RMS e(t)'], rows))
     if args.json:
-        write_json(args.json, res)
+        write_result(args.json, res)
 
 
 if __name__ == '__main__':

@@ -14,7 +14,7 @@
 
 
 """
-Task flexibility through the ROS loop (issue 15 item 1): ``make flex``.
+Task flexibility through the ROS loop: ``make flex``.
 
 theta learned by ILC over ROS on the paper's move, applied unchanged to
 the unseen moves of ``core.transfer.move_family`` through the ROS loop,
@@ -22,7 +22,8 @@ beside each move's own optimum (ILC converged on it, run through ROS) and
 its free-u_ff lower bound; PTC on every move.  Methods bd, mr and sampled
 half a sample later, basis (1, 2, 4) (``ff_snap_ros.flex``).  Prints one
 markdown table per method, writes one PNG per method into ``--out``, and
-with ``--json PATH`` every number with the machine and date.
+with ``--json [PATH]`` every number with the machine, date, commit and
+command (bench/results/flex-ros.json).
 """
 
 import argparse
@@ -32,7 +33,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, md_table, write_json  # noqa: E402
+from common import json_option, machine, md_table, write_result  # noqa: E402
 from ff_snap_ros import flex  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import transfer  # noqa: E402
@@ -59,7 +60,7 @@ def _runs(res, trials):
 def main(argv=None):
     """Run the family over ROS; print the tables; write PNGs (and JSON)."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    p.add_argument('--json', help='write the results here')
+    json_option(p, 'flex-ros')
     p.add_argument('--out', default='out/flex',
                    help='run files and PNGs (default: %(default)s)')
     p.add_argument('--trials', type=int, default=2,
@@ -101,8 +102,8 @@ def main(argv=None):
           '%.0f s.  Plots: %s/flex_<method>.png'
           % (worst, _runs(res, args.trials), wall, args.out))
     if args.json:
-        write_json(args.json, dict(
-            machine=machine(), wall_s=wall, ros_vs_offline=worst,
+        write_result(args.json, dict(
+            wall_s=wall, ros_vs_offline=worst,
             trials=args.trials, methods=res))
 
 

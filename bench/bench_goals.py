@@ -18,8 +18,9 @@ Planning time per runtime goal (core.goals.plan_goal), as trajectory_node does i
 Cases: 1 and 6 joints; a goal from rest, and a goal that preempts a move
 in progress at several instants of it (each candidate method appears).
 Random targets (seeded) with the paper's bounds.  Prints the median,
-p99 and max per case, and which preemption methods were chosen; with
-``--json`` one JSON object.  The target is <= 2 ms per goal, so that a
+p99 and max per case, and which preemption methods were chosen;
+``--json [PATH]`` records them (bench/results/goals.json; ``-`` prints
+the JSON instead).  The target is <= 2 ms per goal, so that a
 goal planned right after a tick never delays the next 5 ms sample.
 
 Each goal is planned once, on a reference just planned (as the node
@@ -31,7 +32,6 @@ shared machine they tell the planner's own cost.
 
 import argparse
 import collections
-import json
 import os
 import sys
 import time
@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine  # noqa: E402
+from common import json_option, machine, report  # noqa: E402
 from ff_snap_ros.core import goals as gl  # noqa: E402
 from ff_snap_ros.core import paper  # noqa: E402
 from ff_snap_ros.core import trajectory as tr  # noqa: E402
@@ -73,7 +73,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--goals', type=int, default=300)
     ap.add_argument('--seed', type=int, default=1)
-    ap.add_argument('--json', action='store_true')
+    json_option(ap, 'goals')
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     rows = []
@@ -90,19 +90,21 @@ def main(argv=None):
                              cpu_p99_ms=float(np.percentile(cms, 99)),
                              cpu_max_ms=float(cms.max()), methods=methods))
     out = dict(machine=machine(), bounds=BOUNDS, target_ms=2.0, rows=rows)
-    if args.json:
-        print(json.dumps(out, indent=1))
-        return 0
+    report(args.json, out, text)
+    return 0
+
+
+def text(out):
+    """Print the table of :func:`main`'s result."""
     print(out['machine'])
     print('%-7s %-8s %9s %8s %8s %8s %8s  %s'
           % ('joints', 'preempt', 'median_ms', 'p99_ms', 'max_ms',
              'cpu_p99', 'cpu_max', 'methods'))
-    for r in rows:
+    for r in out['rows']:
         print('%-7d %-8s %9.3f %8.3f %8.3f %8.3f %8.3f  %s'
               % (r['joints'], r['preempt'], r['median_ms'], r['p99_ms'],
                  r['max_ms'], r['cpu_p99_ms'], r['cpu_max_ms'],
                  r['methods']))
-    return 0
 
 
 if __name__ == '__main__':

@@ -24,17 +24,16 @@ self-describing one (``JointTrajectory``, one period a message, the layout
 before 2026-12-15).  Speeds are simulated seconds per wall second
 (``rt_factor``); the ratios to the offline loop are what to compare across
 machines.  In one process the callbacks are timed by wrapping them.
-The targets of issue 14 are judged on ``--runs`` rounds (default 3) of
+The throughput targets are judged on ``--runs`` rounds (default 3) of
 the offline loop, the loop in one process and as processes, run back to
 back and not instrumented: the median of the rounds' ratios decides, and
 each loop's best round is reported as its speed.
-``--json`` prints one JSON object instead of markdown (``--out PATH``
-also writes it there).
+``--json [PATH]`` records the result (bench/results/loop.json; ``-``
+prints the JSON instead of the markdown; ``--out PATH`` is ``--json PATH``).
 """
 
 import argparse
 import collections
-import json
 import os
 import re
 import shutil
@@ -44,7 +43,7 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, md_table  # noqa: E402
+from common import json_option, machine, md_table, report  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
 from ff_snap_ros.core import experiment, loop, paper  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -55,7 +54,7 @@ SPENT = collections.defaultdict(float)
 #: reference_batch); 'trajectory' is the loop before 2026-12-15.
 LAYOUTS = {'compact': ('compact', paper.FINE_BATCH, paper.FINE_BATCH),
            'trajectory': ('trajectory', 1, 1)}
-#: The targets of issue 14: ROS speed / offline speed.
+#: The throughput targets: ROS speed / offline speed.
 TARGETS = {'in_process': 1 / 10, 'processes': 1 / 20}
 
 
@@ -331,7 +330,7 @@ def markdown(res):
                     'processes', '/ offline'], rows))
     lo, hi = res['in_process_over_offline_range']
     plo, phi = res['processes_over_offline_range']
-    print('\nTargets (issue 14), the median of the rounds\' ratios: in one '
+    print('\nTargets, the median of the rounds\' ratios: in one '
           'process >= 1/10 of offline: %s (1/%.1f; rounds 1/%.1f-1/%.1f); '
           'as processes >= 1/20: %s (1/%.1f; rounds 1/%.1f-1/%.1f).'
           % ('met' if res['in_process_target_met'] else 'NOT met',
@@ -368,11 +367,10 @@ def markdown(res):
 
 
 def main(argv=None):
-    """Measure; print markdown, or JSON with --json."""
+    """Measure; print markdown; --json records the result."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    p.add_argument('--json', action='store_true',
-                   help='print one JSON object')
-    p.add_argument('--out', help='also write the JSON object here')
+    json_option(p, 'loop')
+    p.add_argument('--out', metavar='PATH', help='the same as --json PATH')
     p.add_argument('--repeat', type=int, default=5,
                    help='repeats of the paper move (default 5)')
     p.add_argument('--runs', type=int, default=3, choices=range(1, 21),
@@ -381,13 +379,7 @@ def main(argv=None):
     args = p.parse_args(argv)
     setup = experiment.paper_setup(move=dict(repeat=args.repeat))
     res = measure(setup, runs=args.runs)
-    if args.out:
-        with open(args.out, 'w') as f:
-            json.dump(res, f, indent=1)
-    if args.json:
-        print(json.dumps(res, indent=1))
-    else:
-        markdown(res)
+    report(args.out or args.json, res, markdown)
 
 
 if __name__ == '__main__':

@@ -14,7 +14,7 @@
 
 
 """
-Several resonances (issue 15 item 4): which bases help, by converged ILC.
+Several resonances: which bases help, by converged ILC.
 
 Plants of the paper's eq. (3) with one, two and three flexible modes (gains
 +-1 alternating, zeta = 0.01), the paper's K, move and 5 ms / 250 us grid.
@@ -34,7 +34,8 @@ piecewise constant, five columns r .. r''''):
 * bd order n reads positions only: any n, but never state-compatible.
 * sampled order n reads column n: n <= 4.
 
-``--json PATH`` writes every number with the machine and date.
+``--json [PATH]`` writes every number with the machine, date, commit and
+command (bench/results/modes.json).
 """
 
 import argparse
@@ -45,7 +46,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, md_table, write_json  # noqa: E402
+from common import json_option, machine, md_table, write_result  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import ilc  # noqa: E402
 from ff_snap_ros.core import loop  # noqa: E402
@@ -94,9 +95,9 @@ def plant_rows(model):
 
 
 def main(argv=None):
-    """Print the table (markdown); --json PATH writes it."""
+    """Print the table (markdown); --json writes it."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    p.add_argument('--json', help='write the results here')
+    json_option(p, 'modes')
     args = p.parse_args(argv)
     res = dict(machine=machine(), plants={
         name: plant_rows(model) for name, model in PLANTS.items()})
@@ -129,7 +130,7 @@ def main(argv=None):
         if res['plants'][n]['ptc_note']:
             print('\nPTC on %s: %s' % (n, res['plants'][n]['ptc_note']))
     if args.json:
-        write_json(args.json, res)
+        write_result(args.json, res)
 
 
 if __name__ == '__main__':

@@ -16,7 +16,7 @@
 """
 Memory of an overloaded subscriber, per executor.
 
-Why a node's memory grows when it cannot keep up (issue 10: at Ts = 1 ms
+Why a node's memory grows when it cannot keep up (at Ts = 1 ms
 trajectory_node grew about 1 MB/s, the plant 0.6 MB/s).  A publisher
 process sends ``--rate`` messages a second on a keep-last (depth 10)
 topic to a subscriber whose callback takes ``--cost`` seconds, so that
@@ -25,7 +25,10 @@ overload lasts, once with rclpy's EventsExecutor (the nodes' default)
 and once with the SingleThreadedExecutor (``FF_SNAP_EXECUTOR=single``).
 
     python bench/bench_overload_memory.py [--seconds 20] [--rate 2000]
-        [--cost 0.002] [--json]
+        [--cost 0.002] [--json [PATH]]
+
+``--json`` records the result (bench/results/overload-memory.json; ``-``
+prints the JSON instead).
 
 What it shows here: the DDS history stays bounded by its depth, but the
 EventsExecutor queues one event per arriving message, also for the
@@ -43,7 +46,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, rss_mb  # noqa: E402
+from common import json_option, machine, report, rss_mb  # noqa: E402
 
 
 def _publish(domain_id, seconds, rate, start, sent):
@@ -134,7 +137,7 @@ def main(argv=None):
     p.add_argument('--executor', choices=('events', 'single'),
                    help='run only this one, in this process (default: '
                    'each in a fresh process of its own)')
-    p.add_argument('--json', action='store_true')
+    json_option(p, 'overload-memory')
     args = p.parse_args(argv)
     if args.executor:
         results = [run(args.executor, args.seconds, args.rate, args.cost,
@@ -144,24 +147,26 @@ def main(argv=None):
         results = []
         for kind in ('events', 'single'):
             out = subprocess.run(
-                [sys.executable, __file__, '--executor', kind, '--json',
+                [sys.executable, __file__, '--executor', kind, '--json', '-',
                  '--seconds', str(args.seconds), '--rate', str(args.rate),
                  '--cost', str(args.cost), '--domain-id',
                  str(args.domain_id)],
                 check=True, capture_output=True, text=True).stdout
             results += json.loads(out)['results']
-    if args.json:
-        print(json.dumps({'machine': machine(), 'seconds': args.seconds,
-                          'rate': args.rate, 'cost_s': args.cost,
-                          'results': results}, indent=1))
-        return 0
-    print(machine())
-    for r in results:
+    report(args.json, {'machine': machine(), 'seconds': args.seconds,
+                       'rate': args.rate, 'cost_s': args.cost,
+                       'results': results}, text)
+    return 0
+
+
+def text(res):
+    """Print a line per executor of :func:`main`'s result."""
+    print(res['machine'])
+    for r in res['results']:
         print('%-6s executor: sent %5.0f/s, served %5.0f/s, RSS %.1f -> '
               '%.1f MB, growth %.3f MB/s' % (
                   r['executor'], r['sent_per_s'], r['served_per_s'],
                   r['rss_start_mb'], r['rss_end_mb'], r['growth_mb_per_s']))
-    return 0
 
 
 if __name__ == '__main__':

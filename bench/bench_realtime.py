@@ -31,15 +31,18 @@ event-driven ones (docs/interfaces.md, "Diagnostics").  The tracking RMS
 of the logger's run is printed beside the lockstep (offline) value for the
 same move.
 
-    python bench/bench_realtime.py [--seconds 60] [--json]
-        [--config 1x5ms 6x5ms 1x1ms] [--stress 20] [--priority 50]
+    python bench/bench_realtime.py [--seconds 60] [--json [PATH]]
+        [--config 1x5ms 6x5ms 1x1ms] [--stress 20] [--priority 50] [--probe]
 
 ``--stress S`` runs two bounded busy processes (one per core) for S
 seconds in the middle of each run.  The loop's nodes run under
 ``SCHED_FIFO``, as a robot computer runs its control loop, at
 ``bringup.PRIORITIES`` (plant 80, feedforward 75, trajectory 72, feedback
 70; the logger normal); ``--priority P`` gives all four P instead, 0 the
-normal scheduler.
+normal scheduler.  ``--json`` records the result in
+bench/results/realtime-<seconds>s[-normal][-probe][-stress].json
+(realtime-1ms[...] for ``--config 1x1ms`` alone; ``-`` prints the JSON
+instead of the table).
 """
 
 import argparse
@@ -53,7 +56,8 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, rss_mb  # noqa: E402
+from common import json_option, machine, report, result_path  # noqa: E402
+from common import rss_mb  # noqa: E402
 from stall_probe import near, StallProbe  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
@@ -153,7 +157,7 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False):
         # It once kept feedback busy into the run: 130 stale measurements.
         b.spin_until(lambda: False, 3.0)
         # The plant last: its new epoch restarts the loop from one instant.
-        # Reset first (issue 10), it ran from its initial state on the
+        # Reset first, it ran from its initial state on the
         # other nodes' stale state until their resets came in.
         b.reset(timeout=60.0)
         # The counters are totals since each node started: take the ones
@@ -328,8 +332,10 @@ def main(argv=None):
     p.add_argument('--probe', action='store_true',
                    help='run a SCHED_FIFO 99 wake-up probe per CPU beside '
                    'the loop (bench/stall_probe.py)')
-    p.add_argument('--json', action='store_true')
+    json_option(p, None, 'bench/results/realtime-<configuration>.json')
     args = p.parse_args(argv)
+    if args.json == '':
+        args.json = result_path(result_name(args))
     results = {}
     for c in args.config:
         try:
@@ -343,13 +349,19 @@ def main(argv=None):
             results[c] = {'error': str(exc)[:2000], 'nodes': {}}
         print('%s done: %s' % (c, json.dumps(results[c])[:200]),
               file=sys.stderr)
-    if args.json:
-        print(json.dumps({'machine': machine(), 'results': results},
-                         indent=1))
-    else:
-        print(machine())
-        print(table(results))
+    report(args.json, {'machine': machine(), 'results': results},
+           lambda res: print(res['machine'] + '\n' + table(res['results'])))
     return 0
+
+
+def result_name(args):
+    """Name the result file after the run's configuration."""
+    name = 'realtime-' + ('1ms' if args.config == ['1x1ms']
+                          else '%gs' % args.seconds)
+    for flag, on in (('normal', args.priority == 0), ('probe', args.probe),
+                     ('stress', args.stress)):
+        name += '-' + flag if on else ''
+    return name
 
 
 if __name__ == '__main__':

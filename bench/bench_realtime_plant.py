@@ -20,18 +20,18 @@ instant and one sample tick, as in the real-time node.  ``new`` is
 :class:`RealtimePlant` (input, tick, completed); ``old`` is what the node's
 ``_rt_propagate`` does today: ``output_after`` and ``propagate`` of
 :class:`PlantSimulator` with a new dt per fine point, i.e. one uncached
-matrix exponential each.  ``--json`` prints one JSON object instead of the
-markdown table.
+matrix exponential each.  ``--json [PATH]`` records the table
+(bench/results/realtime-plant.json; ``-`` prints the JSON instead).
 """
 
-import json
+import argparse
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import best_of, machine  # noqa: E402
+from common import best_of, json_option, machine, report  # noqa: E402
 from ff_snap_ros.core import plant as pl  # noqa: E402
 from ff_snap_ros.core import realtime as rt  # noqa: E402
 
@@ -96,8 +96,10 @@ def old_per_point(joints):
 
 
 def main(argv=None):
-    """Print the benchmark (markdown, or one JSON object with --json)."""
-    argv = sys.argv[1:] if argv is None else argv
+    """Print the benchmark (markdown); --json records it."""
+    p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    json_option(p, 'realtime-plant')
+    args = p.parse_args(argv)
     rows = []
     for joints in (1, 6):
         new, old = new_per_point(joints), old_per_point(joints)
@@ -105,16 +107,18 @@ def main(argv=None):
                          speedup=old / new))
     result = dict(machine=machine(), ts_ns=TS_NS, substeps=SUBSTEPS,
                   target_us=10.0, rows=rows)
-    if '--json' in argv:
-        print(json.dumps(result))
-        return
+    report(args.json, result, text)
+
+
+def text(result):
+    """Print the table of :func:`main`'s result (markdown)."""
     print('Real-time plant, us per fine point per joint (median of 5; '
           'Ts = 5 ms, %d substeps, one input per period)  \n%s\n'
           % (SUBSTEPS, result['machine']))
     print('| joints | closed forms (RealtimePlant) | expm per dt (today) | '
           'speed-up |')
     print('|---|---|---|---|')
-    for r in rows:
+    for r in result['rows']:
         print('| %d | %.2f | %.0f | %.0fx |' % (r['joints'], r['new_us'],
                                                 r['old_us'], r['speedup']))
 

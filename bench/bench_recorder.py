@@ -32,11 +32,11 @@ both threads), the caller's share (enqueue + summary), bag MB per hour
 and the RSS growth in MB per hour (least-squares slope of VmRSS read
 from /proc/self/status at intervals, after the first 5 %).  The producer
 backs off when the queue is long so that nothing is dropped: the
-figures are throughput, not a 200 Hz pacing test.
+figures are throughput, not a 200 Hz pacing test.  ``--json [PATH]``
+records them (bench/results/recorder.json; ``-`` prints the JSON instead).
 """
 
 import argparse
-import json
 import os
 import struct
 import sys
@@ -46,7 +46,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import machine, rss_mb  # noqa: E402
+from common import json_option, machine, report, rss_mb  # noqa: E402
 from ff_snap_ros import interfaces as itf  # noqa: E402
 from ff_snap_ros import recording as rc  # noqa: E402
 from ff_snap_ros.core import metrics  # noqa: E402
@@ -166,29 +166,31 @@ def run(j, hours, folder, raw):
 
 
 def main(argv=None):
-    """Print the recorder figures (markdown, or JSON with --json)."""
+    """Print the recorder figures (markdown); --json records them."""
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--hours', type=float, default=1.0)
     p.add_argument('--joints', type=int, nargs='+', default=[1, 6])
     p.add_argument('--messages', action='store_true', help='submit message '
                    'objects (serialized in submit) instead of CDR bytes')
-    p.add_argument('--json', action='store_true', help='print JSON')
+    json_option(p, 'recorder')
     args = p.parse_args(argv)
     results = []
     with tempfile.TemporaryDirectory(prefix='bench_recorder-') as tmp:
         for j in args.joints:
             results.append(run(j, args.hours, tmp, not args.messages))
-    if args.json:
-        print(json.dumps({'machine': machine(), 'results': results},
-                         indent=2))
-        return
-    kind = 'messages' if args.messages else 'CDR bytes'
+    report(args.json, {'machine': machine(), 'hours': args.hours,
+                       'input': 'messages' if args.messages else 'CDR bytes',
+                       'results': results}, text)
+
+
+def text(res):
+    """Print the table of :func:`main`'s result (markdown)."""
     print('Run recorder, %.2f h of 200 Hz periods, N = %d, input %s  \n'
-          '%s\n' % (args.hours, N, kind, machine()))
+          '%s\n' % (res['hours'], N, res['input'], res['machine']))
     print('| J | µs / period (all) | µs / period (caller) | bag MB / h | '
           'RSS growth MB / h | dropped |')
     print('|---|---|---|---|---|---|')
-    for r in results:
+    for r in res['results']:
         print('| %d | %.0f | %.0f | %.0f | %.2f | %d |' % (
             r['joints'], r['us_per_period'], r['caller_us_per_period'],
             r['bag_mb_per_hour'], r['rss_mb_per_hour'], r['dropped']))

@@ -16,19 +16,19 @@
 Exact evaluation of the snap-limited reference, and planning time.
 
 Evaluation at 10^6 sample times; planning per call for one joint (the
-paper's move and the cases of issue 11, each structure of the planner)
-and for 6 joints synchronised.  ``--json`` prints the numbers as JSON.
+paper's move and the planner tests' hard cases, each structure of the
+planner) and for 6 joints synchronised.  ``--json [PATH]`` records the
+numbers (bench/results/trajectory.json; ``-`` prints the JSON instead).
 """
 
 import argparse
-import json
 import os
 import sys
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from common import best_of, machine  # noqa: E402
+from common import best_of, json_option, machine, report  # noqa: E402
 from ff_snap_ros.core import trajectory as tr  # noqa: E402
 
 N = 10 ** 6
@@ -45,6 +45,12 @@ PLANS = [
 SIX = ([0.05, -0.3, 1e-4, 0.02, 0.8, -2.0],
        [PAPER, PAPER, (0.1, 5.0, 100.0, 1e4), ISSUE, ISSUE,
         (2.0, 50.0, 5e3, 1e6)])
+
+
+#: The fields of an evaluation row and of a planning row.
+EVALUATION = ('what', 'ms', 'ns_per_sample')
+PLANNING = ('what', 'structure', 'duration_s', 'duration_15_segment_s',
+            'ms_per_call')
 
 
 def evaluation():
@@ -91,29 +97,29 @@ def planning():
 def main():
     """Print evaluation and planning speed (markdown, or --json)."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
-    ap.add_argument('--json', action='store_true')
+    json_option(ap, 'trajectory')
     args = ap.parse_args()
     ev, pl = evaluation(), planning()
-    if args.json:
-        print(json.dumps({
-            'machine': machine(),
-            'evaluation': [dict(zip(('what', 'ms', 'ns_per_sample'), r))
-                           for r in ev],
-            'planning': [dict(zip(('what', 'structure', 'duration_s',
-                                   'duration_15_segment_s', 'ms_per_call'),
-                                  r)) for r in pl]}, indent=1))
-        return
+    report(args.json, {
+        'machine': machine(),
+        'evaluation': [dict(zip(EVALUATION, r)) for r in ev],
+        'planning': [dict(zip(PLANNING, r)) for r in pl]}, text)
+
+
+def text(res):
+    """Print the tables of :func:`main`'s result (markdown)."""
     print('Reference evaluation, %d times, all derivatives (median of 5)  '
-          '\n%s\n' % (N, machine()))
+          '\n%s\n' % (N, res['machine']))
     print('| what | time [ms] | per sample [ns] |')
     print('|---|---|---|')
-    for r in ev:
-        print('| %s | %.1f | %.1f |' % r)
+    for r in res['evaluation']:
+        print('| %s | %.1f | %.1f |' % tuple(r[k] for k in EVALUATION))
     print('\nPlanning (median of 5)\n')
     print('| what | structure | T [s] | 15-segment T [s] | per call [ms] |')
     print('|---|---|---|---|---|')
-    for r in pl:
-        print('| %s | %s | %.6g | %.6g | %.3f |' % r)
+    for r in res['planning']:
+        print('| %s | %s | %.6g | %.6g | %.3f |'
+              % tuple(r[k] for k in PLANNING))
 
 
 if __name__ == '__main__':

@@ -30,11 +30,13 @@ the plant's end (``tools/twohosts.py``; needs root).  For each loss rate:
   feedback count, and what an independent reader of y sees.
 
     sudo python bench/bench_twohosts.py [--runs 5] [--repeat 1]
-        [--seconds 10] [--no-default] [--json]
+        [--seconds 10] [--no-default] [--json [PATH]]
+
+``--json`` records the result (bench/results/twohosts.json; ``-`` prints
+the JSON instead).
 """
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -43,7 +45,7 @@ import tempfile
 sys.path.insert(0, os.path.dirname(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__))), 'tools'))
-from common import machine  # noqa: E402
+from common import json_option, machine, report  # noqa: E402
 import twohosts  # noqa: E402
 
 LOSSES = (0, 5, 20)
@@ -139,7 +141,7 @@ def main(argv=None):
     p.add_argument('--no-default', action='store_true',
                    help='skip the runs with Fast DDS default timing')
     p.add_argument('--domain-id', type=int, default=43)
-    p.add_argument('--json', action='store_true')
+    json_option(p, 'twohosts')
     args = p.parse_args(argv)
     reason = twohosts.unsupported() or twohosts.ensure_nft()
     if reason:
@@ -156,14 +158,16 @@ def main(argv=None):
         res['realtime'] = _realtime(link, (0, 20), args.seconds,
                                     args.domain_id)
     res['load_average_end'] = os.getloadavg()
-    if args.json:
-        print(json.dumps(res, indent=1))
-    else:
-        print('%s; load average %.1f at the start, %.1f at the end'
-              % (res['machine'], res['load_average_start'][0],
-                 res['load_average_end'][0]))
-        print(table(res))
+    report(args.json, res, text)
     return 0
+
+
+def text(res):
+    """Print the machine line and the tables of :func:`main`'s result."""
+    print('%s; load average %.1f at the start, %.1f at the end'
+          % (res['machine'], res['load_average_start'][0],
+             res['load_average_end'][0]))
+    print(table(res))
 
 
 if __name__ == '__main__':

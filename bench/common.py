@@ -12,29 +12,93 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Shared helpers of the benchmark scripts: timing and the machine line."""
+"""Shared helpers of the benchmark scripts: timing, the machine, results."""
 
 import datetime
+import json
 import os
 import platform
+import shlex
 import statistics
+import subprocess
+import sys
 import time
 
+#: The folder of the recorded results, one file per benchmark and config.
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'results')
+#: Older results kept in a result file's ``history``, newest first.
+HISTORY = 10
 
-def machine():
-    """Describe this machine and the date, for the recorded results."""
+
+def _cpu():
     cpu = platform.processor() or platform.machine()
     try:
         with open('/proc/cpuinfo') as f:
             for line in f:
                 if line.startswith('model name'):
-                    cpu = line.split(':', 1)[1].strip()
-                    break
+                    return line.split(':', 1)[1].strip()
     except OSError:
         pass
+    return cpu
+
+
+def machine():
+    """Describe this machine and the date in one line, for the output."""
     return '%s, %d cores, Python %s, %s' % (
-        cpu, os.cpu_count(), platform.python_version(),
+        _cpu(), os.cpu_count(), platform.python_version(),
         datetime.date.today().isoformat())
+
+
+def machine_info():
+    """Describe this machine as a record: platform, CPU, cores, kernel."""
+    return dict(platform=platform.platform(), cpu=_cpu(),
+                nproc=os.cpu_count(), kernel=platform.release(),
+                python=platform.python_version())
+
+
+def commit():
+    """
+    Return ``git rev-parse HEAD``, '-dirty' added if tracked files changed.
+
+    None outside a git work tree.
+    """
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        head = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=here,
+                              check=True, capture_output=True,
+                              text=True).stdout.strip()
+        dirty = subprocess.run(
+            ['git', 'status', '--porcelain', '--untracked-files=no'],
+            cwd=here, check=True, capture_output=True, text=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ('-dirty' if dirty.strip() else '')
+
+
+def result_path(name):
+    """
+    Return the recorded result file of ``name``: bench/results/NAME.json.
+
+    Relative to the working directory when it is under it.
+    """
+    path = os.path.join(RESULTS, name + '.json')
+    rel = os.path.relpath(path)
+    return path if rel.startswith(os.pardir) else rel
+
+
+def json_option(parser, name, default=None):
+    """
+    Add ``--json [PATH]``: write the result, by default to its file.
+
+    ``--json -`` prints the stamped result on stdout instead.  ``name``
+    None: ``--json`` alone gives '' and the script names the file from
+    its options (``default`` says how, for the help).
+    """
+    const = result_path(name) if name else ''
+    parser.add_argument(
+        '--json', nargs='?', const=const, default=None, metavar='PATH',
+        help='write the result with machine, date, commit and command '
+        '(PATH default %s; - prints it)' % (default or const))
 
 
 def rss_mb(pid='self'):
@@ -91,9 +155,54 @@ def error_figures(result):
     return out
 
 
-def write_json(path, result):
-    """Write a benchmark's result to ``path`` (its ``--json``), and say so."""
-    import json
-    with open(path, 'w') as f:
+def report(path, payload, text, argv=None):
+    """
+    Print a benchmark's result as text (``text(payload)``) and record it.
+
+    ``path`` is its ``--json``: None prints the text only, '-' the stamped
+    result instead of the text, any other path prints the text and writes
+    the result there (:func:`write_result`).
+    """
+    if path != '-':
+        text(payload)
+    if path:
+        write_result(path, payload, argv)
+
+
+def write_result(path, payload, argv=None):
+    """
+    Write a benchmark's result to ``path`` (its ``--json``), stamped.
+
+    The file holds ``machine`` (:func:`machine_info`), ``date`` (UTC,
+    ISO 8601), ``commit`` (:func:`commit`) and ``command`` (the command
+    line: ``python`` and ``argv``, by default ``sys.argv``), then the
+    payload (its own one-line ``machine``, if any, gives way to the
+    record).  If the file exists, its previous result, without its own
+    history, becomes the first entry of ``history``, which keeps the
+    last :data:`HISTORY`.  ``path`` '-' prints the result instead.
+    """
+    argv = sys.argv if argv is None else argv
+    result = dict(machine=machine_info(),
+                  date=datetime.datetime.now(datetime.timezone.utc)
+                  .isoformat(timespec='seconds'),
+                  commit=commit(),
+                  command=shlex.join(['python'] + list(argv)))
+    result.update((k, v) for k, v in payload.items()
+                  if k not in result and k != 'history')
+    if path == '-':
+        print(json.dumps(result, indent=1))
+        return result
+    history = []
+    if os.path.exists(path):
+        with open(path) as f:
+            previous = json.load(f)
+        history = [previous] + previous.pop('history', [])
+    result['history'] = history[:HISTORY]
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + '.tmp'
+    with open(tmp, 'w') as f:
         json.dump(result, f, indent=1)
+        f.write('\n')
+    os.replace(tmp, path)
     print('\nwrote', path)
+    return result

@@ -24,11 +24,12 @@ bound ``T_lp`` on the optimum; the planner must satisfy
 LP found a shorter profile.  Also reports the 15-segment duration.
 
 Usage: ``python bench/verify_planner_optimality.py --cases 1000 --json``
-(2 worker processes by default; about 1 s per case and process).
+(2 worker processes by default; about 1 s per case and process), which
+records every case (bench/results/planner-optimality.json; ``--json -``
+prints the JSON instead of the summary).
 """
 
 import argparse
-import json
 import multiprocessing
 import os
 import sys
@@ -39,7 +40,7 @@ import numpy as np
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, '..', 'test'))
 sys.path.insert(0, os.path.join(HERE, '..'))
-from common import machine  # noqa: E402
+from common import json_option, machine, report  # noqa: E402
 from ff_snap_ros.core import trajectory as tr  # noqa: E402
 from snap_lp import min_time  # noqa: E402
 
@@ -78,12 +79,12 @@ def one(case, n=150, rtol=1e-4):
 
 
 def main():
-    """Run the sweep; print a summary (markdown) or everything (--json)."""
+    """Run the sweep; print a summary (markdown); --json records every case."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     ap.add_argument('--cases', type=int, default=100)
     ap.add_argument('--seed', type=int, default=2026)
     ap.add_argument('--jobs', type=int, default=2)
-    ap.add_argument('--json', action='store_true')
+    json_option(ap, 'planner-optimality')
     args = ap.parse_args()
     todo = cases(args.cases, args.seed)
     t0 = time.time()
@@ -95,7 +96,7 @@ def main():
     for r in rows:
         by.setdefault(r['structure'], []).append(r['gap'])
     summary = {
-        'machine': machine(), 'cases': len(rows), 'seed': args.seed,
+        'cases': len(rows), 'seed': args.seed,
         'tolerance': TOL, 'failures': int(np.sum(gaps > TOL)),
         'max_gap': float(gaps.max()), 'worst_case': worst,
         'cases_lp_shorter': int(np.sum(gaps > 0)),
@@ -107,11 +108,17 @@ def main():
             r['T_15_segment'] / r['T_plan'] - 1 for r in rows)),
         'wall_s': time.time() - t0,
     }
-    if args.json:
-        print(json.dumps({'summary': summary, 'rows': rows}, indent=1))
-        return
+    report(args.json, {'machine': machine(), 'summary': summary,
+                       'rows': rows}, text)
+    if not args.json:
+        sys.exit(1 if summary['failures'] else 0)
+
+
+def text(res):
+    """Print the summary of :func:`main`'s result (markdown)."""
+    summary, worst = res['summary'], res['summary']['worst_case']
     print('Planner vs independent LP, %d cases (seed %d)  \n%s\n'
-          % (len(rows), args.seed, summary['machine']))
+          % (summary['cases'], summary['seed'], res['machine']))
     print('| structure | cases | max gap T_plan/T_lp - 1 |')
     print('|---|---|---|')
     for k, v in summary['by_structure'].items():
@@ -120,7 +127,6 @@ def main():
           'worst %+.3e (%s, p=%.3g)' % (
               100 * TOL, summary['failures'], summary['cases_lp_shorter'],
               summary['max_gap'], worst['structure'], worst['p']))
-    sys.exit(1 if summary['failures'] else 0)
 
 
 if __name__ == '__main__':
