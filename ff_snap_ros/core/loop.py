@@ -100,6 +100,12 @@ def reference_samples(reference, ts, samples, shift=0.0):
     return reference.evaluate(np.arange(samples) * ts + shift)
 
 
+def fine_times(ts, substeps, samples):
+    """Return the fine grid ``k Ts + i Ts / substeps`` [s], (K N,)."""
+    return (np.arange(samples)[:, None] * ts
+            + np.arange(substeps)[None, :] * (ts / substeps)).reshape(-1)
+
+
 def run(setup, feedforward=None, ff_shift=0.0, plants=None,
         injection=False, reference=None):
     """
@@ -144,34 +150,44 @@ def run(setup, feedforward=None, ff_shift=0.0, plants=None,
     x_ff = (reference_samples(planned, ts, kk + preview,
                               ff_shift + setup.compensation)
             if feedforward is not None else None)
-    t_fine = (np.arange(kk)[:, None] * ts
-              + np.arange(n)[None, :] * (ts / n)).reshape(-1)
+    t_fine = fine_times(ts, n, kk)
     x_fine = ref.evaluate(t_fine)
     r_fine = x_fine[..., 0]
-    y = np.zeros((jj, kk))
-    u = np.zeros((jj, kk))
-    u_ff = np.zeros((jj, kk))
+    y, u, u_ff = (np.zeros((jj, kk)) for _ in range(3))
     y_fine = np.zeros((jj, kk * n))
-    pushed = 0
-    pending = []
+    released = _Released(feedforward, x_ff)
     for k in range(kk):
         y[:, k] = plants.measure()
         if feedforward is not None:
-            while pushed <= k + preview:
-                first, vals = feedforward.push(x_ff[:, pushed])
-                pushed += 1
-                if vals.shape[1]:
-                    pending.append((first, vals.copy()))
-            while pending and pending[0][0] + pending[0][1].shape[1] <= k:
-                pending.pop(0)
-            first, vals = pending[0]
-            u_ff[:, k] = vals[:, k - first]
+            u_ff[:, k] = released.value(k)
         u[:, k] = ctrl.step(x_ref[:, k, 0] - y[:, k]) + u_ff[:, k]
         y_fine[:, k * n:(k + 1) * n] = plants.step(u[:, k])
     return LoopResult(ts=ts, substeps=n, t=np.arange(kk) * ts,
                       t_fine=t_fine, r=x_ref[..., 0], y=y, u=u, u_ff=u_ff,
                       r_fine=r_fine, y_fine=y_fine, e_fine=r_fine - y_fine,
                       v_fine=x_fine[..., 1], a_fine=x_fine[..., 2])
+
+
+class _Released:
+    """u_ff[k] of a stream fed ``preview`` samples ahead, as the node does."""
+
+    def __init__(self, feedforward, x_ff):
+        self.ff, self.x_ff = feedforward, x_ff
+        self.pushed = 0
+        self.pending = []          # (first index, values) not yet used up
+
+    def value(self, k):
+        """Push the samples up to ``k + preview``; return u_ff[k] (J,)."""
+        while self.pushed <= k + self.ff.preview:
+            first, vals = self.ff.push(self.x_ff[:, self.pushed])
+            self.pushed += 1
+            if vals.shape[1]:
+                self.pending.append((first, vals.copy()))
+        pending = self.pending
+        while pending and pending[0][0] + pending[0][1].shape[1] <= k:
+            pending.pop(0)
+        first, vals = pending[0]
+        return vals[:, k - first]
 
 
 class ArrayFeedforward:

@@ -126,40 +126,8 @@ class ModalPropagator:
     """
 
     def __init__(self, models):
-        if hasattr(models, 'omega'):
-            models = [models]
-        models = list(models)
-        if not models:
-            raise ConfigurationError('models must hold at least one model')
-        modes = {len(md.omega) for md in models}
-        if len(modes) != 1:
-            raise ConfigurationError(
-                'models must all have the same number of modes,'
-                ' got %s' % sorted(modes))
-        self.n_joints = len(models)
-        self.modes = modes.pop()
-        self.order = 2 + 2 * self.modes
-        m = np.array([float(md.m) for md in models])
-        c = np.array([float(md.viscous) for md in models])
-        if not np.all(np.isfinite(m) & (m > 0)):
-            raise ConfigurationError('m must be finite and > 0, got %s' % m.tolist())
-        if not np.all(np.isfinite(c) & (c >= 0)):
-            raise ConfigurationError(
-                'viscous must be finite and >= 0, got %s'
-                % c.tolist())
+        m, c, k, z, w = self._parameters(models)
         shape = (self.n_joints, self.modes)
-        k = np.array([md.k for md in models], dtype=float).reshape(shape)
-        z = np.array([md.zeta for md in models], dtype=float).reshape(shape)
-        w = np.array([md.omega for md in models], dtype=float).reshape(shape)
-        if not (np.all(np.isfinite(k)) and np.all(np.isfinite(w))
-                and np.all(w > 0)):
-            raise ConfigurationError(
-                'k and omega must be finite (omega > 0), got '
-                'k=%s omega=%s' % (k.tolist(), w.tolist()))
-        if not np.all((z >= 0) & (z <= 1)):
-            raise ConfigurationError(
-                'zeta must be in [0, 1] (overdamped modes are '
-                'not supported), got %s' % z.tolist())
         self._m = m
         self._a = c / m                              # (J,) [1/s]
         self._friction = bool(np.any(c > 0))
@@ -199,6 +167,44 @@ class ModalPropagator:
         self.c[0::2] = 1.0
         self.c_rate = np.zeros(self.order)
         self.c_rate[1::2] = 1.0
+
+    def _parameters(self, models):
+        """Check the modal parameters; return m, c (J,) and k, zeta, w."""
+        if hasattr(models, 'omega'):
+            models = [models]
+        models = list(models)
+        if not models:
+            raise ConfigurationError('models must hold at least one model')
+        modes = {len(md.omega) for md in models}
+        if len(modes) != 1:
+            raise ConfigurationError(
+                'models must all have the same number of modes,'
+                ' got %s' % sorted(modes))
+        self.n_joints = len(models)
+        self.modes = modes.pop()
+        self.order = 2 + 2 * self.modes
+        m = np.array([float(md.m) for md in models])
+        c = np.array([float(md.viscous) for md in models])
+        if not np.all(np.isfinite(m) & (m > 0)):
+            raise ConfigurationError('m must be finite and > 0, got %s' % m.tolist())
+        if not np.all(np.isfinite(c) & (c >= 0)):
+            raise ConfigurationError(
+                'viscous must be finite and >= 0, got %s'
+                % c.tolist())
+        shape = (self.n_joints, self.modes)
+        k = np.array([md.k for md in models], dtype=float).reshape(shape)
+        z = np.array([md.zeta for md in models], dtype=float).reshape(shape)
+        w = np.array([md.omega for md in models], dtype=float).reshape(shape)
+        if not (np.all(np.isfinite(k)) and np.all(np.isfinite(w))
+                and np.all(w > 0)):
+            raise ConfigurationError(
+                'k and omega must be finite (omega > 0), got '
+                'k=%s omega=%s' % (k.tolist(), w.tolist()))
+        if not np.all((z >= 0) & (z <= 1)):
+            raise ConfigurationError(
+                'zeta must be in [0, 1] (overdamped modes are '
+                'not supported), got %s' % z.tolist())
+        return m, c, k, z, w
 
     # -- the closed forms ----------------------------------------------------
 
@@ -689,16 +695,23 @@ class RealtimePlant:
             self._cmd_k[k % slots] = k
             self._cmd_u[k % slots] = u
             return True
-        # After its instant (also a second command for the sample acting,
-        # as when a command is taken for the newest measurement but
-        # answered the one before): the newest late one waits.
+        self._late(k, t_ns, u)
+        return False
+
+    def _late(self, k, t_ns, u):
+        """
+        Take u[k] arriving after its instant: the newest late one waits.
+
+        Also a second command for the sample acting, as when a command is
+        taken for the newest measurement but answered the one before.
+        """
+        c = self.counters
         c.late_arrivals += 1
         c.max_lateness_ns = max(c.max_lateness_ns,
                                 t_ns - self.instant_ns(k))
         self._late_k = k
         self._late_u[:] = u
         self._late_pending = True
-        return False
 
     def _latch(self, k):
         """At the instant of u[k] (the state is there): apply what is due."""

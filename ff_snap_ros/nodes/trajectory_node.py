@@ -238,12 +238,7 @@ class TrajectoryNode(LoopNode):
         self._accepted = 0
         self._told_ignored = False
         self.add_on_set_parameters_callback(self._on_set)
-        self.pub = self.create_publisher(JointTrajectory, 'reference',
-                                         DATA_QOS)
-        self.pub_act = self.create_publisher(
-            JointTrajectory, 'actuation_reference', DATA_QOS)
-        self.pub_fine = self.create_publisher(self.fine_type,
-                                              'reference_fine', DATA_QOS)
+        self._create_reference_publishers()
         self.epoch = None            # index of the reference's t = 0
         self.published = None        # last sample index published
         self.last_tick = None
@@ -279,6 +274,15 @@ class TrajectoryNode(LoopNode):
             'reference: %d joints, %.3f s, preview %d, sync %s'
             % (len(self.joints), self.reference.duration, self.preview,
                self.sync))
+
+    def _create_reference_publishers(self):
+        """r(k Ts), r(k Ts + D) with preview, and r(t) on the fine grid."""
+        self.pub = self.create_publisher(JointTrajectory, 'reference',
+                                         DATA_QOS)
+        self.pub_act = self.create_publisher(
+            JointTrajectory, 'actuation_reference', DATA_QOS)
+        self.pub_fine = self.create_publisher(self.fine_type,
+                                              'reference_fine', DATA_QOS)
 
     @classmethod
     def endpoints(cls, params):
