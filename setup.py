@@ -48,11 +48,11 @@ setup(
             'plant_simulator_node = '
             'ff_snap_ros.nodes.plant_simulator_node:main',
             'logger_node = ff_snap_ros.nodes.logger_node:main',
-            'demo = ff_snap_ros.cli:demo_main',
-            'basis_table = ff_snap_ros.cli:basis_table_main',
-            'bode_plot = ff_snap_ros.cli:bode_main',
-            'tuner = ff_snap_ros.tuner:main',
-            'bag_to_npz = ff_snap_ros.recording:main',
+            'demo = ff_snap_ros.apps.demo:demo_main',
+            'basis_table = ff_snap_ros.apps.demo:basis_table_main',
+            'bode_plot = ff_snap_ros.apps.demo:bode_main',
+            'tuner = ff_snap_ros.apps.tuner:main',
+            'bag_to_npz = ff_snap_ros.recording.convert:main',
         ],
     },
 )

@@ -20,7 +20,7 @@ theta learned by ILC over ROS on the paper's move, applied unchanged to
 the unseen moves of ``core.transfer.move_family`` through the ROS loop,
 beside each move's own optimum (ILC converged on it, run through ROS) and
 its free-u_ff lower bound; PTC on every move.  Methods bd, mr and sampled
-half a sample later, basis (1, 2, 4) (``ff_snap_ros.flex``).  Prints one
+half a sample later, basis (1, 2, 4) (``ff_snap_ros.apps.flex``).  Prints one
 markdown table per method, writes one PNG per method into ``--out``, and
 with ``--json PATH`` every number with the machine and date.
 """
@@ -33,7 +33,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import machine, md_table, write_json  # noqa: E402
-from ff_snap_ros import flex  # noqa: E402
+from ff_snap_ros.apps import flex  # noqa: E402
 from ff_snap_ros.core import experiment  # noqa: E402
 from ff_snap_ros.core import transfer  # noqa: E402
 

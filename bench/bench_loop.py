@@ -149,10 +149,10 @@ def floor(domain, samples=2000, raw=False):
     checks): what one delivery costs here [us per message], the price of
     every message the loop sends per sample.  ``raw``: as the loop sends
     its per-sample messages, bytes both ways (raw subscriptions, the
-    bytes of ``interfaces.wire_joint_values``), no message object.
+    bytes of ``layouts.wire_joint_values``), no message object.
     """
     import rclpy
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     from ff_snap_ros.nodes.common import DATA_QOS, make_executor, spin_until
     from sensor_msgs.msg import JointState
     ctx = rclpy.Context()
@@ -195,7 +195,7 @@ def floor(domain, samples=2000, raw=False):
 
 def ilc_trial(domain, layout, trials=3):
     """Median wall time of one ILC trial of the paper move over ROS [s]."""
-    from ff_snap_ros import tuner
+    from ff_snap_ros.apps import tuner
     setup = experiment.paper_setup()
     theta = setup.theta()
     fine_layout, fine_batch, reference_batch = LAYOUTS[layout]

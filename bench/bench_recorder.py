@@ -47,9 +47,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
 from common import machine, rss_mb  # noqa: E402
-from ff_snap_ros import interfaces as itf  # noqa: E402
-from ff_snap_ros import recording as rc  # noqa: E402
 from ff_snap_ros.core import metrics  # noqa: E402
+from ff_snap_ros.recording.bag import (BagWriter,  # noqa: E402
+                                       loop_custom_data, LOOP_TOPICS)
+from ff_snap_ros.recording.writers import BackgroundWriter  # noqa: E402
+from ff_snap_ros.wire import layouts as itf  # noqa: E402
 from rclpy.serialization import (deserialize_message,  # noqa: E402
                                  serialize_message)
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
@@ -108,11 +110,11 @@ def run(j, hours, folder, raw):
     """Benchmark one joint count; a dict of the figures."""
     periods = int(round(hours * 3600 * RATE))
     joints, pool = message_pool(j, np.random.default_rng(0), raw)
-    bag = rc.BagWriter(os.path.join(folder, 'bench_j%d' % j),
-                       custom_data=rc.loop_custom_data(joints, TS_NS, N))
-    for name, typ in rc.LOOP_TOPICS.items():
+    bag = BagWriter(os.path.join(folder, 'bench_j%d' % j),
+                    custom_data=loop_custom_data(joints, TS_NS, N))
+    for name, typ in LOOP_TOPICS.items():
         bag.add_topic('/' + name, typ)
-    writer = rc.BackgroundWriter(bag)
+    writer = BackgroundWriter(bag)
     summary = metrics.RunningSummary(N)
     samples = []
     caller = 0.0

@@ -46,7 +46,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ff_snap_ros import records
+from ff_snap_ros.recording import records
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper

@@ -23,7 +23,7 @@ truncated, corrupted or random bytes only ever raise InterfaceError.
 
 import struct
 
-from ff_snap_ros import cdr
+from ff_snap_ros.wire import cdr
 from ff_snap_ros.core.errors import InterfaceError
 import numpy as np
 import pytest
@@ -204,8 +204,8 @@ def test_a_huge_count_is_refused_before_allocating():
 
 
 def test_the_wire_packers_send_the_packed_messages():
-    """interfaces.wire_* write what pack_* (+ set_epoch) build."""
-    from ff_snap_ros import interfaces as itf
+    """layouts.wire_* write what pack_* (+ set_epoch) build."""
+    from ff_snap_ros.wire import layouts as itf
     names = ['j1', 'joint_two', 'z']
     for field in ('position', 'effort'):
         want = itf.set_epoch(itf.pack_joint_values(
@@ -259,7 +259,7 @@ def test_the_per_sample_template_writes_rclpy_s_bytes():
 
 def test_a_view_unpacks_like_its_message():
     """The unpacking and validation of interfaces take views unchanged."""
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     names = ['a', 'b']
     m = itf.set_epoch(itf.pack_joint_values(names[::-1], 4, 5_000_000,
                                             [1.0, 2.0]), 'a1b2c3d4e5f6')
@@ -297,7 +297,7 @@ def test_streams_that_share_their_first_bytes_are_told_apart():
 
 def test_joint_trajectory_both_ways():
     """The reference's type: rclpy's bytes read, ours deserialized."""
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     from trajectory_msgs.msg import JointTrajectory
     rng = np.random.default_rng(11)
     for p, j in ((1, 1), (9, 1), (16, 6), (3, 2)):
@@ -366,7 +366,7 @@ def test_uniform_points_are_read_and_written_at_once_exactly():
     encode_joint_trajectory's bytes.  unpack_reference gives the same on
     both paths, and the same error where a time is off the grid.
     """
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     from trajectory_msgs.msg import JointTrajectory
     rng = np.random.default_rng(23)
 
@@ -462,8 +462,8 @@ def test_a_stream_reads_only_its_learnt_layout(field):
 @pytest.mark.parametrize('layout', ['compact', 'trajectory'])
 @pytest.mark.parametrize('d', [1, 3])
 def test_the_fine_grid_bytes_are_the_packed_message(layout, d):
-    """interfaces.wire_fine writes what pack_fine builds (both layouts)."""
-    from ff_snap_ros import interfaces as itf
+    """layouts.wire_fine writes what pack_fine builds (both layouts)."""
+    from ff_snap_ros.wire import layouts as itf
     names = ['j1', 'joint_two']
     values = np.random.default_rng(d).standard_normal((2 * 4, 2, d))
     want = itf.pack_fine(names, 9, 5_000_000, 1_250_000, values, layout,
@@ -482,7 +482,7 @@ def test_the_command_reader_takes_exactly_the_flat_layout():
     length in little-endian CDR: another count, a layout, a data_offset,
     non-finite values, big-endian bytes, truncated or padded bytes.
     """
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     rng = np.random.default_rng(9)
     for joints in (1, 2, 6, 16):
         read = itf.command_reader(joints)

@@ -21,7 +21,7 @@ remapped to ros2_control's ``/effort_controller/commands`` and two joints
 that each have their own theta and their own (mismatched) plant.
 """
 
-from ff_snap_ros import cli
+from ff_snap_ros.apps import demo
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import methods
 import numpy as np
@@ -41,7 +41,7 @@ def two_joints():
 
 def check(ros, offline, ratio_min):
     for method in ros:
-        worst = cli.max_relative_difference(ros[method], offline[method])
+        worst = demo.max_relative_difference(ros[method], offline[method])
         assert worst <= 1e-9, (method, worst)
     ratio = ros['bd']['all']['rms'] / ros['mr']['all']['rms']
     assert ratio >= ratio_min, ratio
@@ -58,7 +58,7 @@ def test_paper_setup_in_process(domain_id, tmp_path):
     model from the reference samples), equals the offline loop to 1e-9.
     """
     setup = experiment.paper_setup()
-    ros, offline, recs, _ = cli.compare(setup, methods.NAMES, out=str(
+    ros, offline, recs, _ = demo.compare(setup, methods.NAMES, out=str(
         tmp_path), domain_id=domain_id, progress=False)
     ratio = check(ros, offline, 100.0)
     assert ratio == pytest.approx(104.4, rel=0.01)
@@ -73,17 +73,17 @@ def test_paper_setup_in_process(domain_id, tmp_path):
 
 def test_two_joints_own_theta_remapped_in_process(domain_id, tmp_path):
     setup, theta = two_joints()
-    ros, offline, _, _ = cli.compare(setup, ('bd', 'mr', 'ptc'),
-                                     out=str(tmp_path), domain_id=domain_id,
-                                     progress=False, theta=theta,
-                                     remaps=REMAPS)
+    ros, offline, _, _ = demo.compare(setup, ('bd', 'mr', 'ptc'),
+                                      out=str(tmp_path), domain_id=domain_id,
+                                      progress=False, theta=theta,
+                                      remaps=REMAPS)
     check(ros, offline, 10.0)
 
 
 def test_two_joints_as_processes(domain_id, tmp_path):
     setup, theta = two_joints()
-    ros, offline, _, _ = cli.compare(setup, ('bd', 'mr', 'sampled_half'),
-                                     processes=True, out=str(tmp_path),
-                                     domain_id=domain_id, progress=False,
-                                     theta=theta, remaps=REMAPS)
+    ros, offline, _, _ = demo.compare(setup, ('bd', 'mr', 'sampled_half'),
+                                      processes=True, out=str(tmp_path),
+                                      domain_id=domain_id, progress=False,
+                                      theta=theta, remaps=REMAPS)
     check(ros, offline, 10.0)

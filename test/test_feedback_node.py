@@ -17,7 +17,7 @@
 
 import time
 
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import control as ct
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.feedback_node import FeedbackNode

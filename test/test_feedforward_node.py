@@ -16,7 +16,7 @@
 
 import time
 
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import jtc
 from ff_snap_ros.core import ptc

@@ -23,7 +23,7 @@ the ROS loop reproduces as the transferred run shows).  ``make flex``
 runs the whole table (own optima through ROS too, every method, PTC).
 """
 
-from ff_snap_ros import flex
+from ff_snap_ros.apps import flex
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import ilc
 from ff_snap_ros.core import transfer

@@ -49,8 +49,6 @@ import math
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ff_snap_ros import interfaces as itf
-from ff_snap_ros import recording
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.common import DATA_QOS, GOAL_QOS, spin_until
 from ff_snap_ros.nodes.feedback_node import FeedbackNode
@@ -58,6 +56,8 @@ from ff_snap_ros.nodes.feedforward_node import FeedforwardNode
 from ff_snap_ros.nodes.logger_node import LoggerNode
 from ff_snap_ros.nodes.plant_simulator_node import HARDWARE_COMMAND_QOS, PlantSimulatorNode
 from ff_snap_ros.nodes.trajectory_node import TrajectoryNode
+from ff_snap_ros.recording.reader import read_messages
+from ff_snap_ros.wire import layouts as itf
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters
@@ -941,7 +941,7 @@ class LoggerDriver(Driver):
         summary = json.dumps(summary, sort_keys=True)
         node.shutdown()                         # writes the bag
         bag = sorted(_decoded(t.split('/', 2)[-1], m) for t, m, _ in
-                     recording.read_messages(node.base))
+                     read_messages(node.base))
         return _bits(got['tracking_error'][ns], lambda m: itf.unpack_fine(
             m, JOINTS, TS_NS, H_NS)) + [
             (m.header.stamp.sec, m.header.stamp.nanosec,

@@ -30,7 +30,7 @@ from action_msgs.msg import GoalStatus, GoalStatusArray
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticStatus
 from ff_snap_ros import bringup
-from ff_snap_ros import records
+from ff_snap_ros.recording import records
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import loop
@@ -226,7 +226,7 @@ def test_a_goal_changes_nothing_before_its_switch(domain_id, goal_frame,
     instant still to evaluate; an earlier goal's layer that ends in between
     must not be folded into its end position there.
     """
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain_id)
     node = None

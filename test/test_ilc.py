@@ -14,7 +14,7 @@
 
 """Norm-optimal ILC with basis functions: offline, and over ROS."""
 
-from ff_snap_ros import tuner
+from ff_snap_ros.apps import tuner
 from ff_snap_ros.core import experiment, ilc, loop
 from ff_snap_ros.core.plant import PlantOptions
 import numpy as np

@@ -15,7 +15,7 @@
 
 """Message layouts without DDS: pack, unpack and validation."""
 
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core.errors import InterfaceError
 import numpy as np
 import pytest

@@ -19,9 +19,11 @@ import os
 import subprocess
 
 from diagnostic_msgs.msg import DiagnosticArray
-from ff_snap_ros import bringup, records, recording
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros import bringup
 from ff_snap_ros.nodes.logger_node import LoggerNode
+from ff_snap_ros.recording import records
+from ff_snap_ros.recording.reader import read_bag_info, read_messages
+from ff_snap_ros.wire import layouts as itf
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -108,10 +110,10 @@ def test_in_process_records_error_and_flushes(ros, executor, tmp_path):
     # The bag holds every message and the computed error.
     assert (tmp_path / 'unit' / 'metadata.yaml').exists()
     errors = [itf.unpack_fine(m, JOINTS, TS_NS, H_NS)[1][:, 0]
-              for topic, m, _ in recording.read_messages(
+              for topic, m, _ in read_messages(
                   tmp_path / 'unit', topics=['/error_fine'])]
     np.testing.assert_array_equal(np.concatenate(errors), r - y)
-    info = recording.read_bag_info(tmp_path / 'unit')
+    info = read_bag_info(tmp_path / 'unit')
     assert info['topics']['/output_fine']['count'] == 30
     assert summary['samples'] == 30 and summary['recording']['dropped'] == 0
     # The live error topics during the run: e(t) per period, running RMS.

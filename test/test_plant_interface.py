@@ -23,7 +23,7 @@ loop and the ROS nodes, none of which knows its type.
 
 import dataclasses
 
-from ff_snap_ros import cli
+from ff_snap_ros.apps import demo
 from ff_snap_ros.core import experiment, loop
 from ff_snap_ros.core import plant as pl
 import numpy as np
@@ -130,9 +130,9 @@ def test_chain_through_the_offline_loop():
 def test_chain_through_the_ros_nodes_equals_offline(domain_id, tmp_path):
     """The plant node builds the chain from model.type = state_space."""
     setup = chain_setup()
-    ros, offline, _, _ = cli.compare(setup, ['mr'], out=str(tmp_path),
-                                     domain_id=domain_id, progress=False)
-    worst = cli.max_relative_difference(ros['mr'], offline['mr'])
+    ros, offline, _, _ = demo.compare(setup, ['mr'], out=str(tmp_path),
+                                      domain_id=domain_id, progress=False)
+    worst = demo.max_relative_difference(ros['mr'], offline['mr'])
     assert worst <= 1e-9, worst
 
 

@@ -17,7 +17,7 @@
 import subprocess
 
 from ff_snap_ros import bringup
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.nodes.plant_simulator_node import PlantSimulatorNode
 import numpy as np

@@ -30,8 +30,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from ff_snap_ros import bringup
-from ff_snap_ros import interfaces as itf
-from ff_snap_ros import records
+from ff_snap_ros.wire import layouts as itf
+from ff_snap_ros.recording import records
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import loop
 from ff_snap_ros.nodes.common import DATA_QOS

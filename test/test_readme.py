@@ -86,7 +86,7 @@ def _commands(section):
 def test_jtc_example_runs(ros, executor, sub_env, tmp_path):
     """The JTC example's commands, as written: messages on the JTC topic."""
     from ament_index_python.packages import get_package_prefix
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     from ff_snap_ros.nodes.feedforward_node import JTC_QOS
     from rosutil import Probe, spin, stop_process
     from trajectory_msgs.msg import JointTrajectory

@@ -34,7 +34,7 @@ import signal
 import time
 
 from ff_snap_ros import bringup
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import experiment
 from ff_snap_ros.nodes.common import DATA_QOS
 import pytest

@@ -22,10 +22,17 @@ import sys
 import textwrap
 import time
 
-from ff_snap_ros import interfaces as itf
-from ff_snap_ros import recording as rc
-from ff_snap_ros import records
 from ff_snap_ros.core import metrics
+from ff_snap_ros.recording import records
+from ff_snap_ros.recording.bag import (_share_dir, BagWriter, cdr_clean,
+                                       loop_custom_data, LOOP_TOPICS,
+                                       message_class as class_of,
+                                       message_definition, type_name)
+from ff_snap_ros.recording.convert import bag_to_npz, main as bag_to_npz_main
+from ff_snap_ros.recording.reader import read_bag_info, read_messages, recover
+from ff_snap_ros.recording.writers import (BackgroundWriter, close_run,
+                                           ProcessWriter)
+from ff_snap_ros.wire import layouts as itf
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 import numpy as np
@@ -45,7 +52,7 @@ JOINTS = ['j2', 'j1']
 QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                  reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
-TOPICS = {'/ns/' + name: t for name, t in rc.LOOP_TOPICS.items()}
+TOPICS = {'/ns/' + name: t for name, t in LOOP_TOPICS.items()}
 
 
 def make_run(periods=40, k0=1000, seed=0):
@@ -81,11 +88,11 @@ def loop_messages(run):
 
 
 def message_class(topic):
-    return rc.message_class(TOPICS[topic])
+    return class_of(TOPICS[topic])
 
 
 def new_bag(path, **kw):
-    bag = rc.BagWriter(path, custom_data=rc.loop_custom_data(
+    bag = BagWriter(path, custom_data=loop_custom_data(
         JOINTS, TS_NS, N), **kw)
     for name, t in TOPICS.items():
         bag.add_topic(name, t, QOS)
@@ -95,11 +102,11 @@ def new_bag(path, **kw):
 def record(path, run, background=False, **kw):
     bag = new_bag(path, **kw)
     sent = []
-    sink = rc.BackgroundWriter(bag) if background else bag
+    sink = BackgroundWriter(bag) if background else bag
     for topic, msg in loop_messages(run):
         t = int(run['k'][0]) * TS_NS + len(sent) * 1000
         data = serialize_message(msg)      # the packer reuses its message
-        sent.append((topic, rc.cdr_clean(data, TOPICS[topic]), t))
+        sent.append((topic, cdr_clean(data, TOPICS[topic]), t))
         (sink.submit if background else sink.write)(topic, data, t)
     sink.close()
     return bag, sent
@@ -141,8 +148,8 @@ def test_bag_reads_back_exactly_with_an_independent_decoder(tmp_path, run):
     cmd = [d for s, c, m, d in got if c.topic == '/ns/effort_command']
     assert [list(c.data) for c in cmd] == run['u'].tolist()
     # And by rclpy through read_messages.
-    msgs = list(rc.read_messages(tmp_path / 'run1',
-                                 topics=['/ns/joint_states']))
+    msgs = list(read_messages(tmp_path / 'run1',
+                              topics=['/ns/joint_states']))
     assert [list(m.position) for _, m, _ in msgs] == run['y'].tolist()
     assert all(isinstance(m, JointState) for _, m, _ in msgs)
 
@@ -197,7 +204,7 @@ def test_metadata_yaml(tmp_path, run):
     assert meta['compression_format'] == '' and meta['ros_distro'] == 'jazzy'
     assert meta['custom_data']['ff_snap_ros.ts_ns'] == str(TS_NS)
     # The in-file copy (rosbag2's MCAP plugin reads it) says the same.
-    info = rc.read_bag_info(tmp_path / 'm')
+    info = read_bag_info(tmp_path / 'm')
     assert not info['truncated'] and info['message_count'] == len(sent)
 
 
@@ -207,7 +214,7 @@ def test_truncated_file_keeps_every_complete_chunk(tmp_path, run):
     sent = []
     ends = []                                   # file size after a chunk
     for topic, msg in loop_messages(run):
-        data = rc.cdr_clean(serialize_message(msg), TOPICS[topic])
+        data = cdr_clean(serialize_message(msg), TOPICS[topic])
         bag.write(topic, data, len(sent))
         sent.append(data)
         if bag.buffered_bytes == len(data):     # a chunk was just closed
@@ -221,10 +228,10 @@ def test_truncated_file_keeps_every_complete_chunk(tmp_path, run):
             part = tmp_path / ('cut%d' % cut)
             part.mkdir()
             (part / 'cut_0.mcap').write_bytes(full[:cut])
-            got = [d for _, d, _ in rc.read_messages(part, raw=True)]
+            got = [d for _, d, _ in read_messages(part, raw=True)]
             assert got == sent[:len(got)]
             assert len(got) >= kept
-            info = rc.read_bag_info(part)
+            info = read_bag_info(part)
             assert info['truncated']
             assert info['custom_data']['ff_snap_ros.substeps'] == str(N)
             shutil.rmtree(part)
@@ -233,7 +240,7 @@ def test_truncated_file_keeps_every_complete_chunk(tmp_path, run):
     part.mkdir()
     size, kept = ends[3]
     (part / 'rec_0.mcap').write_bytes(full[:size + 7])
-    assert rc.recover(part) == kept
+    assert recover(part) == kept
     with open(part / 'rec_0.mcap', 'rb') as f:
         reader = make_reader(f)
         assert reader.get_summary().statistics.message_count == kept
@@ -244,8 +251,8 @@ def test_truncated_file_keeps_every_complete_chunk(tmp_path, run):
 
 
 def test_chunks_close_by_size_and_by_time(tmp_path):
-    bag = rc.BagWriter(tmp_path / 't', chunk_bytes=10**9,
-                       chunk_span_ns=10**9)
+    bag = BagWriter(tmp_path / 't', chunk_bytes=10**9,
+                    chunk_span_ns=10**9)
     bag.add_topic('/x', Float64MultiArray)
     msg = Float64MultiArray(data=[1.0])
     for i in range(1000):                       # 200 Hz for 5 s
@@ -261,9 +268,9 @@ def test_chunks_close_by_size_and_by_time(tmp_path):
 @pytest.mark.slow
 def test_buffered_memory_is_bounded(tmp_path):
     # 200 000 messages; what the writer holds never exceeds one chunk.
-    bag = rc.BagWriter(tmp_path / 'big', chunk_bytes=64 << 10)
+    bag = BagWriter(tmp_path / 'big', chunk_bytes=64 << 10)
     bag.add_topic('/js', JointState)
-    data = rc.cdr_clean(serialize_message(itf.pack_joint_values(
+    data = cdr_clean(serialize_message(itf.pack_joint_values(
         ['a'] * 6, 0, 1, np.ones(6))), JointState)
     peak = 0
     for i in range(200_000):
@@ -272,19 +279,19 @@ def test_buffered_memory_is_bounded(tmp_path):
     bag.close()
     assert peak <= (64 << 10) + len(data)
     assert bag.chunks >= 200_000 * len(data) // (64 << 10)
-    assert rc.read_bag_info(tmp_path / 'big')['message_count'] == 200_000
+    assert read_bag_info(tmp_path / 'big')['message_count'] == 200_000
 
 
 def test_background_writer(tmp_path, run):
     bag, sent = record(tmp_path / 'bg', run, background=True)
-    got = list(rc.read_messages(tmp_path / 'bg', raw=True))
+    got = list(read_messages(tmp_path / 'bg', raw=True))
     assert got == sent
 
 
 def test_background_overflow_is_counted(tmp_path):
-    bag = rc.BagWriter(tmp_path / 'o')
+    bag = BagWriter(tmp_path / 'o')
     bag.add_topic('/x', Float64MultiArray)
-    w = rc.BackgroundWriter(bag, max_queue=10)
+    w = BackgroundWriter(bag, max_queue=10)
     with w._cond:                     # hold the writer thread off
         ok = [w.submit('/x', b'\0\1\0\0' + bytes(8), i) for i in range(15)]
     assert ok == [True] * 10 + [False] * 5
@@ -300,16 +307,16 @@ def test_background_overflow_is_counted(tmp_path):
 
 def test_background_flush_writes_a_readable_prefix(tmp_path, run):
     bag = new_bag(tmp_path / 'f')
-    w = rc.BackgroundWriter(bag)
+    w = BackgroundWriter(bag)
     msgs = list(loop_messages(run))[:20]
     msgs = [(t, deserialize_message(serialize_message(m), message_class(t)))
             for t, m in msgs]           # copies: the packer reuses one
     for i, (topic, msg) in enumerate(msgs):
         w.submit(topic, msg, i)
     assert w.flush(timeout=30)
-    got = list(rc.read_messages(tmp_path / 'f', raw=True))   # still open
+    got = list(read_messages(tmp_path / 'f', raw=True))   # still open
     assert [d for _, d, _ in got] == [
-        rc.cdr_clean(serialize_message(m), TOPICS[t]) for t, m in msgs]
+        cdr_clean(serialize_message(m), TOPICS[t]) for t, m in msgs]
     w.close()
 
 
@@ -317,7 +324,7 @@ def test_bag_to_npz_equals_the_source_arrays(tmp_path, run):
     # Out of order and duplicated periods, a missing y and a gap, as the
     # logger may receive them.
     bag, _ = record(tmp_path / 'n', run)
-    npz = rc.bag_to_npz(tmp_path / 'n')
+    npz = bag_to_npz(tmp_path / 'n')
     assert npz == str(tmp_path / 'n') + '.npz'
     got = records.load_run(npz)
     k = run['k']
@@ -359,8 +366,8 @@ def test_bag_to_npz_like_the_logger_with_gaps(tmp_path, run):
         bag.write(topic, msg, t)
         t += 1
     bag.close()
-    got = records.load_run(rc.bag_to_npz(tmp_path / 'g',
-                                         tmp_path / 'out.npz'))
+    got = records.load_run(bag_to_npz(tmp_path / 'g',
+                                      tmp_path / 'out.npz'))
     k = run['k'] - run['k'][0]
     np.testing.assert_array_equal(got['k'], np.delete(k, 5))
     assert np.isnan(got['y'][:, 6]).all()          # period 7 (index 6)
@@ -369,17 +376,17 @@ def test_bag_to_npz_like_the_logger_with_gaps(tmp_path, run):
 
 def test_main_converts(tmp_path, run, capsys):
     record(tmp_path / 'cli', run)
-    assert rc.main([str(tmp_path / 'cli'), '-o',
-                    str(tmp_path / 'x.npz')]) == 0
+    assert bag_to_npz_main([str(tmp_path / 'cli'), '-o',
+                            str(tmp_path / 'x.npz')]) == 0
     assert os.path.exists(tmp_path / 'x.npz')
 
 
 def test_close_run_writes_the_summary_after_the_bag(tmp_path, run):
     bag = new_bag(tmp_path / 's')
-    w = rc.BackgroundWriter(bag)
+    w = BackgroundWriter(bag)
     for i, (topic, msg) in enumerate(loop_messages(run)):
         w.submit(topic, msg, i)
-    path = rc.close_run(w, tmp_path / 's.json', {'rms': 1.0})
+    path = close_run(w, tmp_path / 's.json', {'rms': 1.0})
     assert bag.closed and os.path.exists(tmp_path / 's' / 'metadata.yaml')
     assert os.path.getmtime(path) >= os.path.getmtime(
         tmp_path / 's' / 'metadata.yaml')
@@ -393,17 +400,17 @@ def test_refuses_a_used_folder(tmp_path):
     (tmp_path / 'u').mkdir()
     (tmp_path / 'u' / 'x').write_text('')
     with pytest.raises(FileExistsError):
-        rc.BagWriter(tmp_path / 'u')
+        BagWriter(tmp_path / 'u')
 
 
 def test_message_definition_format():
-    text = rc.message_definition(JointTrajectory)
+    text = message_definition(JointTrajectory)
     assert text.startswith(open(os.path.join(
-        rc._share_dir('trajectory_msgs'), 'msg',
+        _share_dir('trajectory_msgs'), 'msg',
         'JointTrajectory.msg')).read())
-    assert rc.type_name('sensor_msgs/JointState') == \
+    assert type_name('sensor_msgs/JointState') == \
         'sensor_msgs/msg/JointState'
-    assert rc.message_class('std_msgs/msg/Float64MultiArray') is \
+    assert class_of('std_msgs/msg/Float64MultiArray') is \
         Float64MultiArray
 
 
@@ -417,7 +424,9 @@ def kill_while_recording(path, open_writer):
     """
     script = textwrap.dedent("""
         import sys, time
-        from ff_snap_ros import recording as rc
+        from ff_snap_ros.recording.bag import BagWriter
+        from ff_snap_ros.recording.writers import (BackgroundWriter,
+                                                   ProcessWriter)
         from std_msgs.msg import Float64MultiArray
     """) + textwrap.dedent(open_writer) + textwrap.dedent("""
         for i in range(500):
@@ -447,15 +456,15 @@ def kill_while_recording(path, open_writer):
 def test_killed_writer_loses_only_the_open_chunk(tmp_path):
     # A real crash: SIGKILL while the writer thread is mid-run.
     kill_while_recording(tmp_path / 'k', """
-        bag = rc.BagWriter(sys.argv[1])
+        bag = BagWriter(sys.argv[1])
         bag.add_topic('/x', Float64MultiArray)
-        w = rc.BackgroundWriter(bag, flush_period=0.05)
+        w = BackgroundWriter(bag, flush_period=0.05)
     """)
-    got = [m.data[0] for _, m, _ in rc.read_messages(tmp_path / 'k')]
+    got = [m.data[0] for _, m, _ in read_messages(tmp_path / 'k')]
     assert len(got) >= 500
     assert got == [float(i) for i in range(len(got))]
     assert not os.path.exists(tmp_path / 'k' / 'metadata.yaml')
-    assert rc.recover(tmp_path / 'k') == len(got)
+    assert recover(tmp_path / 'k') == len(got)
 
 
 def test_cdr_clean_cuts_rclpys_stray_bytes(run):
@@ -469,17 +478,17 @@ def test_cdr_clean_cuts_rclpys_stray_bytes(run):
                         ('/ns/output_fine', 208)):
         msg = msgs[topic]
         raw = serialize_message(msg)
-        clean = rc.cdr_clean(raw, TOPICS[topic])
+        clean = cdr_clean(raw, TOPICS[topic])
         assert len(clean) == size <= len(raw)
-        assert rc.cdr_clean(clean, TOPICS[topic]) == clean
-        assert rc.cdr_clean(serialize_message(msg), TOPICS[topic]) == clean
+        assert cdr_clean(clean, TOPICS[topic]) == clean
+        assert cdr_clean(serialize_message(msg), TOPICS[topic]) == clean
         back = deserialize_message(clean, message_class(topic))
         assert serialize_message(back)[:4] == clean[:4]
-        assert rc.cdr_clean(serialize_message(back), TOPICS[topic]) == clean
+        assert cdr_clean(serialize_message(back), TOPICS[topic]) == clean
     # What it cannot walk is left alone.
-    assert rc.cdr_clean(b'\x00\x00\x00\x00abc', JointState) == \
+    assert cdr_clean(b'\x00\x00\x00\x00abc', JointState) == \
         b'\x00\x00\x00\x00abc'
-    assert rc.cdr_clean(b'\x00\x01\x00\x00', JointState) == \
+    assert cdr_clean(b'\x00\x01\x00\x00', JointState) == \
         b'\x00\x01\x00\x00'
 
 
@@ -487,15 +496,15 @@ def test_process_writer_writes_what_the_thread_writer_writes(tmp_path, run):
     """Write with the logger's default writer: the same bag, counted."""
     _, sent = record(tmp_path / 'bg', run, background=True)
     topics = [(n, t, QOS) for n, t in TOPICS.items()]
-    w = rc.ProcessWriter(tmp_path / 'pw', topics,
-                         custom_data=rc.loop_custom_data(JOINTS, TS_NS, N))
+    w = ProcessWriter(tmp_path / 'pw', topics,
+                      custom_data=loop_custom_data(JOINTS, TS_NS, N))
     for topic, data, t in sent:
         assert w.submit(topic, data, t)
     assert w.flush(timeout=30)
     assert w.stats()['written'] == len(sent)
     w.close(timeout=30)
-    assert list(rc.read_messages(tmp_path / 'pw', raw=True)) == sent
-    a, b = (rc.read_bag_info(tmp_path / x) for x in ('pw', 'bg'))
+    assert list(read_messages(tmp_path / 'pw', raw=True)) == sent
+    a, b = (read_bag_info(tmp_path / x) for x in ('pw', 'bg'))
     assert a['topics'] == b['topics'] and \
         a['message_count'] == b['message_count'] == len(sent)
     st = w.stats()
@@ -508,22 +517,22 @@ def test_process_writer_writes_what_the_thread_writer_writes(tmp_path, run):
     with pytest.raises(KeyError):
         w.submit('/unknown', b'', 0)
     with pytest.raises(OSError, match='exists'):
-        rc.ProcessWriter(tmp_path / 'pw', [('/x', Float64MultiArray, [])])
+        ProcessWriter(tmp_path / 'pw', [('/x', Float64MultiArray, [])])
 
 
 def test_process_writer_closes_the_bag_when_its_owner_is_killed(tmp_path):
     # SIGKILL of the process that records: its writer process sees the
     # pipe close and finishes the bag (metadata.yaml and all).
     kill_while_recording(tmp_path / 'k', """
-        w = rc.ProcessWriter(sys.argv[1], [('/x', Float64MultiArray, [])])
+        w = ProcessWriter(sys.argv[1], [('/x', Float64MultiArray, [])])
     """)
     meta = tmp_path / 'k' / 'metadata.yaml'
     end = time.monotonic() + 30
     while not meta.exists() and time.monotonic() < end:
         time.sleep(0.05)
     assert meta.exists()
-    got = [m.data[0] for _, m, _ in rc.read_messages(tmp_path / 'k')]
+    got = [m.data[0] for _, m, _ in read_messages(tmp_path / 'k')]
     assert len(got) >= 500
     assert got == [float(i) for i in range(len(got))]
-    info = rc.read_bag_info(tmp_path / 'k')
+    info = read_bag_info(tmp_path / 'k')
     assert info['message_count'] == len(got)

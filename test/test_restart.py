@@ -27,7 +27,7 @@ import os
 import time
 
 from ff_snap_ros import bringup
-from ff_snap_ros import records
+from ff_snap_ros.recording import records
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import loop
 from ff_snap_ros.nodes.common import DATA_QOS

@@ -17,8 +17,8 @@
 import subprocess
 
 from ff_snap_ros import bringup
-from ff_snap_ros import cdr
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import cdr
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.nodes.trajectory_node import TrajectoryNode
 import numpy as np

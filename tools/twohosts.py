@@ -384,7 +384,7 @@ def drive(spec):
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from ff_snap_ros import bringup
-    from ff_snap_ros import interfaces as itf
+    from ff_snap_ros.wire import layouts as itf
     from ff_snap_ros.nodes.common import DATA_QOS
     from sensor_msgs.msg import JointState
     link = Link(**spec['link'])
@@ -481,7 +481,7 @@ def difference(a, b):
     """
     Return the largest difference of two runs, relative to the peak.
 
-    ``a``, ``b``: run records (:func:`ff_snap_ros.records.load_run`) or
+    ``a``, ``b``: run records (:func:`ff_snap_ros.recording.records.load_run`) or
     :class:`ff_snap_ros.core.loop.LoopResult`.  Returns ``(diff,
     missing)``: per array of :data:`COMPARED`, max |a - b| / max |b| over
     the entries ``a`` has, and the sample indices k where ``a`` has none
@@ -510,9 +510,10 @@ def offline_difference(result):
 
     Returns ``{'difference': ..., 'missing': ...}`` of :func:`difference`,
     the difference with ``summary``: the largest relative difference of
-    every metric of e(t) (:func:`ff_snap_ros.cli.max_relative_difference`).
+    every metric of e(t) (:func:`ff_snap_ros.apps.demo.max_relative_difference`).
     """
-    from ff_snap_ros import cli, records
+    from ff_snap_ros.apps import demo
+    from ff_snap_ros.recording import records
     from ff_snap_ros.core import loop, metrics
     spec = result['spec']
     rec = records.load_run(result['record'])
@@ -520,7 +521,7 @@ def offline_difference(result):
     diff, missing = difference(rec, res)
     ros = metrics.summarize(rec['t_fine'], rec['e_fine'],
                             int(rec['substeps']), rec['phase'])
-    diff['summary'] = cli.max_relative_difference(ros, res.summary())
+    diff['summary'] = demo.max_relative_difference(ros, res.summary())
     return {'difference': diff, 'missing': missing}
 
 

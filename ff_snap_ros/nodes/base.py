@@ -50,8 +50,8 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ff_snap_ros import cdr
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import cdr
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
@@ -271,7 +271,7 @@ class LoopNode(Node):
         Subscribe to ``topic`` taking bytes: ``callback(view)``.
 
         For the loop's per-sample inputs: rclpy hands over the CDR bytes
-        (a raw subscription) and :mod:`ff_snap_ros.cdr` reads them into a
+        (a raw subscription) and :mod:`ff_snap_ros.wire.cdr` reads them into a
         view with the message's attributes (and ``view.raw``, the bytes,
         which the logger records as they are), so no Python message is
         built.  Bytes that are not a well-formed message are rejected
@@ -307,7 +307,7 @@ class LoopNode(Node):
         values in joint order (a fresh float array), the message's epoch
         id (:func:`interfaces.epoch_of`) and its view, or None when it was
         taken on the fast path.  A message is validated in full
-        (:func:`interfaces.unpack_joint_values`; a failure is rejected
+        (:func:`.layouts.unpack_joint_values`; a failure is rejected
         under ``what``) until one in the node's joint order has been
         seen; from then on, messages of that stream's layout (the same
         bytes but for the stamp and the values: :class:`cdr.JointStateStream`)

@@ -58,7 +58,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import control as ct
 from ff_snap_ros.nodes.base import LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS

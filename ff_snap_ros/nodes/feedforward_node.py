@@ -87,7 +87,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import differentiators as dif
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import jtc

@@ -38,8 +38,8 @@ in MCAP storage, ``<output_dir>/<run_name>/`` (``ros2 bag info``,
 Foxglove, PlotJuggler), together with the computed error on
 ``error_fine`` (the fine-grid layout): the callbacks only
 queue the messages' bytes, and a child process encodes and writes them
-(:class:`ff_snap_ros.recording.ProcessWriter`; ``bag_writer:=thread``:
-:class:`~ff_snap_ros.recording.BackgroundWriter`, a thread of this
+(:class:`ff_snap_ros.recording.writers.ProcessWriter`; ``bag_writer:=thread``:
+:class:`~ff_snap_ros.recording.writers.BackgroundWriter`, a thread of this
 process) and closes a chunk at least every second, so a crash loses at
 most the last second (if the logger is killed, its writer process still
 closes the bag); a full queue drops and counts, never blocks.  In one
@@ -90,14 +90,18 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from ff_snap_ros import cdr
-from ff_snap_ros import interfaces as itf
-from ff_snap_ros import plots, recording, records
+from ff_snap_ros.apps import plots
 from ff_snap_ros.core import metrics
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes.base import FINE, LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, result
 from ff_snap_ros.nodes.parameters import Param, ParameterTable
+from ff_snap_ros.recording import records
+from ff_snap_ros.recording.bag import BagWriter, loop_custom_data, loop_topics
+from ff_snap_ros.recording.convert import bag_to_npz
+from ff_snap_ros.recording.writers import BackgroundWriter, ProcessWriter
+from ff_snap_ros.wire import cdr
+from ff_snap_ros.wire import layouts as itf
 
 PARAMETERS = ParameterTable(
     TIMING, FINE,
@@ -189,7 +193,7 @@ class LoggerNode(LoopNode):
         self._subs = {}
         # Its inputs come as bytes where a reader exists (the compact
         # fine grids, the per-sample values): each is read into a view
-        # (ff_snap_ros.cdr) and recorded in the bag as it came.
+        # (ff_snap_ros.wire.cdr) and recorded in the bag as it came.
         fine_sub = self.create_raw_subscription
         self._subs['reference_fine'] = fine_sub(
             self.fine_type, 'reference_fine', self._on_ref_fine, DATA_QOS,
@@ -279,21 +283,21 @@ class LoggerNode(LoopNode):
         self.folder, self.run_name = folder, name
         self.base = os.path.join(folder, name)
         os.makedirs(folder, exist_ok=True)
-        custom = recording.loop_custom_data(self.joints, self.ts_ns,
-                                            self.substeps)
-        types = recording.loop_topics(self.fine_layout)
+        custom = loop_custom_data(self.joints, self.ts_ns,
+                                  self.substeps)
+        types = loop_topics(self.fine_layout)
         self._err_topic = self.resolve_topic_name('error_fine')
         topics = [(name, types[topic], DATA_QOS)
                   for topic, name in self._topic_names.items()]
         topics.append((self._err_topic, types['error_fine'], DATA_QOS))
         if self.params['bag_writer'] == 'process':
-            self.writer = recording.ProcessWriter(self.base, topics,
-                                                  custom_data=custom)
+            self.writer = ProcessWriter(self.base, topics,
+                                        custom_data=custom)
         else:
-            bag = recording.BagWriter(self.base, custom_data=custom)
+            bag = BagWriter(self.base, custom_data=custom)
             for name, msg_type, qos in topics:
                 bag.add_topic(name, msg_type, qos)
-            self.writer = recording.BackgroundWriter(bag)
+            self.writer = BackgroundWriter(bag)
         self.summary = metrics.RunningSummary(self.substeps)
         self._sq = np.zeros(self._j)         # live running RMS and max
         self._peak = np.zeros(self._j)
@@ -355,9 +359,9 @@ class LoggerNode(LoopNode):
                 writer.flush(timeout=10.0)
             paths.append(writer.bag.path)
             if job['npz'] and job['complete']:
-                paths.append(recording.bag_to_npz(writer.bag.path,
-                                                  base + '.npz',
-                                                  last=job['last']))
+                paths.append(bag_to_npz(writer.bag.path,
+                                        base + '.npz',
+                                        last=job['last']))
             if job['complete'] and job['plot']:
                 try:
                     t, e, ph = job['envelope'].curves()

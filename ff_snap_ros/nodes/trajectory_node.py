@@ -81,7 +81,7 @@ import numpy as np
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from ff_snap_ros import interfaces as itf
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import paper
 from ff_snap_ros.core import trajectory as tr

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ff_snap_ros.records import atomic_write
+from ff_snap_ros.recording.records import atomic_write
 
 __all__ = ['bode', 'errors']
 

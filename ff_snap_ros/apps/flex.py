@@ -16,7 +16,7 @@
 Task flexibility over the ROS loop (issue 15 item 1): ``make flex``.
 
 theta is learned by ILC over the ROS loop on the training move
-(:func:`ff_snap_ros.tuner.learn`: trials through the nodes, theta set on
+(:func:`ff_snap_ros.apps.tuner.learn`: trials through the nodes, theta set on
 feedforward_node's parameter service) and applied unchanged to every move
 of :func:`ff_snap_ros.core.transfer.move_family`, each run through the
 ROS loop.  Beside it, each move's own optimum: theta where the same ILC
@@ -27,7 +27,7 @@ theta (largest relative difference of all metrics), so the offline and ROS
 figures are the same numbers.
 
 The ROS glue of :mod:`ff_snap_ros.core.transfer`, beside
-:mod:`ff_snap_ros.tuner`, whose :class:`~ff_snap_ros.tuner.RosTrials` it
+:mod:`ff_snap_ros.apps.tuner`, whose :class:`~ff_snap_ros.apps.tuner.RosTrials` it
 uses: one bringup per move and method, its runs differing in theta only.
 """
 
@@ -36,12 +36,12 @@ import re
 
 import numpy as np
 
-from ff_snap_ros import records
-from ff_snap_ros.cli import max_relative_difference, summary_of
+from ff_snap_ros.apps.demo import max_relative_difference, summary_of
+from ff_snap_ros.apps.tuner import learn, RosTrials
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import ilc, loop, methods
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.tuner import learn, RosTrials
+from ff_snap_ros.recording import records
 
 __all__ = ['over_ros', 'plot', 'run_member', 'transfer_over_ros']
 
@@ -66,7 +66,7 @@ def run_member(member, method, thetas, out, orders=ffm.DEFAULT_ORDERS,
     out : str
         Folder of the logger's run files.
     orders, processes, domain_id
-        As :func:`ff_snap_ros.tuner.learn`.
+        As :func:`ff_snap_ros.apps.tuner.learn`.
 
     Returns
     -------
@@ -115,7 +115,7 @@ def transfer_over_ros(setup, family, method, trials=2,
         figure, the ROS loop being checked against the offline one with
         the transferred theta on the same move).
     processes, domain_id
-        As :func:`ff_snap_ros.tuner.learn`.
+        As :func:`ff_snap_ros.apps.tuner.learn`.
     progress : callable or None
         Called with a line of text per move.
 

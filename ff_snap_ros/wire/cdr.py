@@ -35,7 +35,7 @@ aligned to 8 only when there is at least one).  Both byte orders are read;
 little endian is written.  Trailing bytes after the message are ignored
 (rclpy's own serializer leaves some).
 
-Decoding returns a *view* with the attributes :mod:`ff_snap_ros.interfaces`
+Decoding returns a *view* with the attributes :mod:`ff_snap_ros.wire.layouts`
 reads from a message (``header.stamp.sec``, ``name``, ``position``,
 ``layout.dim[i].label``, ``data``, ...), so one set of unpacking and
 validation functions serves both.  Anything that is not a well-formed
@@ -650,7 +650,7 @@ def flat_multiarray_reader(count):
     Return ``read(data)``: the values of a flat ``Float64MultiArray``, fast.
 
     For a stream of ``count`` values with an empty layout (the forward
-    command controllers' layout, :func:`interfaces.pack_command`):
+    command controllers' layout, :func:`.layouts.pack_command`):
     ``read`` returns the values (a tuple of finite floats) of bytes that
     are exactly such a message in little-endian CDR (the padding
     included), else None, and the caller takes the full path

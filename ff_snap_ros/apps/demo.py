@@ -22,13 +22,14 @@ import time
 
 import numpy as np
 
-from ff_snap_ros import plots, records
+from ff_snap_ros.apps import plots
 from ff_snap_ros.core import differentiators as dif
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import experiment
 from ff_snap_ros.core import loop
 from ff_snap_ros.core import methods
 from ff_snap_ros.core import metrics
+from ff_snap_ros.recording import records
 
 __all__ = ['basis_table_main', 'bode_main', 'compare', 'demo_main',
            'max_relative_difference', 'summary_of']

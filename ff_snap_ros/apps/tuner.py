@@ -32,10 +32,11 @@ import numpy as np
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from ff_snap_ros import bringup, records
+from ff_snap_ros import bringup
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import experiment, ilc, loop, methods
 from ff_snap_ros.core.plant import PlantOptions
+from ff_snap_ros.recording import records
 
 __all__ = ['RosTrials', 'learn', 'main', 'offline_trials', 'write_theta_yaml']
 
@@ -134,7 +135,7 @@ class RosTrials:
         One trial with ``theta`` (flat, joint-major); returns the record.
 
         The record is the logger's run file as arrays (schema in
-        :mod:`ff_snap_ros.records`).  ``theta=None`` leaves
+        :mod:`ff_snap_ros.recording.records`).  ``theta=None`` leaves
         feedforward_node's theta as it is (a model inversion has none).
         """
         name = '%s_%03d' % (self.prefix, self.trial)

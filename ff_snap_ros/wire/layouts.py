@@ -92,8 +92,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ff_snap_ros import cdr
-from ff_snap_ros.cdr import JointTrajectoryView, MultiArrayView
+from ff_snap_ros.wire import cdr
+from ff_snap_ros.wire.cdr import JointTrajectoryView, MultiArrayView
 from ff_snap_ros.core.errors import InterfaceError
 
 __all__ = [
@@ -253,7 +253,7 @@ def wire_reference(names, first_index, ts_ns, states, epoch=''):
     """
     Return the CDR bytes of :func:`pack_reference` (+ its epoch).
 
-    The same message, written directly (:mod:`ff_snap_ros.cdr`), with no
+    The same message, written directly (:mod:`ff_snap_ros.wire.cdr`), with no
     point objects built.
     """
     states = np.asarray(states, dtype=float)
@@ -577,7 +577,7 @@ def wire_fine(names, index, ts_ns, h_ns, values, layout='trajectory',
     """
     Return the CDR bytes of :func:`pack_fine`, written directly.
 
-    The same message (:mod:`ff_snap_ros.cdr`), with no Python message
+    The same message (:mod:`ff_snap_ros.wire.cdr`), with no Python message
     built: what a node publishes and records of its fine grids.
     """
     values, n = _fine_values(names, ts_ns, h_ns, values)
@@ -811,7 +811,7 @@ def wire_joint_values(names, index, ts_ns, values, field='position',
     """
     Return the CDR bytes of :func:`pack_joint_values` (+ its epoch).
 
-    The same message, written directly (:mod:`ff_snap_ros.cdr`): what the
+    The same message, written directly (:mod:`ff_snap_ros.wire.cdr`): what the
     loop publishes per sample, with no Python message built.
     """
     return cdr.encode_joint_values(index * ts_ns, epoch, names, field,
