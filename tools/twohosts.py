@@ -481,7 +481,8 @@ def difference(a, b):
     """
     Return the largest difference of two runs, relative to the peak.
 
-    ``a``, ``b``: run records (:func:`ff_snap_ros.recording.records.load_run`) or
+    ``a``, ``b``: run records
+    (:func:`ff_snap_ros.recording.records.load_run`) or
     :class:`ff_snap_ros.core.loop.LoopResult`.  Returns ``(diff,
     missing)``: per array of :data:`COMPARED`, max |a - b| / max |b| over
     the entries ``a`` has, and the sample indices k where ``a`` has none
@@ -510,7 +511,8 @@ def offline_difference(result):
 
     Returns ``{'difference': ..., 'missing': ...}`` of :func:`difference`,
     the difference with ``summary``: the largest relative difference of
-    every metric of e(t) (:func:`ff_snap_ros.apps.demo.max_relative_difference`).
+    every metric of e(t)
+    (:func:`ff_snap_ros.apps.demo.max_relative_difference`).
     """
     from ff_snap_ros.apps import demo
     from ff_snap_ros.recording import records

@@ -27,8 +27,9 @@ theta (largest relative difference of all metrics), so the offline and ROS
 figures are the same numbers.
 
 The ROS glue of :mod:`ff_snap_ros.core.transfer`, beside
-:mod:`ff_snap_ros.apps.tuner`, whose :class:`~ff_snap_ros.apps.tuner.RosTrials` it
-uses: one bringup per move and method, its runs differing in theta only.
+:mod:`ff_snap_ros.apps.tuner`, whose
+:class:`~ff_snap_ros.apps.tuner.RosTrials` it uses: one bringup per move
+and method, its runs differing in theta only.
 """
 
 import os
