@@ -102,9 +102,18 @@ def _fine_grid(msg, joints, ts_ns, n):
     return joints, ts_ns, n
 
 
+#: The topics bag_to_npz reads, by role (a topic's last name component).
+_ROLES = ('reference_fine', 'output_fine', 'joint_states',
+          'feedforward_stamped', 'effort_command_stamped')
+#: Per-sample roles: the NPZ key and the JointState field of each.
+_FIELDS = {'joint_states': ('y', 'position'),
+           'feedforward_stamped': ('u_ff', 'effort'),
+           'effort_command_stamped': ('u', 'effort')}
+
+
 def bag_to_npz(bag, npz_path=None, block=4096, last=None):
     """
-    Convert a recorded run into the NPZ schema of :mod:`ff_snap_ros.recording.records`.
+    Convert a recorded run into the NPZ schema of :mod:`.records`.
 
     The arrays are those :meth:`LoggerNode.arrays` builds from the same
     messages: periods with both ``reference_fine`` and ``output_fine``,
@@ -113,7 +122,7 @@ def bag_to_npz(bag, npz_path=None, block=4096, last=None):
     missing); ``e_fine = r_fine - y_fine``; ``phase`` classified over the
     whole run.  Topics are matched by their last name component.  Joints,
     Ts and N come from the bag's ``custom_data``
-    (:func:`loop_custom_data`), else from the first fine-grid message.
+    (:func:`.bag.loop_custom_data`), else from the first fine-grid message.
 
     ``last``: the run's last sample index (the logger's): periods after it
     that are in the bag (a fine-grid message carries several periods, and
@@ -124,160 +133,196 @@ def bag_to_npz(bag, npz_path=None, block=4096, last=None):
     to its last complete chunk.  Returns the NPZ path (default
     ``<bag>.npz`` beside the bag folder).
     """
-    from ff_snap_ros.wire import layouts as itf
     from ff_snap_ros.recording.records import atomic_write
     bag = os.path.abspath(os.fspath(bag))
     if npz_path is None:
         npz_path = bag.rstrip(os.sep) + '.npz'
     info = read_bag_info(bag)
-    custom = info['custom_data']
-    joints = json.loads(custom['ff_snap_ros.joints']) \
-        if 'ff_snap_ros.joints' in custom else None
-    ts_ns = int(custom.get('ff_snap_ros.ts_ns', 0)) or None
-    n = int(custom.get('ff_snap_ros.substeps', 0)) or None
-    roles = ('reference_fine', 'output_fine', 'joint_states',
-             'feedforward_stamped', 'effort_command_stamped')
-    topics = [t for t in info['topics'] if _role(t) in roles]
-    fields = {'joint_states': ('y', 'position'),
-              'feedforward_stamped': ('u_ff', 'effort'),
-              'effort_command_stamped': ('u', 'effort')}
     with tempfile.TemporaryDirectory(prefix='bag_to_npz-') as tmp:
-        rows = {}
-        rejected = 0
-        for topic, msg, _ in read_messages(bag, topics):
-            role = _role(topic)
-            if joints is None or ts_ns is None or n is None:
-                if role not in ('reference_fine', 'output_fine'):
-                    continue       # the grid is not known yet
-                try:
-                    joints, ts_ns, n = _fine_grid(msg, joints, ts_ns, n)
-                except ValueError:
-                    rejected += 1
-                    continue
-            j = len(joints)
-            h_ns = ts_ns // n
-            try:
-                if role in fields:
-                    key, field = fields[role]
-                    k, v = itf.unpack_joint_values(msg, joints, ts_ns, field)
-                    vs, shape = [v], (j,)
-                elif role == 'reference_fine':
-                    # r, r', r'' per point: (N, J, 3) -> (N, 3, J).
-                    k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns,
-                                           derivatives=3)
-                    v = np.transpose(v.reshape(-1, n, j, 3), (0, 1, 3, 2))
-                    key, vs, shape = role, v, (n, 3, j)
-                else:
-                    k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns)
-                    key, vs, shape = role, v.reshape(-1, n, j), (n, j)
-            except (itf.InterfaceError, ValueError):
-                rejected += 1
-                continue
-            if key not in rows:
-                rows[key] = _Rows(tmp, key, shape)
-            for i, v in enumerate(vs):
-                rows[key].append(k + i, v)
-        if 'reference_fine' not in rows or 'output_fine' not in rows:
-            raise ValueError('%s has no period with both reference_fine and '
-                             'output_fine' % bag)
-        ref, ref_at = rows['reference_fine'].finish()
-        out, out_at = rows['output_fine'].finish()
-        ks = np.array(sorted(k for k in ref_at if k in out_at and (
-            last is None or k <= last)), dtype=int)
-        if not ks.size:
-            raise ValueError('%s has no period with both reference_fine and '
-                             'output_fine' % bag)
-        k0 = int(ks[0])
-        rel = ks - k0
-        ts = ts_ns / 1e9
-        ri = np.array([ref_at[k] for k in ks])
-        oi = np.array([out_at[k] for k in ks])
-        per_k = {}
-        for key in ('y', 'u', 'u_ff'):
-            a = np.full((j, ks.size), np.nan)
-            if key in rows:
-                data, at = rows[key].finish()
-                for i, k in enumerate(ks):
-                    if k in at:
-                        a[:, i] = data[at[k]]
-            per_k[key] = a
-        m = ks.size * n
-
-        def fine(src, idx, c=None):
-            # Row jj of (J, K N): period after period, block by block.
-            def gen():
-                for jj in range(j):
-                    for b0 in range(0, idx.size, block):
-                        sel = src[idx[b0:b0 + block]]
-                        sel = sel[:, :, c, jj] if c is not None \
-                            else sel[:, :, jj]
-                        yield sel.reshape(-1)
-            return gen()
-
-        def diff_blocks():
-            for jj in range(j):
-                for b0 in range(0, ks.size, block):
-                    r = ref[ri[b0:b0 + block]][:, :, 0, jj]
-                    y = out[oi[b0:b0 + block]][:, :, jj]
-                    yield (r - y).reshape(-1)
-
-        vmax = amax = 0.0
-        for b0 in range(0, ks.size, block):
-            blk = np.abs(ref[ri[b0:b0 + block]])
-            vmax = max(vmax, float(blk[:, :, 1].max(initial=0.0)))
-            amax = max(amax, float(blk[:, :, 2].max(initial=0.0)))
-
-        def phase_blocks():
-            vtol = 1e-9 * max(vmax, 1e-300)
-            atol = 1e-9 * max(amax, 1e-300)
-            for jj in range(j):
-                for b0 in range(0, ks.size, block):
-                    blk = np.abs(ref[ri[b0:b0 + block]])
-                    lab = np.full(blk.shape[:2], 2, dtype=np.int8)
-                    lab[blk[:, :, 1, jj] > vtol] = 1
-                    lab[blk[:, :, 2, jj] > atol] = 0
-                    yield lab.reshape(-1)
-
-        def t_fine_blocks():
-            for b0 in range(0, ks.size, block):
-                r = rel[b0:b0 + block]
-                yield (r[:, None] * ts + np.arange(n)[None, :]
-                       * (ts / n)).reshape(-1)
-
-        def write(f):
-            with zipfile.ZipFile(f, 'w', zipfile.ZIP_STORED,
-                                 allowZip64=True) as zf:
-                small = dict(joints=np.array(joints), ts=np.float64(ts),
-                             substeps=np.int64(n), first_index=np.int64(k0),
-                             k=rel, t=rel * ts)
-                for key, val in small.items():
-                    with zf.open(key + '.npy', 'w', force_zip64=True) as mf:
-                        np.lib.format.write_array(mf, np.asanyarray(val),
-                                                  allow_pickle=False)
-                _write_member(zf, 't_fine', (m,), float, t_fine_blocks())
-                for key, src, idx, c in (('r_fine', ref, ri, 0),
-                                         ('v_fine', ref, ri, 1),
-                                         ('a_fine', ref, ri, 2),
-                                         ('y_fine', out, oi, None)):
-                    _write_member(zf, key, (j, m), float, fine(src, idx, c))
-                _write_member(zf, 'e_fine', (j, m), float, diff_blocks())
-                _write_member(zf, 'phase', (j, m), np.int8, phase_blocks())
-                for key, val in per_k.items():
-                    with zf.open(key + '.npy', 'w', force_zip64=True) as mf:
-                        np.lib.format.write_array(mf, val, allow_pickle=False)
-
-        atomic_write(npz_path, write)
+        rows, grid, rejected = _spool(bag, info, tmp)
+        run = _Aligned(bag, rows, grid, last, block)
+        atomic_write(npz_path, run.write)
     if rejected:
         print('bag_to_npz: %d messages did not follow their layout and were'
               ' skipped' % rejected, file=sys.stderr)
     return npz_path
 
 
+def _custom_grid(custom):
+    """Return joints, Ts [ns] and N of a bag's ``custom_data`` (or None)."""
+    joints = json.loads(custom['ff_snap_ros.joints']) \
+        if 'ff_snap_ros.joints' in custom else None
+    ts_ns = int(custom.get('ff_snap_ros.ts_ns', 0)) or None
+    n = int(custom.get('ff_snap_ros.substeps', 0)) or None
+    return joints, ts_ns, n
+
+
+def _spool(bag, info, folder):
+    """
+    Read the bag's messages into rows spooled under ``folder``.
+
+    Returns the rows (NPZ key -> :class:`_Rows`), the grid (joints, Ts
+    [ns], N; from the ``custom_data``, else from the first fine-grid
+    message) and the number of messages that did not follow their layout.
+    """
+    from ff_snap_ros.wire import layouts as itf
+    joints, ts_ns, n = _custom_grid(info['custom_data'])
+    topics = [t for t in info['topics'] if _role(t) in _ROLES]
+    rows = {}
+    rejected = 0
+    for topic, msg, _ in read_messages(bag, topics):
+        role = _role(topic)
+        if joints is None or ts_ns is None or n is None:
+            if role not in ('reference_fine', 'output_fine'):
+                continue       # the grid is not known yet
+            try:
+                joints, ts_ns, n = _fine_grid(msg, joints, ts_ns, n)
+            except ValueError:
+                rejected += 1
+                continue
+        try:
+            k, key, vs, shape = _unpack_rows(role, msg, joints, ts_ns, n)
+        except (itf.InterfaceError, ValueError):
+            rejected += 1
+            continue
+        if key not in rows:
+            rows[key] = _Rows(folder, key, shape)
+        for i, v in enumerate(vs):
+            rows[key].append(k + i, v)
+    return rows, (joints, ts_ns, n), rejected
+
+
+def _unpack_rows(role, msg, joints, ts_ns, n):
+    """Return a message's first sample index, NPZ key, rows, row shape."""
+    from ff_snap_ros.wire import layouts as itf
+    j = len(joints)
+    h_ns = ts_ns // n
+    if role in _FIELDS:
+        key, field = _FIELDS[role]
+        k, v = itf.unpack_joint_values(msg, joints, ts_ns, field)
+        return k, key, [v], (j,)
+    if role == 'reference_fine':
+        # r, r', r'' per point: (N, J, 3) -> (N, 3, J).
+        k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns, derivatives=3)
+        v = np.transpose(v.reshape(-1, n, j, 3), (0, 1, 3, 2))
+        return k, role, v, (n, 3, j)
+    k, v = itf.unpack_fine(msg, joints, ts_ns, h_ns)
+    return k, role, v.reshape(-1, n, j), (n, j)
+
+
+class _Aligned:
+    """The spooled rows on the run's periods; writes the NPZ from them."""
+
+    def __init__(self, bag, rows, grid, last, block):
+        if 'reference_fine' not in rows or 'output_fine' not in rows:
+            raise ValueError('%s has no period with both reference_fine and '
+                             'output_fine' % bag)
+        self.joints, ts_ns, self.n = grid
+        self.j = len(self.joints)
+        self.block = block
+        self.ref, ref_at = rows['reference_fine'].finish()
+        self.out, out_at = rows['output_fine'].finish()
+        ks = np.array(sorted(k for k in ref_at if k in out_at and (
+            last is None or k <= last)), dtype=int)
+        if not ks.size:
+            raise ValueError('%s has no period with both reference_fine and '
+                             'output_fine' % bag)
+        self.ks = ks
+        self.k0 = int(ks[0])
+        self.rel = ks - self.k0
+        self.ts = ts_ns / 1e9
+        self.ri = np.array([ref_at[k] for k in ks])
+        self.oi = np.array([out_at[k] for k in ks])
+        self.per_k = {}
+        for key in ('y', 'u', 'u_ff'):
+            a = np.full((self.j, ks.size), np.nan)
+            if key in rows:
+                data, at = rows[key].finish()
+                for i, k in enumerate(ks):
+                    if k in at:
+                        a[:, i] = data[at[k]]
+            self.per_k[key] = a
+        self.m = ks.size * self.n
+
+    def _starts(self):
+        return range(0, self.ks.size, self.block)
+
+    def fine(self, src, idx, c=None):
+        """Yield row jj of (J, K N): period after period, block by block."""
+        for jj in range(self.j):
+            for b0 in self._starts():
+                sel = src[idx[b0:b0 + self.block]]
+                sel = sel[:, :, c, jj] if c is not None else sel[:, :, jj]
+                yield sel.reshape(-1)
+
+    def errors(self):
+        """Yield the blocks of e_fine = r_fine - y_fine."""
+        for jj in range(self.j):
+            for b0 in self._starts():
+                r = self.ref[self.ri[b0:b0 + self.block]][:, :, 0, jj]
+                y = self.out[self.oi[b0:b0 + self.block]][:, :, jj]
+                yield (r - y).reshape(-1)
+
+    def phases(self):
+        """Yield the blocks of the phase labels (classified over the run)."""
+        vmax = amax = 0.0
+        for b0 in self._starts():
+            blk = np.abs(self.ref[self.ri[b0:b0 + self.block]])
+            vmax = max(vmax, float(blk[:, :, 1].max(initial=0.0)))
+            amax = max(amax, float(blk[:, :, 2].max(initial=0.0)))
+        vtol = 1e-9 * max(vmax, 1e-300)
+        atol = 1e-9 * max(amax, 1e-300)
+        for jj in range(self.j):
+            for b0 in self._starts():
+                blk = np.abs(self.ref[self.ri[b0:b0 + self.block]])
+                lab = np.full(blk.shape[:2], 2, dtype=np.int8)
+                lab[blk[:, :, 1, jj] > vtol] = 1
+                lab[blk[:, :, 2, jj] > atol] = 0
+                yield lab.reshape(-1)
+
+    def t_fine(self):
+        """Yield the blocks of t_fine."""
+        n, ts = self.n, self.ts
+        for b0 in self._starts():
+            r = self.rel[b0:b0 + self.block]
+            yield (r[:, None] * ts + np.arange(n)[None, :]
+                   * (ts / n)).reshape(-1)
+
+    def write(self, f):
+        """Write the NPZ to the open file ``f``."""
+        j, m = self.j, self.m
+        with zipfile.ZipFile(f, 'w', zipfile.ZIP_STORED,
+                             allowZip64=True) as zf:
+            small = dict(joints=np.array(self.joints), ts=np.float64(self.ts),
+                         substeps=np.int64(self.n),
+                         first_index=np.int64(self.k0), k=self.rel,
+                         t=self.rel * self.ts)
+            _write_arrays(zf, small)
+            _write_member(zf, 't_fine', (m,), float, self.t_fine())
+            for key, src, idx, c in (('r_fine', self.ref, self.ri, 0),
+                                     ('v_fine', self.ref, self.ri, 1),
+                                     ('a_fine', self.ref, self.ri, 2),
+                                     ('y_fine', self.out, self.oi, None)):
+                _write_member(zf, key, (j, m), float, self.fine(src, idx, c))
+            _write_member(zf, 'e_fine', (j, m), float, self.errors())
+            _write_member(zf, 'phase', (j, m), np.int8, self.phases())
+            _write_arrays(zf, self.per_k)
+
+
+def _write_arrays(zf, arrays):
+    """Write whole .npy members of an NPZ, one per array."""
+    for key, val in arrays.items():
+        with zf.open(key + '.npy', 'w', force_zip64=True) as mf:
+            np.lib.format.write_array(mf, np.asanyarray(val),
+                                      allow_pickle=False)
+
+
 def main(argv=None):
     """Console script ``bag_to_npz``: convert recorded bags to NPZ."""
     parser = argparse.ArgumentParser(
         prog='bag_to_npz', description='Convert an ff_snap_ros run bag '
-        '(rosbag2, MCAP) into the NPZ schema of ff_snap_ros.recording.records.')
+        '(rosbag2, MCAP) into the NPZ schema of '
+        'ff_snap_ros.recording.records.')
     parser.add_argument('bag', help='bag folder (or .mcap file)')
     parser.add_argument('-o', '--output', help='NPZ path (default: '
                         '<bag>.npz)')
