@@ -212,24 +212,7 @@ def _serve_bags(conn, pipe_out):
     # when the parent is gone, the pipe closes and every bag is closed.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    bags = {}                     # bag id -> (BagWriter, state)
-
-    def reply(token, payload):
-        try:
-            pipe_out.send(('reply', token, payload))
-        except (OSError, ValueError):
-            pass
-
-    def flush(bid):
-        bag, st = bags[bid]
-        try:
-            bag.flush()
-            st['flushes'] += 1
-        except Exception as exc:  # kept and reported
-            st['error'] = st['error'] or repr(exc)
-        st['dirty'] = False
-        st['last_flush'] = time.monotonic()
-
+    server = _BagServer(pipe_out)
     while True:
         try:
             ready = conn.poll(0.1)
@@ -238,59 +221,105 @@ def _serve_bags(conn, pipe_out):
             item = ('exit',)
         now = time.monotonic()
         if item is not None:
-            kind = item[0]
-            if kind == 'exit':
-                for bag, st in bags.values():
-                    try:
-                        bag.close()
-                    except Exception:  # nothing left to tell
-                        pass
+            if item[0] == 'exit':
+                server.close_all()
                 return
-            bid = item[1]
-            if kind != 'open' and bid not in bags:
-                if kind in ('flush', 'close'):
-                    reply(item[2], {'error': 'no open bag %d' % bid})
+            if not server.handle(item, now):
                 continue
-            if kind == 'open':
-                token, path, topics, custom, period = item[2:]
+        server.flush_due(now)
+
+
+class _BagServer:
+    """The writer process's open bags and what it does with them."""
+
+    def __init__(self, pipe_out):
+        self.pipe_out = pipe_out
+        self.bags = {}                # bag id -> (BagWriter, state)
+
+    def reply(self, token, payload):
+        """Send the reply to a request (a parent gone is no error here)."""
+        try:
+            self.pipe_out.send(('reply', token, payload))
+        except (OSError, ValueError):
+            pass
+
+    def handle(self, item, now):
+        """Do one request; False if it named no open bag."""
+        kind, bid = item[0], item[1]
+        if kind != 'open' and bid not in self.bags:
+            if kind in ('flush', 'close'):
+                self.reply(item[2], {'error': 'no open bag %d' % bid})
+            return False
+        do = {'open': self._open, 'msgs': self._write,
+              'flush': self._flush, 'close': self._close}.get(kind)
+        if do is not None:
+            do(bid, now, *item[2:])
+        return True
+
+    def _open(self, bid, now, token, path, topics, custom, period):
+        try:
+            bag = BagWriter(path, custom_data=custom)
+            for name, tname, qos in topics:
+                bag.add_topic(name, tname, qos)
+            self.bags[bid] = (bag, dict(written=0, dropped=0, flushes=0,
+                                        error=None, dirty=False,
+                                        period=period, last_flush=now))
+            self.reply(token, {'error': None})
+        except Exception as exc:  # the parent raises it
+            self.reply(token, {'error': repr(exc)})
+
+    def _write(self, bid, now, msgs):
+        bag, st = self.bags[bid]
+        for msg in msgs:
+            if st['error'] is None:
                 try:
-                    bag = BagWriter(path, custom_data=custom)
-                    for name, tname, qos in topics:
-                        bag.add_topic(name, tname, qos)
-                    bags[bid] = (bag, dict(written=0, dropped=0, flushes=0,
-                                           error=None, dirty=False,
-                                           period=period, last_flush=now))
-                    reply(token, {'error': None})
-                except Exception as exc:  # the parent raises it
-                    reply(token, {'error': repr(exc)})
-            elif kind == 'msgs':
-                bag, st = bags[bid]
-                for msg in item[2]:
-                    if st['error'] is None:
-                        try:
-                            bag.write(*msg)
-                            st['written'] += 1
-                            st['dirty'] = True
-                            continue
-                        except Exception as exc:  # e.g. a full disk
-                            st['error'] = repr(exc)
-                    st['dropped'] += 1
-            elif kind == 'flush':
-                flush(bid)
-                reply(item[2], _bag_stats(*bags[bid]))
-            elif kind == 'close':
-                bag, st = bags.pop(bid)
-                try:
-                    bag.close()
-                except Exception as exc:  # reported to close()
-                    st['error'] = st['error'] or repr(exc)
-                out = _bag_stats(bag, st)
-                out['counts'] = {n: t['count'] for n, t in bag.topics.items()}
-                reply(item[2], out)
-        for bid, (bag, st) in bags.items():
+                    bag.write(*msg)
+                    st['written'] += 1
+                    st['dirty'] = True
+                    continue
+                except Exception as exc:  # e.g. a full disk
+                    st['error'] = repr(exc)
+            st['dropped'] += 1
+
+    def _flush(self, bid, now, token):
+        self.flush(bid)
+        self.reply(token, _bag_stats(*self.bags[bid]))
+
+    def _close(self, bid, now, token):
+        bag, st = self.bags.pop(bid)
+        try:
+            bag.close()
+        except Exception as exc:  # reported to close()
+            st['error'] = st['error'] or repr(exc)
+        out = _bag_stats(bag, st)
+        out['counts'] = {n: t['count'] for n, t in bag.topics.items()}
+        self.reply(token, out)
+
+    def flush(self, bid):
+        """Flush one bag (close its chunk); an error is kept, reported."""
+        bag, st = self.bags[bid]
+        try:
+            bag.flush()
+            st['flushes'] += 1
+        except Exception as exc:  # kept and reported
+            st['error'] = st['error'] or repr(exc)
+        st['dirty'] = False
+        st['last_flush'] = time.monotonic()
+
+    def flush_due(self, now):
+        """Flush every bag whose flush period has passed; send its stats."""
+        for bid, (bag, st) in self.bags.items():
             if st['dirty'] and now - st['last_flush'] >= st['period']:
-                flush(bid)
+                self.flush(bid)
                 try:
-                    pipe_out.send(('stats', bid, _bag_stats(bag, st)))
+                    self.pipe_out.send(('stats', bid, _bag_stats(bag, st)))
                 except (OSError, ValueError):
                     pass
+
+    def close_all(self):
+        """Close every open bag (the parent is gone or asked to exit)."""
+        for bag, st in self.bags.values():
+            try:
+                bag.close()
+            except Exception:  # nothing left to tell
+                pass
