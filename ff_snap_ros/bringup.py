@@ -156,7 +156,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  fine_batch=paper.FINE_BATCH, reference_batch=None,
                  thread_priority=0):
     """
-    Build the nodes, parameters and remaps that run ``method`` on ``setup``.
+    Return the :class:`NodeConfig` list that runs ``method`` on ``setup``.
 
     Every parameter is checked against the node's table
     (:meth:`NodeConfig.__post_init__`): a name the node does not declare is
@@ -175,67 +175,121 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         Basis derivative orders.
     output_dir, run_name : str
         Where the logger writes (run_name defaults to the method).
-    preview : int
-        trajectory_node's preview [samples].
-    timeout : float
-        Lockstep waits of the plant and of feedback_node [s, wall].
+    preview, timeout : int, float
+        trajectory_node's preview [samples]; the lockstep waits of the
+        plant and of feedback_node [s, wall].
     injection : bool
         The data-driven ILC trial: feedback and logger see the reference at
         rest, while a second trajectory node feeds the real reference to
         the feedforward (so its basis functions are injected alone).
     realtime : bool
-        Run on the wall clock instead of in lockstep: trajectory_node on
-        its phase-locked timer, the plant in real time (inputs held from
-        their arrival; volatile commands), feedback_node without waiting
-        (``input_timeout`` 0); the logger still closes the run after
-        ``setup.samples`` periods.
+        Run on the wall clock instead of in lockstep (:meth:`_Run.of`).
     fine_layout, fine_batch : str, int
         The fine-grid topics' layout and periods per message, for the three
         nodes that write or read them (docs/interfaces.md).
     reference_batch : int, optional
-        trajectory_node's samples per reference message.  Default: 8 in
-        lockstep (an eighth of the reference messages; a goal takes effect
-        up to 7 samples later than with 1), 1 in real time (a goal as soon
-        as the preview allows).
+        trajectory_node's samples per reference message; default 8 in
+        lockstep, 1 in real time.
     thread_priority : int or dict
-        ``SCHED_FIFO`` priority of the loop's nodes: one for all four
-        (trajectory, feedforward, feedback, plant; 0: the normal
-        scheduler), or ``{exe: priority}`` such as :data:`PRIORITIES`.
-        The logger keeps the normal scheduler: it records, it is no part
-        of the loop's deadlines.
-
-    Returns
-    -------
-    list of NodeConfig
+        ``SCHED_FIFO`` priority of the four loop nodes (0: the normal
+        scheduler), or ``{exe: priority}`` such as :data:`PRIORITIES`; the
+        logger keeps the normal scheduler.
 
     """
-    from ff_snap_ros.nodes import (feedback_node, feedforward_node,
-                                   plant_simulator_node)
-    m = mth.method(method)
-    orders = ffm.check_orders(orders)
-    if injection and not m.feedforward:
-        raise ConfigurationError('an injection trial needs a feedforward '
-                                 'method')
-    common = dict(joints=list(setup.joints), ts=setup.ts)
-    if not isinstance(thread_priority, dict):
-        thread_priority = dict.fromkeys(PRIORITIES, int(thread_priority))
+    run = _Run.of(setup, method, orders, realtime, timeout, injection,
+                  thread_priority, fine_layout, fine_batch)
+    traj = _trajectory_params(run, preview, reference_batch)
+    plant, fb = _plant_params(run), _feedback_params(run)
+    logger = _logger_params(run, output_dir, run_name)
+    nodes = [NodeConfig('trajectory_node', 'trajectory_node',
+                        dict(traj, moves=[0.0]) if injection else traj),
+             NodeConfig('plant_simulator_node', 'plant_simulator_node', plant),
+             NodeConfig('feedback_node', 'feedback_node', fb),
+             NodeConfig('logger_node', 'logger_node', logger)]
+    if run.method.feedforward:
+        nodes += _feedforward_nodes(run, traj, theta)
+    return nodes
 
-    def loop(exe):
-        # The loop's own nodes; the logger has only ``common``.
-        return dict(common, thread_priority=int(thread_priority.get(exe, 0)))
+
+@dataclass
+class _Run:
+    """What every node's parameters of one :func:`node_configs` share."""
+
+    setup: object
+    method: mth.Method
+    orders: tuple
+    realtime: bool
+    timeout: float          # as given: converted where it is used
+    injection: bool
+    priorities: dict
+    fine: dict              # the fine-grid topics' substeps, layout, batch
+
+    @classmethod
+    def of(cls, setup, method, orders, realtime, timeout, injection,
+           thread_priority, fine_layout, fine_batch):
+        """
+        Check and complete the arguments of :func:`node_configs`.
+
+        ``realtime``: trajectory_node on its phase-locked timer, the plant
+        in real time (inputs held from their arrival; volatile commands),
+        feedback_node without waiting (``input_timeout`` 0); the logger
+        still closes the run after ``setup.samples`` periods.  A
+        ``thread_priority`` number is one for all four loop nodes
+        (trajectory, feedforward, feedback, plant; 0: the normal
+        scheduler); the logger keeps the normal scheduler: it records, it
+        is no part of the loop's deadlines.
+        """
+        m = mth.method(method)
+        orders = ffm.check_orders(orders)
+        if injection and not m.feedforward:
+            raise ConfigurationError('an injection trial needs a feedforward '
+                                     'method')
+        if not isinstance(thread_priority, dict):
+            thread_priority = dict.fromkeys(PRIORITIES, int(thread_priority))
+        return cls(setup, m, orders, realtime, timeout, injection,
+                   thread_priority, dict(substeps=setup.substeps,
+                                         fine_layout=fine_layout,
+                                         fine_batch=int(fine_batch)))
+
+    @property
+    def common(self):
+        """Return the parameters of every node: joints and Ts."""
+        return dict(joints=list(self.setup.joints), ts=self.setup.ts)
+
+    def loop(self, exe):
+        """Return the parameters of one of the loop's own nodes."""
+        # The logger has only ``common``.
+        return dict(self.common,
+                    thread_priority=int(self.priorities.get(exe, 0)))
+
+
+def _trajectory_params(run, preview, reference_batch):
+    """
+    Return trajectory_node's parameters (the reference it plays).
+
+    ``reference_batch`` None: 8 in lockstep (an eighth of the reference
+    messages; a goal takes effect up to 7 samples later than with 1), 1 in
+    real time (a goal as soon as the preview allows).
+    """
     if reference_batch is None:
-        reference_batch = 1 if realtime else paper.FINE_BATCH
-    fine = dict(substeps=setup.substeps, fine_layout=fine_layout,
-                fine_batch=int(fine_batch))
-    traj = dict(loop('trajectory_node'), **fine,
-                sync='timer' if realtime else 'measurement',
+        reference_batch = 1 if run.realtime else paper.FINE_BATCH
+    setup = run.setup
+    traj = dict(run.loop('trajectory_node'), **run.fine,
+                sync='timer' if run.realtime else 'measurement',
                 preview=int(preview), reference_batch=int(reference_batch),
                 scale=list(setup.scale),
                 start=list(setup.start), **setup.move)
     _per_joint(traj, ('scale', 'start'))
-    plant = dict(loop('plant_simulator_node'), **fine,
-                 mode='realtime' if realtime else 'lockstep',
-                 input_timeout=float(timeout), samples=int(setup.samples),
+    return traj
+
+
+def _plant_params(run):
+    """Return plant_simulator_node's parameters (model, options, mode)."""
+    from ff_snap_ros.nodes import plant_simulator_node
+    setup = run.setup
+    plant = dict(run.loop('plant_simulator_node'), **run.fine,
+                 mode='realtime' if run.realtime else 'lockstep',
+                 input_timeout=float(run.timeout), samples=int(setup.samples),
                  autostart=False, command_transient_local=False,
                  mass_scale=list(setup.mass_scale),
                  frequency_scale=list(setup.frequency_scale),
@@ -243,55 +297,75 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  **plant_simulator_node.MODEL.values_of(setup.plant),
                  **plant_simulator_node.OPTIONS.values_of(setup.options))
     _per_joint(plant, ('mass_scale', 'frequency_scale', 'initial_position'))
+    if run.injection:
+        plant['max_effort'] = _INJECTION_EFFORT
+    return plant
+
+
+#: An injection trial's plausibility limits.  A gradient trial injects a
+#: basis function with theta = 1: efforts and positions far beyond a
+#: stage's, but the loop is linear and the trial is a measurement of it,
+#: so the limits are lifted for it alone.
+_INJECTION_EFFORT = 1e12
+_INJECTION_POSITION = 1e15
+
+
+def _feedback_params(run):
+    """Return feedback_node's parameters (controller, waits, limits)."""
+    from ff_snap_ros.nodes import feedback_node
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
-    fb = dict(loop('feedback_node'), use_feedforward=m.feedforward,
-              input_timeout=0.0 if realtime else float(timeout) / 2,
-              **feedback_node.CONTROLLER.values_of(setup.controller))
-    if realtime:
+    fb = dict(run.loop('feedback_node'),
+              use_feedforward=run.method.feedforward,
+              input_timeout=0.0 if run.realtime else float(run.timeout) / 2,
+              **feedback_node.CONTROLLER.values_of(run.setup.controller))
+    if run.realtime:
         # A command for a measurement two periods old would act later
         # than K's phase margin allows: skipped and counted instead.
-        fb['max_measurement_age'] = 2 * setup.ts
-    if injection:
-        # A gradient trial injects a basis function with theta = 1: efforts
-        # and positions far beyond a stage's, but the loop is linear and
-        # the trial is a measurement of it, so the plausibility limits are
-        # lifted for it alone.
-        plant['max_effort'] = fb['max_effort'] = 1e12
-        fb['position_limit'] = 1e15
-    logger = dict(common, **fine, output_dir=output_dir,
-                  run_name=run_name or m.name, samples=int(setup.samples),
-                  npz=not realtime)
-    if injection:
-        traj_fb = dict(traj, moves=[0.0])
+        fb['max_measurement_age'] = 2 * run.setup.ts
+    if run.injection:
+        fb['max_effort'] = _INJECTION_EFFORT
+        fb['position_limit'] = _INJECTION_POSITION
+    return fb
+
+
+def _logger_params(run, output_dir, run_name):
+    """Return logger_node's parameters (where and what it writes)."""
+    return dict(run.common, **run.fine, output_dir=output_dir,
+                run_name=run_name or run.method.name,
+                samples=int(run.setup.samples), npz=not run.realtime)
+
+
+def _feedforward_nodes(run, traj, theta):
+    """
+    Return feedforward_node's config, after its own trajectory_node's.
+
+    A shifted method (or an injection trial) has a second trajectory node
+    that feeds the feedforward alone on ``reference_ff``.
+    """
+    from ff_snap_ros.nodes import feedforward_node
+    m, setup, orders = run.method, run.setup, run.orders
+    if m.inversion is not None:
+        # The whole u_ff from the nominal model (no basis, no theta).
+        ff = dict(run.loop('feedforward_node'), inversion=m.inversion,
+                  timed_output=False,
+                  **feedforward_node.MODEL.values_of(setup.nominal))
     else:
-        traj_fb = traj
-    nodes = [NodeConfig('trajectory_node', 'trajectory_node', traj_fb),
-             NodeConfig('plant_simulator_node', 'plant_simulator_node',
-                        plant),
-             NodeConfig('feedback_node', 'feedback_node', fb),
-             NodeConfig('logger_node', 'logger_node', logger)]
-    if m.feedforward:
-        if m.inversion is not None:
-            # The whole u_ff from the nominal model (no basis, no theta).
-            ff = dict(loop('feedforward_node'), inversion=m.inversion, timed_output=False,
-                      **feedforward_node.MODEL.values_of(setup.nominal))
-        else:
-            th = setup.theta(orders) if theta is None else np.asarray(theta)
-            th = ffm.check_theta(th, len(setup.joints), len(orders))
-            ff = dict(loop('feedforward_node'), differentiator=m.differentiator,
-                      orders=list(orders), theta=th.reshape(-1).tolist(),
-                      timed_output=False)
-        remaps = {}
-        if m.shift or injection:
-            nodes.append(NodeConfig(
-                'trajectory_node', 'trajectory_ff',
-                dict(traj, time_shift=m.shift * setup.ts),
-                {'reference': 'reference_ff',
-                 'reference_fine': 'reference_ff_fine'}))
-            remaps = {'reference': 'reference_ff'}
-        nodes.append(NodeConfig('feedforward_node', 'feedforward_node', ff,
-                                remaps))
+        th = setup.theta(orders) if theta is None else np.asarray(theta)
+        th = ffm.check_theta(th, len(setup.joints), len(orders))
+        ff = dict(run.loop('feedforward_node'),
+                  differentiator=m.differentiator, orders=list(orders),
+                  theta=th.reshape(-1).tolist(), timed_output=False)
+    nodes, remaps = [], {}
+    if m.shift or run.injection:
+        nodes.append(NodeConfig(
+            'trajectory_node', 'trajectory_ff',
+            dict(traj, time_shift=m.shift * setup.ts),
+            {'reference': 'reference_ff',
+             'reference_fine': 'reference_ff_fine'}))
+        remaps = {'reference': 'reference_ff'}
+    nodes.append(NodeConfig('feedforward_node', 'feedforward_node', ff,
+                            remaps))
     return nodes
 
 
