@@ -709,6 +709,23 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
             limits, dict(ts=ts, quantize=quantize))
     except (ValueError, RuntimeError) as exc:
         raise GoalRejected('no plan: %s' % exc) from None
+    arrivals, moves, starts = _later_points(targets, goal, t_s, arrival,
+                                            bounds, ts, quantize)
+    if moves:
+        new = new.with_layer(_layer(moves, starts))
+    return GoalPlan(reference=new, switch=float(t_s), begin=float(begin),
+                    arrivals=tuple(float(a) for a in arrivals),
+                    targets=targets, method=method, candidates=tried)
+
+
+def _later_points(targets, goal, t_s, arrival, bounds, ts, quantize):
+    """
+    Plan the moves from each target to the next, after the first.
+
+    Each starts where the one before arrives (the first at ``arrival``)
+    and lasts at least until its earliest arrival.  Returns the arrivals
+    (the first's included), the moves and their start instants.
+    """
     arrivals = [arrival]
     moves, starts = [], []
     for i in range(1, len(targets)):
@@ -724,11 +741,7 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
         starts.append(arrival)
         arrival = arrival + profs[0].duration
         arrivals.append(arrival)
-    if moves:
-        new = new.with_layer(_layer(moves, starts))
-    return GoalPlan(reference=new, switch=float(t_s), begin=float(begin),
-                    arrivals=tuple(float(a) for a in arrivals),
-                    targets=targets, method=method, candidates=tried)
+    return arrivals, moves, starts
 
 
 class _Motion:
