@@ -326,38 +326,54 @@ def interpolate(time_a, a, time_b, b, t):
         out.positions = p0 + t1 * c1
         out.velocities = c1 * np.ones(dim)
     elif has_vel and not has_acc:
-        v0, v1 = a.velocities, b.velocities
-        c2 = c3 = np.zeros(dim)
-        if between != 0.0:
-            tt = between
-            c2 = (-3.0 * p0 + 3.0 * p1 - 2.0 * v0 * tt - v1 * tt) / tt ** 2
-            c3 = (2.0 * p0 - 2.0 * p1 + v0 * tt + v1 * tt) / tt ** 3
-        out.positions = p0 + t1 * v0 + t2 * c2 + t3 * c3
-        out.velocities = v0 + t1 * 2.0 * c2 + t2 * 3.0 * c3
-        out.accelerations = 2.0 * c2 + t1 * 6.0 * c3
+        _cubic(out, a, b, between, (t1, t2, t3))
     elif has_vel and has_acc:
-        v0, v1 = a.velocities, b.velocities
-        a0, a1 = a.accelerations, b.accelerations
-        c3 = c4 = c5 = np.zeros(dim)
-        if between != 0.0:
-            tt = [between ** i for i in range(6)]
-            c3 = (-20.0 * p0 + 20.0 * p1 - 3.0 * a0 * tt[2] + a1 * tt[2]
-                  - 12.0 * v0 * tt[1] - 8.0 * v1 * tt[1]) / (2.0 * tt[3])
-            c4 = (30.0 * p0 - 30.0 * p1 + 3.0 * a0 * tt[2]
-                  - 2.0 * a1 * tt[2] + 16.0 * v0 * tt[1]
-                  + 14.0 * v1 * tt[1]) / (2.0 * tt[4])
-            c5 = (-12.0 * p0 + 12.0 * p1 - a0 * tt[2] + a1 * tt[2]
-                  - 6.0 * v0 * tt[1] - 6.0 * v1 * tt[1]) / (2.0 * tt[5])
-        c2 = 0.5 * a0
-        out.positions = (p0 + t1 * v0 + t2 * c2 + t3 * c3 + t4 * c4
-                         + t5 * c5)
-        out.velocities = (v0 + t1 * 2.0 * c2 + t2 * 3.0 * c3
-                          + t3 * 4.0 * c4 + t4 * 5.0 * c5)
-        out.accelerations = (2.0 * c2 + t1 * 6.0 * c3 + t2 * 12.0 * c4
-                             + t3 * 20.0 * c5)
+        _quintic(out, a, b, between, (t1, t2, t3, t4, t5))
     # (acceleration without velocity: JTC computes no positions at all;
     # positions stay zero, as the C++ leaves them.)
     return out
+
+
+def _cubic(out, a, b, between, powers):
+    """Fill ``out`` from the cubic through positions and velocities."""
+    dim = len(a.positions)
+    p0, p1 = a.positions, b.positions
+    t1, t2, t3 = powers
+    v0, v1 = a.velocities, b.velocities
+    c2 = c3 = np.zeros(dim)
+    if between != 0.0:
+        tt = between
+        c2 = (-3.0 * p0 + 3.0 * p1 - 2.0 * v0 * tt - v1 * tt) / tt ** 2
+        c3 = (2.0 * p0 - 2.0 * p1 + v0 * tt + v1 * tt) / tt ** 3
+    out.positions = p0 + t1 * v0 + t2 * c2 + t3 * c3
+    out.velocities = v0 + t1 * 2.0 * c2 + t2 * 3.0 * c3
+    out.accelerations = 2.0 * c2 + t1 * 6.0 * c3
+
+
+def _quintic(out, a, b, between, powers):
+    """Fill ``out`` from the quintic through positions to accelerations."""
+    dim = len(a.positions)
+    p0, p1 = a.positions, b.positions
+    t1, t2, t3, t4, t5 = powers
+    v0, v1 = a.velocities, b.velocities
+    a0, a1 = a.accelerations, b.accelerations
+    c3 = c4 = c5 = np.zeros(dim)
+    if between != 0.0:
+        tt = [between ** i for i in range(6)]
+        c3 = (-20.0 * p0 + 20.0 * p1 - 3.0 * a0 * tt[2] + a1 * tt[2]
+              - 12.0 * v0 * tt[1] - 8.0 * v1 * tt[1]) / (2.0 * tt[3])
+        c4 = (30.0 * p0 - 30.0 * p1 + 3.0 * a0 * tt[2]
+              - 2.0 * a1 * tt[2] + 16.0 * v0 * tt[1]
+              + 14.0 * v1 * tt[1]) / (2.0 * tt[4])
+        c5 = (-12.0 * p0 + 12.0 * p1 - a0 * tt[2] + a1 * tt[2]
+              - 6.0 * v0 * tt[1] - 6.0 * v1 * tt[1]) / (2.0 * tt[5])
+    c2 = 0.5 * a0
+    out.positions = (p0 + t1 * v0 + t2 * c2 + t3 * c3 + t4 * c4
+                     + t5 * c5)
+    out.velocities = (v0 + t1 * 2.0 * c2 + t2 * 3.0 * c3
+                      + t3 * 4.0 * c4 + t4 * 5.0 * c5)
+    out.accelerations = (2.0 * c2 + t1 * 6.0 * c3 + t2 * 12.0 * c4
+                         + t3 * 20.0 * c5)
 
 
 def _zero_filled(pt, dim):
@@ -605,6 +621,38 @@ def run_loop_with_effort(setup, u_fine):
     return r_fine - y_fine
 
 
+def _sent_trajectory(setup, u_ff, spacing, ts_ns, hold_end_ns):
+    """Return the setup's u_ff as the one trajectory sent (``spacing``)."""
+    from . import loop
+    states = np.transpose(loop.reference_samples(
+        setup.reference, setup.ts, setup.samples + 1),
+        (1, 0, 2))                                        # (K+1, J, 5)
+    u = u_ff.T                                            # (K, J)
+    if spacing == 'zoh':
+        return zoh_points(states, u, ts_ns, hold_end_ns)
+    if spacing == 'naive':
+        return naive_points(states, u, ts_ns)
+    raise ConfigurationError("spacing must be 'zoh' or 'naive'")
+
+
+def _controller_updates(n_joints, dt, lead, traj, t0, updates):
+    """
+    Run a :class:`JtcModel` given ``traj`` at ``t0`` over ``updates``.
+
+    Returns the effort it writes and its desired positions at each update,
+    shape (len(updates), J).
+    """
+    model = JtcModel(n_joints, dt, lead=lead)
+    if not model.receive(traj, t0):
+        raise ConfigurationError(model.rejected[-1])
+    efforts = np.empty((len(updates), n_joints))
+    desired = np.empty_like(efforts)
+    for i, t in enumerate(updates):
+        efforts[i] = model.update(t)
+        desired[i] = model.desired.positions
+    return efforts, desired
+
+
 def effort_study(setup, update_period_ns, spacing='zoh', lead=True,
                  stamp_offset_ns=0, phase_ns=0, hold_end_ns=1000,
                  method='mr', ideal=None):
@@ -640,26 +688,12 @@ def effort_study(setup, update_period_ns, spacing='zoh', lead=True,
         raise ConfigurationError('update period and phase must be '
                                  'multiples of h = %d ns' % h_ns)
     res = ideal if ideal is not None else loop.run_method(setup, method)
-    u = res.u_ff.T                                        # (K, J)
-    states = np.transpose(loop.reference_samples(
-        setup.reference, ts, kk + 1), (1, 0, 2))          # (K+1, J, 5)
-    if spacing == 'zoh':
-        traj = zoh_points(states, u, ts_ns, hold_end_ns)
-    elif spacing == 'naive':
-        traj = naive_points(states, u, ts_ns)
-    else:
-        raise ConfigurationError("spacing must be 'zoh' or 'naive'")
+    traj = _sent_trajectory(setup, res.u_ff, spacing, ts_ns, hold_end_ns)
     t0 = 1000 * ts_ns
     traj.stamp_ns = t0 + int(stamp_offset_ns)
-    model = JtcModel(setup.n_joints, dt, lead=lead)
-    if not model.receive(traj, t0):
-        raise ConfigurationError(model.rejected[-1])
     updates = np.arange(t0 + int(phase_ns), t0 + kk * ts_ns, dt)
-    efforts = np.empty((len(updates), setup.n_joints))
-    desired = np.empty_like(efforts)
-    for i, t in enumerate(updates):
-        efforts[i] = model.update(t)
-        desired[i] = model.desired.positions
+    efforts, desired = _controller_updates(setup.n_joints, dt, lead, traj,
+                                           t0, updates)
     grid = t0 + np.arange(kk * n) * h_ns
     held = hold_on_grid(updates, efforts, grid)
     du = held - np.repeat(res.u_ff, n, axis=1)
