@@ -269,6 +269,22 @@ class RunningSummary:
             periods but not others.  The state is then unchanged.
 
         """
+        e, e2, s_all, lab, scales = self._checked(e, labels, velocity,
+                                                  acceleration)
+        # -- accepted: from here on nothing raises ----------------------------
+        j, n = e.shape[0], self.substeps
+        if self._j is None:
+            self._start(j)
+        self._phases = lab is not None
+        if scales is not None:
+            self._scales = scales
+        m = e.shape[1] // n
+        self._add_squares(e2, s_all, lab, j, m)
+        self._add_peaks(np.abs(e).reshape(j, m, n))
+        self.periods += m
+
+    def _checked(self, e, labels, velocity, acceleration):
+        """Check an update's arguments; e, e^2, its row sums, phases."""
         e = np.asarray(e, dtype=float)
         if e.ndim == 1:
             e = e.reshape(1, -1)
@@ -289,19 +305,17 @@ class RunningSummary:
         has = lab is not None
         if self._phases is not None and has != self._phases:
             raise ValueError('phases must be given for every period or none')
-        # -- accepted: from here on nothing raises ----------------------------
-        if self._j is None:
-            self._start(j)
-        self._phases = has
-        if scales is not None:
-            self._scales = scales
-        m = e.shape[1] // n
+        return e, e2, s_all, lab, scales
+
+    def _add_squares(self, e2, s_all, lab, j, m):
+        """Add the sums of e^2 (all, on-sample, intersample, per phase)."""
+        n = self.substeps
         grid = e2.reshape(j, m, n)
         parts = self._parts
         parts[:, _ALL] = s_all
         parts[:, _ON] = grid[:, :, 0].sum(axis=1)
         parts[:, _INTER] = grid[:, :, 1:].sum(axis=(1, 2))
-        if has:
+        if lab is not None:
             idx = (lab + self._offsets).ravel()
             size = j * len(PHASES)
             parts[:, _PHASE0:] = np.bincount(
@@ -315,17 +329,18 @@ class RunningSummary:
         z = t - s
         self._comp += (s - (t - z)) + (parts - z)
         self._sum = t
-        ae = np.abs(e).reshape(j, m, n)
+
+    def _add_peaks(self, ae):
+        """Add the largest |e| (all, on-sample, intersample); ae (J, m, N)."""
         mx = self._max
         on = ae[:, :, 0].max(axis=1)
         np.maximum(mx[1], on, out=mx[1])
-        if n > 1:
+        if self.substeps > 1:
             inter = ae[:, :, 1:].max(axis=(1, 2))
             np.maximum(mx[2], inter, out=mx[2])
             np.maximum(mx[0], np.maximum(on, inter), out=mx[0])
         else:
             np.maximum(mx[0], on, out=mx[0])
-        self.periods += m
 
     def result(self):
         """
