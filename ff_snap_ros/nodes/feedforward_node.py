@@ -205,6 +205,14 @@ class FeedforwardNode(LoopNode):
                                      'reference')
         if self.timed:
             self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
+        self._open_jtc_output(p)
+        self.values = {}             # k -> u_ff[k] (J,), pending for timer
+        self.late = 0
+        self.computed = 0
+        self._log_configuration(p)
+
+    def _open_jtc_output(self, p):
+        """Set up the joint_trajectory output (``jtc_output``), or none."""
         self.jtc = None
         self.jtc_messages = 0
         self.jtc_stale = 0
@@ -223,9 +231,9 @@ class FeedforwardNode(LoopNode):
                 raise ConfigurationError(str(exc)) from None
             self.pub_jtc = self.create_publisher(
                 JointTrajectory, 'joint_trajectory', JTC_QOS)
-        self.values = {}             # k -> u_ff[k] (J,), pending for timer
-        self.late = 0
-        self.computed = 0
+
+    def _log_configuration(self, p):
+        """Log what this node computes: the method, preview and theta."""
         if self.inversion:
             self.get_logger().info(
                 'feedforward: %s of the nominal %s model, preview %d'
