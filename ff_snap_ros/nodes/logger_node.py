@@ -190,33 +190,7 @@ class LoggerNode(LoopNode):
         self.samples = self.params['samples']
         self._j = len(self.joints)
         self.add_on_set_parameters_callback(self._on_set)
-        self._subs = {}
-        # Its inputs come as bytes where a reader exists (the compact
-        # fine grids, the per-sample values): each is read into a view
-        # (ff_snap_ros.wire.cdr) and recorded in the bag as it came.
-        fine_sub = self.create_raw_subscription
-        self._subs['reference_fine'] = fine_sub(
-            self.fine_type, 'reference_fine', self._on_ref_fine, DATA_QOS,
-            'reference_fine')
-        self._subs['output_fine'] = fine_sub(
-            self.fine_type, 'output_fine', self._on_out_fine, DATA_QOS,
-            'output_fine')
-        # The per-sample values: bytes, read by their stream's known
-        # layout (cdr.JointStateStream) when they have it, else decoded
-        # and validated in full (_on_value).
-        self._streams = {}
-        for topic, _ in VALUES:
-            self._streams[topic] = cdr.JointStateStream()
-            self._subs[topic] = self.create_raw_subscription(
-                JointState, topic,
-                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS,
-                topic,
-                fast=lambda data, topic=topic: self._on_known_value(data,
-                                                                    topic))
-        # The resolved names, as the bag records them (rclpy's topic_name
-        # is a call into C each time).
-        self._topic_names = {topic: sub.topic_name
-                             for topic, sub in self._subs.items()}
+        self._subscribe_inputs()
         self.create_service(Trigger, '~/save', self._on_save)
         # The live error: e(t) of each period as it is computed (the
         # fine-grid layout) and the running RMS and max |e| of the run.
@@ -247,6 +221,36 @@ class LoggerNode(LoopNode):
             raise ConfigurationError('output_dir %r is not usable: %s'
                                      % (self.params['output_dir'], exc)) \
                 from None
+
+    def _subscribe_inputs(self):
+        """Subscribe to the fine grids and the per-sample values."""
+        self._subs = {}
+        # Its inputs come as bytes where a reader exists (the compact
+        # fine grids, the per-sample values): each is read into a view
+        # (ff_snap_ros.wire.cdr) and recorded in the bag as it came.
+        fine_sub = self.create_raw_subscription
+        self._subs['reference_fine'] = fine_sub(
+            self.fine_type, 'reference_fine', self._on_ref_fine, DATA_QOS,
+            'reference_fine')
+        self._subs['output_fine'] = fine_sub(
+            self.fine_type, 'output_fine', self._on_out_fine, DATA_QOS,
+            'output_fine')
+        # The per-sample values: bytes, read by their stream's known
+        # layout (cdr.JointStateStream) when they have it, else decoded
+        # and validated in full (_on_value).
+        self._streams = {}
+        for topic, _ in VALUES:
+            self._streams[topic] = cdr.JointStateStream()
+            self._subs[topic] = self.create_raw_subscription(
+                JointState, topic,
+                lambda m, topic=topic: self._on_value(m, topic), DATA_QOS,
+                topic,
+                fast=lambda data, topic=topic: self._on_known_value(data,
+                                                                    topic))
+        # The resolved names, as the bag records them (rclpy's topic_name
+        # is a call into C each time).
+        self._topic_names = {topic: sub.topic_name
+                             for topic, sub in self._subs.items()}
 
     @classmethod
     def endpoints(cls, params):
