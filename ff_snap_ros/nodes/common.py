@@ -263,19 +263,11 @@ def run(node_factory, args=None):
     ``kill -USR1 <pid>`` prints every thread's Python stack to stderr and
     the node runs on: the way to see where a node that seems stuck is.
     """
-    import faulthandler
-    import signal
     import threading
     from rclpy.signals import SignalHandlerOptions
     stop = threading.Event()
     watch = _StopWatch(STOP_LIMIT)
-
-    def on_signal(signum, frame):
-        stop.set()
-        watch.start()
-    previous = {sig: signal.signal(sig, on_signal)
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    previous = _catch_signals(stop, watch)
     node = None
     executor = None
     code = 0
@@ -299,29 +291,53 @@ def run(node_factory, args=None):
               file=sys.stderr)
         code = 2
     finally:
-        for sig in previous:
-            signal.signal(sig, signal.SIG_IGN)
-        watch.start()                 # the stop is bounded from here on
-        if node is not None:
-            watch.stage = 'flush'
-            hook = getattr(node, 'shutdown', None)
-            if hook is not None:
-                hook()
-            watch.flushed = True
-        # rclpy's own order (ros2/examples): the executor is shut down
-        # before its nodes are destroyed.  A stop in CI once hung for good
-        # in destroy_node (rclpy's destroy_when_not_in_use, holding the
-        # interpreter lock, so that the watchdog thread could not run
-        # either) after remove_node with the executor still alive.
-        if executor is not None:
-            watch.stage = 'teardown (executor.shutdown)'
-            executor.shutdown()
-        if node is not None:
-            watch.stage = 'teardown (destroy_node)'
-            node.destroy_node()
-        watch.stage = 'teardown (rclpy shutdown)'
-        rclpy.try_shutdown()
-        watch.done()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        _stop(node, executor, watch, previous)
     return code
+
+
+def _catch_signals(stop, watch):
+    """
+    Make SIGINT and SIGTERM set ``stop``, SIGUSR1 print the stacks.
+
+    Returns the handlers replaced, for :func:`_stop` to put back.
+    """
+    import faulthandler
+    import signal
+
+    def on_signal(signum, frame):
+        stop.set()
+        watch.start()
+    previous = {sig: signal.signal(sig, on_signal)
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    return previous
+
+
+def _stop(node, executor, watch, previous):
+    """Flush and tear down a node of :func:`run`, bounded by ``watch``."""
+    import signal
+    for sig in previous:
+        signal.signal(sig, signal.SIG_IGN)
+    watch.start()                 # the stop is bounded from here on
+    if node is not None:
+        watch.stage = 'flush'
+        hook = getattr(node, 'shutdown', None)
+        if hook is not None:
+            hook()
+        watch.flushed = True
+    # rclpy's own order (ros2/examples): the executor is shut down
+    # before its nodes are destroyed.  A stop in CI once hung for good
+    # in destroy_node (rclpy's destroy_when_not_in_use, holding the
+    # interpreter lock, so that the watchdog thread could not run
+    # either) after remove_node with the executor still alive.
+    if executor is not None:
+        watch.stage = 'teardown (executor.shutdown)'
+        executor.shutdown()
+    if node is not None:
+        watch.stage = 'teardown (destroy_node)'
+        node.destroy_node()
+    watch.stage = 'teardown (rclpy shutdown)'
+    rclpy.try_shutdown()
+    watch.done()
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
