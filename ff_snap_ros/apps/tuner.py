@@ -194,52 +194,15 @@ def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
 
     """
     orders = ffm.check_orders(orders)
-    jj, bb = setup.n_joints, len(orders)
     say = progress or (lambda *_: None)
-
-    def injection_offline(nominal, b):
-        th = np.zeros((jj, bb))
-        th[:, b] = 1.0
-        return ilc.trial_error(loop.run_method(
-            setup, differentiator, theta=th, orders=orders, injection=True),
-            on_sample)
-
-    if gradient == 'model':
-        g = ilc.model_gradient(setup, orders, differentiator, on_sample)
-    elif gradient == 'data' and not ros:
-        g = ilc.model_gradient(setup, orders, differentiator, on_sample,
-                               injection_run=injection_offline)
-    elif gradient == 'data':
-        cols = []
-        with RosTrials(setup, differentiator, orders, out, processes,
-                       domain_id, injection=True) as rt:
-            for b in range(bb):
-                th = np.zeros((jj, bb))
-                th[:, b] = 1.0
-                rec = rt.run(th)
-                cols.append(-ilc.trial_error(rec, on_sample).reshape(jj, -1))
-                say('gradient trial %d/%d done' % (b + 1, bb))
-        m = cols[0].shape[1]
-        g = np.zeros((jj * m, jj * bb))
-        for j in range(jj):
-            for b in range(bb):
-                g[j * m:(j + 1) * m, j * bb + b] = cols[b][j]
-    else:
-        raise ValueError("gradient must be 'model' or 'data', got %r"
-                         % (gradient,))
+    where = (out, processes, domain_id)
+    g = _gradient(setup, differentiator, orders, gradient, on_sample, ros,
+                  where, say)
     learner = ilc.Learner(g, we=we, w_theta=w_theta, w_delta=w_delta)
-    theta = np.zeros(jj * bb)
-    thetas, rms = [theta], []
+    theta = np.zeros(setup.n_joints * len(orders))
     if ros:
-        with RosTrials(setup, differentiator, orders, out, processes,
-                       domain_id) as rt:
-            for j in range(trials):
-                e = ilc.trial_error(rt.run(theta), on_sample)
-                rms.append(float(np.sqrt(np.mean(e * e))))
-                theta = learner.update(theta, e)
-                thetas.append(theta)
-                say('trial %d: RMS e = %.4e, next theta = %s'
-                    % (j, rms[-1], np.array2string(theta, precision=5)))
+        thetas, rms = _ros_trials(setup, differentiator, orders, learner,
+                                  theta, trials, on_sample, where, say)
     else:
         thetas, errs = offline_trials(setup, learner, theta, trials,
                                       differentiator, orders, on_sample)
@@ -249,6 +212,60 @@ def learn(setup, differentiator, trials=3, gradient='model', we=1.0,
     return dict(thetas=thetas, errors=rms, gradient=g,
                 radius=learner.radius, optimum=learner.optimum(e0),
                 lower_bound_rms=float(np.sqrt(np.mean(e_star ** 2))))
+
+
+def _gradient(setup, differentiator, orders, gradient, on_sample, ros, where,
+              say):
+    """Return the ILC gradient G of :func:`learn` (``gradient``)."""
+    jj, bb = setup.n_joints, len(orders)
+
+    def injection_offline(nominal, b):
+        th = np.zeros((jj, bb))
+        th[:, b] = 1.0
+        return ilc.trial_error(loop.run_method(
+            setup, differentiator, theta=th, orders=orders, injection=True),
+            on_sample)
+
+    if gradient == 'model':
+        return ilc.model_gradient(setup, orders, differentiator, on_sample)
+    if gradient == 'data' and not ros:
+        return ilc.model_gradient(setup, orders, differentiator, on_sample,
+                                  injection_run=injection_offline)
+    if gradient == 'data':
+        return _data_gradient(setup, differentiator, orders, on_sample,
+                              where, say)
+    raise ValueError("gradient must be 'model' or 'data', got %r"
+                     % (gradient,))
+
+
+def _data_gradient(setup, differentiator, orders, on_sample, where, say):
+    """Measure G over ROS: one injection trial per basis function."""
+    jj, bb = setup.n_joints, len(orders)
+    with RosTrials(setup, differentiator, orders, *where,
+                   injection=True) as rt:
+        def injection_over_ros(nominal, b):
+            th = np.zeros((jj, bb))
+            th[:, b] = 1.0
+            e = ilc.trial_error(rt.run(th), on_sample)
+            say('gradient trial %d/%d done' % (b + 1, bb))
+            return e
+        return ilc.model_gradient(setup, orders, differentiator, on_sample,
+                                  injection_run=injection_over_ros)
+
+
+def _ros_trials(setup, differentiator, orders, learner, theta, trials,
+                on_sample, where, say):
+    """Run the ILC trials over ROS; the thetas and each trial's RMS e."""
+    thetas, rms = [theta], []
+    with RosTrials(setup, differentiator, orders, *where) as rt:
+        for j in range(trials):
+            e = ilc.trial_error(rt.run(theta), on_sample)
+            rms.append(float(np.sqrt(np.mean(e * e))))
+            theta = learner.update(theta, e)
+            thetas.append(theta)
+            say('trial %d: RMS e = %.4e, next theta = %s'
+                % (j, rms[-1], np.array2string(theta, precision=5)))
+    return thetas, rms
 
 
 def write_theta_yaml(path, theta, joints, orders, differentiator):
@@ -284,6 +301,35 @@ def _plot(path, results):
 
 def main(argv=None):
     """Console script: learn theta over the ROS loop, bd and/or mr."""
+    args = _parser().parse_args(argv)
+    setup = _setup(args, args.seed)
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    results = {}
+    for diff in args.differentiators:
+        print('== %s: %d trials, %s gradient, %s error'
+              % (diff, args.trials, args.gradient,
+                 'on-sample' if args.on_sample else 'continuous-time'))
+        try:
+            res = _learn(args, setup, diff, out)
+        except ValueError as exc:
+            print('tuner: %s' % exc, file=sys.stderr)
+            return 2
+        results[diff] = res
+        if args.seeds > 1:
+            _seed_spread(args, diff, res, out)
+        th = res['thetas'][-1]
+        write_theta_yaml(os.path.join(out, 'theta_%s.yaml' % diff), th,
+                         setup.joints, ffm.DEFAULT_ORDERS, diff)
+        print('spectral radius %.3g; lower bound (free u_ff) RMS %.4e'
+              % (res['radius'], res['lower_bound_rms']))
+    _report(args, setup, results, out)
+    return 0 if all(math.isfinite(r['errors'][-1]) for r in results.values()
+                    ) else 1
+
+
+def _parser():
+    """Return the tuner's argument parser."""
     p = argparse.ArgumentParser(prog='tuner', description=__doc__.split(
         '\n')[1])
     p.add_argument('--differentiators', nargs='+', default=['bd', 'mr'],
@@ -310,56 +356,44 @@ def main(argv=None):
                    help='run the trials on the offline loop, not over ROS')
     p.add_argument('--out', default='out/tuner')
     p.add_argument('--domain-id', type=int, default=None)
-    args = p.parse_args(argv)
-    setup = experiment.paper_setup(mass_scale=(args.mass_scale,),
-                                   frequency_scale=(args.frequency_scale,),
-                                   options=PlantOptions(noise_std=args.noise_std,
-                                                        seed=args.seed))
-    out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
-    results = {}
-    for diff in args.differentiators:
-        print('== %s: %d trials, %s gradient, %s error'
-              % (diff, args.trials, args.gradient,
-                 'on-sample' if args.on_sample else 'continuous-time'))
-        try:
-            res = learn(setup, diff, args.trials, args.gradient, args.we,
-                        args.w_theta, args.w_delta, args.on_sample,
-                        ros=not args.offline,
-                        out=os.path.join(out, diff),
-                        processes=args.processes, domain_id=args.domain_id)
-        except ValueError as exc:
-            print('tuner: %s' % exc, file=sys.stderr)
-            return 2
-        results[diff] = res
-        if args.seeds > 1:
-            finals = [res['thetas'][-1]]
-            for extra in range(1, args.seeds):
-                noisy = experiment.paper_setup(
-                          mass_scale=(args.mass_scale,),
-                          frequency_scale=(args.frequency_scale,),
-                          options=PlantOptions(noise_std=args.noise_std,
-                                               seed=args.seed + extra))
-                finals.append(learn(
-                    noisy, diff, args.trials, args.gradient, args.we,
-                    args.w_theta, args.w_delta, args.on_sample,
-                    ros=not args.offline, out=os.path.join(out, diff),
-                    processes=args.processes, domain_id=args.domain_id,
-                    progress=None)['thetas'][-1])
-            finals = np.array(finals)
-            res['seed_mean'] = finals.mean(axis=0)
-            res['seed_std'] = finals.std(axis=0, ddof=1)
-            print('theta over %d seeds: mean %s, std %s (%s %% of the mean)'
-                  % (args.seeds, np.array2string(res['seed_mean'],
-                                                 precision=4),
-                     np.array2string(res['seed_std'], precision=2),
-                     np.array2string(100 * res['seed_std'] / np.abs(
-                         res['seed_mean']), precision=2)))
-        th = res['thetas'][-1]
-        write_theta_yaml(os.path.join(out, 'theta_%s.yaml' % diff), th,
-                         setup.joints, ffm.DEFAULT_ORDERS, diff)
-        print('spectral radius %.3g; lower bound (free u_ff) RMS %.4e'
-              % (res['radius'], res['lower_bound_rms']))
+    return p
+
+
+def _setup(args, seed):
+    """Return the paper's setup with the plant and noise of ``args``."""
+    return experiment.paper_setup(
+        mass_scale=(args.mass_scale,),
+        frequency_scale=(args.frequency_scale,),
+        options=PlantOptions(noise_std=args.noise_std, seed=seed))
+
+
+def _learn(args, setup, diff, out, progress=print):
+    """Learn theta for ``diff`` on ``setup`` as ``args`` say."""
+    return learn(setup, diff, args.trials, args.gradient, args.we,
+                 args.w_theta, args.w_delta, args.on_sample,
+                 ros=not args.offline, out=os.path.join(out, diff),
+                 processes=args.processes, domain_id=args.domain_id,
+                 progress=progress)
+
+
+def _seed_spread(args, diff, res, out):
+    """Learn once more per further seed; add the theta's mean and std."""
+    finals = [res['thetas'][-1]]
+    for extra in range(1, args.seeds):
+        finals.append(_learn(args, _setup(args, args.seed + extra), diff,
+                             out, progress=None)['thetas'][-1])
+    finals = np.array(finals)
+    res['seed_mean'] = finals.mean(axis=0)
+    res['seed_std'] = finals.std(axis=0, ddof=1)
+    print('theta over %d seeds: mean %s, std %s (%s %% of the mean)'
+          % (args.seeds, np.array2string(res['seed_mean'], precision=4),
+             np.array2string(res['seed_std'], precision=2),
+             np.array2string(100 * res['seed_std'] / np.abs(
+                 res['seed_mean']), precision=2)))
+
+
+def _report(args, setup, results, out):
+    """Print the trials' table and the final thetas; write PNG and JSON."""
     m, d = setup.nominal.m, setup.theta()[0, 2]
     print('\ntrial  ' + '  '.join('%-44s' % ('%s: RMS e, theta (c, m, D)' % k)
                                   for k in results))
@@ -384,8 +418,6 @@ def main(argv=None):
             'seed_mean': np.asarray(v.get('seed_mean', [])).tolist(),
             'seed_std': np.asarray(v.get('seed_std', [])).tolist()}
         for k, v in results.items()})
-    return 0 if all(math.isfinite(r['errors'][-1]) for r in results.values()
-                    ) else 1
 
 
 if __name__ == '__main__':
