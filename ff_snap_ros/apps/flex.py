@@ -136,54 +136,66 @@ def transfer_over_ros(setup, family, method, trials=2,
     base = os.path.join(out, m.name)
     res = dict(method=m.name, theta=None, theta_offline=None, training=[],
                rows=[])
-    if m.learnable:
-        learned = learn(setup, m.name, trials=trials, orders=orders,
-                        ros=True, out=os.path.join(base, 'training'),
-                        processes=processes, domain_id=domain_id,
-                        progress=None)
-        theta = np.asarray(learned['thetas'][-1]).reshape(
-            setup.n_joints, len(orders))[0]
-        res['theta'] = theta.tolist()
-        res['theta_offline'] = ilc.converged(
-            setup, orders, m.name)[0][0].tolist()
-        res['training'] = learned['errors']
-        say('%s: theta learned over ROS in %d trials: %s (RMS %s)'
-            % (m.name, trials, np.array2string(theta, precision=5),
-               ', '.join('%.3e' % e for e in learned['errors'])))
+    theta = (_train(setup, m, trials, orders, base, processes, domain_id,
+                    res, say) if m.learnable else None)
     for name, member in family:
-        note, own = '', None
-        runs = [None]
-        if m.learnable:
-            runs = [np.tile(theta, (member.n_joints, 1))]
-            try:
-                own, _ = ilc.converged(member, orders, m.name)
-                if own_over_ros:
-                    runs.append(own)
-            except ConfigurationError as exc:
-                note = str(exc)
-        got = run_member(member, m.name, runs,
-                         os.path.join(base, _slug(name)), orders,
-                         processes, domain_id)
-        if own is None:
-            own_rms = float('nan')
-        elif own_over_ros:
-            own_rms = got[1]['rms']
-        else:
-            own_rms = float(loop.run_method(member, m.name, theta=own,
-                                            orders=orders)
-                            .summary()['all']['rms'])
-        _, e = ilc.lower_bound(member, plant='true')
-        row = dict(name=name, samples=member.samples,
-                   transferred=got[0]['rms'], own=own_rms, note=note,
-                   lower_bound=float(np.sqrt(np.mean(e ** 2))),
-                   ros_vs_offline=max(g['ros_vs_offline'] for g in got))
+        row = _member_row(name, member, m, theta, orders,
+                          os.path.join(base, _slug(name)), own_over_ros,
+                          processes, domain_id)
         res['rows'].append(row)
         say('  %-28s %s RMS %.3e%s (ROS vs offline %.1e)'
             % (name, 'transferred' if m.learnable else 'PTC',
-               row['transferred'],
-               ', own %.3e' % own_rms if m.learnable else '',
-               row['ros_vs_offline']))
+               row['transferred'], ', own %.3e' % row['own']
+               if m.learnable else '', row['ros_vs_offline']))
     return res
+
+
+def _train(setup, m, trials, orders, base, processes, domain_id, res, say):
+    """Learn theta over ROS on the training move; fill ``res``; theta."""
+    learned = learn(setup, m.name, trials=trials, orders=orders,
+                    ros=True, out=os.path.join(base, 'training'),
+                    processes=processes, domain_id=domain_id,
+                    progress=None)
+    theta = np.asarray(learned['thetas'][-1]).reshape(
+        setup.n_joints, len(orders))[0]
+    res['theta'] = theta.tolist()
+    res['theta_offline'] = ilc.converged(
+        setup, orders, m.name)[0][0].tolist()
+    res['training'] = learned['errors']
+    say('%s: theta learned over ROS in %d trials: %s (RMS %s)'
+        % (m.name, trials, np.array2string(theta, precision=5),
+           ', '.join('%.3e' % e for e in learned['errors'])))
+    return theta
+
+
+def _member_row(name, member, m, theta, orders, out, own_over_ros,
+                processes, domain_id):
+    """Run one unseen move over ROS; its row of :func:`transfer_over_ros`."""
+    note, own = '', None
+    runs = [None]
+    if m.learnable:
+        runs = [np.tile(theta, (member.n_joints, 1))]
+        try:
+            own, _ = ilc.converged(member, orders, m.name)
+            if own_over_ros:
+                runs.append(own)
+        except ConfigurationError as exc:
+            note = str(exc)
+    got = run_member(member, m.name, runs, out, orders, processes,
+                     domain_id)
+    if own is None:
+        own_rms = float('nan')
+    elif own_over_ros:
+        own_rms = got[1]['rms']
+    else:
+        own_rms = float(loop.run_method(member, m.name, theta=own,
+                                        orders=orders)
+                        .summary()['all']['rms'])
+    _, e = ilc.lower_bound(member, plant='true')
+    return dict(name=name, samples=member.samples,
+                transferred=got[0]['rms'], own=own_rms, note=note,
+                lower_bound=float(np.sqrt(np.mean(e ** 2))),
+                ros_vs_offline=max(g['ros_vs_offline'] for g in got))
 
 
 def over_ros(setup, family, method_names=('bd', 'mr', 'sampled_half', 'ptc'),
