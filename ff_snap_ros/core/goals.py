@@ -785,20 +785,7 @@ class _Motion:
             return [check_bounds(
                 self.old.with_layer(_move_layer(t_q, prof, delta)), t_q,
                 bounds, limits)[0] for t_q, prof in items]
-        pieces = [tr._pieces(0.0, [(t_q, 0.0, prof)]) for t_q, prof in items]
-        if all(prof is items[0][1] for _, prof in items):
-            # One move from several instants: one table, and starts.
-            starts = np.stack([st for st, _ in pieces])
-            horner = np.broadcast_to(tr._horner(pieces[0][1])[:, None],
-                                     (8, len(items), len(pieces[0][1])))
-        else:
-            m = max(len(st) for st, _ in pieces)
-            starts = np.full((len(items), m), math.inf)
-            coef = np.zeros((len(items), m, 5))
-            for i, (st, tb) in enumerate(pieces):
-                starts[i, :len(st)] = st
-                coef[i, :len(st)] = tb
-            horner = tr._horner(coef)
+        pieces, starts, horner = _move_tables(items)
         searched = [st for st, _ in pieces]
         t_q = np.array([t for t, _ in items])
         ends = np.array(delta, dtype=float)
@@ -829,27 +816,66 @@ class _Motion:
         rows = np.flatnonzero(result)
         if len(rows) == 0:
             return [False] * len(items)
+        t, lead_x, old_x = self._own_instants(rows, t_q, pieces,
+                                              (starts, horner))
+        x = layers(t, lead_x, rows)
+        x += old_x
+        result[rows] = _check_tables(t, x, bounds, limits)
+        return [bool(v) for v in result]
+
+    def _own_instants(self, rows, t_q, pieces, tables):
+        """
+        Return each sum's own instants from its ``t_q`` on, and the states.
+
+        ``(t, move's lead states, old motion's states)`` of the moves
+        ``rows``, the instant tables padded to one length by repeating
+        their last instant.
+        """
+        starts, horner = tables
+        searched = [st for st, _ in pieces]
         own = [np.unique(np.concatenate([self.t[self.t >= t_q[i]],
                                          searched[i][1:]])) for i in rows]
         if len(rows) == 1:
             t = own[0][None]
             lead_x = tr._evaluate(*pieces[rows[0]], own[0])[None]
             old_x = self.old.evaluate(own[0])[None]
-        else:
-            grid, where = np.unique(np.concatenate(own), return_inverse=True)
-            n = max(len(t) for t in own)
-            cut = np.cumsum([len(t) for t in own])[:-1]
-            idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
-                            for i in np.split(where, cut)])
-            t = grid[idx]                                      # (C, n)
-            lead_x = tr._evaluate_stacked(
-                [searched[i] for i in rows], (starts[rows], horner[:, rows]),
-                grid)[np.arange(len(rows))[:, None], idx]
-            old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
-        x = layers(t, lead_x, rows)
-        x += old_x
-        result[rows] = _check_tables(t, x, bounds, limits)
-        return [bool(v) for v in result]
+            return t, lead_x, old_x
+        grid, where = np.unique(np.concatenate(own), return_inverse=True)
+        n = max(len(t) for t in own)
+        cut = np.cumsum([len(t) for t in own])[:-1]
+        idx = np.array([np.concatenate([i, np.full(n - len(i), i[-1])])
+                        for i in np.split(where, cut)])
+        t = grid[idx]                                      # (C, n)
+        lead_x = tr._evaluate_stacked(
+            [searched[i] for i in rows], (starts[rows], horner[:, rows]),
+            grid)[np.arange(len(rows))[:, None], idx]
+        old_x = np.moveaxis(self.old.evaluate(grid)[:, idx], 0, 1)
+        return t, lead_x, old_x
+
+
+def _move_tables(items):
+    """
+    Return the piece tables of the moves ``(t_q, profile)``.
+
+    ``(pieces, starts, horner)``: each move's (starts, table), as its
+    Sequence would build them, and all of them stacked for
+    ``trajectory._evaluate_stacked``.
+    """
+    pieces = [tr._pieces(0.0, [(t_q, 0.0, prof)]) for t_q, prof in items]
+    if all(prof is items[0][1] for _, prof in items):
+        # One move from several instants: one table, and starts.
+        starts = np.stack([st for st, _ in pieces])
+        horner = np.broadcast_to(tr._horner(pieces[0][1])[:, None],
+                                 (8, len(items), len(pieces[0][1])))
+    else:
+        m = max(len(st) for st, _ in pieces)
+        starts = np.full((len(items), m), math.inf)
+        coef = np.zeros((len(items), m, 5))
+        for i, (st, tb) in enumerate(pieces):
+            starts[i, :len(st)] = st
+            coef[i, :len(st)] = tb
+        horner = tr._horner(coef)
+    return pieces, starts, horner
 
 
 def _move_layer(t_q, prof, delta):
@@ -916,138 +942,206 @@ def _first_move(old, delta, t_s, earliest, bounds, limits, grid):
     'after' is always feasible.  How little of this is done in the common
     cases, with the same outcome: the module docstring.
     """
-    old_end = max(old.motion_end, t_s)
-    lead_ix = int(np.argmax(np.abs(delta)))
-    unlimited = limits is None or (np.all(np.isneginf(limits[0]))
-                                   and np.all(np.isposinf(limits[1])))
+    return _FirstMove(old, delta, t_s, earliest, bounds, limits, grid).plan()
 
-    def stop_ok(move):
-        whole = _stop_then_move(old, t_s, stopped, move)
-        return whole, (_check_pieces(whole.tail.base, bounds) if unlimited
-                       else check_bounds(whole, t_s, bounds, limits)[0])
 
-    # Mostly the stop wins, and it is the first candidate checked when it
-    # arrives before any other could (their arrivals bounded below without
-    # planning the new move): then nothing else is planned or evaluated.
-    stop_move = checked_stop = None
-    if old.motion_end > t_s:
-        motion = _Motion(old, t_s)
-        x = motion.x[:, 0, :]
-        stopped = x, [tr.stop(x[jj, 1:4], *bounds) for jj in range(len(x))]
-        later = motion.t[(motion.t > t_s) & (motion.t < old_end)]
+def _in_line(entry):
+    """Order of the candidates' queue: arrival, then rank."""
+    return entry[0], entry[1]
+
+
+class _FirstMove:
+    """The candidates of one first move (:func:`_first_move`), in line."""
+
+    def __init__(self, old, delta, t_s, earliest, bounds, limits, grid):
+        self.old, self.delta, self.t_s = old, delta, t_s
+        self.earliest, self.bounds = earliest, bounds
+        self.limits, self.grid = limits, grid
+        self.old_end = max(old.motion_end, t_s)
+        self.lead_ix = int(np.argmax(np.abs(delta)))
+        self.unlimited = limits is None or (
+            np.all(np.isneginf(limits[0])) and np.all(np.isposinf(limits[1])))
+        self.fits, self.checked = {}, {}    # superposed moves; checks made
+
+    def plan(self):
+        """Return the first feasible candidate (see :func:`_first_move`)."""
+        early = self._stop_first()
+        if early is not None:
+            return early
+        self.lead = tr.plan(self.delta[self.lead_ix], *self.bounds,
+                            **self.grid)
+        if self.old.motion_end <= self.t_s:
+            prof, arrive = self.fitted(self.t_s)
+            return self.superposed(self.t_s, prof), self.t_s, arrive, \
+                'rest', 0
+        queue = self._queue()
+        tried = 0
+        while queue:
+            arrive, rank, method, t_q, ref = queue.pop(0)
+            if method == 'after':
+                return (self.superposed(t_q, self.fitted(t_q)[0]), t_q,
+                        arrive, method, tried + 1)
+            if ref is None:
+                planned = self._planned(queue, arrive, rank, method, t_q)
+                if planned is None:
+                    continue
+                ref, arrive = planned
+            tried += 1
+            if method == 'stop':
+                whole, ok = ((None, self.checked_stop)
+                             if self.checked_stop is not None
+                             else self.stop_ok(ref))
+            else:
+                ok = self._superposed_ok(queue, method, t_q, ref)
+                whole = self.superposed(t_q, ref) if ok else None
+            if ok:
+                return whole, t_q, arrive, method, tried
+        raise GoalRejected('no feasible first move')        # not reached
+
+    def stop_ok(self, move):
+        """Return the stop's reference for ``move`` and whether it is ok."""
+        whole = _stop_then_move(self.old, self.t_s, self.stopped, move)
+        return whole, (_check_pieces(whole.tail.base, self.bounds)
+                       if self.unlimited
+                       else check_bounds(whole, self.t_s, self.bounds,
+                                         self.limits)[0])
+
+    def _stop_first(self):
+        """
+        Plan the stop; return it if it is checked first and feasible.
+
+        Mostly the stop wins, and it is the first candidate checked when
+        it arrives before any other could (their arrivals bounded below
+        without planning the new move): then nothing else is planned or
+        evaluated.
+        """
+        old, t_s, delta, bounds = self.old, self.t_s, self.delta, self.bounds
+        self.stop_move = self.checked_stop = None
+        if old.motion_end <= t_s:
+            return None
+        self.motion = _Motion(old, t_s)
+        x = self.motion.x[:, 0, :]
+        self.stopped = x, [tr.stop(x[jj, 1:4], *bounds)
+                           for jj in range(len(x))]
+        later = self.motion.t[(self.motion.t > t_s)
+                              & (self.motion.t < self.old_end)]
         if len(later) > MAX_DEFERRED:
             later = later[np.linspace(0, len(later) - 1,
                                       MAX_DEFERRED).astype(int)]
+        self.later = later
         try:
-            stop_move = _stop_move(old, delta, t_s, earliest, bounds, grid,
-                                   stopped)
+            self.stop_move = _stop_move(old, delta, t_s, self.earliest,
+                                        bounds, self.grid, self.stopped)
         except (ValueError, RuntimeError):   # raised where it was due
-            stop_move = None
-        if (stop_move is not None
-                and stop_move[1] < _others_floor(t_s, old_end, earliest,
-                                                 later, delta[lead_ix],
-                                                 bounds)):
-            whole, checked_stop = stop_ok(stop_move[0])
-            if checked_stop:
-                return whole, t_s, stop_move[1], 'stop', 1
-    lead = tr.plan(delta[lead_ix], *bounds, **grid)
+            self.stop_move = None
+        if (self.stop_move is not None
+                and self.stop_move[1] < _others_floor(
+                    t_s, self.old_end, self.earliest, later,
+                    delta[self.lead_ix], bounds)):
+            whole, self.checked_stop = self.stop_ok(self.stop_move[0])
+            if self.checked_stop:
+                return whole, t_s, self.stop_move[1], 'stop', 1
+        return None
 
-    def fitted(t_q, prof=lead):
-        # The superposed move from t_q (stretched to the earliest arrival)
-        # and its arrival.
-        least = earliest - t_q
+    def fitted(self, t_q, prof=None):
+        """Return the superposed move from ``t_q`` and its arrival."""
+        # Stretched to the earliest arrival.
+        prof = self.lead if prof is None else prof
+        least = self.earliest - t_q
         if least > prof.duration:
             prof = tr._stretched(prof, float(least))
-        return prof, max(old_end, t_q + prof.duration)
+        return prof, max(self.old_end, t_q + prof.duration)
 
-    def superposed(t_q, prof):
-        return old.with_layer(_move_layer(t_q, prof, delta))
+    def superposed(self, t_q, prof):
+        """Return the old reference with the move ``prof`` from ``t_q``."""
+        return self.old.with_layer(_move_layer(t_q, prof, self.delta))
 
-    def arrival(t_q):
-        # fitted(t_q)'s arrival, without stretching.
-        least = earliest - t_q
-        return max(old_end, t_q + (float(least) if least > lead.duration
-                                   else lead.duration))
+    def arrival(self, t_q):
+        """Return :meth:`fitted`'s arrival, without stretching."""
+        least = self.earliest - t_q
+        return max(self.old_end, t_q + (
+            float(least) if least > self.lead.duration
+            else self.lead.duration))
 
-    if old.motion_end <= t_s:
-        prof, arrive = fitted(t_s)
-        return superposed(t_s, prof), t_s, arrive, 'rest', 0
-    queue = [(arrival(t_s), 0, 'immediate', t_s, None)]
-    for t_q in later:
-        queue.append((max(old_end, t_q + lead.duration), 3, 'deferred', t_q,
-                      None))
-    queue.append((arrival(old_end), 4, 'after', old_end, None))
-    # The stop's arrival is known only once its move is planned (done
-    # above, mostly): it waits in line at the stops' end until its turn.
-    queue.append((t_s + max(p.duration for p in stopped[1]), 1, 'stop', t_s,
-                  None))
-    # Mostly there is no headroom (the old motion uses its bounds): known
-    # now, the entry stays in line but adds nothing (nor stops a batch).
-    head = _headroom(motion, delta, bounds, arrival(old_end))
-    queue.append((arrive_floor(t_s, lead, earliest), 2, 'headroom', t_s,
-                  None))
-    queue.sort(key=lambda c: (c[0], c[1]))
-    tried = 0
-    fits, checked = {}, {}              # superposed moves; checks made
-    while queue:
-        arrive, rank, method, t_q, ref = queue.pop(0)
-        if method == 'after':
-            return (superposed(t_q, fitted(t_q)[0]), t_q, arrive, method,
-                    tried + 1)
-        if ref is None:
-            if method in ('immediate', 'deferred'):
-                ref, arrive = fits.get((method, t_q)) or fitted(t_q)
-            else:
-                if method == 'stop':
-                    ref, arrive = stop_move or _stop_move(
-                        old, delta, t_s, earliest, bounds, grid, stopped)
-                else:
-                    if head is None:
-                        continue
-                    ref, arrive = fitted(t_s, tr.plan(delta[lead_ix], *head,
-                                                      **grid))
-                if queue and arrive > queue[0][0]:
-                    # Its true arrival is later: back in line.
-                    queue.append((arrive, rank, method, t_q, ref))
-                    queue.sort(key=lambda c: (c[0], c[1]))
-                    continue
-        tried += 1
+    def _queue(self):
+        """Return the candidates in line: (arrival, rank, method, t_q, ref)."""
+        t_s, old_end, lead = self.t_s, self.old_end, self.lead
+        queue = [(self.arrival(t_s), 0, 'immediate', t_s, None)]
+        for t_q in self.later:
+            queue.append((max(old_end, t_q + lead.duration), 3, 'deferred',
+                          t_q, None))
+        queue.append((self.arrival(old_end), 4, 'after', old_end, None))
+        # The stop's arrival is known only once its move is planned (done
+        # above, mostly): it waits in line at the stops' end until its turn.
+        queue.append((t_s + max(p.duration for p in self.stopped[1]), 1,
+                      'stop', t_s, None))
+        # Mostly there is no headroom (the old motion uses its bounds):
+        # known now, the entry stays in line but adds nothing (nor stops a
+        # batch).
+        self.head = _headroom(self.motion, self.delta, self.bounds,
+                              self.arrival(old_end))
+        queue.append((arrive_floor(t_s, lead, self.earliest), 2, 'headroom',
+                      t_s, None))
+        queue.sort(key=_in_line)
+        return queue
+
+    def _planned(self, queue, arrive, rank, method, t_q):
+        """
+        Plan a candidate at the head of the line: (move, arrival).
+
+        None if there is nothing to check (no headroom) or if its true
+        arrival is later than the next one's: it is then back in line.
+        """
+        if method in ('immediate', 'deferred'):
+            return self.fits.get((method, t_q)) or self.fitted(t_q)
         if method == 'stop':
-            whole, ok = ((None, checked_stop) if checked_stop is not None
-                         else stop_ok(ref))
+            ref, arrive = self.stop_move or _stop_move(
+                self.old, self.delta, self.t_s, self.earliest, self.bounds,
+                self.grid, self.stopped)
         else:
-            if (method, t_q) not in checked:
-                # Check with it the superposed moves next in line (up to
-                # another kind): they cost little more together than one.
-                batch, bound = [(method, t_q, ref)], None
-                for key, rank, m, t_p, r in queue:
-                    if m == 'headroom' and head is None:
-                        continue
-                    if m == 'stop' and r is None:
-                        # Still at its floor: its arrival tells which of
-                        # the moves behind it come before it.
-                        if stop_move is None:
-                            break               # (it could not be planned)
-                        bound = (stop_move[1], 1)
-                        continue
-                    if (m not in ('immediate', 'deferred')
-                            or (bound is not None and (key, rank) >= bound)):
-                        break
-                    if (m, t_p) not in checked:
-                        if r is None:
-                            r = fits.get((m, t_p)) or fitted(t_p)
-                            fits[m, t_p] = r
-                            r = r[0]
-                        batch.append((m, t_p, r))
-                oks = motion.check([b[1:] for b in batch], delta, bounds,
-                                   limits)
-                checked.update(((m, t_p), v)
-                               for (m, t_p, _), v in zip(batch, oks))
-            ok = checked[method, t_q]
-            whole = superposed(t_q, ref) if ok else None
-        if ok:
-            return whole, t_q, arrive, method, tried
-    raise GoalRejected('no feasible first move')        # not reached
+            if self.head is None:
+                return None
+            ref, arrive = self.fitted(self.t_s, tr.plan(
+                self.delta[self.lead_ix], *self.head, **self.grid))
+        if queue and arrive > queue[0][0]:
+            queue.append((arrive, rank, method, t_q, ref))
+            queue.sort(key=_in_line)
+            return None
+        return ref, arrive
+
+    def _superposed_ok(self, queue, method, t_q, ref):
+        """
+        Return whether a superposed move keeps the bounds.
+
+        Checked with it, the superposed moves next in line (up to another
+        kind): they cost little more together than one.
+        """
+        if (method, t_q) not in self.checked:
+            batch, bound = [(method, t_q, ref)], None
+            for key, rank, m, t_p, r in queue:
+                if m == 'headroom' and self.head is None:
+                    continue
+                if m == 'stop' and r is None:
+                    # Still at its floor: its arrival tells which of the
+                    # moves behind it come before it.
+                    if self.stop_move is None:
+                        break               # (it could not be planned)
+                    bound = (self.stop_move[1], 1)
+                    continue
+                if (m not in ('immediate', 'deferred')
+                        or (bound is not None and (key, rank) >= bound)):
+                    break
+                if (m, t_p) not in self.checked:
+                    if r is None:
+                        r = self.fits.get((m, t_p)) or self.fitted(t_p)
+                        self.fits[m, t_p] = r
+                        r = r[0]
+                    batch.append((m, t_p, r))
+            oks = self.motion.check([b[1:] for b in batch], self.delta,
+                                    self.bounds, self.limits)
+            self.checked.update(((m, t_p), v)
+                                for (m, t_p, _), v in zip(batch, oks))
+        return self.checked[method, t_q]
 
 
 def arrive_floor(t_s, lead, earliest):
