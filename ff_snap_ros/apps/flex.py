@@ -16,7 +16,7 @@
 Task flexibility over the ROS loop (issue 15 item 1): ``make flex``.
 
 theta is learned by ILC over the ROS loop on the training move
-(:func:`ff_snap_ros.tuner.learn`: trials through the nodes, theta set on
+(:func:`ff_snap_ros.apps.tuner.learn`: trials through the nodes, theta set on
 feedforward_node's parameter service) and applied unchanged to every move
 of :func:`ff_snap_ros.core.transfer.move_family`, each run through the
 ROS loop.  Beside it, each move's own optimum: theta where the same ILC
@@ -27,8 +27,9 @@ theta (largest relative difference of all metrics), so the offline and ROS
 figures are the same numbers.
 
 The ROS glue of :mod:`ff_snap_ros.core.transfer`, beside
-:mod:`ff_snap_ros.tuner`, whose :class:`~ff_snap_ros.tuner.RosTrials` it
-uses: one bringup per move and method, its runs differing in theta only.
+:mod:`ff_snap_ros.apps.tuner`, whose
+:class:`~ff_snap_ros.apps.tuner.RosTrials` it uses: one bringup per move
+and method, its runs differing in theta only.
 """
 
 import os
@@ -36,12 +37,12 @@ import re
 
 import numpy as np
 
-from ff_snap_ros import records
-from ff_snap_ros.cli import max_relative_difference, summary_of
+from ff_snap_ros.apps.demo import max_relative_difference, summary_of
+from ff_snap_ros.apps.tuner import learn, RosTrials
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import ilc, loop, methods
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.tuner import learn, RosTrials
+from ff_snap_ros.recording import records
 
 __all__ = ['over_ros', 'plot', 'run_member', 'transfer_over_ros']
 
@@ -66,7 +67,7 @@ def run_member(member, method, thetas, out, orders=ffm.DEFAULT_ORDERS,
     out : str
         Folder of the logger's run files.
     orders, processes, domain_id
-        As :func:`ff_snap_ros.tuner.learn`.
+        As :func:`ff_snap_ros.apps.tuner.learn`.
 
     Returns
     -------
@@ -115,7 +116,7 @@ def transfer_over_ros(setup, family, method, trials=2,
         figure, the ROS loop being checked against the offline one with
         the transferred theta on the same move).
     processes, domain_id
-        As :func:`ff_snap_ros.tuner.learn`.
+        As :func:`ff_snap_ros.apps.tuner.learn`.
     progress : callable or None
         Called with a line of text per move.
 
@@ -135,54 +136,66 @@ def transfer_over_ros(setup, family, method, trials=2,
     base = os.path.join(out, m.name)
     res = dict(method=m.name, theta=None, theta_offline=None, training=[],
                rows=[])
-    if m.learnable:
-        learned = learn(setup, m.name, trials=trials, orders=orders,
-                        ros=True, out=os.path.join(base, 'training'),
-                        processes=processes, domain_id=domain_id,
-                        progress=None)
-        theta = np.asarray(learned['thetas'][-1]).reshape(
-            setup.n_joints, len(orders))[0]
-        res['theta'] = theta.tolist()
-        res['theta_offline'] = ilc.converged(
-            setup, orders, m.name)[0][0].tolist()
-        res['training'] = learned['errors']
-        say('%s: theta learned over ROS in %d trials: %s (RMS %s)'
-            % (m.name, trials, np.array2string(theta, precision=5),
-               ', '.join('%.3e' % e for e in learned['errors'])))
+    theta = (_train(setup, m, trials, orders, base, processes, domain_id,
+                    res, say) if m.learnable else None)
     for name, member in family:
-        note, own = '', None
-        runs = [None]
-        if m.learnable:
-            runs = [np.tile(theta, (member.n_joints, 1))]
-            try:
-                own, _ = ilc.converged(member, orders, m.name)
-                if own_over_ros:
-                    runs.append(own)
-            except ConfigurationError as exc:
-                note = str(exc)
-        got = run_member(member, m.name, runs,
-                         os.path.join(base, _slug(name)), orders,
-                         processes, domain_id)
-        if own is None:
-            own_rms = float('nan')
-        elif own_over_ros:
-            own_rms = got[1]['rms']
-        else:
-            own_rms = float(loop.run_method(member, m.name, theta=own,
-                                            orders=orders)
-                            .summary()['all']['rms'])
-        _, e = ilc.lower_bound(member, plant='true')
-        row = dict(name=name, samples=member.samples,
-                   transferred=got[0]['rms'], own=own_rms, note=note,
-                   lower_bound=float(np.sqrt(np.mean(e ** 2))),
-                   ros_vs_offline=max(g['ros_vs_offline'] for g in got))
+        row = _member_row(name, member, m, theta, orders,
+                          os.path.join(base, _slug(name)), own_over_ros,
+                          processes, domain_id)
         res['rows'].append(row)
         say('  %-28s %s RMS %.3e%s (ROS vs offline %.1e)'
             % (name, 'transferred' if m.learnable else 'PTC',
-               row['transferred'],
-               ', own %.3e' % own_rms if m.learnable else '',
-               row['ros_vs_offline']))
+               row['transferred'], ', own %.3e' % row['own']
+               if m.learnable else '', row['ros_vs_offline']))
     return res
+
+
+def _train(setup, m, trials, orders, base, processes, domain_id, res, say):
+    """Learn theta over ROS on the training move; fill ``res``; theta."""
+    learned = learn(setup, m.name, trials=trials, orders=orders,
+                    ros=True, out=os.path.join(base, 'training'),
+                    processes=processes, domain_id=domain_id,
+                    progress=None)
+    theta = np.asarray(learned['thetas'][-1]).reshape(
+        setup.n_joints, len(orders))[0]
+    res['theta'] = theta.tolist()
+    res['theta_offline'] = ilc.converged(
+        setup, orders, m.name)[0][0].tolist()
+    res['training'] = learned['errors']
+    say('%s: theta learned over ROS in %d trials: %s (RMS %s)'
+        % (m.name, trials, np.array2string(theta, precision=5),
+           ', '.join('%.3e' % e for e in learned['errors'])))
+    return theta
+
+
+def _member_row(name, member, m, theta, orders, out, own_over_ros,
+                processes, domain_id):
+    """Run one unseen move over ROS; its row of :func:`transfer_over_ros`."""
+    note, own = '', None
+    runs = [None]
+    if m.learnable:
+        runs = [np.tile(theta, (member.n_joints, 1))]
+        try:
+            own, _ = ilc.converged(member, orders, m.name)
+            if own_over_ros:
+                runs.append(own)
+        except ConfigurationError as exc:
+            note = str(exc)
+    got = run_member(member, m.name, runs, out, orders, processes,
+                     domain_id)
+    if own is None:
+        own_rms = float('nan')
+    elif own_over_ros:
+        own_rms = got[1]['rms']
+    else:
+        own_rms = float(loop.run_method(member, m.name, theta=own,
+                                        orders=orders)
+                        .summary()['all']['rms'])
+    _, e = ilc.lower_bound(member, plant='true')
+    return dict(name=name, samples=member.samples,
+                transferred=got[0]['rms'], own=own_rms, note=note,
+                lower_bound=float(np.sqrt(np.mean(e ** 2))),
+                ros_vs_offline=max(g['ros_vs_offline'] for g in got))
 
 
 def over_ros(setup, family, method_names=('bd', 'mr', 'sampled_half', 'ptc'),
