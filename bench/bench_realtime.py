@@ -63,7 +63,7 @@ from stall_probe import near, StallProbe  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
-from ff_snap_ros.core import experiment, loop, paper  # noqa: E402
+from ff_snap_ros.core import experiment, loop  # noqa: E402
 from ff_snap_ros.core.deadlines import DeadlineMonitor  # noqa: E402
 
 CONFIGS = {'1x5ms': (1, 5e-3), '6x5ms': (6, 5e-3), '1x1ms': (1, 1e-3)}
@@ -106,7 +106,7 @@ def setup_for(joints, ts, seconds, delay=0.0):
 
 
 def run_config(name, seconds, stress, domain_id, priority=0, probe=False,
-               method='mr', delay=paper.ACTUATION_DELAY,
+               method='mr', delay=None,
                actuation='synchronous'):
     """
     Run one configuration; return the per-node results.
@@ -119,6 +119,8 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False,
     command acts when it arrives, no compensation).
     """
     joints, ts = CONFIGS[name]
+    if delay is None:
+        delay = experiment.realtime_delay(ts)
     setup = setup_for(joints, ts, seconds,
                       delay if actuation == 'synchronous' else 0.0)
     out = tempfile.mkdtemp(prefix='bench_rt_')
@@ -371,8 +373,9 @@ def main(argv=None):
                    'tracking (tracking_rms_realtime_<method>)')
     p.add_argument('--actuation', default='synchronous',
                    choices=['synchronous', 'on_arrival'])
-    p.add_argument('--delay', type=float, default=paper.ACTUATION_DELAY,
-                   help='the actuation delay D [s] (synchronous)')
+    p.add_argument('--delay', type=float, default=None,
+                   help='the actuation delay D [s] (synchronous; default '
+                   'experiment.realtime_delay(ts), one period)')
     json_option(p, None, 'bench/results/realtime-<configuration>.json')
     args = p.parse_args(argv)
     if args.json == '':

@@ -249,6 +249,7 @@ class _Run:
             Among others: an actuation delay that makes the nominal loop
             unstable (the message names the largest stable one), or none
             in a synchronous real-time loop.
+
         """
         m = mth.method(method)
         orders = ffm.check_orders(orders)
@@ -395,7 +396,7 @@ def _check_actuation(setup, realtime, actuation):
             not setup.actuation_delay > 0:
         raise ConfigurationError(
             'a synchronous real-time loop needs setup.actuation_delay > 0 '
-            '(u[k] is computed from y[k]; paper.ACTUATION_DELAY is the '
+            '(u[k] is computed from y[k]; experiment.realtime_delay is the '
             "measured default), or actuation='on_arrival'")
     if setup.actuation_delay > 0:
         b, a = ctl.design(setup.controller, setup.ts)

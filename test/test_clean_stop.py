@@ -32,7 +32,6 @@ import warnings
 
 from ff_snap_ros import bringup
 from ff_snap_ros.core import experiment
-from ff_snap_ros.core import paper
 import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -42,7 +41,7 @@ def _loop(domain_id, tmp_path, executor, realtime=False):
     """Return the paper move (50 repeats) and its loop as processes."""
     setup = experiment.paper_setup(
         move=dict(repeat=50),
-        actuation_delay=paper.ACTUATION_DELAY if realtime else 0.0)
+        actuation_delay=experiment.realtime_delay() if realtime else 0.0)
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=realtime)
     return setup, bringup.Bringup(cfgs, processes=True, domain_id=domain_id,

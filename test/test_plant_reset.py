@@ -33,7 +33,6 @@ from ff_snap_ros import bringup
 from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.recording import records
 from ff_snap_ros.core import experiment
-from ff_snap_ros.core import paper
 from ff_snap_ros.core import loop
 from ff_snap_ros.nodes.common import DATA_QOS
 import numpy as np
@@ -214,7 +213,7 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
     step waits for what it needs; only the error figures are real time.
     """
     setup = experiment.paper_setup(move=dict(repeat=30),
-                                   actuation_delay=paper.ACTUATION_DELAY)
+                                   actuation_delay=experiment.realtime_delay())
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=True)
     for cfg in cfgs:

@@ -37,8 +37,9 @@ import pytest
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-#: A whole period: a command is late only if the loop misses its sample.
-DELAY = 5e-3
+#: The real-time default, a whole period: a command is late only if the
+#: loop misses its sample.
+DELAY = experiment.realtime_delay()
 
 
 def realtime_run(setup, domain_id, out):

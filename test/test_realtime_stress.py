@@ -36,7 +36,6 @@ import time
 from ff_snap_ros import bringup
 from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import experiment
-from ff_snap_ros.core import paper
 from ff_snap_ros.nodes.common import DATA_QOS
 import pytest
 from sensor_msgs.msg import JointState
@@ -55,7 +54,7 @@ def _busy(seconds):
 
 def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
     setup = experiment.paper_setup(move=dict(repeat=30),
-                                   actuation_delay=paper.ACTUATION_DELAY)
+                                   actuation_delay=experiment.realtime_delay())
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=True)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,

@@ -29,7 +29,6 @@ import time
 from ff_snap_ros import bringup
 from ff_snap_ros.recording import records
 from ff_snap_ros.core import experiment
-from ff_snap_ros.core import paper
 from ff_snap_ros.core import loop
 from ff_snap_ros.nodes.common import DATA_QOS
 import numpy as np
@@ -139,7 +138,7 @@ def test_kill_and_restart_in_real_time(victim, domain_id, tmp_path):
     never go back in time.
     """
     setup = experiment.paper_setup(move=dict(repeat=30),
-                                   actuation_delay=paper.ACTUATION_DELAY)
+                                   actuation_delay=experiment.realtime_delay())
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=True)
     with bringup.Bringup(cfgs, processes=True, domain_id=domain_id,

@@ -371,7 +371,7 @@ def make_setup(spec):
         kw['samples'] = int(spec['samples'])
     if seconds:
         # Real time: u[k] acts at k Ts + D, the feedforward compensated.
-        kw['actuation_delay'] = experiment.paper.ACTUATION_DELAY
+        kw['actuation_delay'] = experiment.realtime_delay(base.ts)
     return experiment.paper_setup(**kw)
 
 

@@ -35,7 +35,7 @@ from .feedforward import DEFAULT_ORDERS, physical_theta
 from .plant import Actuation, ModalModel, PlantOptions, joint_plants
 from .trajectory import plan_joints
 
-__all__ = ['Setup', 'paper_setup']
+__all__ = ['Setup', 'paper_setup', 'realtime_delay']
 
 
 @dataclass(frozen=True)
@@ -168,6 +168,11 @@ class Setup:
         """Return a fresh streaming K for all joints."""
         b, a = design(self.controller, self.ts)
         return Controller(b, a, self.n_joints)
+
+
+def realtime_delay(ts=paper.TS):
+    """Return the real-time loop's default actuation delay D at ``ts`` [s]."""
+    return ts * paper.ACTUATION_DELAY_PERIODS
 
 
 def paper_setup(n_joints=1, **kwargs):

@@ -1184,8 +1184,6 @@ def replay(base, goals, ts, bounds, limits=None, quantize=False,
     """
     Rebuild the reference from goals accepted at known samples (offline).
 
-    Goal k switches at ``k Ts + offset``: trajectory_node puts the switch
-    on the grid where the input acts, ``offset`` = its actuation_delay.
 
     Parameters
     ----------
@@ -1198,6 +1196,9 @@ def replay(base, goals, ts, bounds, limits=None, quantize=False,
         Control period [s].
     bounds, limits, quantize
         As :func:`plan_goal`.
+    offset : float
+        Goal k switches at ``k Ts + offset`` [s]: trajectory_node puts the
+        switch on the grid where the input acts (its actuation_delay).
 
     Returns
     -------

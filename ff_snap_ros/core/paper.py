@@ -26,7 +26,7 @@ offline setup) reads these names.
 
 import math
 
-__all__ = ['ACTUATION_DELAY', 'CONTROLLER', 'FINE_BATCH', 'MODAL', 'MOVE',
+__all__ = ['ACTUATION_DELAY_PERIODS', 'CONTROLLER', 'FINE_BATCH', 'MODAL', 'MOVE',
            'PREVIEW', 'SUBSTEPS', 'TS']
 
 #: Control period [s].
@@ -56,11 +56,13 @@ PREVIEW = 8
 #: delay for the logger's live error, an eighth of the messages.
 FINE_BATCH = PREVIEW
 
-#: The actuation delay D of the real-time loop [s]: u[k] acts at
-#: k Ts + D.  Not the paper's (its experiment has D = 0, and so has the
-#: offline setup); the nodes' default, chosen from the measured time from
-#: k Ts to a command's arrival in the real-time loop (docs/realtime.md).
-ACTUATION_DELAY = 2.5e-3
+#: The actuation delay D of the real-time loop, in periods: u[k] acts at
+#: k Ts + D, the next sample instant.  Not the paper's (its experiment has
+#: D = 0, and so has the offline setup); the nodes' default in real time,
+#: chosen from the measured time from k Ts to a command's arrival
+#: (docs/actuation.md): a command is then late only when the loop misses
+#: its period.
+ACTUATION_DELAY_PERIODS = 1
 
 #: Runtime goals switch on multiples of this many samples from the
 #: reference's start, so the mr differentiator's lifted frames (n = 2 for

@@ -55,6 +55,7 @@ from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError, InterfaceError
+from ff_snap_ros.core.experiment import realtime_delay
 from ff_snap_ros.core.stamps import StampGate
 from ff_snap_ros.nodes import scheduling
 from ff_snap_ros.nodes.common import matched_endpoints, run
@@ -81,7 +82,7 @@ TIMING = (
 def _default_delay(values):
     """Real time (plant mode, trajectory timer sync): D; lockstep: 0."""
     realtime = values.get('mode', values.get('sync')) in ('realtime', 'timer')
-    return paper.ACTUATION_DELAY if realtime else 0.0
+    return realtime_delay(values['ts']) if realtime else 0.0
 
 
 #: The actuation delay D, for the plant (when its input acts) and for
@@ -92,9 +93,9 @@ ACTUATION_DELAY = Param(
     '[k Ts + D, (k+1) Ts + D).  The plant applies it so; trajectory_node '
     'starts every move and goal D after its sample and publishes '
     'actuation_reference, r(k Ts + D), for the feedforward.  Plant and '
-    'trajectory_node must agree (docs/realtime.md).', kind=float, low=0.0,
-    high=10.0, default_text='%g s in real time (mode:=realtime, '
-    'sync:=timer), 0 in lockstep' % paper.ACTUATION_DELAY)
+    'trajectory_node must agree (docs/actuation.md).', kind=float, low=0.0,
+    high=10.0, default_text='%d period(s), ts, in real time (mode:=realtime, '
+    'sync:=timer), 0 in lockstep' % paper.ACTUATION_DELAY_PERIODS)
 
 #: The fine grid, for the nodes that publish or record it.
 FINE = (

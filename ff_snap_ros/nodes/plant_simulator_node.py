@@ -96,6 +96,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
+from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import control
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.core.deadlines import DeadlineMonitor
