@@ -1184,7 +1184,6 @@ def replay(base, goals, ts, bounds, limits=None, quantize=False,
     """
     Rebuild the reference from goals accepted at known samples (offline).
 
-
     Parameters
     ----------
     base : MultiJointReference
