@@ -44,7 +44,8 @@ DELAY = experiment.realtime_delay()
 
 def realtime_run(setup, domain_id, out):
     """Run the real-time loop once; return the logger's summary, counters."""
-    cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True)
+    cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True,
+                                thread_priority=bringup.PRIORITIES)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                         workdir=os.path.join(out, 'w'))
     reports = {}
