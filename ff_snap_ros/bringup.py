@@ -47,6 +47,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ff_snap_ros.recording import records
+from ff_snap_ros.core import control as ctl
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
@@ -154,7 +155,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
                  realtime=False, fine_layout='compact',
                  fine_batch=paper.FINE_BATCH, reference_batch=None,
-                 thread_priority=0):
+                 thread_priority=0, actuation='synchronous'):
     """
     Return the :class:`NodeConfig` list that runs ``method`` on ``setup``.
 
@@ -176,14 +177,14 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
     output_dir, run_name : str
         Where the logger writes (run_name defaults to the method).
     preview, timeout : int, float
-        trajectory_node's preview [samples]; the lockstep waits of the
-        plant and of feedback_node [s, wall].
+        trajectory_node's preview [samples]; lockstep waits [s, wall].
     injection : bool
         The data-driven ILC trial: feedback and logger see the reference at
         rest, while a second trajectory node feeds the real reference to
         the feedforward (so its basis functions are injected alone).
-    realtime : bool
-        Run on the wall clock instead of in lockstep (:meth:`_Run.of`).
+    realtime, actuation : bool, str
+        Run on the wall clock instead of in lockstep; then 'synchronous'
+        or 'on_arrival' actuation (:meth:`_Run.of`).
     fine_layout, fine_batch : str, int
         The fine-grid topics' layout and periods per message, for the three
         nodes that write or read them (docs/interfaces.md).
@@ -197,7 +198,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
 
     """
     run = _Run.of(setup, method, orders, realtime, timeout, injection,
-                  thread_priority, fine_layout, fine_batch)
+                  thread_priority, fine_layout, fine_batch, actuation)
     traj = _trajectory_params(run, preview, reference_batch)
     plant, fb = _plant_params(run), _feedback_params(run)
     logger = _logger_params(run, output_dir, run_name)
@@ -223,10 +224,11 @@ class _Run:
     injection: bool
     priorities: dict
     fine: dict              # the fine-grid topics' substeps, layout, batch
+    actuation: str
 
     @classmethod
     def of(cls, setup, method, orders, realtime, timeout, injection,
-           thread_priority, fine_layout, fine_batch):
+           thread_priority, fine_layout, fine_batch, actuation):
         """
         Check and complete the arguments of :func:`node_configs`.
 
@@ -237,19 +239,31 @@ class _Run:
         ``thread_priority`` number is one for all four loop nodes
         (trajectory, feedforward, feedback, plant; 0: the normal
         scheduler); the logger keeps the normal scheduler: it records, it
-        is no part of the loop's deadlines.
+        is no part of the loop's deadlines.  ``actuation`` (real time):
+        'synchronous', u[k] acts at ``k Ts + setup.actuation_delay``, which
+        must then be > 0, or 'on_arrival', each command when it arrives.
+
+        Raises
+        ------
+        ConfigurationError
+            Among others: an actuation delay that makes the nominal loop
+            unstable (the message names the largest stable one), or none
+            in a synchronous real-time loop.
+
         """
         m = mth.method(method)
         orders = ffm.check_orders(orders)
         if injection and not m.feedforward:
             raise ConfigurationError('an injection trial needs a feedforward '
                                      'method')
+        _check_actuation(setup, realtime, actuation)
         if not isinstance(thread_priority, dict):
             thread_priority = dict.fromkeys(PRIORITIES, int(thread_priority))
         return cls(setup, m, orders, realtime, timeout, injection,
                    thread_priority, dict(substeps=setup.substeps,
                                          fine_layout=fine_layout,
-                                         fine_batch=int(fine_batch)))
+                                         fine_batch=int(fine_batch)),
+                   actuation)
 
     @property
     def common(self):
@@ -275,6 +289,7 @@ def _trajectory_params(run, preview, reference_batch):
         reference_batch = 1 if run.realtime else paper.FINE_BATCH
     setup = run.setup
     traj = dict(run.loop('trajectory_node'), **run.fine,
+                actuation_delay=setup.compensation,
                 sync='timer' if run.realtime else 'measurement',
                 preview=int(preview), reference_batch=int(reference_batch),
                 scale=list(setup.scale),
@@ -289,6 +304,8 @@ def _plant_params(run):
     setup = run.setup
     plant = dict(run.loop('plant_simulator_node'), **run.fine,
                  mode='realtime' if run.realtime else 'lockstep',
+                 actuation_delay=setup.actuation_delay,
+                 actuation=run.actuation,
                  input_timeout=float(run.timeout), samples=int(setup.samples),
                  autostart=False, command_transient_local=False,
                  mass_scale=list(setup.mass_scale),
@@ -362,11 +379,29 @@ def _feedforward_nodes(run, traj, theta):
             'trajectory_node', 'trajectory_ff',
             dict(traj, time_shift=m.shift * setup.ts),
             {'reference': 'reference_ff',
+             'actuation_reference': 'actuation_reference_ff',
              'reference_fine': 'reference_ff_fine'}))
-        remaps = {'reference': 'reference_ff'}
+        remaps = {'actuation_reference': 'actuation_reference_ff'}
     nodes.append(NodeConfig('feedforward_node', 'feedforward_node', ff,
                             remaps))
     return nodes
+
+
+def _check_actuation(setup, realtime, actuation):
+    """Refuse an actuation the loop cannot have (see :func:`node_configs`)."""
+    if actuation not in ('synchronous', 'on_arrival'):
+        raise ConfigurationError("actuation must be 'synchronous' or "
+                                 "'on_arrival', got %r" % (actuation,))
+    if realtime and actuation == 'synchronous' and \
+            not setup.actuation_delay > 0:
+        raise ConfigurationError(
+            'a synchronous real-time loop needs setup.actuation_delay > 0 '
+            '(u[k] is computed from y[k]; experiment.realtime_delay is the '
+            "measured default), or actuation='on_arrival'")
+    if setup.actuation_delay > 0:
+        b, a = ctl.design(setup.controller, setup.ts)
+        ctl.check_delay(setup.nominal, b, a, setup.ts,
+                        setup.actuation_delay)
 
 
 def _per_joint(params, names):

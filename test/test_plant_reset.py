@@ -212,7 +212,8 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
     the plant jumped, and it does not grow; no command is clamped.  Every
     step waits for what it needs; only the error figures are real time.
     """
-    setup = experiment.paper_setup(move=dict(repeat=30))
+    setup = experiment.paper_setup(move=dict(repeat=30),
+                                   actuation_delay=experiment.realtime_delay())
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=True)
     for cfg in cfgs:

@@ -53,7 +53,8 @@ def _busy(seconds):
 
 
 def test_stress_is_counted_and_the_loop_recovers(domain_id, tmp_path):
-    setup = experiment.paper_setup(move=dict(repeat=30))
+    setup = experiment.paper_setup(move=dict(repeat=30),
+                                   actuation_delay=experiment.realtime_delay())
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
                                 realtime=True)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
