@@ -111,7 +111,7 @@ NODES = {k.exe: k for k in (
 
 #: ``SCHED_FIFO`` priorities for the loop in real time (``node_configs(
 #: thread_priority=PRIORITIES)``; bench/bench_realtime.py), the order
-#: measured best on a 2-core machine (docs/benchmarks.md): the plant
+#: measured best on a 2-core machine (docs/realtime.md): the plant
 #: highest, since it stands for hardware that never waits for a computer;
 #: then the two short tasks that at a lower priority were stretched behind
 #: the others at each k Ts, feedforward (about 0.1 ms per sample) and the

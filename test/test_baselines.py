@@ -14,7 +14,7 @@
 
 
 """
-Baselines of issue 15: the jerk-limited reference, converged ILC, modes.
+Baselines: the jerk-limited reference, converged ILC, modes.
 
 Short versions of ``bench/bench_baselines.py`` and ``bench/bench_modes.py``
 (whose full tables are in docs/evidence.md): what they claim, checked.

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Task flexibility through the ROS loop, over real DDS (issue 15 item 1).
+Task flexibility through the ROS loop, over real DDS.
 
 mr's theta, learned by ILC over ROS on the paper's move, is run unchanged
 through the ROS loop on the family's moves that are not tiny; each run

@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-A reset of the plant mid-run restarts the whole loop (issue 10).
+A reset of the plant mid-run restarts the whole loop.
 
 ``~/reset`` (and ``~/start``) of plant_simulator_node returns the plant to
 its initial state and begins a new epoch on its outputs.  The rest of the
@@ -270,8 +270,7 @@ def test_realtime_plant_reset_mid_move_keeps_the_loop_bounded(domain_id,
     r = mon.r[new]
     e = np.array([r[k] - y for k, y in ys if k in r])
     assert len(e) > 400, len(e)
-    # The real-time loop's error is about 1e-3 (the commands act ~3 ms
-    # late, docs/benchmarks.md); the plant jumped by y_at_reset (~0.05),
+    # The plant jumped by y_at_reset (~0.05),
     # which the old reference and K would have seen as an error.  The
     # bounds are that jump's: far above what a loaded machine gives (two
     # busy processes on both cores: max |e| 8e-3, RMS 2e-3), far below

@@ -27,7 +27,7 @@ from ff_snap_ros.core import trajectory as tr
 # v, a, j, d chosen so that each bound becomes active at its own distance.
 BOUNDS = (0.5, 20.0, 2000.0, 4e5)
 TS = 5e-3
-# The independent check of issue 11.
+# The independent check of the planner's optimality.
 ISSUE = (10.0, 400.0, 3e4, 3e6)
 
 CASES = {
@@ -347,7 +347,7 @@ def test_duration_floor_never_exceeds_a_plan():
 
     Goals order their preemption candidates by it before planning them,
     so a floor above a plan would reorder them.  It is the optimum where
-    only the snap bound limits (issue 11's p = 0.001 with its bounds).
+    only the snap bound limits (p = 0.001 with the bounds above).
     """
     rng = np.random.default_rng(11)
     for i in range(1500):

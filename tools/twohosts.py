@@ -51,7 +51,7 @@ Needs root (CI runs as root).  Command line (with the install sourced)::
 runs the paper's lockstep loop (mr) across the link at each loss rate and
 prints wall time, the largest difference from the offline loop, traffic
 on the veth and dropped packets; ``bench/bench_twohosts.py`` repeats that
-for docs/benchmarks.md.
+for docs/reliability.md.
 """
 
 import argparse

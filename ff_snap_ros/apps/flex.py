@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Task flexibility over the ROS loop (issue 15 item 1): ``make flex``.
+Task flexibility over the ROS loop: ``make flex``.
 
 theta is learned by ILC over the ROS loop on the training move
 (:func:`ff_snap_ros.apps.tuner.learn`: trials through the nodes, theta set on

@@ -598,8 +598,9 @@ def run_loop_with_effort(setup, u_fine):
     e_fine : ndarray, shape (J, K N)
 
     """
+    from .loop import fine_times
     from .plant import joint_plants
-    if setup.options.delay:
+    if setup.options.delay or setup.actuation_delay:
         raise ConfigurationError('run_loop_with_effort models no delay')
     ts, n, kk = setup.ts, setup.substeps, setup.samples
     plants = joint_plants(setup.plant, setup.n_joints, ts / n, 1,
@@ -608,9 +609,7 @@ def run_loop_with_effort(setup, u_fine):
     ctrl = setup.make_controller()
     ref = setup.reference
     r = ref.evaluate(np.arange(kk) * ts)[..., 0]
-    t_fine = (np.arange(kk)[:, None] * ts
-              + np.arange(n)[None, :] * (ts / n)).reshape(-1)
-    r_fine = ref.evaluate(t_fine)[..., 0]
+    r_fine = ref.evaluate(fine_times(ts, n, kk))[..., 0]
     u_fine = np.asarray(u_fine, dtype=float)
     y_fine = np.zeros_like(r_fine)
     for k in range(kk):

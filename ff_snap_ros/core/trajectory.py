@@ -67,7 +67,7 @@ touch ``v`` at several instants.  Those profiles are not planned; 'touch'
 and 'plateau' are finite-switch approximations of them.  The remaining
 gap is measured by an independent LP over piecewise-constant snap
 (``test/snap_lp.py``, ``bench/verify_planner_optimality.py``).  Recorded
-sweep of 1000 random cases (``bench/planner_optimality_1000.json``): the
+sweep of 1000 random cases (``bench/results/planner-optimality.json``): the
 LP never beat a 'free' or 'touch' profile beyond its own discretisation
 error, and beat velocity-plateau profiles (mostly still the 15-segment
 one, which ties with 'plateau') by at most 0.084 %.

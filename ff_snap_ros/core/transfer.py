@@ -16,8 +16,8 @@
 """
 Task flexibility, offline: a theta learned on one move, applied to others.
 
-The hook of issue 15 item 1 (whose ROS version runs the same numbers
-through the nodes): :func:`move_family` is a family of unseen moves that
+The offline half of ``make flex`` (whose ROS version runs the same
+numbers through the nodes): :func:`move_family` is a family of unseen moves that
 vary distance (down to a tiny move that reaches only the snap bound),
 direction, bounds and dwell, with a two-joint member; :func:`transfer`
 learns theta on the training setup (converged norm-optimal ILC,
