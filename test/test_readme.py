@@ -13,7 +13,7 @@
 # limitations under the License.
 
 
-"""The README's examples run as written."""
+"""The examples of README.md and docs/goals.md run as written."""
 
 import os
 import re
@@ -41,13 +41,12 @@ def test_scripted_bringup_example_runs(domain_id, tmp_path, monkeypatch):
 
 @pytest.mark.ros
 def test_runtime_goal_example_runs(domain_id, monkeypatch):
-    """The goal example, against trajectory_node started as the README says."""
+    """The goal example, against trajectory_node started as docs/goals.md says."""
     import shlex
     import subprocess
 
     from ff_snap_ros import bringup
-    text = open(os.path.join(REPO, 'README.md')).read()
-    section = text[text.index('## Commanding motion at runtime'):]
+    section = open(os.path.join(REPO, 'docs', 'goals.md')).read()
     shell = re.search(r'```bash\n(.*?)```', section, re.S).group(1).strip()
     args = shlex.split(shell)
     assert args[:3] == ['ros2', 'run', 'ff_snap_ros']
@@ -59,11 +58,11 @@ def test_runtime_goal_example_runs(domain_id, monkeypatch):
     import signal
 
     def too_long(*_):
-        raise TimeoutError('the README goal example did not finish')
+        raise TimeoutError('the docs/goals.md example did not finish')
     old = signal.signal(signal.SIGALRM, too_long)
     signal.alarm(60)                  # the example's loops have no timeout
     try:
-        exec(compile(code, 'README.md', 'exec'), {})
+        exec(compile(code, 'docs/goals.md', 'exec'), {})
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
