@@ -23,6 +23,7 @@ that each have their own theta and their own (mismatched) plant.
 
 from ff_snap_ros.apps import demo
 from ff_snap_ros.core import experiment
+from ff_snap_ros.core import loop
 from ff_snap_ros.core import methods
 import numpy as np
 import pytest
@@ -87,3 +88,23 @@ def test_two_joints_as_processes(domain_id, tmp_path):
                                       domain_id=domain_id, progress=False,
                                       theta=theta, remaps=REMAPS)
     check(ros, offline, 10.0)
+
+
+def test_every_method_with_an_actuation_delay_in_process(domain_id,
+                                                         tmp_path):
+    """
+    D = 2.5 ms, compensated: the ROS loop equals the offline loop.
+
+    The plant applies u[k] at k Ts + D, trajectory_node publishes the
+    reference on that grid for the feedforward (the half-sample baseline's
+    second trajectory node too) and every method stays at its D = 0 level.
+    """
+    setup = experiment.paper_setup(actuation_delay=2.5e-3)
+    ros, offline, _, _ = demo.compare(
+        setup, ('bd', 'mr', 'sampled_half', 'ptc'), out=str(tmp_path),
+        domain_id=domain_id, progress=False)
+    check(ros, offline, 100.0)
+    undelayed = experiment.paper_setup()
+    for method in ('mr', 'ptc'):
+        base = loop.run_method(undelayed, method).summary()['all']['rms']
+        assert ros[method]['all']['rms'] <= 1.1 * base, method
