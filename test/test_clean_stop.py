@@ -115,6 +115,30 @@ def test_a_stop_that_hangs_is_ended_with_its_stacks(flushed):
     assert 'time.sleep' in out.stderr or '<string>' in out.stderr
 
 
+def test_a_stop_that_hangs_holding_the_interpreter_lock_is_ended():
+    """
+    A teardown stuck in C code with the interpreter lock held still ends.
+
+    The Python watchdog cannot run then; the faulthandler backstop (a C
+    thread) prints the stacks and exits with 1 shortly after the limit.
+    A catastrophic regular expression keeps the lock as rclpy's
+    destroy_node was seen to.
+    """
+    code = ('from ff_snap_ros.nodes.common import _StopWatch\n'
+            'import re\n'
+            'w = _StopWatch(0.5)\n'
+            'w.flushed = True\n'
+            'w.start()\n'
+            're.match(r"(a+)+$", "a" * 64 + "b")\n')
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True,
+                         text=True, timeout=60)
+    took = time.monotonic() - t0
+    assert out.returncode == 1, out.stderr
+    assert took < 0.5 + 2.0 + 10.0, took
+    assert 'Timeout' in out.stderr and 'most recent call first' in out.stderr
+
+
 @pytest.mark.parametrize('executor', ['events', 'single'])
 def test_one_node_stops_at_once_while_the_loop_runs_on(domain_id, tmp_path,
                                                        executor):

@@ -189,6 +189,10 @@ def drain(node, executor):
 #: class may set its own ``STOP_LIMIT`` (the logger writes its files).
 STOP_LIMIT = 10.0
 
+#: After the stop limit, the time the Python watchdog has before the
+#: backstop that needs no interpreter lock ends the process [s].
+STOP_BACKSTOP = 2.0
+
 
 class _StopWatch:
     """
@@ -200,9 +204,13 @@ class _StopWatch:
     stage it hung, and the process ends: with code 0 if the node had
     already flushed its data and printed its summary (only rclpy's own
     teardown hung), else 1.  A stop that never ends is worse than either.
-    It is a Python thread: a hang inside rclpy's C code that keeps the
-    interpreter lock (seen once in destroy_node) holds it off too; then
-    only ``kill -USR1`` (faulthandler, no lock needed) shows the stacks.
+    It is a Python thread, so a hang inside C code that keeps the
+    interpreter lock (seen in rclpy's destroy_node, about one stop in 20)
+    holds it off too.  For that case faulthandler's own watchdog, a C
+    thread that needs no interpreter lock, is armed as well:
+    :data:`STOP_BACKSTOP` seconds after the limit it prints every stack
+    and ends the process with code 1 (the stop did not complete; whether
+    the data was flushed, the node's summary line above says).
     """
 
     def __init__(self, limit):
@@ -216,14 +224,19 @@ class _StopWatch:
     def start(self):
         """Start counting (at the stop signal; idempotent)."""
         import threading
+        import faulthandler
         if self._thread is None:
             self._thread = threading.Thread(target=self._watch, daemon=True,
                                             name='ff_snap_stop_watch')
             self._thread.start()
+            faulthandler.dump_traceback_later(self.limit + STOP_BACKSTOP,
+                                              exit=True)
 
     def done(self):
         """Say that the stop finished in time."""
+        import faulthandler
         self._done.set()
+        faulthandler.cancel_dump_traceback_later()
 
     def _watch(self):
         import faulthandler
