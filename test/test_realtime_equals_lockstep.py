@@ -64,9 +64,11 @@ def realtime_run(setup, domain_id, out):
         t0 = time.time()
         b.reset(timeout=30.0)
         assert b.spin_until(lambda: written(), 60.0), 'no run was written'
-        # The plant's counters of this run, reported after its end.
-        t1 = time.monotonic()
-        b.spin_until(lambda: time.monotonic() - t1 > 1.5, 5.0)
+        # The plant's counters once a report covers the whole run (they
+        # come once a second).
+        b.spin_until(lambda: int(float(reports.get(
+            '/plant_simulator_node', {}).get('commands_on_time', 0)))
+            >= setup.samples, 10.0)
     with open(max(written(), key=os.path.getmtime)) as f:
         logged = json.load(f)
     return logged, reports.get('/plant_simulator_node', {})
