@@ -38,13 +38,15 @@ from ff_snap_ros.core import experiment, ilc, loop, methods
 from ff_snap_ros.core.plant import PlantOptions
 from ff_snap_ros.recording import records
 
-__all__ = ['RosTrials', 'learn', 'main', 'offline_trials', 'write_theta_yaml']
+__all__ = ['RosTrials', 'learn', 'main', 'offline_trials', 'plot_convergence',
+           'write_theta_yaml']
 
 
 def offline_trials(setup, learner, theta0, trials, differentiator,
-                   orders=ffm.DEFAULT_ORDERS, on_sample=False):
+                   orders=ffm.DEFAULT_ORDERS, on_sample=False,
+                   reference=None):
     """
-    Run ILC trials on the offline loop.
+    Run ILC trials on the offline loop (``reference``: another than the setup's).
 
     Returns
     -------
@@ -59,7 +61,7 @@ def offline_trials(setup, learner, theta0, trials, differentiator,
     for _ in range(trials):
         res = loop.run_method(setup, differentiator,
                               theta=thetas[-1].reshape(jj, bb),
-                              orders=orders)
+                              orders=orders, reference=reference)
         errors.append(ilc.trial_error(res, on_sample))
         thetas.append(learner.update(thetas[-1], errors[-1]))
     return thetas, errors
@@ -276,7 +278,13 @@ def write_theta_yaml(path, theta, joints, orders, differentiator):
         'theta': [float(v) for v in np.ravel(theta)]})
 
 
-def _plot(path, results):
+def plot_convergence(path, results, ylabel='RMS e(t) [rad]'):
+    """
+    Plot each result's RMS per trial (semilog) as a PNG.
+
+    ``results``: name -> dict with ``errors`` (one RMS per trial) and
+    ``lower_bound_rms`` (a dotted line, or None).
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -284,11 +292,12 @@ def _plot(path, results):
     for name, res in results.items():
         ax.semilogy(range(len(res['errors'])), res['errors'], 'o-',
                     label=name)
-        ax.axhline(res['lower_bound_rms'], ls=':', color='k')
+        if res.get('lower_bound_rms') is not None:
+            ax.axhline(res['lower_bound_rms'], ls=':', color='k')
     from matplotlib.ticker import MaxNLocator
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel('trial')
-    ax.set_ylabel('RMS e(t) [rad]')
+    ax.set_ylabel(ylabel)
     ax.set_title('Norm-optimal ILC with basis functions (dotted: lower '
                  'bound)')
     ax.grid(True, which='both', alpha=0.3)
@@ -302,6 +311,9 @@ def _plot(path, results):
 def main(argv=None):
     """Console script: learn theta over the ROS loop, bd and/or mr."""
     args = _parser().parse_args(argv)
+    if args.realtime:
+        from ff_snap_ros.apps import tuner_realtime
+        return tuner_realtime.run(args, tuner_realtime.default_setup(args))
     setup = _setup(args, args.seed)
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
@@ -356,7 +368,51 @@ def _parser():
                    help='run the trials on the offline loop, not over ROS')
     p.add_argument('--out', default='out/tuner')
     p.add_argument('--domain-id', type=int, default=None)
+    _realtime_arguments(p)
     return p
+
+
+def _realtime_arguments(p):
+    """Add the options of ``--realtime`` (docs/tuning.md)."""
+    from ff_snap_ros.apps.trials import Safety
+    s = Safety()
+    g = p.add_argument_group('real time (trials on a live loop)')
+    g.add_argument('--realtime', action='store_true',
+                   help='trials on a live loop: goals, no reset '
+                   '(docs/tuning.md)')
+    g.add_argument('--attach', action='store_true',
+                   help='use the running loop (a machine) instead of '
+                   'bringing up the real-time plant simulator')
+    g.add_argument('--dry-run', action='store_true',
+                   help='run the measuring trials, print the next theta, '
+                   'do not set it')
+    g.add_argument('--error', choices=('auto', 'on-sample', 'fine'),
+                   default='auto', help='what to learn from: e[k] from '
+                   'joint_states and reference, or e(t) from the logger '
+                   '(auto: e(t) when a plant sends output_fine)')
+    g.add_argument('--theta0', choices=('current', 'zero'),
+                   default='current', help="start from feedforward_node's "
+                   'theta, or from zero')
+    g.add_argument('--injection-fraction', type=float, default=0.5,
+                   help='data gradient: each injection changes the error '
+                   "by this fraction of the nominal feedforward's effect")
+    g.add_argument('--command-interface', default='forward_command',
+                   choices=('forward_command', 'topic_based'),
+                   help="the simulated plant's command path")
+    g.add_argument('--trust-region', type=float, default=s.trust_region,
+                   help='largest step: predicted |G dtheta| over '
+                   'max(|G theta|, |e|)')
+    g.add_argument('--abort-error', type=float, default=s.abort_error,
+                   help='|e[k]| that aborts a trial [rad]')
+    g.add_argument('--max-missed', type=int, default=s.max_missed,
+                   help='a trial with more missed samples is repeated')
+    g.add_argument('--max-repeats', type=int, default=s.max_repeats)
+    g.add_argument('--settle-error', type=float, default=s.settle_error,
+                   help='settled: RMS e[k] over the last samples [rad]')
+    g.add_argument('--settle-velocity', type=float,
+                   default=s.settle_velocity,
+                   help='settled: mean velocity and |r\'| [rad/s]')
+    g.add_argument('--settle-timeout', type=float, default=s.settle_timeout)
 
 
 def _setup(args, seed):
@@ -410,7 +466,7 @@ def _report(args, setup, results, out):
         print('%s final theta: m %+.2f %%, D %+.2f %% of nominal; wrote %s'
               % (name, 100 * (th[1] / m - 1), 100 * (th[2] / d - 1),
                  os.path.join(out, 'theta_%s.yaml' % name)))
-    _plot(os.path.join(out, 'ilc_convergence.png'), results)
+    plot_convergence(os.path.join(out, 'ilc_convergence.png'), results)
     records.save_json(os.path.join(out, 'ilc.json'), {
         k: {'thetas': [t.tolist() for t in v['thetas']],
             'errors': v['errors'], 'radius': v['radius'],

@@ -1,0 +1,372 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+``tuner --realtime``: learn theta by ILC trials on a live loop.
+
+:func:`learn_live` runs the trials (:class:`~ff_snap_ros.apps.trials.Trials`)
+and the norm-optimal update (:class:`ff_snap_ros.core.ilc.Learner`) with
+the model-based gradient of the nominal model on the trial's offline twin,
+or the data-driven one from injection trials on the move
+(:mod:`ff_snap_ros.core.trials`).  :func:`write_outputs` writes the theta
+params file, the convergence PNG and the JSON.  :func:`simulated_loop`
+brings up the real-time plant simulator loop for a tuning without a
+robot (``tuner --realtime`` without ``--attach``), with
+:class:`CommandRelay` standing in for ros2_control on the topic-based
+hardware path.  docs/tuning.md says how to tune a machine.
+"""
+
+import dataclasses
+import os
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, \
+    ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ff_snap_ros import bringup
+from ff_snap_ros.apps import trials as trl
+from ff_snap_ros.core import experiment, ilc
+from ff_snap_ros.core import feedforward as ffm
+from ff_snap_ros.core import trials as tr
+from ff_snap_ros.nodes.common import INPUT_QOS, make_executor
+from ff_snap_ros.recording import records
+
+__all__ = ['CommandRelay', 'learn_live', 'run', 'simulated_loop',
+           'write_outputs']
+
+
+def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
+               we=1.0, w_theta=0.0, w_delta=0.0, orders=ffm.DEFAULT_ORDERS,
+               theta0=None, injection_fraction=0.5, dry_run=False,
+               say=print):
+    """
+    Learn theta by trials on a live loop; return the tuning's record.
+
+    Parameters
+    ----------
+    trials : ff_snap_ros.apps.trials.Trials
+        The loop and the trial plan.
+    setup : ff_snap_ros.core.experiment.Setup
+        The nominal model, controller and timing (its plant is not used).
+    differentiator : str
+    n_trials : int
+        ILC trials (after the injection trials of a data-driven gradient).
+    gradient : {'model', 'data'}
+    we, w_theta, w_delta : float
+        Weights (:mod:`ff_snap_ros.core.ilc`).
+    theta0 : array_like, optional
+        The first theta (default: feedforward_node's own).
+    injection_fraction : float
+        Size of an injection (:func:`ff_snap_ros.core.trials.injection_sizes`).
+    dry_run : bool
+        Run the measuring trials, print the next theta, set nothing new.
+
+    Returns
+    -------
+    dict
+        ``method``, ``gradient``, ``error`` ('fine' or 'on-sample'),
+        ``theta`` (last good), ``theta_next``, ``trials`` (TrialResult),
+        ``status`` ('done', 'aborted', 'interrupted', 'dry-run', or the
+        error), ``radius``.
+
+    """
+    orders = ffm.check_orders(orders)
+    out = dict(method=differentiator, gradient=gradient,
+               error='fine' if trials.fine else 'on-sample', trials=[],
+               status='done', theta_next=None, radius=None)
+    theta = trials.get_theta() if theta0 is None else \
+        np.asarray(theta0, dtype=float).reshape(-1)
+    trials.good = out['theta'] = theta
+    try:
+        _learn(trials, setup, differentiator, orders, n_trials, gradient,
+               (we, w_theta, w_delta), injection_fraction, dry_run, out, say)
+    except KeyboardInterrupt:
+        out['status'] = 'interrupted'
+    except (TimeoutError, ValueError, RuntimeError) as exc:
+        out['status'] = 'failed: %s' % exc
+    finally:
+        trials.set_theta(trials.good)
+        out['theta'] = trials.good
+    return out
+
+
+def _learn(trials, setup, diff, orders, n_trials, gradient, weights,
+           fraction, dry_run, out, say):
+    """Run the trial sequence of :func:`learn_live` into ``out``."""
+    plan, on_sample = trials.plan, not trials.fine
+    g = ilc.model_gradient(plan.setup, orders, diff, on_sample,
+                           reference=plan.reference)
+    theta = trials.good
+    base = _learnable(trials, theta, 'ilc', out, say)
+    if base.aborted:
+        out['status'] = 'aborted'
+        return
+    trials.good = theta
+    if gradient == 'data':
+        g = _data_gradient(trials, setup, orders, g, base, fraction, out,
+                           say)
+    elif gradient != 'model':
+        raise ValueError("gradient must be 'model' or 'data', got %r"
+                         % (gradient,))
+    learner = ilc.Learner(g, we=weights[0], w_theta=weights[1],
+                          w_delta=weights[2])
+    out['radius'] = learner.radius
+    res = base
+    for j in range(n_trials):
+        if j > 0:
+            res = _learnable(trials, theta, 'ilc', out, say)
+            if res.aborted:
+                out['status'] = 'aborted'
+                return
+            trials.good = theta
+        nxt, factor = tr.trust_region(theta, learner.update(theta, res.error),
+                                      g, trials.safety.trust_region,
+                                      res.error)
+        out['theta_next'] = nxt
+        if factor < 1.0:
+            say('  step limited to %.3g of the ILC step (trust region)'
+                % factor)
+        if dry_run:
+            say('dry run: next theta %s (not set)' % _text(nxt))
+            out['status'] = 'dry-run'
+            return
+        theta = nxt
+
+
+def _learnable(trials, theta, kind, out, say):
+    """Run a trial until it is learnable (or aborted); log each one."""
+    for _ in range(trials.safety.max_repeats + 1):
+        res = trials.run(theta, kind)
+        out['trials'].append(res)
+        say(_progress(res))
+        if res.aborted or not res.repeat:
+            return res
+    raise RuntimeError('%d trials in a row missed more than %d samples'
+                       % (trials.safety.max_repeats + 1,
+                          trials.safety.max_missed))
+
+
+def _data_gradient(trials, setup, orders, g_model, base, fraction, out, say):
+    """Measure G on the move: one injection trial per basis function."""
+    jj, bb = setup.n_joints, len(orders)
+    alpha = tr.injection_sizes(g_model, setup.theta(orders), jj, bb,
+                               fraction)
+    errors = []
+    for b in range(bb):
+        th = base.theta.reshape(jj, bb).copy()
+        th[:, b] += alpha[:, b]
+        res = _learnable(trials, th.reshape(-1), 'injection', out, say)
+        if res.aborted:
+            raise RuntimeError('injection trial %d aborted: %s'
+                               % (b, res.reason))
+        errors.append(res.error)
+    return ilc.model_gradient(
+        trials.plan.setup, orders, None, not trials.fine,
+        injection_run=lambda _, b: tr.injection_error(
+            base.error, errors[b], alpha[:, b], jj))
+
+
+def _text(theta):
+    return np.array2string(np.asarray(theta), precision=5)
+
+
+def _progress(res):
+    """Return the one line of text a trial reports."""
+    fine = '' if res.rms_fine is None else ', e(t) %.4e' % res.rms_fine
+    state = ('ABORTED (%s)' % res.reason if res.aborted else
+             'repeat (missed %d)' % res.missed if res.repeat else
+             'missed %d' % res.missed)
+    return ('trial %d [%s]: theta %s, RMS e[k] %.4e%s, %s, switch %s, '
+            '%.1f s' % (res.index, res.kind, _text(res.theta),
+                        res.rms_on_sample, fine, state, res.switch_sample,
+                        res.seconds))
+
+
+def write_outputs(out_dir, result, setup, orders=ffm.DEFAULT_ORDERS):
+    """Write theta_<method>.yaml, <method>_convergence.png and JSON."""
+    from ff_snap_ros.apps import tuner
+    os.makedirs(out_dir, exist_ok=True)
+    name = result['method']
+    paths = dict(params=os.path.join(out_dir, 'theta_%s.yaml' % name),
+                 png=os.path.join(out_dir, '%s_convergence.png' % name),
+                 json=os.path.join(out_dir, 'tuner_%s.json' % name))
+    tuner.write_theta_yaml(paths['params'], result['theta'], setup.joints,
+                           orders, name)
+    ilc_trials = [t for t in result['trials'] if t.kind == 'ilc'
+                  and not t.repeat and not t.aborted]
+    key = 'rms_fine' if result['error'] == 'fine' else 'rms_on_sample'
+    tuner.plot_convergence(paths['png'], {name: dict(
+        errors=[getattr(t, key) for t in ilc_trials],
+        lower_bound_rms=None)}, ylabel='RMS %s [rad]' % (
+            'e(t)' if key == 'rms_fine' else 'e[k]'))
+    nxt = result.get('theta_next')
+    records.save_json(paths['json'], dict(
+        method=name, gradient=result['gradient'], error=result['error'],
+        status=result['status'], radius=result['radius'],
+        theta=[float(v) for v in result['theta']],
+        theta_next=None if nxt is None else [float(v) for v in nxt],
+        trials=[t.record() for t in result['trials']]))
+    return paths
+
+
+# -- the simulated machine -------------------------------------------------
+
+#: rclcpp::QoS(1), the writer of ros2_control's topic-based hardware.
+PLUGIN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+
+class CommandRelay(Node):
+    """
+    ros2_control's place on the topic-based path, for a simulated machine.
+
+    Takes ``effort_command`` (what an effort controller gets) and writes
+    each command as ``JointStateTopicSystem``'s write() does: a JointState
+    on ``/robot_joint_commands`` with the joints' names, one effort each
+    and the stamp ``now()``.
+    """
+
+    def __init__(self, context, joints, topic='/robot_joint_commands'):
+        super().__init__('ff_snap_ros_command_relay', context=context)
+        self.joints = list(joints)
+        self.pub = self.create_publisher(JointState, topic, PLUGIN_QOS)
+        self.create_subscription(Float64MultiArray, 'effort_command',
+                                 self._on_command, INPUT_QOS)
+
+    def _on_command(self, msg):
+        out = JointState()
+        out.header.stamp = self.get_clock().now().to_msg()
+        out.name = self.joints
+        out.effort = [float(v) for v in msg.data]
+        self.pub.publish(out)
+
+
+def simulated_loop(setup, differentiator, out_dir, domain_id=None,
+                   command_interface='forward_command', theta=None):
+    """
+    Return a Bringup of the real-time loop around the plant simulator.
+
+    The loop as on a machine: trajectory_node holds the start until a goal
+    comes, the logger records one continuous run, the nodes under
+    ``SCHED_FIFO`` (:data:`ff_snap_ros.bringup.PRIORITIES`), as processes.
+    ``command_interface='topic_based'``: the plant reads
+    ``/robot_joint_commands`` (a :class:`CommandRelay` must run) and every
+    command acts on its arrival.
+    """
+    rest = dataclasses.replace(setup, move=dict(setup.move, moves=(0.0,)))
+    actuation = 'synchronous'
+    if command_interface == 'topic_based':
+        actuation = 'on_arrival'
+    cfgs = bringup.node_configs(rest, differentiator, theta=theta,
+                                output_dir=os.path.join(out_dir, 'loop'),
+                                run_name='tuning', realtime=True,
+                                thread_priority=bringup.PRIORITIES,
+                                actuation=actuation)
+    for cfg in cfgs:
+        if cfg.exe == 'logger_node':
+            cfg.params['samples'] = 0
+        if cfg.exe == 'plant_simulator_node':
+            cfg.params['command_interface'] = command_interface
+    return bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
+                           workdir=os.path.join(out_dir, 'processes'))
+
+
+def run(args, setup, say=print):
+    """Console entry of ``tuner --realtime``: every differentiator asked."""
+    out = os.path.abspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    safety = trl.Safety(**{f.name: getattr(args, f.name)
+                           for f in dataclasses.fields(trl.Safety)
+                           if getattr(args, f.name, None) is not None})
+    status = 0
+    for diff in args.differentiators:
+        say('== %s on a live loop: %d trials, %s gradient'
+            % (diff, args.trials, args.gradient))
+        result = _run_one(args, setup, diff, safety, out, say)
+        paths = write_outputs(out, result, setup)
+        say('%s: %s; theta %s (%s error); wrote %s'
+            % (diff, result['status'], _text(result['theta']),
+               result['error'], ', '.join(sorted(paths.values()))))
+        if result['status'] not in ('done', 'dry-run'):
+            status = 1
+    return status
+
+
+def _run_one(args, setup, diff, safety, out, say):
+    """Tune one differentiator, on the attached or a simulated loop."""
+    loop = None
+    if not args.attach:
+        loop = simulated_loop(setup, diff, os.path.join(out, diff),
+                              args.domain_id, args.command_interface)
+        loop.start()
+    try:
+        if loop is not None:
+            ctx, executor = loop.context, loop.executor
+        else:
+            ctx = rclpy.Context()
+            kw = {} if args.domain_id is None else dict(
+                domain_id=args.domain_id)
+            rclpy.init(context=ctx, **kw)
+            executor = make_executor('single', ctx)
+        return _tune_on(args, setup, diff, safety, ctx, executor, loop, say)
+    finally:
+        if loop is not None:
+            loop.stop()
+        else:
+            executor.shutdown()
+            rclpy.try_shutdown(context=ctx)
+
+
+def _tune_on(args, setup, diff, safety, ctx, executor, loop, say):
+    """Create the tuner's node (and relay) on ``executor`` and tune."""
+    live = trl.LiveLoop(ctx, setup.joints, setup.ts, setup.substeps)
+    executor.add_node(live)
+    nodes = [live]
+    if loop is not None and args.command_interface == 'topic_based':
+        nodes.append(CommandRelay(ctx, setup.joints))
+        executor.add_node(nodes[-1])
+    try:
+        if loop is not None:
+            loop.wait_for_graph(60)
+        fine = {'fine': True, 'on-sample': False}.get(args.error)
+        if fine is None:
+            fine = not args.on_sample and live.fine_available()
+        plan = tr.plan_trial(setup)
+        trials = trl.Trials(live, executor, plan, safety, fine=fine)
+        theta0 = None if args.theta0 == 'current' else \
+            np.zeros(setup.n_joints * len(ffm.DEFAULT_ORDERS))
+        return learn_live(trials, setup, diff, args.trials, args.gradient,
+                          args.we, args.w_theta, args.w_delta,
+                          theta0=theta0, dry_run=args.dry_run,
+                          injection_fraction=args.injection_fraction,
+                          say=say)
+    finally:
+        for node in nodes:
+            executor.remove_node(node)
+            node.destroy_node()
+
+
+def default_setup(args):
+    """Return the setup of a real-time tuning: D of one period, compensated."""
+    from ff_snap_ros.apps import tuner
+    delay = experiment.realtime_delay()
+    if args.command_interface == 'topic_based':
+        delay = 0.0             # commands act on their arrival
+    return dataclasses.replace(tuner._setup(args, args.seed),
+                               actuation_delay=delay)
