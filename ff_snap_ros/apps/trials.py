@@ -327,10 +327,14 @@ class Trials:
             return tr.settled(y, np.array(r), np.array(rv), live.ts,
                               s.settle_error, s.settle_velocity)
         if not self.spin_until(ok, s.settle_timeout):
-            raise TimeoutError('the loop did not settle within %.0f s '
-                               '(RMS e bound %.3g, velocity bound %.3g)'
-                               % (s.settle_timeout, s.settle_error,
-                                  s.settle_velocity))
+            y = live.latest(live.y, n)
+            r = live.latest(live.r, n)
+            raise TimeoutError(
+                'the loop did not settle within %.0f s (RMS e bound %.3g, '
+                'velocity bound %.3g; last y %s, r %s)'
+                % (s.settle_timeout, s.settle_error, s.settle_velocity,
+                   None if y is None else y[-1], None if r is None
+                   else r[-1]))
 
     def snapshot(self, timeout=3.0):
         """Return the /diagnostics values once every node has reported anew."""
@@ -374,11 +378,13 @@ class Trials:
 
         def done():
             k = checked[0]
-            while k in live.y and k <= last:
-                r = live.r.get(k)
-                if r is not None and np.abs(r - live.y[k]).max() > bound:
+            newest = min(max(live.y, default=first - 1), last)
+            while k <= newest:          # a sample that never came: skipped
+                r, y = live.r.get(k), live.y.get(k)
+                if r is not None and y is not None and \
+                        np.abs(r - y).max() > bound:
                     why.append('|e[%d]| = %.3g > %.3g' % (
-                        k, np.abs(r - live.y[k]).max(), bound))
+                        k, np.abs(r - y).max(), bound))
                     return True
                 k += 1
             checked[0] = k

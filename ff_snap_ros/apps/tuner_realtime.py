@@ -29,6 +29,9 @@ hardware path.  docs/tuning.md says how to tune a machine.
 
 import dataclasses
 import os
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import rclpy
@@ -242,7 +245,7 @@ class CommandRelay(Node):
     and the stamp ``now()``.
     """
 
-    def __init__(self, context, joints, topic='/robot_joint_commands'):
+    def __init__(self, joints, context=None, topic='/robot_joint_commands'):
         super().__init__('ff_snap_ros_command_relay', context=context)
         self.joints = list(joints)
         self.pub = self.create_publisher(JointState, topic, PLUGIN_QOS)
@@ -255,6 +258,40 @@ class CommandRelay(Node):
         out.name = self.joints
         out.effort = [float(v) for v in msg.data]
         self.pub.publish(out)
+
+
+#: The relay's SCHED_FIFO priority: just above feedback_node, whose
+#: commands it carries (bringup.PRIORITIES).
+RELAY_PRIORITY = 71
+
+
+def start_relay(joints, domain_id=None, workdir='.'):
+    """Start a :class:`CommandRelay` process; return its Popen."""
+    env = dict(os.environ)
+    if domain_id is not None:
+        env['ROS_DOMAIN_ID'] = str(int(domain_id))
+    os.makedirs(workdir, exist_ok=True)
+    log = open(os.path.join(workdir, 'command_relay.log'), 'ab')
+    return subprocess.Popen(
+        [sys.executable, '-m', 'ff_snap_ros.apps.tuner_realtime', 'relay']
+        + list(joints), env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def stop_relay(proc):
+    """Stop a relay process (SIGINT, then SIGKILL after 10 s)."""
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _relay_main(joints):
+    """Run a CommandRelay under SCHED_FIFO until SIGINT."""
+    from ff_snap_ros.nodes import common, scheduling
+    scheduling.apply(RELAY_PRIORITY, False)
+    return common.run(lambda: CommandRelay(joints))
 
 
 def simulated_loop(setup, differentiator, out_dir, domain_id=None,
@@ -310,11 +347,14 @@ def run(args, setup, say=print):
 
 def _run_one(args, setup, diff, safety, out, say):
     """Tune one differentiator, on the attached or a simulated loop."""
-    loop = None
+    loop = relay = None
     if not args.attach:
         loop = simulated_loop(setup, diff, os.path.join(out, diff),
                               args.domain_id, args.command_interface)
         loop.start()
+        if args.command_interface == 'topic_based':
+            relay = start_relay(setup.joints, args.domain_id,
+                                loop.workdir)
     try:
         if loop is not None:
             ctx, executor = loop.context, loop.executor
@@ -326,6 +366,8 @@ def _run_one(args, setup, diff, safety, out, say):
             executor = make_executor('single', ctx)
         return _tune_on(args, setup, diff, safety, ctx, executor, loop, say)
     finally:
+        if relay is not None:
+            stop_relay(relay)
         if loop is not None:
             loop.stop()
         else:
@@ -337,10 +379,6 @@ def _tune_on(args, setup, diff, safety, ctx, executor, loop, say):
     """Create the tuner's node (and relay) on ``executor`` and tune."""
     live = trl.LiveLoop(ctx, setup.joints, setup.ts, setup.substeps)
     executor.add_node(live)
-    nodes = [live]
-    if loop is not None and args.command_interface == 'topic_based':
-        nodes.append(CommandRelay(ctx, setup.joints))
-        executor.add_node(nodes[-1])
     try:
         if loop is not None:
             loop.wait_for_graph(60)
@@ -357,9 +395,8 @@ def _tune_on(args, setup, diff, safety, ctx, executor, loop, say):
                           injection_fraction=args.injection_fraction,
                           say=say)
     finally:
-        for node in nodes:
-            executor.remove_node(node)
-            node.destroy_node()
+        executor.remove_node(live)
+        live.destroy_node()
 
 
 def default_setup(args):
@@ -370,3 +407,10 @@ def default_setup(args):
         delay = 0.0             # commands act on their arrival
     return dataclasses.replace(tuner._setup(args, args.seed),
                                actuation_delay=delay)
+
+
+if __name__ == '__main__':
+    if sys.argv[1:2] != ['relay']:
+        raise SystemExit('usage: python -m ff_snap_ros.apps.tuner_realtime '
+                         'relay JOINT...')
+    raise SystemExit(_relay_main(sys.argv[2:]))
