@@ -7,7 +7,7 @@ PYTEST_ARGS ?=
 DEMO_ARGS ?=
 
 .PHONY: setup demo demo-processes test bench bench-cost bench-realtime bench-twohosts \
-	evidence flex tune lock clean
+	evidence flex tune tune-realtime lock clean
 
 setup:
 	bash tools/bootstrap.sh
@@ -27,6 +27,12 @@ test: setup
 TUNE_ARGS ?=
 tune: setup
 	$(ENV) tools/ros2run ff_snap_ros tuner --out out/tuner $(TUNE_ARGS)
+
+# Learn theta by ILC trials on a live real-time loop, as on a machine: goals,
+# no reset (docs/tuning.md); the real-time plant simulator stands in for the
+# robot unless TUNE_ARGS has --attach.  TUNE_ARGS for options.
+tune-realtime: setup
+	$(ENV) tools/ros2run ff_snap_ros tuner --realtime --out out/tuner-realtime $(TUNE_ARGS)
 
 # The speed benchmarks (docs/benchmarks.md), each recorded in its
 # bench/results/<benchmark>.json with machine, date, commit and command.

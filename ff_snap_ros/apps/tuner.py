@@ -46,7 +46,7 @@ def offline_trials(setup, learner, theta0, trials, differentiator,
                    orders=ffm.DEFAULT_ORDERS, on_sample=False,
                    reference=None):
     """
-    Run ILC trials on the offline loop (``reference``: another than the setup's).
+    Run ILC trials on the offline loop (``reference``: not the setup's).
 
     Returns
     -------

@@ -342,6 +342,8 @@ def run(args, setup, say=print):
                result['error'], ', '.join(sorted(paths.values()))))
         if result['status'] not in ('done', 'dry-run'):
             status = 1
+        if result['status'] == 'interrupted':
+            break               # Ctrl-C ends the whole tuning
     return status
 
 
@@ -355,33 +357,40 @@ def _run_one(args, setup, diff, safety, out, say):
         if args.command_interface == 'topic_based':
             relay = start_relay(setup.joints, args.domain_id,
                                 loop.workdir)
+    ctx = executor = None
     try:
         if loop is not None:
-            ctx, executor = loop.context, loop.executor
-        else:
-            ctx = rclpy.Context()
-            kw = {} if args.domain_id is None else dict(
-                domain_id=args.domain_id)
-            rclpy.init(context=ctx, **kw)
-            executor = make_executor('single', ctx)
-        return _tune_on(args, setup, diff, safety, ctx, executor, loop, say)
+            loop.wait_for_graph(60)
+        # The tuner's own context and executor, as when it attaches to a
+        # machine's loop (the bringup's are not spun during the trials).
+        ctx = rclpy.Context()
+        kw = {} if args.domain_id is None else dict(domain_id=args.domain_id)
+        rclpy.init(context=ctx, **kw)
+        executor = make_executor('single', ctx)
+        # Ctrl-C as KeyboardInterrupt in the trials (rclpy's own handler
+        # would shut the contexts down under them).
+        previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+        try:
+            return _tune_on(args, setup, diff, safety, ctx, executor, say)
+        finally:
+            signal.signal(signal.SIGINT, previous)
     finally:
+        if executor is not None:
+            executor.shutdown()
+        if ctx is not None:
+            rclpy.try_shutdown(context=ctx)
         if relay is not None:
             stop_relay(relay)
         if loop is not None:
             loop.stop()
-        else:
-            executor.shutdown()
-            rclpy.try_shutdown(context=ctx)
 
 
-def _tune_on(args, setup, diff, safety, ctx, executor, loop, say):
-    """Create the tuner's node (and relay) on ``executor`` and tune."""
+def _tune_on(args, setup, diff, safety, ctx, executor, say):
+    """Create the tuner's node on ``executor`` and tune."""
     live = trl.LiveLoop(ctx, setup.joints, setup.ts, setup.substeps)
     executor.add_node(live)
     try:
-        if loop is not None:
-            loop.wait_for_graph(60)
+        _wait_for_loop(live, executor)
         fine = {'fine': True, 'on-sample': False}.get(args.error)
         if fine is None:
             fine = not args.on_sample and live.fine_available()
@@ -397,6 +406,19 @@ def _tune_on(args, setup, diff, safety, ctx, executor, loop, say):
     finally:
         executor.remove_node(live)
         live.destroy_node()
+
+
+def _wait_for_loop(live, executor, timeout=60.0):
+    """Wait until the loop's measurement, reference and theta are there."""
+    from ff_snap_ros.nodes.common import spin_until
+    if not spin_until(executor, lambda: live.y and live.r and
+                      live.params.services_are_ready(), timeout):
+        raise TimeoutError('no loop: joint_states %d, reference %d samples, '
+                           'feedforward_node parameters %s'
+                           % (len(live.y), len(live.r),
+                              live.params.services_are_ready()))
+    # Every node's first /diagnostics report (they come once a second).
+    spin_until(executor, lambda: False, 1.5)
 
 
 def default_setup(args):

@@ -284,7 +284,7 @@ def injection_sizes(gradient, theta_reference, joints, bases, fraction):
 
 def injection_error(e_base, e_injected, alpha, joints):
     """
-    The injection trial's error per unit theta, from two trials on the move.
+    Return the injection trial's error per unit theta, from two trials.
 
     ``(e_injected - e_base) / alpha_j`` per joint: what
     :func:`ff_snap_ros.core.ilc.model_gradient` expects of its
