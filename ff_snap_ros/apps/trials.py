@@ -362,9 +362,14 @@ class Trials:
         first = res.switch_sample - self.plan.pre
         last = first + self.plan.samples - 1
         res.reason = self._watch(first, last, before)
-        if not res.reason:
+        if res.reason.startswith('no measurement'):
+            # The tuner lost the stream, not the loop its samples: a
+            # trial to repeat, never to learn from.
+            res.repeat = True
+            res.missed = self.plan.samples
+        elif not res.reason:
             self._measure(res, first, before)
-        if res.reason:
+        if res.reason and not res.repeat:
             res.aborted = True
             self.abort()
         res.seconds = time.monotonic() - t0

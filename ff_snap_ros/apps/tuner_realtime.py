@@ -67,17 +67,23 @@ def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
     setup : ff_snap_ros.core.experiment.Setup
         The nominal model, controller and timing (its plant is not used).
     differentiator : str
+        The basis functions' differentiator (feedforward_node's).
     n_trials : int
         ILC trials (after the injection trials of a data-driven gradient).
     gradient : {'model', 'data'}
+        The nominal model's gradient, or one measured by injection trials.
     we, w_theta, w_delta : float
         Weights (:mod:`ff_snap_ros.core.ilc`).
     theta0 : array_like, optional
         The first theta (default: feedforward_node's own).
     injection_fraction : float
         Size of an injection (:func:`ff_snap_ros.core.trials.injection_sizes`).
+    orders : sequence of int
+        Basis derivative orders.
     dry_run : bool
         Run the measuring trials, print the next theta, set nothing new.
+    say : callable
+        Called with each progress line.
 
     Returns
     -------

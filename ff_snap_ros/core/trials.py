@@ -143,6 +143,7 @@ def window(rows, first, length, shape):
     rows : dict
         Sample index -> array of ``shape``.
     first, length : int
+        First sample index and number of samples of the window.
     shape : tuple
         Shape of one row.
 
@@ -209,6 +210,7 @@ def settled(y, r, r_velocity, ts, error_bound, velocity_bound):
     y, r, r_velocity : ndarray, shape (n, J)
         The latest n samples (n >= 2) of y[k], r[k] and r'[k].
     ts : float
+        Control period [s].
     error_bound : float
         Bound on the RMS of ``r - y`` over the samples, per joint (an RMS,
         so that measurement noise below it passes).
