@@ -13,7 +13,7 @@
 # limitations under the License.
 
 """
-Many stops in a row: is every stop bounded, and its exit code truthful?
+Many stops in a row: every stop bounded, its exit code truthful.
 
 Each round starts plant_simulator_node (real time) and feedback_node as
 processes on one domain, lets them exchange measurements and commands
@@ -79,14 +79,14 @@ def main(argv=None):
     hung = collections.Counter()
     worst = collections.defaultdict(float)
     for _ in range(args.count):
-        for name, (code, took, h) in one_round(args.domain_id,
-                                                args.run).items():
+        stops = one_round(args.domain_id, args.run)
+        for name, (code, took, h) in stops.items():
             codes[(name, code)] += 1
             hung[name] += int(h)
             worst[name] = max(worst[name], took)
     res = {'machine': machine(), 'count': args.count,
-           'exit_codes': {'%s=%s' % k: v for k, v in sorted(codes.items(),
-                                                          key=str)},
+           'exit_codes': {'%s=%s' % k: v
+                          for k, v in sorted(codes.items(), key=str)},
            'hung': dict(hung), 'slowest_stop_s': dict(worst)}
     report(args.json, res, lambda r: print(
         '%s\n%d rounds: exit codes %s; stops that hung and were ended: %s; '
