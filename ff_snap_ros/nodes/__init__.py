@@ -19,8 +19,9 @@ Importing this package (every node's process does, before numpy is
 loaded) keeps OpenBLAS to one thread unless ``OPENBLAS_NUM_THREADS`` is
 set: the loop's numerics are tiny matrices, for which BLAS worker threads
 only cost.  On a loaded 2-core machine a 6x6 ``expm`` (PTC's zero
-dynamics over a fraction of a sample) took 1.7 ms with OpenBLAS's own
-threads and 34 us with one (``bench/bench_blas_threads.py``).
+dynamics over a fraction of a sample) took 1.7-6.3 ms with OpenBLAS's own
+threads and 34-80 us with one (``bench/bench_blas_threads.py``,
+``bench/results/blas-threads.json``).
 """
 
 import os
