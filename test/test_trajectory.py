@@ -16,6 +16,7 @@
 
 import json
 import math
+import re
 import os
 
 import numpy as np
@@ -23,6 +24,7 @@ import pytest
 from snap_lp import min_time
 
 from ff_snap_ros.core import trajectory as tr
+from ff_snap_ros.core.errors import ConfigurationError
 
 # v, a, j, d chosen so that each bound becomes active at its own distance.
 BOUNDS = (0.5, 20.0, 2000.0, 4e5)
@@ -228,6 +230,28 @@ def test_bad_bounds(name, value):
     kwargs[name] = value
     with pytest.raises(ValueError, match='^%s must' % name):
         tr.plan(0.1, **kwargs)
+
+
+@pytest.mark.parametrize('name', ['distance', 'v', 'a', 'j', 'd', 'ts'])
+@pytest.mark.parametrize('value', [1e-300, 5e-324, 1e300])
+def test_magnitudes_beyond_the_domain_are_refused(name, value):
+    """
+    The paper's move with d = 1e-300 divided by zero; now it is refused.
+
+    Every input's magnitude must lie in DOMAIN (products of two inputs
+    stay in the float range); the error names the input, and ``stop``
+    refuses such bounds too.
+    """
+    kwargs = dict(zip('vajd', (0.5, 20.0, 2000.0, 4e5)), distance=0.05,
+                  ts=TS, quantize=True)
+    kwargs[name if name in kwargs else name[0]] = value
+    with pytest.raises(ConfigurationError,
+                       match=re.escape('no plan for %s = %r: ' % (name, value))):
+        tr.plan(**kwargs)
+    if name in 'vajd':
+        with pytest.raises(ConfigurationError, match='no plan for %s' % name):
+            tr.stop((0.1, 0.0, 0.0), **{k: kwargs[k] for k in 'vajd'})
+    assert tr.plan(1e-100, 1e100, 1e-100, 1e100, 1e-100).distance == 1e-100
 
 
 def test_bad_distance():

@@ -196,6 +196,64 @@ def test_subprocess_with_remap_and_params_file(ros, executor, sub_env,
         assert stop_process(proc) == 0
 
 
+def test_a_tiny_snap_bound_is_refused_and_the_process_lives(
+        ros, executor, sub_env, tmp_path):
+    """
+    ``ros2 param set /trajectory_node d 1e-300``: refused, the node lives.
+
+    The paper's move with d = 1e-300 divided by zero in the planner, an
+    exception the parameter callback did not catch: the process died.
+    The planner now refuses it (a ConfigurationError naming d and the
+    reason), so the set is refused with that reason and d keeps its
+    value, over a real SetParameters call to a node process; the node
+    keeps publishing its reference and its /diagnostics.  A refused
+    parameter is answered to its caller (and logged): it is not counted
+    among the rejected inputs there (``rejected`` stays 0).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.srv import GetParameters, SetParameters
+    ctx, _ = ros
+    pfile = bringup.write_params_file(
+        tmp_path / 'traj.yaml', 'trajectory_node',
+        dict(PARAMS, moves=[0.05, -0.05], sync='timer'))
+    proc = subprocess.Popen([bringup.executable('trajectory_node'),
+                             '--ros-args', '--params-file', str(pfile)],
+                            env=sub_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        probe = Probe(ctx)
+        executor.add_node(probe)
+        refs = probe.listen(JointTrajectory, 'reference')
+        reports = probe.listen(DiagnosticArray, '/diagnostics', qos=10)
+        setter = probe.create_client(SetParameters,
+                                     '/trajectory_node/set_parameters')
+        getter = probe.create_client(GetParameters,
+                                     '/trajectory_node/get_parameters')
+        spin(executor, lambda: setter.service_is_ready() and len(refs) > 5,
+             timeout=30)
+        fut = setter.call_async(SetParameters.Request(parameters=[
+            Parameter('d', value=1e-300).to_parameter_msg()]))
+        spin(executor, fut.done, timeout=30)
+        res = fut.result().results[0]
+        assert not res.successful
+        assert 'no plan for d = 1e-300' in res.reason, res.reason
+        fut = getter.call_async(GetParameters.Request(names=['d']))
+        spin(executor, fut.done, timeout=30)
+        assert fut.result().values[0].double_value == 4e5
+        n, m = len(refs), len(reports)
+        spin(executor, lambda: len(refs) > n + 20 and any(
+            st.hardware_id == '/trajectory_node'
+            for arr in reports[m:] for st in arr.status), timeout=30)
+        assert proc.poll() is None
+        status = [st for arr in reports[m:] for st in arr.status
+                  if st.hardware_id == '/trajectory_node'][-1]
+        assert {kv.key: kv.value for kv in status.values}['rejected'] == '0'
+    finally:
+        assert stop_process(proc) == 0
+    assert 'parameter change rejected: no plan for d = 1e-300' in \
+        proc.stdout.read()
+
+
 def test_invalid_parameters_exit_nonzero(sub_env, tmp_path):
     bad = dict(PARAMS, v=0.0)
     pfile = bringup.write_params_file(tmp_path / 'bad.yaml',

@@ -99,6 +99,14 @@ vectorised over any array of times.  Before the start the profile is at
 rest at 0; after the end it holds ``p``.  At a switching instant it is
 right-continuous: the snap sampled exactly at a switch is the new
 segment's (see ``_nudged``).
+
+Domain
+------
+:func:`plan` and :func:`stop` take a distance (if not 0), bounds and
+``ts`` whose magnitudes lie in :data:`DOMAIN` (1e-100 .. 1e100), in any
+ratio; beyond, a :class:`~.errors.ConfigurationError` names the input
+(products of two of them, ``a d`` or ``v / d``, would leave the float
+range: ``d = 1e-300`` divided by zero).
 """
 
 from dataclasses import dataclass, field
@@ -112,7 +120,7 @@ from scipy.optimize import brentq
 from .checks import integer, number, per_joint
 from .errors import ConfigurationError
 
-__all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
+__all__ = ['DOMAIN', 'MultiJointReference', 'Profile', 'Sequence', 'plan',
            'plan_joints', 'plan_phase_synchronized', 'plan_sequence',
            'plan_synchronized', 'scaled', 'stop']
 
@@ -121,6 +129,39 @@ _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
 ORDER = 4  # derivatives returned: r, r', r'', r''', r''''
 _EPS = np.finfo(float).eps
 _TOL = 1e-12        # relative slack of the validity checks
+
+#: Magnitudes of the distance, the bounds and ts that are planned (module
+#: docstring, "Domain").
+DOMAIN = (1e-100, 1e100)
+
+
+def _in_domain(name, value):
+    """Return ``value`` if its magnitude lies in :data:`DOMAIN`, or raise."""
+    lo, hi = DOMAIN
+    if not lo <= abs(value) <= hi:
+        raise ConfigurationError(
+            'no plan for %s = %r: the planner takes magnitudes in [%g, %g] '
+            '(beyond, its products of two of them leave the float range)'
+            % (name, value, lo, hi))
+    return value
+
+
+def _distance(distance):
+    """Return a move's distance as a finite float, or raise."""
+    try:
+        p = float(distance)
+    except (TypeError, ValueError):
+        raise ConfigurationError('distance must be a number, got %r' % (distance,)) \
+            from None
+    if not math.isfinite(p):
+        raise ConfigurationError('distance must be finite, got %r' % (distance,))
+    return p
+
+
+def _bounds(v, a, j, d):
+    """Return the bounds as floats, each finite, > 0 and in :data:`DOMAIN`."""
+    return tuple(_in_domain(n, number(n, x, positive=True))
+                 for n, x in (('v', v), ('a', a), ('j', j), ('d', d)))
 
 
 def _nudged(t):
@@ -819,28 +860,21 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
 
     Raises
     ------
-    ValueError
+    ConfigurationError
         A bound is not finite and > 0, the distance is not finite, or
-        ``quantize`` without a valid ``ts``.
+        ``quantize`` without a valid ``ts``; or the distance (if not 0), a
+        bound or ``ts`` lies outside :data:`DOMAIN` (module docstring).
 
     """
-    try:
-        p = float(distance)
-    except (TypeError, ValueError):
-        raise ConfigurationError('distance must be a number, got %r' % (distance,)) \
-            from None
-    if not math.isfinite(p):
-        raise ConfigurationError('distance must be finite, got %r' % (distance,))
-    v, a, j, d = (number(n, x, positive=True) for n, x in
-                  (('v', v), ('a', a), ('j', j), ('d', d)))
+    p = _distance(distance)
+    bounds = v, a, j, d = _bounds(v, a, j, d)
     if ts is not None:
-        ts = number('ts', ts, positive=True)
+        ts = _in_domain('ts', number('ts', ts, positive=True))
     elif quantize:
         raise ConfigurationError('ts is required to quantize the segments')
-    bounds = (v, a, j, d)
     if p == 0.0:
         return _make(p, bounds, [], '15-segment', ts, (0.0,) * 4)
-    q = abs(p)
+    q = _in_domain('distance', abs(p))
     segs, phases = _greedy(q, v, a, j, d, ts, quantize)
     best = ('15-segment', segs, phases)
     length = sum(h for _, h in segs)
@@ -1198,6 +1232,7 @@ def stop(state, v, a, j, d):
         ``'stop'``.
 
     """
+    v, a, j, d = _bounds(v, a, j, d)
     v0, a0, j0 = np.asarray(state, dtype=float).tolist()
     segs = []
     if a0 != 0.0 or j0 != 0.0:
