@@ -56,14 +56,15 @@ def _step(h, s, state):
             j0 + h * s)
 
 
-def max_distance(T, v, a, j, d, n):
+def max_distance(T, v, a, j, d, n, time_limit=None):
     """
     Largest distance in time ``T`` over ``n`` snap intervals on ``T/2``.
 
     Sparse LP, every unknown in units of its bound: the snaps ``u_k`` (d)
     and the states ``(r, r', r'', r''')`` at grid points 1..n
     (``v T/2``, v, a, j).  Returns ``(distance, snaps, edges)`` of the
-    half, or ``(-inf, None, None)`` when HiGHS finds no solution.
+    half, or ``(-inf, None, None)`` when HiGHS finds no solution.  With
+    ``time_limit`` [s], HiGHS stops there and TimeoutError is raised.
     """
     tau = T / 2
     h = tau / n
@@ -122,8 +123,11 @@ def max_distance(T, v, a, j, d, n):
               + [(None, None), (-1.0, 1.0), (-1.0, 1.0), (-1.0, 1.0)] * n)
     c = np.zeros(nv)
     c[n + 4 * (n - 1)] = -1.0
+    options = {} if time_limit is None else {'time_limit': time_limit}
     res = linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq,
-                  bounds=bounds, method='highs')
+                  bounds=bounds, method='highs', options=options)
+    if res.status == 1 and time_limit is not None:
+        raise TimeoutError('HiGHS stopped at its limit of %g s' % time_limit)
     if res.status != 0:
         return -np.inf, None, None
     return (2 * v * tau * -res.fun, res.x[:n] * d,
@@ -171,7 +175,7 @@ def certify(snaps, edges, v, a, j, d):
 
 
 def min_time(p, v, a, j, d, t_ref, n=150, knee=1.0, rtol=1e-5,
-             bracket=(0.95, 1.01), max_n=800):
+             bracket=(0.95, 1.01), max_n=800, full=False, time_limit=None):
     """
     Shortest grid-feasible ``T`` for distance ``p`` (bisection).
 
@@ -179,7 +183,9 @@ def min_time(p, v, a, j, d, t_ref, n=150, knee=1.0, rtol=1e-5,
     part ``knee`` of the half that is not cruising (``knee = 1``: the
     whole half), at most ``max_n`` intervals (a coarser grid only makes
     the LP's ``T`` longer).  Returns ``(lam * T, T, lam)``
-    (:func:`certify`).
+    (:func:`certify`), and with ``full`` also the half's snaps and grid
+    edges (to integrate the certified profile again).  ``time_limit``:
+    per LP (:func:`max_distance`).
     """
     p = abs(p)
     step = knee * t_ref / (2 * n)
@@ -188,7 +194,7 @@ def min_time(p, v, a, j, d, t_ref, n=150, knee=1.0, rtol=1e-5,
         return int(min(max(n, np.ceil(T / 2 / step)), max_n))
 
     def feasible(T):
-        return max_distance(T, v, a, j, d, size(T))[0] >= p
+        return max_distance(T, v, a, j, d, size(T), time_limit)[0] >= p
 
     lo, hi = bracket[0] * t_ref, bracket[1] * t_ref
     for _ in range(40):
@@ -205,6 +211,16 @@ def min_time(p, v, a, j, d, t_ref, n=150, knee=1.0, rtol=1e-5,
             hi = mid
         else:
             lo = mid
-    _, snaps, edges = max_distance(hi, v, a, j, d, size(hi))
+    _, snaps, edges = max_distance(hi, v, a, j, d, size(hi), time_limit)
     lam = certify(snaps, edges, v, a, j, d)
+    if full:
+        return lam * hi, hi, lam, snaps, edges
     return lam * hi, hi, lam
+
+
+def half_distance(snaps, edges):
+    """Return ``(r, r'')`` at the end of the half, integrated exactly."""
+    state = (0.0, 0.0, 0.0, 0.0)
+    for s, h in zip(snaps, np.diff(edges)):
+        state = _step(h, s, state)
+    return state[0], state[2]

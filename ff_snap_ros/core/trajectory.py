@@ -52,9 +52,10 @@ Each candidate is checked (exact peaks of every derivative on every
 segment; end at rest at ``p``) and the shortest valid one is used.  The
 symmetric 15-segment profile of Lambrechts, Boerlage and Steinbuch (2005),
 greedy make4-style phases ``t1..t4`` (:func:`_phases`), is always a
-candidate too (``structure == '15-segment'``), so planning never fails;
-it wins ties (1e-12), e.g. the paper's move, and is then bit-identical to
-the previous planner's profile.
+candidate too (``structure == '15-segment'``), so planning in the domain
+(below) never fails; it wins ties (1e-12), e.g. the paper's move, and is
+then bit-identical to the previous planner's profile (but at extreme
+bound ratios: see Domain).
 
 What optimal means here: a 'free' solution that keeps the velocity bound
 is the optimum (for a fixed duration the largest distance is an LP; a
@@ -106,7 +107,15 @@ Domain
 ``ts`` whose magnitudes lie in :data:`DOMAIN` (1e-100 .. 1e100), in any
 ratio; beyond, a :class:`~.errors.ConfigurationError` names the input
 (products of two of them, ``a d`` or ``v / d``, would leave the float
-range: ``d = 1e-300`` divided by zero).
+range: ``d = 1e-300`` divided by zero).  Within it every plan keeps its
+bounds and ends at rest at the distance, or is refused (a quantised plan
+whose samples are so long that its snap level ``p / f`` is no normal
+float): ``bench/bench_planner_domain.py`` checks 1e5 random sets over
+1e-12 .. 1e12 and more over 1e-100 .. 1e100.  What extreme ratios need:
+each greedy phase is cleaned against the phases it is computed from, not
+the whole move; a root whose bracket spans hundreds of decades is first
+narrowed by its exponent (:func:`_root`); a long cruise starts at zero
+acceleration (:func:`_coefficient_rows`).
 """
 
 from dataclasses import dataclass, field
@@ -129,6 +138,7 @@ _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
 ORDER = 4  # derivatives returned: r, r', r'', r''', r''''
 _EPS = np.finfo(float).eps
 _TOL = 1e-12        # relative slack of the validity checks
+_TINY = np.finfo(float).tiny   # the smallest normal float
 
 #: Magnitudes of the distance, the bounds and ts that are planned (module
 #: docstring, "Domain").
@@ -327,10 +337,28 @@ def _mirror(half):
 
 
 def _coefficient_rows(segs, state=(0.0, 0.0, 0.0, 0.0)):
-    """Start state ``(r, r', r'', r''', snap)`` of each segment, and the end."""
+    """
+    Start state ``(r, r', r'', r''', snap)`` of each segment, and the end.
+
+    A segment of zero snap that starts at zero jerk holds its
+    acceleration: in these profiles either the peak (an acceleration
+    plateau) or zero (a cruise).  At a cruise, rounding leaves an
+    acceleration of an ulp or so of the peak, which the cruise
+    integrates into its velocity and position: a cruise 1e10 times
+    longer than the ramps (extreme bound ratios) exceeded the velocity
+    bound by 1e-5 relative.  So an acceleration below half the peak so
+    far is set to zero there, where it would move the velocity by more
+    than 16 ulp over the cruise; below that it is rounding like any other
+    and kept (and the profile keeps the bits it always had).
+    """
     rows = []
     x, v, a, jk = state
+    top = abs(a)
     for s, h in segs:
+        if (s == 0.0 and jk == 0.0 and abs(a) < top / 2
+                and abs(a) * h > 16 * _EPS * abs(v)):
+            a = 0.0                                   # a cruise
+        top = max(top, abs(a))
         rows.append((x, v, a, jk, s))
         x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
         v += h * (a + h * (jk / 2 + h * s / 6))
@@ -422,8 +450,8 @@ def _phases(p, v, a, j, d):
     """Greedy (make4-style) phase durations for a distance p >= 0."""
     if p == 0.0:
         return 0.0, 0.0, 0.0, 0.0
-    t1 = min((p / (8 * d)) ** 0.25, j / d, math.sqrt(a / d),
-             (v / (2 * d)) ** (1 / 3))
+    t1_p = (p / (8 * d)) ** 0.25
+    t1 = min(t1_p, j / d, math.sqrt(a / d), (v / (2 * d)) ** (1 / 3))
     # t2: jerk plateau, limited by a, v and the distance.
     t2_a = a / (d * t1) - t1
     t2_v = (-3 * t1 + math.sqrt(t1 * t1 + 4 * v / (d * t1))) / 2
@@ -432,10 +460,10 @@ def _phases(p, v, a, j, d):
         return 2 * d * t1 * (t1 + t2) * (2 * t1 + t2) ** 2 - p
 
     t2 = max(0.0, min(t2_a, t2_v))
-    if dist2(0.0) >= 0.0:
-        t2 = 0.0        # t1 was set by the distance
+    if t1 == t1_p or dist2(0.0) >= 0.0:
+        t2 = 0.0        # t1 was set by the distance (dist2(0) = 0 but rounding)
     elif t2 > 0.0 and dist2(t2) > 0.0:
-        t2 = brentq(dist2, 0.0, t2, xtol=1e-300, rtol=4 * np.finfo(float).eps)
+        t2 = _root(dist2, 0.0, t2)
     # t3: acceleration plateau, limited by v and the distance.
     acc = d * t1 * (t1 + t2)
     b = 2 * t1 + t2
@@ -445,10 +473,15 @@ def _phases(p, v, a, j, d):
     # t4: what distance remains, at the peak velocity.
     vel = acc * (b + t3)
     t4 = max(0.0, p / vel - (2 * b + t3))
-    # Clean rounding-level phases (relative to the whole motion).
-    total = 8 * t1 + 4 * t2 + 2 * t3 + t4
-    return tuple(0.0 if tk < 1e-12 * total else tk
-                 for tk in (t1, t2, t3, t4))
+    # Clean rounding-level phases: each relative to the phases it is
+    # computed from (t1 is always a whole phase, however short).
+    return (t1, _clean_phase(t2, t1), _clean_phase(t3, b),
+            _clean_phase(t4, 2 * b + t3))
+
+
+def _clean_phase(tk, scale):
+    """Zero a phase ``tk`` that is rounding-level against ``scale``."""
+    return 0.0 if tk < 1e-12 * scale else tk
 
 
 def _positive_lobe(apk, j, d):
@@ -464,10 +497,22 @@ def _split(sigma, a, j):
     return a, (sigma - a) / j
 
 
+def _moves(apk, d):
+    """
+    Whether a half of peak acceleration ``apk`` moves (its ramps are > 0).
+
+    A root finder on ``[0, top]`` also tries peaks near zero, where
+    ``apk * d`` underflows (tiny bounds) and the ramps ``sqrt(apk d) / d``
+    would divide by zero: below the smallest normal float the half is
+    taken as not moving, as it does not to any representable distance.
+    """
+    return apk * d >= _TINY
+
+
 def _free_half(sigma, a, j, d):
     """Half of a 'free' move: negative part ends on its ramp or plateau."""
     apk, hold = _split(sigma, a, j)
-    if apk <= 0.0:
+    if not _moves(apk, d):
         return []
     k = min(math.sqrt(2 * apk * d), j)
     return _positive_lobe(apk, j, d) + [
@@ -477,7 +522,7 @@ def _free_half(sigma, a, j, d):
 def _touch_half(sigma, rho, a, j, d):
     """Half of a 'touch' move: the tail takes back ``rho`` of the jerk."""
     apk, hold = _split(sigma, a, j)
-    if apk <= 0.0:
+    if not _moves(apk, d):
         return []
     c = 0.5 + rho - rho * rho / 2     # negative area = c k^2 / d (+ k h2)
     k = min(math.sqrt(apk * d / c), j)
@@ -487,8 +532,52 @@ def _touch_half(sigma, rho, a, j, d):
 
 
 def _root(f, lo, hi):
-    """Brent's method to full precision on a bracket with a sign change."""
+    """
+    Brent's method to full precision on a bracket with a sign change.
+
+    Where Brent's method falls back on bisection it halves the bracket:
+    on a bracket over hundreds of decades (extreme bound ratios: a root
+    near zero in ``[0, 1e90]``) that needs more than its 200 iterations.
+    Then the bracket is first brought within an octave by bisecting its
+    exponent (:func:`_octave`), and solved again.  (Only then: where
+    Brent's method converges, the root is the one it always gave.)
+    """
+    try:
+        return brentq(f, lo, hi, xtol=1e-300, rtol=4 * _EPS, maxiter=200)
+    except RuntimeError:
+        lo, hi = _octave(f, lo, hi)
     return brentq(f, lo, hi, xtol=1e-300, rtol=4 * _EPS, maxiter=200)
+
+
+def _octave(f, lo, hi):
+    """
+    Narrow a bracket ``0 <= lo < hi`` with a sign change by exponents.
+
+    Returns a bracket with the same sign change and ``hi <= 2 lo`` (or
+    ``lo = 0`` and ``hi`` below 1e-300): about a dozen evaluations of
+    ``f`` over the whole float range, where halving needs a thousand.
+    (At most 64 steps of each kind: a bracket beyond the float range,
+    ``hi = inf``, is returned unchanged for brentq to refuse.)
+    """
+    side = f(lo) > 0.0                 # the sign at lo (the root is not lo)
+    if lo == 0.0:
+        x = hi
+        for _ in range(64):
+            if not (x > 1e-300 and (f(x) > 0.0) != side):
+                break
+            hi, x = x, x * 2.0 ** -64
+        if (f(x) > 0.0) != side:
+            return 0.0, x
+        lo = x
+    for _ in range(64):
+        if not hi > 2.0 * lo:
+            break
+        mid = math.sqrt(lo) * math.sqrt(hi)
+        if (f(mid) > 0.0) == side:
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
 
 
 def _grow(f, start):
@@ -512,7 +601,7 @@ def _touch_end(sigma, rho, a, j, d):
         apk, hold = sigma, 0.0
     else:
         apk, hold = a, (sigma - a) / j
-    if apk <= 0.0:
+    if not _moves(apk, d):
         return 0.0, 0.0
     c = 0.5 + rho - rho * rho / 2
     k = min(math.sqrt(apk * d / c), j)
@@ -650,6 +739,18 @@ def _optimal_halves(p, v, a, j, d):
     return out
 
 
+def _samples(h, ts):
+    """
+    Duration ``h`` rounded up to whole samples of ``ts``: at least one if > 0.
+
+    A duration within 1e-9 samples above a whole number stays at it
+    (rounding of an exact multiple); one far shorter than a sample
+    (extreme bound ratios) is one sample, not none, which would drop it.
+    """
+    n = math.ceil(h / ts - 1e-9)
+    return (n if n > 0 or h <= 0.0 else 1) * ts
+
+
 def _quantized_half(half, p, ts):
     """
     Round a half's segments up to whole samples and re-solve the levels.
@@ -659,7 +760,7 @@ def _quantized_half(half, p, ts):
     Returns the new half, or None (the caller validates the bounds).
     """
     half = _clean(half)
-    durs = [math.ceil(h / ts - 1e-9) * ts for _, h in half]
+    durs = [_samples(h, ts) for _, h in half]
     unit = []
     for sign in (1.0, -1.0):
         segs = [(sign if s * sign > 0 else 0.0, h)
@@ -680,11 +781,17 @@ def _greedy(p, v, a, j, d, ts, quantize):
     """Plan the 15-segment profile: its segments and phases."""
     phases = _phases(p, v, a, j, d)
     if quantize:
-        phases = tuple(math.ceil(tk / ts - 1e-9) * ts for tk in phases)
+        phases = tuple(_samples(tk, ts) for tk in phases)
     f = _distance_per_snap(*phases)
     snap = p / f if f > 0 else 0.0
     if not quantize:
         snap = min(snap, d)  # rounding: never above the bound
+    elif p > 0.0 and not (math.isfinite(f) and snap >= _TINY):
+        # Samples far longer than the move: the level p / f is not a
+        # normal float (f overflows, or p / f underflows).
+        raise ConfigurationError(
+            'no plan for ts = %r: a move of %r in whole samples of it needs '
+            'a snap level of %r / %r, outside the float range' % (ts, p, p, f))
     segs = [(float(sg) * snap, phases[i])
             for sg, i in zip(_SIGNS, _PHASE_OF_SEGMENT)]
     return segs, phases
@@ -856,7 +963,8 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     Profile
         The shortest valid candidate (module docstring).  The 15-segment
         profile when no other is shorter by more than 1e-12 relative; it
-        is then the very profile of the previous planner, bit for bit.
+        is then the very profile of the previous planner, bit for bit (but
+        at extreme bound ratios, module docstring).
 
     Raises
     ------
