@@ -30,6 +30,11 @@ over the same decades.  Each plan must either
 * be refused with a :class:`~ff_snap_ros.core.errors.ConfigurationError`,
   whose message is recorded.
 
+Goals the same way (:func:`goal_run`): a goal from rest, then one that
+preempts it at a random instant, against random bounds; each is kept
+within every bound and at rest at its targets, or refused with
+``GoalRejected``.
+
 Anything else (another exception, a bound exceeded, a wrong end) is a
 failure: :class:`DomainFailure` with the exact case, to reproduce it.
 Where the independent LP of ``snap_lp`` can be solved, a plan must last
@@ -44,9 +49,11 @@ at most ``8 eps`` of that bound, and the rows accumulate it over the
 ``n`` pieces; the closed-form extremes add a few ``eps`` more.  So a
 bound may read high by ``ROUNDING * n * eps`` relative, ``ROUNDING = 32``
 (four times that estimate), plus the relative slack with which the
-planner accepts a candidate (``trajectory._TOL``, 1e-12).  The end
-position is held to the same allowance; the end derivatives also to the
-rounding the rows carry over long segments (:func:`carried_rounding`).
+planner accepts a candidate (``trajectory._TOL``, 1e-12) or a goal
+(``goals.SLACK``, 1e-9).  The end position is held to the same
+allowance; the end derivatives also to the rounding the rows carry over
+long segments (:func:`carried_rounding`), and goals to what the float
+time base adds (:func:`time_steps`).
 """
 
 import math
@@ -54,8 +61,9 @@ import time
 
 import numpy as np
 
+from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import trajectory as tr
-from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
 
 EPS = np.finfo(float).eps
 #: log10 range of the distance and of each bound.
@@ -229,6 +237,151 @@ def plan_case(p, bounds, ts=None):
                             '%s: %s' % (type(exc).__name__, exc)) from exc
     elapsed = time.perf_counter() - t0
     return 'planned', check_profile(prof, p, bounds, ts), elapsed
+
+
+# -- goals and preemption ------------------------------------------------------
+
+def random_goal_case(rng):
+    """
+    Return a goal case: bounds, a first goal from rest, a preempting one.
+
+    Bounds as :func:`random_case`; one to three joints; target magnitudes
+    log-uniform over the same decades (the second goal's mostly on the
+    first's scale); the switch anywhere in the first move, at one of its
+    switching instants, or after it; some joints hold (NaN), some goals
+    have an earliest arrival or a second point.
+    """
+    n = int(rng.integers(1, 4))
+    scale = 10.0 ** rng.uniform(*DECADES)
+    second = scale if rng.random() < 0.7 else 10.0 ** rng.uniform(*DECADES)
+    targets = second * rng.uniform(-1, 1, (1 + int(rng.random() < 0.2), n))
+    targets[rng.random(targets.shape) < 0.2] = np.nan
+    return dict(
+        bounds=tuple(float(b) for b in 10.0 ** rng.uniform(*DECADES, 4)),
+        first=scale * rng.uniform(-1, 1, (1, n)), targets=targets,
+        switch=('breakpoint' if rng.random() < 0.2 else
+                float(rng.uniform(0.0, 1.2))),
+        earliest=(rng.uniform(0.0, 2.0, len(targets))
+                  if rng.random() < 0.2 else np.zeros(len(targets))),
+        pick=float(rng.random()))
+
+
+def _hold(n):
+    """Return the reference at rest at 0 that goals start from."""
+    base = tr.MultiJointReference([tr.Sequence(0.0, [], [])
+                                   for _ in range(n)])
+    return gl.GoalReference(base)
+
+
+def _switch_instant(case, first):
+    """Return the case's switch instant in the first goal's motion [s]."""
+    if case['switch'] == 'breakpoint':
+        t = first.reference.breakpoints(0.0)
+        return float(t[int(case['pick'] * len(t))]) if len(t) else 0.0
+    return case['switch'] * first.end
+
+
+def goal_run(case):
+    """
+    Plan the case's two goals and check the second: an outcome.
+
+    ``('planned', method, seconds)``, or ``('rejected', reason,
+    seconds)`` for a GoalRejected (of either goal); anything else raises
+    DomainFailure.  The second goal keeps the last tenth before its
+    switch (``keep``), as a node keeps what it may still evaluate.
+    """
+    bounds = case['bounds']
+    t0 = time.perf_counter()
+    try:
+        first = gl.plan_goal(_hold(case['first'].shape[1]),
+                             gl.Goal(case['first'], [0.0]), 0.0, bounds)
+        t_s = _switch_instant(case, first)
+        plan = gl.plan_goal(first.reference,
+                            gl.Goal(case['targets'], case['earliest']),
+                            t_s, bounds, keep=0.9 * t_s)
+    except GoalRejected as exc:
+        return 'rejected', str(exc), time.perf_counter() - t0
+    except Exception as exc:          # noqa: B902 -- any other is the bug
+        raise DomainFailure('exception', _printable(case), '%s: %s' % (
+            type(exc).__name__, exc)) from exc
+    elapsed = time.perf_counter() - t0
+    check_goal(first.reference, plan, (0.9 * t_s, t_s), bounds,
+               _printable(case))
+    return 'planned', plan.method, elapsed
+
+
+def _printable(case):
+    """Return the case as plain lists (to paste into a regression test)."""
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in case.items()}
+
+
+def time_steps(rates, delta):
+    """
+    Return what reading a reference ``delta`` off in time can add.
+
+    Pieces start at absolute times, rounded to ``ulp(t)``, and a piece is
+    searched 4 ulp late (``trajectory._nudged``): where pieces meet, a
+    derivative may read its value up to ``delta = 8 ulp(t)`` away, off by
+    at most ``sum_m bound_(k+m) delta^m / m!`` (``rates`` are ``(v, a, j,
+    d)``; ``trajectory.check_time_base`` refuses a motion where ``delta``
+    is not well below the bounds' time scales).  Returns the allowance of
+    r, r', r'', r'''.
+    """
+    out = np.zeros(4)
+    for k in range(4):
+        for m in range(1, 5 - k):
+            out[k] += rates[k + m - 1] * delta ** m / math.factorial(m)
+    return out
+
+
+def check_goal(old, plan, span, bounds, case):
+    """
+    Check an accepted preempting goal against the old reference.
+
+    ``span`` is ``(keep, t_s)``: the same bits from ``keep`` to the switch
+    ``t_s``; r .. r''' continuous at ``t_s``; every bound kept from ``t_s``
+    on (exact extremes between the merged switching instants, from the
+    states there); at rest at the targets from the last arrival on.
+
+    Allowance: ``goals.SLACK`` plus rounding, and the time base
+    (:func:`time_steps`).
+    """
+    keep, t_s = span
+    new = plan.reference
+    scale = max(float(np.max(np.abs(plan.targets))),
+                float(np.max(np.abs(old.ends))))
+    t = new.breakpoints(t_s)
+    x = new.evaluate(t)
+    tol = _allowance(gl.SLACK, x.shape[1])
+    rates = np.array(bounds)
+    steps = time_steps(rates, 8 * np.spacing(max(
+        abs(t_s), float(np.max(np.abs(t))), plan.end)))
+    limits = np.array((scale,) + tuple(rates[:3])) * tol + steps
+    before = np.concatenate([np.linspace(keep, t_s, 5)[:-1],
+                             old.breakpoints(keep)])
+    before = before[before < t_s - 8 * np.spacing(t_s)]   # (4 ulp late)
+    if not np.array_equal(old.evaluate(before), new.evaluate(before)):
+        raise DomainFailure('before the switch', case, span)
+    jump = np.abs(x[:, 0, :4] - old.evaluate(np.array([t_s]))[:, 0, :4])
+    if not np.all(jump <= limits):
+        raise DomainFailure('continuity', case, (plan.method, jump / limits))
+    low, high, _ = interval_peaks(x[:, :-1, :], np.diff(t))
+    peaks = [max(-lo, hi, float(np.max(np.abs(x[:, -1, k + 1]))))
+             for k, (lo, hi) in enumerate(zip(low, high))]
+    peaks.append(float(np.max(np.abs(x[..., 4]))))
+    allowed = rates * (1 + tol) + np.append(steps[1:], 0.0)
+    for name, peak, bound, top in zip('vajd', peaks, bounds, allowed):
+        if not peak <= top:
+            raise DomainFailure('bound ' + name, case, '%s: peak %r, bound '
+                                '%r (%.3g relative over)' % (
+                                    plan.method, peak, bound,
+                                    peak / bound - 1))
+    rest = new.evaluate(np.array([plan.end, 2 * plan.end + 1.0]))
+    miss = np.abs(rest[:, :, 0] - plan.targets[-1][:, None])
+    if not (np.all(miss <= tol * scale)
+            and np.all(np.abs(rest[..., 1:4]) <= limits[1:])):
+        raise DomainFailure('end', case, (plan.method, rest))
 
 
 # -- the LP optimum ------------------------------------------------------------

@@ -16,8 +16,11 @@
 The planner's whole domain (test/planner_domain.py): a seeded subset.
 
 Distance and bounds log-uniform over 1e-12 .. 1e12 (every ratio), some
-plans quantised.  Each plan keeps every bound and ends at rest at the
-distance, or is refused with a clear ConfigurationError; nothing else.
+plans quantised; goals from rest and preempting ones against random
+bounds.  Each plan keeps every bound and ends at rest at the distance, or
+is refused with a clear ConfigurationError (GoalRejected for a goal);
+nothing else.  The full sweep of 1e5 cases of each is
+``bench/bench_planner_domain.py`` (bench/results/planner-domain.json).
 Then one regression test per bug the sweep found, with its exact case.
 """
 
@@ -28,8 +31,9 @@ import numpy as np
 import planner_domain as pd
 import pytest
 
+from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import trajectory as tr
-from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
 
 
 def test_random_plans_keep_every_bound_or_are_refused():
@@ -43,6 +47,16 @@ def test_random_plans_keep_every_bound_or_are_refused():
     # snap level leaves the float range (none in this sample).
     assert {'15-segment', 'free', 'touch'} <= set(seen), seen
     assert seen['refused'] <= 5, seen
+
+
+def test_random_goals_keep_every_bound_or_are_rejected():
+    rng = np.random.default_rng(2027)
+    seen = collections.Counter()
+    for _ in range(2000):
+        kind, what, _ = pd.goal_run(pd.random_goal_case(rng))
+        seen[what if kind == 'planned' else 'rejected'] += 1
+    assert {'rest', 'immediate', 'headroom', 'deferred', 'after',
+            'stop'} <= set(seen), seen
 
 
 def test_magnitudes_beyond_the_domain_are_refused_cleanly():
@@ -220,3 +234,56 @@ def test_bounds_beyond_the_float_range_do_not_hang():
                                           1.2582616111746996e-120)
     kind, why, _ = pd.plan_case(p, bounds)
     assert kind == 'refused' and 'no plan for v' in why
+
+
+def _goal(case):
+    return {k: (np.array(v, dtype=float) if isinstance(v, list) else v)
+            for k, v in case.items()}
+
+
+def test_a_goal_the_time_base_cannot_resolve_is_rejected():
+    """
+    a/j = 2.4e-15 s at t = 6e10 s (ulp 7.6e-6 s): pieces overlapped.
+
+    The 'after' move (not checked: always feasible) read 24 times the
+    velocity bound.  Such a motion is now refused where it is built
+    (trajectory.check_time_base), so the goal is rejected with the
+    reason.
+    """
+    case = _goal({'bounds': (1.4903278339270232e-12, 4.601745112147761e-08,
+                             19368435.922413226, 5938.407095626482),
+                  'first': [[0.08820226764273344, -0.02780731248812516,
+                             0.009329274165758919]],
+                  'targets': [[math.nan, math.nan, 0.09600024080980182]],
+                  'switch': 0.7007902252970549, 'earliest': [0.0],
+                  'pick': 0.5114708970341958})
+    kind, why, _ = pd.goal_run(case)
+    assert kind == 'rejected' and 'time base cannot resolve' in why, why
+    with pytest.raises(ConfigurationError, match='a/j = 1e-15 s'):
+        tr.check_time_base((1.0, 1.0, 1e15, 1.0), 1.0)
+    tr.check_time_base((1.0, 1.0, 1e15, 1.0), 1e-3)
+
+
+def test_a_later_point_the_time_base_cannot_place_is_a_rejection():
+    """
+    The second point's layer, built after the planning: not a crash.
+
+    Its ConfigurationError left plan_goal as such (a node catches
+    GoalRejected only); it is now a GoalRejected with the reason.
+    """
+    case = _goal({'bounds': (5181861.001463324, 4.345547275544836e-11,
+                             0.044617894708353575, 731294.8231052762),
+                  'first': [[1.3576025691977073e-05, -3.099949021164835e-06,
+                             -1.736605724793268e-05]],
+                  'targets': [[0.08527334781426796, 0.1455458770139654,
+                               0.07095018477480712],
+                              [math.nan, 0.11473103621858052, math.nan]],
+                  'switch': 0.35624654946339357, 'earliest': [0.0, 0.0],
+                  'pick': 0.0023061993011781468})
+    kind, why, _ = pd.goal_run(case)
+    assert kind == 'rejected' and 'points after the first' in why, why
+    with pytest.raises(GoalRejected):
+        first = gl.plan_goal(pd._hold(3), gl.Goal(case['first'], [0.0]),
+                             0.0, case['bounds'])
+        gl.plan_goal(first.reference, gl.Goal(case['targets'], [0.0, 0.0]),
+                     pd._switch_instant(case, first), case['bounds'])

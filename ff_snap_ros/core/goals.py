@@ -725,7 +725,11 @@ def plan_goal(reference, goal, t_s, bounds, limits=None, ts=None,
         arrival = arrival + profs[0].duration
         arrivals.append(arrival)
     if moves:
-        new = new.with_layer(_layer(moves, starts))
+        try:
+            new = new.with_layer(_layer(moves, starts))
+        except ValueError as exc:       # a move the time base cannot place
+            raise GoalRejected('no plan for the points after the first: %s'
+                               % exc) from None
     return GoalPlan(reference=new, switch=float(t_s), begin=float(begin),
                     arrivals=tuple(float(a) for a in arrivals),
                     targets=targets, method=method, candidates=tried)

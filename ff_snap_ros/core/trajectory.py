@@ -116,6 +116,14 @@ each greedy phase is cleaned against the phases it is computed from, not
 the whole move; a root whose bracket spans hundreds of decades is first
 narrowed by its exponent (:func:`_root`); a long cruise starts at zero
 acceleration (:func:`_coefficient_rows`).
+
+A :class:`Sequence` places its moves at absolute times, whose rounding
+``ulp(t)`` (and the 4-ulp search) limits how finely the bounds' time
+scales ``v/a``, ``a/j``, ``j/d`` are resolved: a derivative read where
+pieces meet may be off by about ``8 ulp(t) / tau`` of its bound, ``tau``
+the shortest scale (1e-9 at t = 2800 s with the paper's bounds).  A move
+whose end has ``tau`` below 64 ulp is refused (:func:`check_time_base`):
+its pieces would no longer be told apart.
 """
 
 from dataclasses import dataclass, field
@@ -129,7 +137,8 @@ from scipy.optimize import brentq
 from .checks import integer, number, per_joint
 from .errors import ConfigurationError
 
-__all__ = ['DOMAIN', 'MultiJointReference', 'Profile', 'Sequence', 'plan',
+__all__ = ['DOMAIN', 'MultiJointReference', 'Profile', 'Sequence',
+           'TIME_ULPS', 'check_time_base', 'plan',
            'plan_joints', 'plan_phase_synchronized', 'plan_sequence',
            'plan_synchronized', 'scaled', 'stop']
 
@@ -143,6 +152,9 @@ _TINY = np.finfo(float).tiny   # the smallest normal float
 #: Magnitudes of the distance, the bounds and ts that are planned (module
 #: docstring, "Domain").
 DOMAIN = (1e-100, 1e100)
+#: Least number of ulp of the time a move reaches in the bounds' shortest
+#: time scale (:func:`check_time_base`).
+TIME_ULPS = 64
 
 
 def _in_domain(name, value):
@@ -154,6 +166,30 @@ def _in_domain(name, value):
             '(beyond, its products of two of them leave the float range)'
             % (name, value, lo, hi))
     return value
+
+
+def check_time_base(bounds, t):
+    """
+    Check that float times up to ``t`` resolve the bounds' time scales.
+
+    A reference is evaluated at absolute times, which carry a rounding of
+    ``ulp(t)`` (and the piece search is 4 ulp late, :func:`_nudged`): a
+    derivative may read its value ``delta`` away, off by about ``delta``
+    times the next derivative's bound.  Relative to its own bound that is
+    ``delta / tau``, ``tau`` the shortest of ``v/a``, ``a/j`` and ``j/d``.
+    Where ``tau`` is below ``TIME_ULPS`` ulp of ``t`` the pieces of a
+    move are no longer told apart (with ``j/d`` below 1e-17 s at t = 0.1
+    s, or a move that ends after 1e20 s): the reference would break its
+    bounds many times over, so it is refused (ConfigurationError).
+    """
+    v, a, j, d = bounds
+    tau, name = min((v / a, 'v/a'), (a / j, 'a/j'), (j / d, 'j/d'))
+    ulp = np.spacing(abs(float(t)))
+    if TIME_ULPS * ulp > tau:
+        raise ConfigurationError(
+            'the bounds\' time scale %s = %.3g s is below %d ulp of the '
+            'time the motion reaches, t = %.3g s (%.3g s): the float time '
+            'base cannot resolve it' % (name, tau, TIME_ULPS, t, ulp))
 
 
 def _distance(distance):
@@ -1046,6 +1082,8 @@ class Sequence:
         self._motion_end = (float(self.move_starts[-1]
                                   + self.profiles[-1].duration)
                             if self.profiles else -math.inf)
+        for bounds in {p.bounds for p in self.profiles if p.distance != 0.0}:
+            check_time_base(bounds, self._motion_end)
         self._pieces = _pieces(self.start, list(zip(
             self.move_starts, self.offsets, self.profiles)))
 
