@@ -65,7 +65,7 @@ from ff_snap_ros.core import goals as gl
 from ff_snap_ros.core import trajectory as tr
 from ff_snap_ros.core.errors import ConfigurationError, GoalRejected
 
-EPS = np.finfo(float).eps
+EPS = float(np.finfo(float).eps)
 #: log10 range of the distance and of each bound.
 DECADES = (-12.0, 12.0)
 #: Multiple of ``n eps`` a computed peak may exceed its bound by.
@@ -140,22 +140,20 @@ def carried_rounding(c, h):
     ``h^3 / 6``: over a segment far longer than the ramps (a quantised
     acceleration plateau 2000 times its ramps, whose two snap levels are
     solved to rounding) the jerk's rounding grows into the acceleration
-    at the end.  Returns the absolute bounds on r, r', r'', r''';
+    at the end.  Returns the absolute bounds on r', r'', r''';
     :func:`check_profile` allows ``ROUNDING`` times them at the end of
-    the move for the derivatives (the position is held to ``tol``).
+    the move (the position is held to ``tol``).  (Segments beyond 1e150
+    s make them infinite: the check is then void.)
     """
-    ex = ev = ea = ej = 0.0
-    for (x0, v0, a0, j0, s), hh in zip(np.asarray(c).tolist(), h):
-        tx = abs(x0) + hh * (abs(v0) + hh * (abs(a0) / 2 + hh * (
-            abs(j0) / 6 + hh * abs(s) / 24)))
+    ev = ea = ej = 0.0
+    for (_, v0, a0, j0, s), hh in zip(np.asarray(c).tolist(), h):
         tv = abs(v0) + hh * (abs(a0) + hh * (abs(j0) / 2 + hh * abs(s) / 6))
         ta = abs(a0) + hh * (abs(j0) + hh * abs(s) / 2)
         tj = abs(j0) + hh * abs(s)
-        ex += hh * (ev + hh * (ea / 2 + hh * ej / 6)) + EPS * tx
         ev += hh * (ea + hh * ej / 2) + EPS * tv
         ea += hh * ej + EPS * ta
         ej += EPS * tj
-    return ex, ev, ea, ej
+    return ev, ea, ej
 
 
 def _allowance(slack, pieces):
@@ -197,7 +195,7 @@ def check_profile(prof, p, bounds, ts=None, slack=None):
     scales = (abs(p), v, a, j)
     want = (p, 0.0, 0.0, 0.0)
     drift = (0.0,) + tuple(ROUNDING * e for e in carried_rounding(
-        prof._coef, prof.durations)[1:])
+        prof._coef, prof.durations))
     for k in range(4):
         if not abs(end[k] - want[k]) <= tol * scales[k] + drift[k]:
             raise DomainFailure('end', case, '%s: derivative %d at the end '
