@@ -196,6 +196,75 @@ def test_unusable_folder_refused_at_start_and_at_run_time(ros, executor,
         node.destroy_node()      # even on a failure: no writer outlives it
 
 
+def test_a_new_output_dir_applies_at_once_and_stays_inside(
+        ros, executor, tmp_path):
+    """
+    output_dir set at run time: the next ~/save writes there, not before.
+
+    It applied only at the next ~/reset, so a ~/save right after it wrote
+    to the old folder.  Now the run so far is written where it was
+    recorded and a new run starts in the new folder at once.  Over rclpy's
+    SetParameters and Trigger services; a folder outside the one given at
+    start-up (by path, by '..' or through a link) is refused with the
+    reason, and nothing is made there.
+    """
+    from rcl_interfaces.srv import SetParameters
+    from std_srvs.srv import Trigger
+    ctx, _ = ros
+    root = tmp_path / 'root'
+    node = LoggerNode(context=ctx, parameter_overrides=[
+        Parameter('joints', value=JOINTS),
+        Parameter('output_dir', value=str(root)),
+        Parameter('run_name', value='run'), Parameter('plot', value=False)])
+    executor.add_node(node)
+    probe = setup_probe(ctx, executor)
+    setter = probe.create_client(SetParameters, '/logger_node/set_parameters')
+    saver = probe.create_client(Trigger, '/logger_node/save')
+    spin(executor, lambda: setter.service_is_ready()
+         and saver.service_is_ready()
+         and probe.matched('/output_fine', subscribers=1)
+         and probe.matched('/reference_fine', subscribers=1))
+
+    def call(client, request):
+        fut = client.call_async(request)
+        spin(executor, fut.done, 30)
+        return fut.result()
+
+    def set_dir(path):
+        return call(setter, SetParameters.Request(parameters=[
+            Parameter('output_dir', value=str(path)).to_parameter_msg()]
+        )).results[0]
+
+    for k in range(10):
+        publish_period(probe, k, *signal(k))
+    spin(executor, lambda: node.complete == 10)
+    assert set_dir(root / 'sub').successful
+    saved = call(saver, Trigger.Request())
+    assert saved.success and all(
+        path.startswith(str(root / 'sub') + os.sep)
+        for path in saved.message.split()), saved.message
+    # The run before the change: written in full where it was recorded.
+    spin(executor, lambda: (root / 'run.json').exists(), 30)
+    assert json.loads((root / 'run.json').read_text())['samples'] == 10
+    for k in range(10, 15):
+        publish_period(probe, k, *signal(k))
+    spin(executor, lambda: node.complete == 5)
+    (tmp_path / 'elsewhere').mkdir()
+    os.symlink(tmp_path / 'elsewhere', root / 'link')
+    for bad in (tmp_path / 'outside', root / 'sub' / '..' / '..' / 'up',
+                root / 'link' / 'x', '/'):
+        res = set_dir(bad)
+        assert not res.successful and 'must lie inside' in res.reason, bad
+        assert node.get_parameter('output_dir').value == str(root / 'sub')
+    assert not (tmp_path / 'outside').exists()
+    assert not (tmp_path / 'up').exists()
+    assert not (tmp_path / 'elsewhere' / 'x').exists()
+    saved = call(saver, Trigger.Request())
+    assert saved.success and str(root / 'sub' / 'run.json') in saved.message
+    assert json.loads((root / 'sub' / 'run.json').read_text())[
+        'samples'] == 5
+
+
 def test_a_run_never_overwrites_another(ros, executor, tmp_path):
     ctx, _ = ros
     params = [Parameter('joints', value=JOINTS),

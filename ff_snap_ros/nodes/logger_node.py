@@ -59,7 +59,12 @@ then ``<run_name>.npz`` if ``npz`` (converted from the bag, streaming),
 means the run is complete on disk.  ``~/save`` flushes the bag and writes
 the PNG and JSON of the run so far.  A run never overwrites another: if
 ``<run_name>`` exists, the run is ``<run_name>-1``, ``-2``, ...
-``run_name`` is a plain file name, confined to ``output_dir``.
+``run_name`` is a plain file name, confined to ``output_dir``.  A change
+of ``output_dir`` at run time takes effect at once, as a ``~/reset``
+there: the run so far is written where it was recorded, and the next run
+records in the new folder (so a ``~/save`` right after writes there),
+which must lie inside the ``output_dir`` given at start-up (resolved,
+links included): a parameter set cannot make the logger write elsewhere.
 
 A run's sample 0 is the first period for which both r(t) and y(t) arrived
 after start-up or ``~/reset``; e(t) uses only periods that have both.
@@ -101,7 +106,10 @@ from ff_snap_ros.nodes.parameters import Param, ParameterTable
 
 PARAMETERS = ParameterTable(
     TIMING, FINE,
-    Param('output_dir', 'ff_snap_ros_runs', 'Folder of the run files.',
+    Param('output_dir', 'ff_snap_ros_runs', 'Folder of the run files.  A '
+          'change at run time takes effect at once: the run so far is '
+          'written where it was recorded and a new run starts in the new '
+          'folder, which must lie inside the one given at start-up.',
           read_only=False),
     Param('run_name', 'run', 'Base name of the run files (a plain name: '
           'letters, digits, - _ .); a change names the run that starts at '
@@ -152,6 +160,17 @@ def check_run_name(name):
             'run_name must be a plain name (letters, digits, - _ .; no '
             'path), got %r' % (name,))
     return name
+
+
+def check_inside(root, path):
+    """Return ``path`` if it resolves inside the folder ``root``, else raise."""
+    real = os.path.realpath(path)
+    if os.path.commonpath([root, real]) != root:
+        raise ConfigurationError(
+            'output_dir must lie inside %r, the output_dir given at start-up '
+            '(a change at run time may not write elsewhere), got %r (%r)'
+            % (root, path, real))
+    return path
 
 
 def check_folder(path):
@@ -243,6 +262,9 @@ class LoggerNode(LoopNode):
             raise ConfigurationError('output_dir %r is not usable: %s'
                                      % (self.params['output_dir'], exc)) \
                 from None
+        # What a run-time output_dir must lie in (check_inside).
+        self._root = os.path.realpath(self.folder)
+        self.add_post_set_parameters_callback(self._after_set)
 
     @classmethod
     def endpoints(cls, params):
@@ -257,10 +279,18 @@ class LoggerNode(LoopNode):
                 if p.name == 'run_name':
                     check_run_name(p.value)
                 elif p.name == 'output_dir':
-                    check_folder(p.value)
+                    check_folder(check_inside(self._root, p.value))
             except ConfigurationError as exc:
                 return result(False, str(exc))
         return result(True)
+
+    def _after_set(self, params):
+        """Record in a new output_dir at once (module docstring)."""
+        for p in params:
+            if p.name == 'output_dir' and \
+                    os.path.abspath(p.value) != self.folder:
+                self.get_logger().info('output_dir is now %s: %s' % (
+                    os.path.abspath(p.value), self.on_reset()))
 
     # -- runs --------------------------------------------------------------
 
