@@ -90,12 +90,16 @@ def stop_process(proc, timeout=15.0, sig=subprocess.signal.SIGINT):
     return proc.wait()
 
 
-def plant_exit(params, sub_env, tmp_path):
-    """Start plant_simulator_node from a params file; return the process."""
+def node_exit(exe, params, sub_env, tmp_path):
+    """Run node ``exe`` from a params file to its end; return the process."""
     from ff_snap_ros import bringup
-    pfile = bringup.write_params_file(tmp_path / 'p.yaml',
-                                      'plant_simulator_node', params)
-    return subprocess.run([bringup.executable('plant_simulator_node'),
+    pfile = bringup.write_params_file(tmp_path / 'p.yaml', exe, params)
+    return subprocess.run([bringup.executable(exe),
                            '--ros-args', '--params-file', str(pfile)],
                           env=sub_env, capture_output=True, text=True,
                           timeout=60)
+
+
+def plant_exit(params, sub_env, tmp_path):
+    """Run plant_simulator_node from a params file; return the process."""
+    return node_exit('plant_simulator_node', params, sub_env, tmp_path)

@@ -25,7 +25,8 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
-from rosutil import deliver, Probe, set_params, spin, spin_for, stop_process
+from rosutil import (deliver, node_exit, Probe, set_params, spin, spin_for,
+                     stop_process)
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
@@ -211,35 +212,19 @@ def test_a_tiny_snap_bound_is_refused_and_the_process_lives(
     among the rejected inputs there (``rejected`` stays 0).
     """
     from diagnostic_msgs.msg import DiagnosticArray
-    from rcl_interfaces.srv import GetParameters, SetParameters
     ctx, _ = ros
-    pfile = bringup.write_params_file(
-        tmp_path / 'traj.yaml', 'trajectory_node',
-        dict(PARAMS, moves=[0.05, -0.05], sync='timer'))
-    proc = subprocess.Popen([bringup.executable('trajectory_node'),
-                             '--ros-args', '--params-file', str(pfile)],
-                            env=sub_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    proc = node_process(tmp_path, sub_env,
+                        dict(PARAMS, moves=[0.05, -0.05], sync='timer'))
     try:
         probe = Probe(ctx)
         executor.add_node(probe)
         refs = probe.listen(JointTrajectory, 'reference')
         reports = probe.listen(DiagnosticArray, '/diagnostics', qos=10)
-        setter = probe.create_client(SetParameters,
-                                     '/trajectory_node/set_parameters')
-        getter = probe.create_client(GetParameters,
-                                     '/trajectory_node/get_parameters')
-        spin(executor, lambda: setter.service_is_ready() and len(refs) > 5,
-             timeout=30)
-        fut = setter.call_async(SetParameters.Request(parameters=[
-            Parameter('d', value=1e-300).to_parameter_msg()]))
-        spin(executor, fut.done, timeout=30)
-        res = fut.result().results[0]
+        spin(executor, lambda: len(refs) > 5, timeout=30)
+        res = set_params_of(executor, probe, d=1e-300)
         assert not res.successful
         assert 'no plan for d = 1e-300' in res.reason, res.reason
-        fut = getter.call_async(GetParameters.Request(names=['d']))
-        spin(executor, fut.done, timeout=30)
-        assert fut.result().values[0].double_value == 4e5
+        assert params_of(executor, probe, 'd')[0].double_value == 4e5
         n, m = len(refs), len(reports)
         spin(executor, lambda: len(refs) > n + 20 and any(
             st.hardware_id == '/trajectory_node'
@@ -252,6 +237,99 @@ def test_a_tiny_snap_bound_is_refused_and_the_process_lives(
         assert stop_process(proc) == 0
     assert 'parameter change rejected: no plan for d = 1e-300' in \
         proc.stdout.read()
+
+
+def test_empty_moves_in_a_params_file_hold_until_a_goal(ros, executor,
+                                                        sub_env, tmp_path):
+    """
+    ``moves: []`` in a params file: no planned motion, said, goals move it.
+
+    rclpy 7.1 gives an empty YAML list as an unset parameter (it cannot
+    type it): the node silently ran the default moves, and its own
+    ``moves`` stayed unset, so every later plan parameter change was
+    refused with a TypeError.  Now an empty ``moves`` is a hold at
+    ``start`` (the parameter's description says so, and the node at
+    start-up), typed as an empty double array; an empty per-joint list
+    (``scale: []``) is its default for every joint.  A goal then moves the
+    reference, and a plan parameter can change.
+    """
+    from rcl_interfaces.msg import ParameterType
+    from trajectory_msgs.msg import JointTrajectoryPoint
+    ctx, _ = ros
+    proc = node_process(tmp_path, sub_env, dict(PARAMS, moves=[], scale=[]))
+    assert 'moves: []' in (tmp_path / 'traj.yaml').read_text()
+    try:
+        probe = Probe(ctx)
+        executor.add_node(probe)
+        got = probe.listen(JointTrajectory, 'reference')
+        probe.publisher(JointState, 'joint_states')
+        goal = probe.publisher(JointTrajectory, 'goal')
+        spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
+             and probe.matched('/goal', subscribers=1), timeout=30)
+        moves, scale = params_of(executor, probe, 'moves', 'scale')
+        assert moves.type == ParameterType.PARAMETER_DOUBLE_ARRAY
+        assert list(moves.double_array_value) == []
+        assert list(scale.double_array_value) == [1.0, 1.0]
+        drive(executor, probe, got, 0, 40)
+        x = np.stack([v for _, v in sorted(received_samples(got).items())])
+        np.testing.assert_array_equal(x[:, :, 0], [[0.1, 0.0]] * len(x))
+        assert not np.any(x[:, :, 1:])
+        msg = JointTrajectory(joint_names=['a', 'b'], points=[
+            JointTrajectoryPoint(positions=[0.12, 0.0])])
+        msg.header.frame_id = '0123456789abcdef0123456789abcdef'
+        goal.publish(msg)
+        drive(executor, probe, got, 40, 60)
+        x = received_samples(got)
+        assert x[105][0, 0] > 0.1 and x[105][1, 0] == 0.0
+        res = set_params_of(executor, probe, v=0.4)
+        assert res.successful, res.reason
+    finally:
+        assert stop_process(proc) == 0
+    out = proc.stdout.read()
+    assert 'moves is empty: no planned motion, the reference holds' in out
+
+
+def node_process(tmp_path, sub_env, params):
+    """Start trajectory_node as a process from a params file (traj.yaml)."""
+    pfile = bringup.write_params_file(tmp_path / 'traj.yaml',
+                                      'trajectory_node', params)
+    return subprocess.Popen([bringup.executable('trajectory_node'),
+                             '--ros-args', '--params-file', str(pfile)],
+                            env=sub_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _call(executor, probe, srv, service, request):
+    client = probe.create_client(srv, '/trajectory_node/' + service)
+    spin(executor, client.service_is_ready, timeout=30)
+    fut = client.call_async(request)
+    spin(executor, fut.done, timeout=30)
+    return fut.result()
+
+
+def set_params_of(executor, probe, **values):
+    """Set trajectory_node's parameters over SetParameters: one result."""
+    from rcl_interfaces.srv import SetParameters
+    return _call(executor, probe, SetParameters, 'set_parameters',
+                 SetParameters.Request(parameters=[
+                     Parameter(k, value=v).to_parameter_msg()
+                     for k, v in values.items()])).results[0]
+
+
+def params_of(executor, probe, *names):
+    """Return trajectory_node's values of ``names`` over GetParameters."""
+    from rcl_interfaces.srv import GetParameters
+    return _call(executor, probe, GetParameters, 'get_parameters',
+                 GetParameters.Request(names=list(names))).values
+
+
+def test_an_empty_list_without_a_meaning_is_refused_at_start(sub_env,
+                                                             tmp_path):
+    """``joints: []`` ran as the default ['joint1']; now exit 2, why."""
+    proc = node_exit('trajectory_node', dict(joints=[]), sub_env, tmp_path)
+    assert 'joints: []' in (tmp_path / 'p.yaml').read_text()
+    assert proc.returncode == 2
+    assert 'joints is given no value: an empty list' in proc.stderr
 
 
 def test_invalid_parameters_exit_nonzero(sub_env, tmp_path):

@@ -72,6 +72,12 @@ class Param:
         True where a change at run time makes no sense.
     default_text : str
         How the docs show a computed default.
+    if_empty : str
+        What a list given empty (``[]``) in a params file means: None,
+        refused (the default); ``'default'``, the default (per-joint
+        lists: the default for every joint); ``'empty'``, an empty list,
+        whose meaning the description gives.  (ROS 2 cannot type an empty
+        YAML sequence: it arrives unset, never as an empty list.)
 
     """
 
@@ -84,9 +90,13 @@ class Param:
     high: float = None
     read_only: bool = True
     default_text: str = None
+    if_empty: str = None
 
     def __post_init__(self):
         """Infer the type from a literal default; check the row."""
+        if self.if_empty not in (None, 'default', 'empty'):
+            raise ConfigurationError('%s: if_empty must be None, default or '
+                                     'empty' % self.name)
         if self.kind is None:
             if callable(self.default):
                 raise ConfigurationError(
@@ -274,7 +284,9 @@ class ParameterTable:
 
         Overrides (``--params-file``, ``-p``, ``parameter_overrides``) are
         type-checked by rclpy and range-checked here.  A list that a params
-        file gives as ``[]`` takes its default.
+        file gives as ``[]`` arrives unset (rclpy 7.1: the YAML parser
+        cannot type an empty sequence): it is what the row's ``if_empty``
+        says, or refused (:meth:`_unset`).
 
         Raises
         ------
@@ -297,7 +309,7 @@ class ParameterTable:
                     InvalidParameterValueException) as exc:
                 raise ConfigurationError(str(exc)) from None
             if value is None:
-                value = default
+                value = self._unset(node, p, default)
             if p.array:
                 value = list(value)
             if not p.in_range(value):
@@ -305,6 +317,29 @@ class ParameterTable:
                                          % (p.name, p.low, p.high, value))
             values[p.name] = value
         return values
+
+    @staticmethod
+    def _unset(node, p, default):
+        """
+        Return the value of a parameter an override left unset, or raise.
+
+        Where its row takes ``[]`` (``if_empty``), a changeable parameter
+        is also set to that value, typed, so that ``ros2 param get`` and
+        the node's own reads see it, not an unset parameter.
+        """
+        if not p.array or p.if_empty is None:
+            raise ConfigurationError(
+                '%s is given no value: an empty list (or a null) in a params '
+                'file arrives unset in ROS 2; give its value, or leave it out '
+                'for its default %s' % (p.name, p.default_text or default))
+        from rclpy.parameter import Parameter
+        value = [] if p.if_empty == 'empty' else default
+        if not p.read_only:
+            res = node.set_parameters([Parameter(
+                p.name, Parameter.Type(p.descriptor().type), value)])[0]
+            if not res.successful:
+                raise ConfigurationError('%s: %s' % (p.name, res.reason))
+        return value
 
     def yaml(self, values, node='/**'):
         """
@@ -357,7 +392,7 @@ def per_joint_list(name, fill, description, low, high, read_only=True):
     return Param(name, lambda v: [float(fill)] * len(v['joints']),
                  description, kind=float, array=True, low=low, high=high,
                  read_only=read_only,
-                 default_text='[%g] per joint' % fill)
+                 default_text='[%g] per joint' % fill, if_empty='default')
 
 
 def _field_param(prefix, f, default):

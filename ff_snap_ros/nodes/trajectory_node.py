@@ -99,7 +99,9 @@ _BOUND = dict(low=0.0, high=1e15, read_only=False)
 #: The parameters that plan the reference (changeable; next ~/reset).
 PLAN = (
     Param('moves', list(mv['moves']), 'Signed move distances [rad or m], '
-          'run in order.', low=-1e6, high=1e6, read_only=False),
+          'run in order.  Empty ([]): no planned motion, the reference holds '
+          'at start (goals move it; said at start-up).', low=-1e6, high=1e6,
+          read_only=False, if_empty='empty'),
     per_joint_list('scale', 1.0, 'Per-joint factor on the distances.',
                    -1e6, 1e6, read_only=False),
     per_joint_list('start', 0.0, 'Per-joint start position [unit].', -1e9,
@@ -184,9 +186,7 @@ def reference_from(values, ts):
     seconds (tiny bounds, long dwells) is refused after the (cheap,
     closed-form) planning.
     """
-    moves = list(values['moves'])
-    if not moves:
-        raise ConfigurationError('moves must not be empty')
+    moves = list(values['moves'])       # empty: a hold at the start
     if len(moves) * values['repeat'] > MAX_MOVES:
         raise ConfigurationError(
             'moves x repeat = %d moves; at most %d'
@@ -274,6 +274,10 @@ class TrajectoryNode(LoopNode):
             'reference: %d joints, %.3f s, preview %d, sync %s'
             % (len(self.joints), self.reference.duration, self.preview,
                self.sync))
+        if not p['moves']:
+            self.get_logger().info('moves is empty: no planned motion, the '
+                                   'reference holds at start until a goal '
+                                   'moves it')
 
     @classmethod
     def endpoints(cls, params):
