@@ -17,6 +17,7 @@
 import numpy as np
 import pytest
 
+from ff_snap_ros.core import differentiators as dfm
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import plant as pl
 from ff_snap_ros.core import trajectory as tr
@@ -42,6 +43,37 @@ def run_stream(stream, x):
     return out
 
 
+def bd_rounding(x, theta, orders):
+    """
+    Bound on |stream - batch| of the bd feedforward, per joint, from rounding.
+
+    Each basis function ``psi_n[k] = sum_i w_i r[k + off_i]`` is a sum of
+    ``L`` taps (``bd_taps``): the batch adds them tap by tap over the whole
+    reference, the stream takes one dot product of its history.  Each is
+    off from the exact sum by at most ``(L - 1) eps sum_i |w_i r_i|`` (the
+    bound of a float sum of L terms), so the two differ by at most twice
+    that, with ``|r_i| <= max |r|`` and ``sum |w_i| = sum |c| / Ts^n``,
+    ``sum |c| = 2^n``: the 4th difference ``[1, -4, 6, -4, 1]`` amplifies
+    rounding by 16 over Ts^4, a position of 0.1 read at Ts = 5 ms is 2.6e9
+    times its eps.  Times ``|theta_n|``, summed over the orders; plus the
+    rounding of ``u = psi theta`` itself (``B`` products added, each way).
+    Order 1 is the sampled r' (no taps, no difference).  A worst case: the
+    differences seen are 1/25 of it, where the constant 1e-12 of the
+    largest u_ff this used to allow left 1.3x (and failed once).
+    """
+    eps = np.finfo(float).eps
+    rmax = np.max(np.abs(x[..., 0]), axis=-1)                   # (J,)
+    bound = np.zeros(len(theta))
+    for b, n in enumerate(orders):
+        if n > 1:
+            _, w = dfm.bd_taps(n, TS)
+            bound += (np.abs(theta[:, b]) * 2 * (len(w) - 1) * eps
+                      * np.abs(w).sum() * rmax)
+    psi = ffm.basis(x, TS, orders, 'bd')                        # (J, K, B)
+    terms = np.abs(psi * theta[:, None, :]).sum(axis=-1).max(axis=-1)
+    return bound + 2 * len(orders) * eps * terms
+
+
 @pytest.mark.parametrize('diff', ['mr', 'bd', 'sampled'])
 @pytest.mark.parametrize('orders', [(1, 2, 4), (1, 2, 3, 4), (2,)])
 def test_stream_equals_batch(diff, orders):
@@ -52,9 +84,12 @@ def test_stream_equals_batch(diff, orders):
     stream = ffm.FeedforwardStream(2, TS, theta, orders, diff)
     got = run_stream(stream, x)
     valid = x.shape[1] - stream.preview - stream.superframe
-    scale = np.max(np.abs(batch))
-    np.testing.assert_allclose(got[:, :valid], batch[:, :valid], rtol=0,
-                               atol=1e-12 * scale)
+    if diff == 'bd':                       # from the taps' conditioning
+        atol = bd_rounding(x, theta, orders)[:, None]
+        assert np.all(atol <= 1e-10 * np.max(np.abs(batch)))  # rounding
+    else:                # 1/13 of it seen at most (mr: lifted, not taps)
+        atol = 1e-12 * np.max(np.abs(batch))
+    assert np.all(np.abs(got[:, :valid] - batch[:, :valid]) <= atol)
     # Multi-joint equals per joint.
     single = ffm.feedforward(x[1], theta[1], TS, orders, diff)
     np.testing.assert_array_equal(single, batch[1])
