@@ -23,8 +23,9 @@ bound and ends at rest at the distance, or is refused with a
 ConfigurationError, whose reasons are counted.  As many goal cases (a
 goal from rest, then one that preempts it at a random instant, against
 random bounds) are planned and checked the same way (GoalRejected for a
-refusal).  ``--wide`` more plans with magnitudes over 1e-300 .. 1e300:
-beyond ``trajectory.DOMAIN`` they must be refused, cleanly.  Every
+refusal).  ``--wide`` more plans with magnitudes over the whole
+``trajectory.DOMAIN``, 1e-100 .. 1e100 (beyond it, every input is
+refused: ``test_planner_domain.py`` checks that over 1e-300 .. 1e300).  Every
 ``--lp-every``-th plan is also bounded by the independent LP of
 ``test/snap_lp.py`` where the LP can be solved: ``T_plan <= 1.005 T_lp``.
 
@@ -37,6 +38,7 @@ import argparse
 import collections
 import datetime
 import json
+import math
 import os
 import re
 import subprocess
@@ -161,7 +163,7 @@ def main():
                     help='plan cases, and as many goal cases')
     ap.add_argument('--seed', type=int, default=2026)
     ap.add_argument('--wide', type=int, default=20000,
-                    help='plan cases with magnitudes over 1e-300 .. 1e300')
+                    help='plan cases with magnitudes over 1e-100 .. 1e100')
     ap.add_argument('--lp-every', type=int, default=500,
                     help='LP-check every n-th plan (0: none)')
     ap.add_argument('--json', nargs='?', const=RESULT, default=None,
@@ -178,7 +180,8 @@ def main():
         'domain': list(tr.DOMAIN),
         'plans': sweep_plans(args.count, args.seed, args.lp_every),
         'goals': sweep_goals(args.count, args.seed + 1),
-        'wide': sweep_plans(args.wide, args.seed + 2, 0, (-300.0, 300.0)),
+        'wide': sweep_plans(args.wide, args.seed + 2, 0, tuple(
+            math.log10(m) for m in tr.DOMAIN)),
     }
     result['wall_s'] = time.time() - t0
     for part in ('plans', 'goals', 'wide'):
