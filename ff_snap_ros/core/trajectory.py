@@ -52,9 +52,10 @@ Each candidate is checked (exact peaks of every derivative on every
 segment; end at rest at ``p``) and the shortest valid one is used.  The
 symmetric 15-segment profile of Lambrechts, Boerlage and Steinbuch (2005),
 greedy make4-style phases ``t1..t4`` (:func:`_phases`), is always a
-candidate too (``structure == '15-segment'``), so planning never fails;
-it wins ties (1e-12), e.g. the paper's move, and is then bit-identical to
-the previous planner's profile.
+candidate too (``structure == '15-segment'``), so planning in the domain
+(below) never fails; it wins ties (1e-12), e.g. the paper's move, and is
+then bit-identical to the previous planner's profile (but at extreme
+bound ratios: see Domain).
 
 What optimal means here: a 'free' solution that keeps the velocity bound
 is the optimum (for a fixed duration the largest distance is an LP; a
@@ -99,6 +100,30 @@ vectorised over any array of times.  Before the start the profile is at
 rest at 0; after the end it holds ``p``.  At a switching instant it is
 right-continuous: the snap sampled exactly at a switch is the new
 segment's (see ``_nudged``).
+
+Domain
+------
+:func:`plan` and :func:`stop` take a distance (if not 0), bounds and
+``ts`` whose magnitudes lie in :data:`DOMAIN` (1e-100 .. 1e100), in any
+ratio; beyond, a :class:`~.errors.ConfigurationError` names the input
+(products of two of them, ``a d`` or ``v / d``, would leave the float
+range: ``d = 1e-300`` divided by zero).  Within it every plan keeps its
+bounds and ends at rest at the distance, or is refused (a quantised plan
+whose samples are so long that its snap level ``p / f`` is no normal
+float): ``bench/bench_planner_domain.py`` checks 1e5 random sets over
+1e-12 .. 1e12 and more over 1e-100 .. 1e100.  What extreme ratios need:
+each greedy phase is cleaned against the phases it is computed from, not
+the whole move; a root whose bracket spans hundreds of decades is first
+narrowed by its exponent (:func:`_root`); a long cruise starts at zero
+acceleration (:func:`_coefficient_rows`).
+
+A :class:`Sequence` places its moves at absolute times, whose rounding
+``ulp(t)`` (and the 4-ulp search) limits how finely the bounds' time
+scales ``v/a``, ``a/j``, ``j/d`` are resolved: a derivative read where
+pieces meet may be off by about ``8 ulp(t) / tau`` of its bound, ``tau``
+the shortest scale (1e-9 at t = 2800 s with the paper's bounds).  A move
+whose end has ``tau`` below 64 ulp is refused (:func:`check_time_base`):
+its pieces would no longer be told apart.
 """
 
 from dataclasses import dataclass, field
@@ -112,7 +137,8 @@ from scipy.optimize import brentq
 from .checks import integer, number, per_joint
 from .errors import ConfigurationError
 
-__all__ = ['MultiJointReference', 'Profile', 'Sequence', 'plan',
+__all__ = ['DOMAIN', 'MultiJointReference', 'Profile', 'Sequence',
+           'TIME_ULPS', 'check_time_base', 'plan',
            'plan_joints', 'plan_phase_synchronized', 'plan_sequence',
            'plan_synchronized', 'scaled', 'stop']
 
@@ -121,6 +147,67 @@ _PHASE_OF_SEGMENT = [0, 1, 0, 2, 0, 1, 0, 3, 0, 1, 0, 2, 0, 1, 0]
 ORDER = 4  # derivatives returned: r, r', r'', r''', r''''
 _EPS = np.finfo(float).eps
 _TOL = 1e-12        # relative slack of the validity checks
+_TINY = np.finfo(float).tiny   # the smallest normal float
+
+#: Magnitudes of the distance, the bounds and ts that are planned (module
+#: docstring, "Domain").
+DOMAIN = (1e-100, 1e100)
+#: Least number of ulp of the time a move reaches in the bounds' shortest
+#: time scale (:func:`check_time_base`).
+TIME_ULPS = 64
+
+
+def _in_domain(name, value):
+    """Return ``value`` if its magnitude lies in :data:`DOMAIN`, or raise."""
+    lo, hi = DOMAIN
+    if not lo <= abs(value) <= hi:
+        raise ConfigurationError(
+            'no plan for %s = %r: the planner takes magnitudes in [%g, %g] '
+            '(beyond, its products of two of them leave the float range)'
+            % (name, value, lo, hi))
+    return value
+
+
+def check_time_base(bounds, t):
+    """
+    Check that float times up to ``t`` resolve the bounds' time scales.
+
+    A reference is evaluated at absolute times, which carry a rounding of
+    ``ulp(t)`` (and the piece search is 4 ulp late, :func:`_nudged`): a
+    derivative may read its value ``delta`` away, off by about ``delta``
+    times the next derivative's bound.  Relative to its own bound that is
+    ``delta / tau``, ``tau`` the shortest of ``v/a``, ``a/j`` and ``j/d``.
+    Where ``tau`` is below ``TIME_ULPS`` ulp of ``t`` the pieces of a
+    move are no longer told apart (with ``j/d`` below 1e-17 s at t = 0.1
+    s, or a move that ends after 1e20 s): the reference would break its
+    bounds many times over, so it is refused (ConfigurationError).
+    """
+    v, a, j, d = bounds
+    tau, name = min((v / a, 'v/a'), (a / j, 'a/j'), (j / d, 'j/d'))
+    ulp = np.spacing(abs(float(t)))
+    if TIME_ULPS * ulp > tau:
+        raise ConfigurationError(
+            'the bounds\' time scale %s = %.3g s is below %d ulp of the '
+            'time the motion reaches, t = %.3g s (%.3g s): the float time '
+            'base cannot resolve it' % (name, tau, TIME_ULPS, t, ulp))
+
+
+def _distance(distance):
+    """Return a move's distance as a finite float, or raise."""
+    try:
+        p = float(distance)
+    except (TypeError, ValueError):
+        raise ConfigurationError('distance must be a number, got %r' % (distance,)) \
+            from None
+    if not math.isfinite(p):
+        raise ConfigurationError('distance must be finite, got %r' % (distance,))
+    return p
+
+
+def _bounds(v, a, j, d):
+    """Return the bounds as floats, each finite, > 0 and in :data:`DOMAIN`."""
+    return tuple(_in_domain(n, number(n, x, positive=True))
+                 for n, x in (('v', v), ('a', a), ('j', j), ('d', d)))
 
 
 def _nudged(t):
@@ -286,10 +373,28 @@ def _mirror(half):
 
 
 def _coefficient_rows(segs, state=(0.0, 0.0, 0.0, 0.0)):
-    """Start state ``(r, r', r'', r''', snap)`` of each segment, and the end."""
+    """
+    Start state ``(r, r', r'', r''', snap)`` of each segment, and the end.
+
+    A segment of zero snap that starts at zero jerk holds its
+    acceleration: in these profiles either the peak (an acceleration
+    plateau) or zero (a cruise).  At a cruise, rounding leaves an
+    acceleration of an ulp or so of the peak, which the cruise
+    integrates into its velocity and position: a cruise 1e10 times
+    longer than the ramps (extreme bound ratios) exceeded the velocity
+    bound by 1e-5 relative.  So an acceleration below half the peak so
+    far is set to zero there, where it would move the velocity by more
+    than 16 ulp over the cruise; below that it is rounding like any other
+    and kept (and the profile keeps the bits it always had).
+    """
     rows = []
     x, v, a, jk = state
+    top = abs(a)
     for s, h in segs:
+        if (s == 0.0 and jk == 0.0 and abs(a) < top / 2
+                and abs(a) * h > 16 * _EPS * abs(v)):
+            a = 0.0                                   # a cruise
+        top = max(top, abs(a))
         rows.append((x, v, a, jk, s))
         x += h * (v + h * (a / 2 + h * (jk / 6 + h * s / 24)))
         v += h * (a + h * (jk / 2 + h * s / 6))
@@ -381,8 +486,8 @@ def _phases(p, v, a, j, d):
     """Greedy (make4-style) phase durations for a distance p >= 0."""
     if p == 0.0:
         return 0.0, 0.0, 0.0, 0.0
-    t1 = min((p / (8 * d)) ** 0.25, j / d, math.sqrt(a / d),
-             (v / (2 * d)) ** (1 / 3))
+    t1_p = (p / (8 * d)) ** 0.25
+    t1 = min(t1_p, j / d, math.sqrt(a / d), (v / (2 * d)) ** (1 / 3))
     # t2: jerk plateau, limited by a, v and the distance.
     t2_a = a / (d * t1) - t1
     t2_v = (-3 * t1 + math.sqrt(t1 * t1 + 4 * v / (d * t1))) / 2
@@ -391,10 +496,10 @@ def _phases(p, v, a, j, d):
         return 2 * d * t1 * (t1 + t2) * (2 * t1 + t2) ** 2 - p
 
     t2 = max(0.0, min(t2_a, t2_v))
-    if dist2(0.0) >= 0.0:
-        t2 = 0.0        # t1 was set by the distance
+    if t1 == t1_p or dist2(0.0) >= 0.0:
+        t2 = 0.0        # t1 was set by the distance (dist2(0) = 0 but rounding)
     elif t2 > 0.0 and dist2(t2) > 0.0:
-        t2 = brentq(dist2, 0.0, t2, xtol=1e-300, rtol=4 * np.finfo(float).eps)
+        t2 = _root(dist2, 0.0, t2)
     # t3: acceleration plateau, limited by v and the distance.
     acc = d * t1 * (t1 + t2)
     b = 2 * t1 + t2
@@ -404,10 +509,15 @@ def _phases(p, v, a, j, d):
     # t4: what distance remains, at the peak velocity.
     vel = acc * (b + t3)
     t4 = max(0.0, p / vel - (2 * b + t3))
-    # Clean rounding-level phases (relative to the whole motion).
-    total = 8 * t1 + 4 * t2 + 2 * t3 + t4
-    return tuple(0.0 if tk < 1e-12 * total else tk
-                 for tk in (t1, t2, t3, t4))
+    # Clean rounding-level phases: each relative to the phases it is
+    # computed from (t1 is always a whole phase, however short).
+    return (t1, _clean_phase(t2, t1), _clean_phase(t3, b),
+            _clean_phase(t4, 2 * b + t3))
+
+
+def _clean_phase(tk, scale):
+    """Zero a phase ``tk`` that is rounding-level against ``scale``."""
+    return 0.0 if tk < 1e-12 * scale else tk
 
 
 def _positive_lobe(apk, j, d):
@@ -423,10 +533,22 @@ def _split(sigma, a, j):
     return a, (sigma - a) / j
 
 
+def _moves(apk, d):
+    """
+    Whether a half of peak acceleration ``apk`` moves (its ramps are > 0).
+
+    A root finder on ``[0, top]`` also tries peaks near zero, where
+    ``apk * d`` underflows (tiny bounds) and the ramps ``sqrt(apk d) / d``
+    would divide by zero: below the smallest normal float the half is
+    taken as not moving, as it does not to any representable distance.
+    """
+    return apk * d >= _TINY
+
+
 def _free_half(sigma, a, j, d):
     """Half of a 'free' move: negative part ends on its ramp or plateau."""
     apk, hold = _split(sigma, a, j)
-    if apk <= 0.0:
+    if not _moves(apk, d):
         return []
     k = min(math.sqrt(2 * apk * d), j)
     return _positive_lobe(apk, j, d) + [
@@ -436,7 +558,7 @@ def _free_half(sigma, a, j, d):
 def _touch_half(sigma, rho, a, j, d):
     """Half of a 'touch' move: the tail takes back ``rho`` of the jerk."""
     apk, hold = _split(sigma, a, j)
-    if apk <= 0.0:
+    if not _moves(apk, d):
         return []
     c = 0.5 + rho - rho * rho / 2     # negative area = c k^2 / d (+ k h2)
     k = min(math.sqrt(apk * d / c), j)
@@ -446,8 +568,52 @@ def _touch_half(sigma, rho, a, j, d):
 
 
 def _root(f, lo, hi):
-    """Brent's method to full precision on a bracket with a sign change."""
+    """
+    Brent's method to full precision on a bracket with a sign change.
+
+    Where Brent's method falls back on bisection it halves the bracket:
+    on a bracket over hundreds of decades (extreme bound ratios: a root
+    near zero in ``[0, 1e90]``) that needs more than its 200 iterations.
+    Then the bracket is first brought within an octave by bisecting its
+    exponent (:func:`_octave`), and solved again.  (Only then: where
+    Brent's method converges, the root is the one it always gave.)
+    """
+    try:
+        return brentq(f, lo, hi, xtol=1e-300, rtol=4 * _EPS, maxiter=200)
+    except RuntimeError:
+        lo, hi = _octave(f, lo, hi)
     return brentq(f, lo, hi, xtol=1e-300, rtol=4 * _EPS, maxiter=200)
+
+
+def _octave(f, lo, hi):
+    """
+    Narrow a bracket ``0 <= lo < hi`` with a sign change by exponents.
+
+    Returns a bracket with the same sign change and ``hi <= 2 lo`` (or
+    ``lo = 0`` and ``hi`` below 1e-300): about a dozen evaluations of
+    ``f`` over the whole float range, where halving needs a thousand.
+    (At most 64 steps of each kind: a bracket beyond the float range,
+    ``hi = inf``, is returned unchanged for brentq to refuse.)
+    """
+    side = f(lo) > 0.0                 # the sign at lo (the root is not lo)
+    if lo == 0.0:
+        x = hi
+        for _ in range(64):
+            if not (x > 1e-300 and (f(x) > 0.0) != side):
+                break
+            hi, x = x, x * 2.0 ** -64
+        if (f(x) > 0.0) != side:
+            return 0.0, x
+        lo = x
+    for _ in range(64):
+        if not hi > 2.0 * lo:
+            break
+        mid = math.sqrt(lo) * math.sqrt(hi)
+        if (f(mid) > 0.0) == side:
+            lo = mid
+        else:
+            hi = mid
+    return lo, hi
 
 
 def _grow(f, start):
@@ -471,7 +637,7 @@ def _touch_end(sigma, rho, a, j, d):
         apk, hold = sigma, 0.0
     else:
         apk, hold = a, (sigma - a) / j
-    if apk <= 0.0:
+    if not _moves(apk, d):
         return 0.0, 0.0
     c = 0.5 + rho - rho * rho / 2
     k = min(math.sqrt(apk * d / c), j)
@@ -609,6 +775,18 @@ def _optimal_halves(p, v, a, j, d):
     return out
 
 
+def _samples(h, ts):
+    """
+    Duration ``h`` rounded up to whole samples of ``ts``: at least one if > 0.
+
+    A duration within 1e-9 samples above a whole number stays at it
+    (rounding of an exact multiple); one far shorter than a sample
+    (extreme bound ratios) is one sample, not none, which would drop it.
+    """
+    n = math.ceil(h / ts - 1e-9)
+    return (n if n > 0 or h <= 0.0 else 1) * ts
+
+
 def _quantized_half(half, p, ts):
     """
     Round a half's segments up to whole samples and re-solve the levels.
@@ -618,7 +796,7 @@ def _quantized_half(half, p, ts):
     Returns the new half, or None (the caller validates the bounds).
     """
     half = _clean(half)
-    durs = [math.ceil(h / ts - 1e-9) * ts for _, h in half]
+    durs = [_samples(h, ts) for _, h in half]
     unit = []
     for sign in (1.0, -1.0):
         segs = [(sign if s * sign > 0 else 0.0, h)
@@ -639,11 +817,17 @@ def _greedy(p, v, a, j, d, ts, quantize):
     """Plan the 15-segment profile: its segments and phases."""
     phases = _phases(p, v, a, j, d)
     if quantize:
-        phases = tuple(math.ceil(tk / ts - 1e-9) * ts for tk in phases)
+        phases = tuple(_samples(tk, ts) for tk in phases)
     f = _distance_per_snap(*phases)
     snap = p / f if f > 0 else 0.0
     if not quantize:
         snap = min(snap, d)  # rounding: never above the bound
+    elif p > 0.0 and not (math.isfinite(f) and snap >= _TINY):
+        # Samples far longer than the move: the level p / f is not a
+        # normal float (f overflows, or p / f underflows).
+        raise ConfigurationError(
+            'no plan for ts = %r: a move of %r in whole samples of it needs '
+            'a snap level of %r / %r, outside the float range' % (ts, p, p, f))
     segs = [(float(sg) * snap, phases[i])
             for sg, i in zip(_SIGNS, _PHASE_OF_SEGMENT)]
     return segs, phases
@@ -815,32 +999,26 @@ def plan(distance, v, a, j, d, ts=None, quantize=False):
     Profile
         The shortest valid candidate (module docstring).  The 15-segment
         profile when no other is shorter by more than 1e-12 relative; it
-        is then the very profile of the previous planner, bit for bit.
+        is then the very profile of the previous planner, bit for bit (but
+        at extreme bound ratios, module docstring).
 
     Raises
     ------
-    ValueError
+    ConfigurationError
         A bound is not finite and > 0, the distance is not finite, or
-        ``quantize`` without a valid ``ts``.
+        ``quantize`` without a valid ``ts``; or the distance (if not 0), a
+        bound or ``ts`` lies outside :data:`DOMAIN` (module docstring).
 
     """
-    try:
-        p = float(distance)
-    except (TypeError, ValueError):
-        raise ConfigurationError('distance must be a number, got %r' % (distance,)) \
-            from None
-    if not math.isfinite(p):
-        raise ConfigurationError('distance must be finite, got %r' % (distance,))
-    v, a, j, d = (number(n, x, positive=True) for n, x in
-                  (('v', v), ('a', a), ('j', j), ('d', d)))
+    p = _distance(distance)
+    bounds = v, a, j, d = _bounds(v, a, j, d)
     if ts is not None:
-        ts = number('ts', ts, positive=True)
+        ts = _in_domain('ts', number('ts', ts, positive=True))
     elif quantize:
         raise ConfigurationError('ts is required to quantize the segments')
-    bounds = (v, a, j, d)
     if p == 0.0:
         return _make(p, bounds, [], '15-segment', ts, (0.0,) * 4)
-    q = abs(p)
+    q = _in_domain('distance', abs(p))
     segs, phases = _greedy(q, v, a, j, d, ts, quantize)
     best = ('15-segment', segs, phases)
     length = sum(h for _, h in segs)
@@ -904,6 +1082,8 @@ class Sequence:
         self._motion_end = (float(self.move_starts[-1]
                                   + self.profiles[-1].duration)
                             if self.profiles else -math.inf)
+        for bounds in {p.bounds for p in self.profiles if p.distance != 0.0}:
+            check_time_base(bounds, self._motion_end)
         self._pieces = _pieces(self.start, list(zip(
             self.move_starts, self.offsets, self.profiles)))
 
@@ -1198,6 +1378,7 @@ def stop(state, v, a, j, d):
         ``'stop'``.
 
     """
+    v, a, j, d = _bounds(v, a, j, d)
     v0, a0, j0 = np.asarray(state, dtype=float).tolist()
     segs = []
     if a0 != 0.0 or j0 != 0.0:
