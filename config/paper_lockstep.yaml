@@ -74,6 +74,7 @@
     controller.notch_zeta_pole: 0.5
     use_feedforward: true
     input_timeout: 5.0
+    max_measurement_age: 0.0
 /**/logger_node:
   ros__parameters:
     joints: ['joint1']

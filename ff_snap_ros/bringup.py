@@ -332,14 +332,16 @@ def _feedback_params(run):
     from ff_snap_ros.nodes import feedback_node
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
+    # In real time a command for a measurement two periods old would act
+    # later than K's phase margin allows: skipped and counted instead (the
+    # node's default); a lockstep measurement is stamped on the simulated
+    # clock, so its age on the node's clock means nothing: off.
     fb = dict(run.loop('feedback_node'),
               use_feedforward=run.method.feedforward,
               input_timeout=0.0 if run.realtime else float(run.timeout) / 2,
+              max_measurement_age=(feedback_node.STALE_PERIODS * run.setup.ts
+                                   if run.realtime else 0.0),
               **feedback_node.CONTROLLER.values_of(run.setup.controller))
-    if run.realtime:
-        # A command for a measurement two periods old would act later
-        # than K's phase margin allows: skipped and counted instead.
-        fb['max_measurement_age'] = 2 * run.setup.ts
     if run.injection:
         fb['max_effort'] = _INJECTION_EFFORT
         fb['position_limit'] = _INJECTION_POSITION

@@ -41,9 +41,12 @@ def reference(k):
 
 def feedback_loop(ctx, executor, timeout):
     """Start feedback_node and a probe that feeds it and records commands."""
+    # Stamped k Ts from k = 0, as a lockstep plant stamps its samples:
+    # their age on the node's clock means nothing (max_measurement_age 0).
     node = FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
-        Parameter('input_timeout', value=timeout)])
+        Parameter('input_timeout', value=timeout),
+        Parameter('max_measurement_age', value=0.0)])
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
@@ -375,7 +378,8 @@ def test_values_subscription_fast_path_gives_what_the_full_path_gives(ros):
     """
     ctx, _ = ros
     node = FeedbackNode(context=ctx, parameter_overrides=[
-        Parameter('joints', value=JOINTS)])
+        Parameter('joints', value=JOINTS),
+        Parameter('max_measurement_age', value=0.0)])
     try:
         got = []
         node.create_values_subscription(

@@ -709,7 +709,7 @@ class FeedbackDriver(Driver):
 
     def __init__(self, ctx, executor):
         twin = Twin(ctx, executor, FeedbackNode, lambda ns: dict(
-            joints=JOINTS, input_timeout=30.0))
+            joints=JOINTS, input_timeout=30.0, max_measurement_age=0.0))
         super().__init__(twin)
         twin.listen(JointState, 'effort_command_stamped')
         twin.listen(Float64MultiArray, 'effort_command')
@@ -781,7 +781,8 @@ class PlantDriver(Driver):
 
     def __init__(self, ctx, executor):
         twin = Twin(ctx, executor, PlantSimulatorNode, lambda ns: dict(
-            joints=JOINTS, autostart=False, input_timeout=30.0,
+            joints=JOINTS, mode='lockstep', autostart=False,
+            input_timeout=30.0,
             command_transient_local=True, initial_position=[0.0, 0.3],
             **PER_PERIOD))
         super().__init__(twin)

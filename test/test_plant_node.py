@@ -37,7 +37,8 @@ JOINTS = ['x', 'y']
 # These tests read output_fine message by message: the self-describing
 # layout, one period a message (test_lockstep_matches_offline_model runs the
 # default compact batches too).
-PARAMS = dict(joints=JOINTS, autostart=False, samples=0, input_timeout=5.0,
+PARAMS = dict(joints=JOINTS, mode='lockstep', autostart=False, samples=0,
+              input_timeout=5.0,
               mass_scale=[1.0, 1.2], frequency_scale=[1.0, 0.9],
               initial_position=[0.0, 0.3], fine_layout='trajectory',
               fine_batch=1)

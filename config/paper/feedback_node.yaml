@@ -19,3 +19,4 @@
     controller.notch_zeta_pole: 0.5
     use_feedforward: true
     input_timeout: 5.0
+    max_measurement_age: 0.0

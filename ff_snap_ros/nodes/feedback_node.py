@@ -67,17 +67,24 @@ from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
 
 CONTROLLER = dataclass_group('controller.', ct.ControllerDesign)
 
+#: The real-time default of ``max_measurement_age``, in periods: a command
+#: for a measurement two periods old would act later than K's phase margin
+#: allows.
+STALE_PERIODS = 2
+
 PARAMETERS = ParameterTable(
     TIMING,
     CONTROLLER,
     Param('use_feedforward', True, 'Add u_ff[k] from feedforward_stamped.'),
     Param('input_timeout', 0.0, "Wait for a late r[k] or u_ff[k] [s]; keep "
           "it below the plant's input_timeout.", low=0.0, high=3600.0),
-    Param('max_measurement_age', 0.0, 'Real time: a measurement older than'
-          ' this on the ROS clock when it is taken (now - k Ts) is not '
-          'served, its command would act too late; counted as stale and '
-          'missed [s, 0: off, as in lockstep, where every sample waits].',
-          low=0.0, high=3600.0),
+    Param('max_measurement_age', lambda v: STALE_PERIODS * v['ts'],
+          'Real time: a measurement older than this on the ROS clock when '
+          'it is taken (now - k Ts) is not served, its command would act '
+          'later than K\'s phase margin allows; counted as stale and missed '
+          '[s, 0: off, as a lockstep loop needs: its stamps are the '
+          "simulated clock's].", kind=float, low=0.0, high=3600.0,
+          default_text='%d ts' % STALE_PERIODS),
     Param('max_effort', 1e3, 'Command limit |u| [N]: u is clamped to it '
           '(counted), and a u_ff beyond it is rejected.', low=0.0,
           high=1e12),

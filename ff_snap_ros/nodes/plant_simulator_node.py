@@ -28,23 +28,24 @@ Topics (relative, remappable)
     ``/clock`` (out, rosgraph_msgs/Clock): in lockstep mode only, while it
     has a subscriber.
 
-Lockstep mode (default, :class:`LockstepEngine`).  The simulator owns
-time.  For each sample k it publishes ``/clock = k Ts`` and y[k], then
-waits for the command.  The first valid command received after y[k] is
-u[k]; the plant integrates [k Ts, (k+1) Ts) exactly, publishes the fine
-grid of that period and moves on.  If no command arrives within
-``input_timeout`` seconds (wall time), it holds the last input, counts the
-event in ``missed_inputs``, warns, and moves on: never a hang, never a
-crash (``input_timeout:=0`` waits forever, for debugging).  A run starts
-with ``~/start`` (or, with ``autostart``, once ``effort_command`` has a
-publisher and ``joint_states`` a subscriber) and lasts ``samples`` samples
-(0: forever).  ``~/reset`` stops the run and returns the plant to its
-initial state; sample indices keep counting, so the clock never runs
-backwards.
+Lockstep mode (``mode:=lockstep``, :class:`LockstepEngine`).  The
+simulator owns time.  For each sample k it publishes ``/clock = k Ts``
+and y[k], then waits for the command.  The first valid command received
+after y[k] is u[k]; the plant integrates [k Ts, (k+1) Ts) exactly,
+publishes the fine grid of that period and moves on.  If no command
+arrives within ``input_timeout`` seconds (wall time), it holds the last
+input, counts the event in ``missed_inputs``, warns, and moves on: never
+a hang, never a crash (``input_timeout:=0`` waits forever, for
+debugging).  A run starts with ``~/start`` (or, with ``autostart``,
+once ``effort_command`` has a publisher and ``joint_states`` a
+subscriber) and lasts ``samples`` samples (0: forever).  ``~/reset``
+stops the run and returns the plant to its initial state; sample
+indices keep counting, so the clock never runs backwards.
 
-Real-time mode (:class:`RealtimeEngine`).  A timer at Ts on the ROS clock
-publishes y[k] and every fine-grid period completed before it; an input is
-held from the instant it arrives, and the state is propagated exactly
+Real-time mode (the default, :class:`RealtimeEngine`: a robot computer
+runs on the wall clock).  A timer at Ts on the ROS clock publishes y[k]
+and every fine-grid period completed before it; an input is held from
+the instant it arrives, and the state is propagated exactly
 between input changes by the closed forms of
 :class:`ff_snap_ros.core.realtime.RealtimePlant` (no matrix exponential
 per point).  Coulomb friction and the one-sample delay are lockstep options
@@ -132,7 +133,9 @@ HARDWARE_STATE_QOS = HARDWARE_COMMAND_QOS
 
 PARAMETERS = ParameterTable(
     TIMING, FINE,
-    Param('mode', 'lockstep', "'lockstep' (owns /clock) or 'realtime'."),
+    Param('mode', 'realtime', "'realtime' (a timer at ts on the ROS clock, "
+          "as a robot runs) or 'lockstep' (owns /clock; waits for u[k] "
+          'before it steps: deterministic, faster than real time).'),
     Param('input_timeout', 1.0, 'Lockstep: wait for u[k] this long [s, '
           'wall], then hold the last input (0: wait forever).', low=0.0,
           high=3600.0),
