@@ -139,6 +139,35 @@ def test_compact_layout_is_labelled():
     assert len(itf.epoch_of(foreign)) == 12
 
 
+def test_a_loop_frame_carries_the_epoch_and_the_writers_timing():
+    """docs/interfaces.md, "Loop timing": epoch, then ts, mode, D."""
+    epoch = 'a1b2c3d4e5f6'
+    frame = itf.loop_frame(epoch, {'actuation_delay': 0, 'mode': 'lockstep',
+                                   'ts': TS_NS})
+    assert frame == epoch + ';ts=5000000;mode=lockstep;actuation_delay=0'
+    assert itf.epoch_id(frame) == epoch and itf.is_loop_epoch(frame)
+    assert itf.frame_timing(frame) == {'ts': TS_NS, 'mode': 'lockstep',
+                                       'actuation_delay': 0}
+    state = itf.set_epoch(itf.pack_joint_values(NAMES, 5, TS_NS, [0, 0]),
+                          frame)
+    assert itf.epoch_of(state) == epoch
+    assert itf.writer_says(state) == (itf.frame_timing(frame), NAMES)
+    # The compact fine grid: its epoch as before, its ts from the header.
+    fine = itf.pack_fine(NAMES[::-1], 5, TS_NS, H_NS, np.zeros((20, 2)),
+                         'compact', frame)
+    assert itf.epoch_of(fine) == epoch
+    assert itf.writer_says(fine) == ({'ts': TS_NS}, ['b', 'a'])
+    # A bare epoch, a foreign frame_id and none say nothing of the timing.
+    for text in (epoch, 'base_link', '', 'base_link;ts=5'):
+        assert itf.frame_timing(text) is None
+    assert itf.epoch_id('base_link;ts=5') not in ('base_link', '')
+    assert not itf.is_loop_epoch(';ts=5000000')
+    assert itf.epoch_id(';ts=5000000') == ''
+    # A malformed compact message says nothing (its reader refuses it).
+    fine.layout.dim = []
+    assert itf.writer_says(fine) == (None, None)
+
+
 def test_packer_batches_whole_periods_of_one_epoch():
     packer = itf.FinePacker(NAMES, TS_NS, H_NS, 'compact', batch=4)
     one = np.zeros((20, 2))

@@ -23,6 +23,10 @@ The base of the loop's nodes: what every node of the loop shares.
   fine-grid nodes, ``substeps``) checked once;
 * per-reason counters of rejected input (:meth:`LoopNode.reject`: counted,
   logged throttled, never raised);
+* the writer's timing in every loop message's ``frame_id``
+  (:meth:`LoopNode.frame`), and the check of what each input's writer
+  says of its own (:mod:`.peers`: another mode, ts, joints or actuation
+  delay is reported once, counted and refused);
 * the ``~/reset`` service (calls :meth:`LoopNode.on_reset`) and the
   ``~/matched`` service (matched peers per endpoint, JSON);
 * the topics it reads and writes (:meth:`LoopNode.endpoints`), from which
@@ -60,6 +64,7 @@ from ff_snap_ros.core.stamps import StampGate
 from ff_snap_ros.nodes import scheduling
 from ff_snap_ros.nodes.common import matched_endpoints, run
 from ff_snap_ros.nodes.parameters import Param
+from ff_snap_ros.nodes.peers import PeerCheck
 
 __all__ = ['DIAGNOSTICS_PERIOD', 'FINE', 'LoopNode', 'PhaseLockedTimer',
            'TIMING']
@@ -214,6 +219,8 @@ class LoopNode(Node):
         # plant samples left before it is taken as not following].
         self._previous_run = {}
         self.deadlines = DeadlineMonitor(self.ts)
+        self.peers = PeerCheck(self, self.peer_rules)
+        self._frame_tail = itf.loop_frame('', self.timing())
         self.create_service(Trigger, '~/reset', self._on_reset_service)
         self.create_service(Trigger, '~/matched', self._on_matched_service)
         self._pub_diag = self.create_publisher(DiagnosticArray,
@@ -235,6 +242,32 @@ class LoopNode(Node):
         Returns ``(publishes, subscribes)``, two tuples of topic names.
         """
         raise NotImplementedError
+
+    def timing(self):
+        """Return what this node's messages say of its ts (and more)."""
+        return {'ts': self.ts_ns}
+
+    def frame(self, epoch):
+        """Return the ``frame_id`` of a message of ``epoch``: + timing."""
+        return epoch + self._frame_tail
+
+    def peer_rules(self, what, timing):
+        """
+        Return this node's own mismatches with a writer's ``timing``.
+
+        Beyond ts and joints (:func:`.peers.mismatches`): a list of
+        :class:`.peers.Mismatch`; none by default.
+        """
+        return []
+
+    def peer_ok(self, what, topic, msg):
+        """Return whether input ``what``'s writer fits (:mod:`.peers`)."""
+        return self.peers.accept(what, topic, msg)
+
+    @property
+    def on_sim_time(self):
+        """Return whether the node's ROS clock is sim time (/clock)."""
+        return bool(self.get_parameter('use_sim_time').value)
 
     @property
     def rejected(self):
@@ -349,7 +382,12 @@ class LoopNode(Node):
             callback(k, np.array(got[1], dtype=float), known[0], None)
             return True
 
+        name = self.resolve_topic_name(topic)
+
         def full(view):
+            found = self.peers.verdict(what, name, view)
+            if any(m.refuse for m in found):
+                return
             try:
                 k, vals = itf.unpack_joint_values(view, joints, ts_ns, field)
             except InterfaceError as exc:
@@ -357,9 +395,11 @@ class LoopNode(Node):
                 return
             # Learn the layout of a stream in joint order with only the
             # one field (a robot's joint_states with all three stays on
-            # the full path).
+            # the full path), of a writer that fits (one that does not
+            # stays there too, counted per message).
             raw = getattr(view, 'raw', None)
-            if raw is not None and list(view.name) == joints and \
+            if raw is not None and not found and \
+                    list(view.name) == joints and \
                     len(view.position) + len(view.velocity) + \
                     len(view.effort) == len(joints) and \
                     stream.learn(raw, field, len(joints)):
@@ -504,9 +544,16 @@ class LoopNode(Node):
         values['rejected'] = self.rejected
         values.update(('epoch_changes.%s' % k, v)
                       for k, v in sorted(self.epoch_changes.items()))
+        values.update(self.peers.values())
         values.update(self.diagnostic_values())
         values.update(self.scheduling)
         values.update(scheduling.GC_WATCH.values())
+        kinds = self.peers.since_last()
+        if kinds:
+            # A peer that does not fit: the loop is not the experiment.
+            level = DiagnosticStatus.ERROR[0]
+            message = 'mismatch with a peer (%s; see the log): %s' % (
+                ', '.join(kinds), message)
         status = DiagnosticStatus()
         status.level = bytes([level])
         status.name = '%s: deadlines' % self.get_fully_qualified_name()
@@ -531,6 +578,8 @@ class LoopNode(Node):
                  'rejected %d %s' % (self.rejected, dict(self.counters)),
                  '%s, gc pauses > 1 ms %d (max %.1f ms)'
                  % (self.scheduling['scheduler'], gc_.over_1ms, gc_.max_ms)]
+        if self.peers.counts:
+            parts.append('mismatch %s' % dict(self.peers.counts))
         if extra:
             parts.append(', '.join('%s %s' % (k, _fmt(v))
                                    for k, v in extra.items()))

@@ -64,6 +64,7 @@ from ff_snap_ros.nodes.base import LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable)
+from ff_snap_ros.nodes.peers import Mismatch
 
 CONTROLLER = dataclass_group('controller.', ct.ControllerDesign)
 
@@ -121,6 +122,7 @@ class FeedbackNode(LoopNode):
         self.create_values_subscription('joint_states',
                                         self._on_measurement, INPUT_QOS,
                                         'measurement')
+        self._reference_topic = self.resolve_topic_name('reference')
         self.create_raw_subscription(JointTrajectory, 'reference',
                                      self._on_reference, DATA_QOS,
                                      'reference')
@@ -171,7 +173,23 @@ class FeedbackNode(LoopNode):
         self._cancel_wait()
         return 'controller state cleared'
 
+    def peer_rules(self, what, timing):
+        """Refuse a lockstep plant's stamps with a max_measurement_age."""
+        if what == 'measurement' and timing.get('mode') == 'lockstep' and \
+                self.params['max_measurement_age'] > 0 and \
+                not self.on_sim_time:
+            age = self.params['max_measurement_age']
+            return [Mismatch(
+                'mode', "runs in lockstep (mode 'lockstep': its stamps are "
+                "the simulated clock's), this node drops measurements older "
+                'than max_measurement_age %g s on the wall clock (real '
+                'time): set max_measurement_age:=0 here, or mode:=realtime '
+                'there' % age)]
+        return []
+
     def _on_reference(self, msg):
+        if not self.peer_ok('reference', self._reference_topic, msg):
+            return
         try:
             k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
@@ -388,7 +406,7 @@ class FeedbackNode(LoopNode):
         self.pub.publish(itf.wire_command(self.last_u))
         self.pub_stamped.publish(itf.wire_joint_values(
             self.joints, k, self.ts_ns, self.last_u, field='effort',
-            epoch=self._epoch))
+            epoch=self.frame(self._epoch)))
         # The response time from y[k]'s arrival to u[k] sent.
         self.deadlines.record(time.perf_counter() - self._t_y)
 

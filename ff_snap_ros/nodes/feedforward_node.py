@@ -201,6 +201,8 @@ class FeedforwardNode(LoopNode):
         self.pub = self.create_publisher(Float64MultiArray, 'feedforward',
                                          DATA_QOS)
         # The reference on the grid where the input acts, k Ts + D.
+        self._reference_topic = self.resolve_topic_name(
+            'actuation_reference')
         self.create_raw_subscription(JointTrajectory, 'actuation_reference',
                                      self._on_reference, DATA_QOS,
                                      'reference')
@@ -305,6 +307,8 @@ class FeedforwardNode(LoopNode):
         return 'stream reset; theta %s' % self.theta.tolist()
 
     def _on_reference(self, msg):
+        if not self.peer_ok('reference', self._reference_topic, msg):
+            return
         try:
             k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
@@ -355,7 +359,8 @@ class FeedforwardNode(LoopNode):
         if len(self.values) > 1000:
             self.values.pop(min(self.values))
         self.pub_stamped.publish(itf.wire_joint_values(
-            self.joints, k, self.ts_ns, u, field='effort', epoch=self._epoch))
+            self.joints, k, self.ts_ns, u, field='effort',
+            epoch=self.frame(self._epoch)))
 
     def _publish_trajectory(self):
         """Publish the newest window on joint_trajectory (jtc_output)."""

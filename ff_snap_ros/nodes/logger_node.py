@@ -421,7 +421,13 @@ class LoggerNode(LoopNode):
             # to a run that has not begun yet (_plant_epoch).
             self._recent[topic].append((epoch, data))
 
+    def _fits(self, topic, msg):
+        """Return whether the writer of ``msg`` fits (:mod:`.peers`)."""
+        return self.peer_ok(topic, self._topic_names[topic], msg)
+
     def _on_ref_fine(self, msg):
+        if not self._fits('reference_fine', msg):
+            return
         try:
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
                                       self.h_ns, derivatives=3,
@@ -475,6 +481,8 @@ class LoggerNode(LoopNode):
             ' replaced)' % (k, last)), level='info')
 
     def _on_out_fine(self, msg):
+        if not self._fits('output_fine', msg):
+            return
         try:
             k, vals = itf.unpack_fine(msg, self.joints, self.ts_ns,
                                       self.h_ns,
@@ -603,6 +611,9 @@ class LoggerNode(LoopNode):
         return True
 
     def _on_value(self, msg, topic):
+        found = self.peers.verdict(topic, self._topic_names[topic], msg)
+        if any(m.refuse for m in found):
+            return
         field = _FIELD[topic]
         epoch = itf.epoch_of(msg)
         if not self._value_epoch(topic, epoch):
@@ -614,7 +625,7 @@ class LoggerNode(LoopNode):
             self.reject(topic, exc)
             return
         raw = getattr(msg, 'raw', None)
-        if raw is not None and list(msg.name) == self.joints:
+        if raw is not None and not found and list(msg.name) == self.joints:
             self._streams[topic].learn(raw, field, self._j)
         self._take_value(topic, epoch, k, vals, msg)
 

@@ -259,6 +259,12 @@ class PlantSimulatorNode(LoopNode):
                                % (len(self.joints), self.mode,
                                   self.plants.sims[0].model))
 
+    def timing(self):
+        """Say ts, the mode and D: what the loop's other nodes must fit."""
+        return dict(super().timing(), mode=self.params['mode'],
+                    actuation_delay=int(round(
+                        self.params['actuation_delay'] * 1e9)))
+
     def _check_loop(self, p):
         """Refuse a D with which the paper's K would not hold this plant."""
         act = self.plants.sims[0].actuation
@@ -313,7 +319,7 @@ class PlantSimulatorNode(LoopNode):
     def publish_y(self, k, y):
         """Publish the measurement of sample k."""
         self.pub_y.publish(itf.wire_joint_values(
-            self.joints, k, self.ts_ns, y, epoch=self.run_epoch))
+            self.joints, k, self.ts_ns, y, epoch=self.frame(self.run_epoch)))
 
     def publish_hardware_state(self, k, position, velocity, effort):
         """Publish the state of sample k for topic-based hardware."""
@@ -324,7 +330,8 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_fine(self, k, values):
         """Publish the true output on the fine grid of period k, (N, J)."""
-        for msg in self.fine_packer.add(k, values, self.run_epoch):
+        for msg in self.fine_packer.add(k, values,
+                                        self.frame(self.run_epoch)):
             self.pub_fine.publish(msg)
 
     def flush_fine(self):

@@ -92,6 +92,7 @@ from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS,
                                       INPUT_QOS, result, STATUS_QOS)
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           per_joint_list)
+from ff_snap_ros.nodes.peers import Mismatch
 
 mv = paper.MOVE
 _BOUND = dict(low=0.0, high=1e15, read_only=False)
@@ -265,6 +266,7 @@ class TrajectoryNode(LoopNode):
                                             self._on_measurement, INPUT_QOS,
                                             'measurement')
         else:
+            self._measurement_topic = self.resolve_topic_name('joint_states')
             self.create_raw_subscription(JointState, 'joint_states',
                                          self._follow_plant, INPUT_QOS,
                                          'measurement')
@@ -380,12 +382,13 @@ class TrajectoryNode(LoopNode):
         times += [self.fine_times(kk) for kk in periods]
         x = self.states(np.concatenate(times)) if times else None
         if n_new:
+            frame = self.frame(self.run_epoch)
             msg = itf.wire_reference(self.joints, first, self.ts_ns,
-                                     x[:n_new], self.run_epoch)
+                                     x[:n_new], frame)
             self.pub.publish(msg)
             if self.actuation_delay:
                 msg = itf.wire_reference(self.joints, first, self.ts_ns,
-                                         x[n_new:2 * n_new], self.run_epoch)
+                                         x[n_new:2 * n_new], frame)
             self.pub_act.publish(msg)
             self.published = last
             x = x[2 * n_new:]
@@ -393,7 +396,7 @@ class TrajectoryNode(LoopNode):
         msgs = []
         for i, kk in enumerate(periods):
             msgs += self._fine.add(kk, x[i * n:(i + 1) * n, :, :3],
-                                   self.run_epoch)
+                                   self.frame(self.run_epoch))
         for msg in msgs + self._fine.flush():
             self.pub_fine.publish(msg)
         self._publish_goals(self.goals.advance((k - self.epoch) * self.ts))
@@ -545,8 +548,34 @@ class TrajectoryNode(LoopNode):
         self.deadlines.miss(skipped)
         self.tick(k)
 
+    def peer_rules(self, what, timing):
+        """Compare the plant's mode and D with this node's sync and D."""
+        if what != 'measurement' or 'mode' not in timing:
+            return []                  # not the simulated plant
+        out = []
+        if timing['mode'] == 'lockstep' and self.sync == 'timer' and \
+                not self.on_sim_time:
+            out.append(Mismatch(
+                'mode', "runs in lockstep (mode 'lockstep': it counts its "
+                'samples on the simulated clock), this node on the wall '
+                "clock (sync 'timer'): set sync:=measurement here, or "
+                'mode:=realtime there'))
+        theirs = timing.get('actuation_delay')
+        mine = int(round(self.actuation_delay * 1e9))
+        if theirs is not None and theirs != mine:
+            out.append(Mismatch(
+                'actuation_delay', 'applies u[k] from k Ts + %g s, this node'
+                ' plans moves and actuation_reference for %g s: set '
+                'actuation_delay:=%g here, or actuation_delay:=%g there '
+                '(docs/actuation.md)' % (theirs * 1e-9, mine * 1e-9,
+                                         theirs * 1e-9, mine * 1e-9),
+                refuse=False))
+        return out
+
     def _follow_plant(self, msg):
         """Timer mode: restart when the simulated plant begins a new run."""
+        if not self.peer_ok('measurement', self._measurement_topic, msg):
+            return
         frame = msg.header.frame_id
         if frame == self._plant_frame or not itf.is_loop_epoch(frame):
             return              # the same run, or not the simulator's

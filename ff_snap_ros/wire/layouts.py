@@ -99,7 +99,8 @@ from ff_snap_ros.core.errors import InterfaceError
 __all__ = [
     'COMPACT_HEADER', 'FINE_FIELDS', 'FINE_TYPE_NAMES', 'FINE_TYPES',
     'FinePacker', 'InterfaceError', 'duration_ns', 'epoch_id', 'epoch_of',
-    'fresh_epoch', 'is_loop_epoch',
+    'fresh_epoch', 'frame_timing', 'is_loop_epoch', 'loop_frame',
+    'TIMING_KEYS', 'writer_says',
     'fine_layout',
     'fine_periods', 'index_of', 'name_permutation', 'set_epoch',
     'pack_command', 'pack_controller_trajectory',
@@ -461,7 +462,52 @@ def fresh_epoch():
 
 def is_loop_epoch(text):
     """Return whether a ``frame_id`` is a loop node's epoch id (not a robot's)."""
-    return bool(text) and _EPOCH_ID.fullmatch(text) is not None
+    return bool(text) and bool(_frame_parts(text)[0])
+
+
+#: What a loop node says of its timing after the epoch in ``frame_id``
+#: (:func:`loop_frame`), in this order: ``ts`` [ns], the plant's ``mode``
+#: and its ``actuation_delay`` [ns].
+TIMING_KEYS = ('ts', 'mode', 'actuation_delay')
+_TIMING_ITEM = re.compile(r';([a-z_]+)=([0-9a-z_]+)')
+_LOOP_FRAME = re.compile(r'(?:[0-9a-f]{%d})?(?:;[a-z_]+=[0-9a-z_]+)*'
+                         % _EPOCH_DIGITS)
+
+
+def loop_frame(epoch, timing):
+    """
+    Return the ``header.frame_id`` of a loop message: epoch, then timing.
+
+    ``<epoch>;ts=<ns>[;mode=<mode>;actuation_delay=<ns>]``: the writer's
+    epoch id (:func:`fresh_epoch`) and what it says of its timing
+    (``timing``, keys of :data:`TIMING_KEYS`), so that a reader can tell
+    a writer that runs in another mode or at another ts
+    (docs/interfaces.md, "Loop timing").
+    """
+    return epoch + ''.join(';%s=%s' % (k, timing[k]) for k in TIMING_KEYS
+                           if k in timing)
+
+
+@functools.lru_cache(maxsize=256)
+def _frame_parts(text):
+    """Return ``(epoch, timing)`` of a loop frame_id, ``(None, None)`` else."""
+    if _LOOP_FRAME.fullmatch(text) is None:
+        return None, None
+    head = text.split(';', 1)[0]
+    timing = {}
+    for key, value in _TIMING_ITEM.findall(text[len(head):]):
+        timing[key] = int(value) if value.isdigit() else value
+    return head, (timing or None)
+
+
+def frame_timing(text):
+    """
+    Return what a loop frame_id says of its writer's timing, or None.
+
+    ``{'ts': ns, ...}`` (:func:`loop_frame`); None for a bare epoch id or
+    a foreign ``frame_id``, which say nothing of it.
+    """
+    return _frame_parts(text)[1]
 
 
 @functools.lru_cache(maxsize=256)
@@ -470,19 +516,47 @@ def epoch_id(text):
     Return the epoch id that a message's epoch text stands for.
 
     The nodes' ids (12 lower-case hexadecimal digits) and '' stand for
-    themselves.  Any other ``frame_id`` (a foreign writer's, e.g.
+    themselves, also followed by the writer's timing (:func:`loop_frame`).
+    Any other ``frame_id`` (a foreign writer's, e.g.
     ``base_link`` on a robot's ``joint_states``) stands for the first 12
     hexadecimal digits of its SHA-1, so that both fine-grid layouts carry
     it and every comparison of epochs agrees (:func:`epoch_of`).
     """
-    if not text or _EPOCH_ID.fullmatch(text):
-        return text
+    head = _frame_parts(text)[0]
+    if head is not None:
+        return head
     return hashlib.sha1(text.encode('utf-8', 'surrogatepass')).hexdigest()[
         :_EPOCH_DIGITS]
 
 
+def writer_says(msg):
+    """
+    Return what a loop message says of its writer: ``(timing, joints)``.
+
+    ``timing`` as :func:`frame_timing` gives it (for a compact fine-grid
+    message, ``{'ts': ns}`` from its header), None when the message says
+    nothing of it (a foreign or bare-epoch writer); ``joints`` the names
+    in the writer's order, or None.  Never raises: a malformed message
+    says nothing, and its reader's checks refuse it.
+    """
+    if isinstance(msg, (Float64MultiArray, MultiArrayView)):
+        try:
+            ts = msg.data[1]
+            label = msg.layout.dim[2].label
+        except (IndexError, AttributeError):
+            return None, None
+        timing = {'ts': int(ts)} if ts == ts and 0 < ts < _EXACT and \
+            ts == int(ts) else None
+        names = label[len('joint:'):].split(',') \
+            if label.startswith('joint:') else None
+        return timing, names
+    names = msg.joint_names if isinstance(msg, _TRAJECTORIES) else msg.name
+    return frame_timing(msg.header.frame_id), list(names)
+
+
 def _epoch_number(epoch):
-    return float(int(epoch_id(epoch), 16)) if epoch else 0.0
+    epoch = epoch_id(epoch) if epoch else ''
+    return float(int(epoch, 16)) if epoch else 0.0
 
 
 def _epoch_text(number):
