@@ -36,7 +36,10 @@ Topics (relative, remappable)
 Recording.  Every message is streamed, as it arrives, into a rosbag2 bag
 in MCAP storage, ``<output_dir>/<run_name>/`` (``ros2 bag info``,
 Foxglove, PlotJuggler), together with the computed error on
-``error_fine`` (the fine-grid layout): the callbacks only
+``error_fine`` (the fine-grid layout), each message at its sample time
+``k Ts`` (the experiment's timeline: the simulated clock in lockstep, as
+``ros2 bag record --use-sim-time`` logs, the wall clock in real time;
+the publish time is when it was taken): the callbacks only
 queue the messages' bytes, and a child process encodes and writes them
 (:class:`ff_snap_ros.recording.writers.ProcessWriter`; ``bag_writer:=thread``:
 :class:`~ff_snap_ros.recording.writers.BackgroundWriter`, a thread of this
@@ -406,20 +409,33 @@ class LoggerNode(LoopNode):
 
     # -- intake ----------------------------------------------------------------
 
-    def _record(self, topic, msg, epoch):
-        """Record an accepted input (a message or its bytes) of ``epoch``."""
+    def _record(self, topic, msg, epoch, k):
+        """
+        Record an accepted input (a message or its bytes) of ``epoch``.
+
+        Its log time in the bag is its sample time, ``k Ts`` (k: its first
+        sample), so that the bag's timeline is the experiment's: the
+        simulated clock in lockstep, as ``ros2 bag record --use-sim-time``
+        would log it, and the wall clock's sample instants in real time;
+        its publish time is when the logger took it (the node's clock).
+        """
         self.received += 1
         if self.writer is None:
             self.after_run += 1          # the run is complete: not recorded
             return
-        now = now_ns(self)
         data = _wire(msg)
-        self.writer.submit(self._topic_names[topic], data, now)
+        self._submit(topic, data, k)
         self._run_epochs.add(epoch)
         if epoch != self._epochs.get('plant'):
             # Only a message of another epoch than the plant's can belong
             # to a run that has not begun yet (_plant_epoch).
-            self._recent[topic].append((epoch, data))
+            self._recent[topic].append((epoch, data, k))
+
+    def _submit(self, topic, data, k):
+        """Queue a message of sample ``k`` (its log time) for the bag."""
+        name = self._err_topic if topic == 'error_fine' \
+            else self._topic_names[topic]
+        self.writer.submit(name, data, k * self.ts_ns, now_ns(self))
 
     def _fits(self, topic, msg):
         """Return whether the writer of ``msg`` fits (:mod:`.peers`)."""
@@ -451,7 +467,7 @@ class LoggerNode(LoopNode):
         self._reference_restart(k, vals)
         if not self._fresh('reference_fine', k, periods):
             return
-        self._record('reference_fine', msg, epoch)
+        self._record('reference_fine', msg, epoch, k)
         self._take(self.ref, k, vals)          # (N, J, 3) per period
 
     def _reference_restart(self, k, vals):
@@ -498,7 +514,7 @@ class LoggerNode(LoopNode):
                 not self.within('output_fine', vals, 'position_limit') or \
                 not self._fresh('output_fine', k, periods):
             return
-        self._record('output_fine', msg, epoch)
+        self._record('output_fine', msg, epoch, k)
         self._take(self.out, k, vals)          # (N, J) per period
 
     def _take(self, half, k, vals):
@@ -580,11 +596,10 @@ class LoggerNode(LoopNode):
             self._close_run(light=True)
         self._start_run()
         self.ref.update(keep)
-        now = now_ns(self)
         for name, recent in self._recent.items():
-            for ep, old in recent:
+            for ep, old, k in recent:
                 if ep == epoch:                # recorded in the new run too
-                    self.writer.submit(self._topic_names[name], old, now)
+                    self._submit(name, old, k)
                     self._run_epochs.add(ep)
         return True
 
@@ -654,7 +669,7 @@ class LoggerNode(LoopNode):
             return
         if not self._fresh(topic, k):
             return
-        self._record(topic, msg, epoch)
+        self._record(topic, msg, epoch, k)
         if self.finished and self.writer is not None and self._values_in():
             self._end_run()                   # the last value came in
 
@@ -755,10 +770,9 @@ class LoggerNode(LoopNode):
         """Record and publish finished error messages, and the running RMS."""
         if not msgs or self.writer is None:
             return
-        now = now_ns(self)
         live = self.pub_error.get_subscription_count() > 0
-        for msg in msgs:
-            self.writer.submit(self._err_topic, msg, now)
+        for msg, k in zip(msgs, self._err.firsts):
+            self._submit('error_fine', msg, k)
             if live:
                 self.pub_error.publish(msg)
         rms = np.sqrt(self._sq / (self.complete * self.substeps))

@@ -684,7 +684,8 @@ class FinePacker:
     last one, or of another epoch, first closes the pending message.
     :meth:`flush` returns the pending periods as a last, shorter message
     (at the end of a run).  ``wire``: the messages as their CDR bytes
-    (:func:`wire_fine`), to publish or record as they are.
+    (:func:`wire_fine`), to publish or record as they are.  ``firsts``
+    holds the first period of each message the last call returned.
     """
 
     def __init__(self, names, ts_ns, h_ns, layout='trajectory', batch=1,
@@ -699,6 +700,7 @@ class FinePacker:
         self._rows = []
         self._first = None
         self._epoch = ''
+        self.firsts = []
 
     def pack(self, index, values, epoch=''):
         """Return one message of whole periods from ``index`` (no batching)."""
@@ -712,18 +714,23 @@ class FinePacker:
         The values are copied.
         """
         out = []
+        self.firsts = []
         if self._rows and (index != self._first + len(self._rows) or
                            epoch != self._epoch):
-            out = self.flush()
+            out = self._pack()
         if not self._rows:
             self._first, self._epoch = int(index), epoch
         self._rows.append(np.array(values, dtype=float))
         if len(self._rows) >= self.batch:
-            out += self.flush()
+            out += self._pack()
         return out
 
     def flush(self):
         """Return the pending periods as one message (a list of 0 or 1)."""
+        self.firsts = []
+        return self._pack()
+
+    def _pack(self):
         if not self._rows:
             return []
         values = np.concatenate(self._rows) if len(self._rows) > 1 \
@@ -732,6 +739,7 @@ class FinePacker:
         msg = pack(self.names, self._first, self.ts_ns, self.h_ns, values,
                    self.layout, self._epoch)
         self._rows = []
+        self.firsts.append(self._first)
         return [msg]
 
 
