@@ -72,6 +72,9 @@ __all__ = ['DIAGNOSTICS_PERIOD', 'FINE', 'LoopNode', 'PhaseLockedTimer',
 #: Period of the /diagnostics report [s, steady clock].
 DIAGNOSTICS_PERIOD = 1.0
 
+#: A node on sim time that has had no /clock this long says so [s, steady].
+SIM_CLOCK_WAIT = 5.0
+
 #: Parameters every node of the loop has.
 TIMING = (
     Param('joints', ['joint1'], 'Joint names, in order.'),
@@ -230,6 +233,9 @@ class LoopNode(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                           clock=self._steady)
         self._shut = False
+        if self.on_sim_time:
+            self._clock_watch = self.create_timer(
+                SIM_CLOCK_WAIT, self._check_sim_clock, clock=self._steady)
 
     # -- the shared contract ---------------------------------------------------
 
@@ -593,6 +599,24 @@ class LoopNode(Node):
 
     def on_shutdown(self):
         """Flush what the node holds (override; called once at stop)."""
+
+    def _check_sim_clock(self):
+        """Say once if sim time has not begun: no /clock has come."""
+        self._clock_watch.cancel()          # once
+        if now_ns(self) == 0:
+            self.get_logger().warn(
+                'use_sim_time is true, but no /clock has come in %.0f s: '
+                "this node's ROS clock stands at 0, and nothing on it runs. "
+                'Start the plant in lockstep (plant_simulator_node --ros-args'
+                ' -p mode:=lockstep publishes /clock), or set '
+                'use_sim_time:=false to run on the wall clock'
+                % SIM_CLOCK_WAIT)
+
+    def abandon(self):
+        """Undo what start-up made (the logger's empty run), no summary."""
+        if not self._shut:
+            self._shut = True
+            self.on_shutdown()
 
     def shutdown(self):
         """Stop cleanly: flush, then print the summary (idempotent)."""

@@ -24,6 +24,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
 from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.nodes import command_line
 from ff_snap_ros.nodes.scheduling import freeze_startup
 
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
@@ -247,7 +248,8 @@ def run(node_factory, args=None):
     The executor is EventsExecutor unless ``FF_SNAP_EXECUTOR=single``.
 
     A :class:`ff_snap_ros.core.errors.ConfigurationError` at start-up
-    (invalid parameters) is printed with its reason and exits 2; any other
+    (invalid parameters; a params file or a ``-p`` that nothing would read:
+    :mod:`.command_line`) is printed with its reason and exits 2; any other
     exception is a bug and propagates with its traceback.
 
     Stopping.  SIGINT (Ctrl-C) and SIGTERM only set a flag; the spin loop
@@ -274,6 +276,7 @@ def run(node_factory, args=None):
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         node = node_factory()
+        command_line.check(node, sys.argv if args is None else args)
         freeze_startup()
         watch.limit = getattr(node, 'STOP_LIMIT', STOP_LIMIT)
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
@@ -290,6 +293,9 @@ def run(node_factory, args=None):
               % (getattr(node_factory, '__name__', 'node'), exc),
               file=sys.stderr)
         code = 2
+        if node is not None:
+            # Built, then refused (the command line): no run, no summary.
+            node.abandon()
     finally:
         _stop(node, executor, watch, previous)
     return code
