@@ -49,6 +49,7 @@ setup(
             'ff_snap_ros.nodes.plant_simulator_node:main',
             'logger_node = ff_snap_ros.nodes.logger_node:main',
             'demo = ff_snap_ros.apps.demo:demo_main',
+            'loop = ff_snap_ros.apps.loop:main',
             'basis_table = ff_snap_ros.apps.demo:basis_table_main',
             'bode_plot = ff_snap_ros.apps.demo:bode_main',
             'tuner = ff_snap_ros.apps.tuner:main',
