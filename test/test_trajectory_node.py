@@ -15,6 +15,7 @@
 """trajectory_node over real DDS: in-process and as a ros2-run process."""
 
 import subprocess
+import time
 
 from ff_snap_ros import bringup
 from ff_snap_ros.wire import cdr
@@ -158,12 +159,20 @@ def test_timer_mode_on_sim_time(ros, executor):
     got = probe.listen(JointTrajectory, 'reference')
     clock = probe.publisher(Clock, '/clock')
     spin(executor, lambda: probe.matched('/clock', subscribers=1))
-    for k in range(200, 240):
+    # The reference starts once its reader (the probe) has been matched
+    # for START_SETTLE of wall time: the clock goes on until 30 samples of
+    # it have come (on a slow machine the last ticks come later).
+
+    def enough():
+        ks = received_samples(got)
+        return ks and max(ks) >= min(ks) + 30
+    k, end = 200, time.monotonic() + 60
+    while not enough() and time.monotonic() < end:
         clock.publish(Clock(clock=itf.to_time(k * TS_NS)))
         spin_for(executor, 0.01)
-    # Waited for: on a slow machine the last ticks come later.
-    spin(executor, lambda: max(received_samples(got), default=0) >= 230, 30)
+        k += 1
     samples = received_samples(got)
+    assert enough(), sorted(samples)
     check_against_planner(samples, min(samples), planned())
 
 

@@ -47,7 +47,12 @@ reference that long is.
 
 Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
 (wall time, or sim time with ``use_sim_time``); the reference starts at the
-first tick.  ``sync:=measurement``: each measurement y[k] triggers sample k;
+first tick once ``reference`` or ``actuation_reference`` has a reader and
+no new one has matched for ``START_SETTLE`` (1 s), or after
+``START_ALONE`` (3 s) with none: at start-up, so that the nodes started
+just before get the move from its start, not from wherever it is when
+discovery ends; after ``~/reset`` or a plant restart at once, unless a
+reader has joined meanwhile.  ``sync:=measurement``: each measurement y[k] triggers sample k;
 the first after start-up or ``~/reset`` starts the reference; a repeated or
 older one is rejected and counted (only its stamp is read).  Either way,
 when sample k is due the node has published every sample up to
@@ -145,6 +150,11 @@ PARAMETERS = ParameterTable(
                    -math.inf, math.inf, read_only=False),
     PLAN,
 )
+
+#: Timer mode: the reference starts once it has readers and no new one
+#: has matched for this long, or after the second time with none [s, wall].
+START_SETTLE = 1.0
+START_ALONE = 3.0
 
 #: Goals received and not yet planned (they are planned after the next
 #: tick); one more is rejected.
@@ -258,6 +268,7 @@ class TrajectoryNode(LoopNode):
         # epoch in timer mode), this process's before.
         self.run_epoch = self.session
         self._plant_frame = None     # timer mode: the plant run followed
+        self._readers = (0, time.monotonic())   # (count, since) before start
         # Volatile: a restarted node must not tick on the history of a
         # transient-local writer, only on live measurements.  In timer mode
         # the measurement only tells when the plant begins a new run.
@@ -546,7 +557,32 @@ class TrajectoryNode(LoopNode):
         """Timer mode: sample k is due; its lateness is on the ROS clock."""
         self.deadlines.record(lateness)
         self.deadlines.miss(skipped)
+        if self.epoch is None and not self._readers_settled(k):
+            return                     # the reference has not started
         self.tick(k)
+
+    def _readers_settled(self, k):
+        """
+        Return whether the reference may start: its readers are matched.
+
+        True once ``reference`` or ``actuation_reference`` has a reader
+        and no new one has matched for :data:`START_SETTLE`, or none has
+        for :data:`START_ALONE` (the readers are counted while the
+        reference waits to start); said at INFO when it starts.
+        """
+        n = self.pub.get_subscription_count() + \
+            self.pub_act.get_subscription_count()
+        now = time.monotonic()
+        if n != self._readers[0]:
+            self._readers = (n, now)
+        if now - self._readers[1] < (START_SETTLE if n else START_ALONE):
+            return False
+        self.get_logger().info(
+            'reference starts at sample %d (%d reader(s) of reference and '
+            'actuation_reference); its first move after %g s'
+            % (k, n, self.get_parameter('start_delay').value
+               + self.actuation_delay))
+        return True
 
     def peer_rules(self, what, timing):
         """Compare the plant's mode and D with this node's sync and D."""
