@@ -52,6 +52,7 @@ from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.nodes import scheduling
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
                                       matched_endpoints, spin_until,
                                       spin_while)
@@ -110,15 +111,8 @@ NODES = {k.exe: k for k in (
 
 
 #: ``SCHED_FIFO`` priorities for the loop in real time (``node_configs(
-#: thread_priority=PRIORITIES)``; bench/bench_realtime.py), the order
-#: measured best on a 2-core machine (docs/benchmarks.md): the plant
-#: highest, since it stands for hardware that never waits for a computer;
-#: then the two short tasks that at a lower priority were stretched behind
-#: the others at each k Ts, feedforward (about 0.1 ms per sample) and the
-#: trajectory's tick; feedback, the y -> u path, last.  ros2_control's
-#: controller manager takes 50.
-PRIORITIES = {'plant_simulator_node': 80, 'feedforward_node': 75,
-              'trajectory_node': 72, 'feedback_node': 70}
+#: thread_priority=PRIORITIES)``): :data:`.nodes.scheduling.PRIORITIES`.
+PRIORITIES = scheduling.PRIORITIES
 
 
 @dataclass

@@ -245,7 +245,7 @@ def test_bad_parameters_exit_nonzero(bad, reason, sub_env, tmp_path):
 @pytest.mark.parametrize('arg', ['model.m:=-1.0', 'ts:=0.0',
                                  'substeps:=0', 'input_timeout:=-1.0',
                                  'thread_priority:=100',
-                                 'thread_priority:=-1'])
+                                 'thread_priority:=-2'])
 def test_out_of_range_parameters_exit_2_without_traceback(arg, sub_env):
     """A value outside its declared range: exit 2, the reason, no trace."""
     proc = subprocess.run([bringup.executable('plant_simulator_node'),

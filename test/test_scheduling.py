@@ -150,3 +150,48 @@ def test_a_node_process_runs_under_its_priority(ros, executor, sub_env,
     assert code == 0, out
     # The summary line says under which scheduler it ran.
     assert 'SCHED_FIFO 15, gc pauses > 1 ms' in out, out
+
+
+def _scheduler_of(executor, probe, reports, name):
+    spin(executor, lambda: any(s.hardware_id == name for m in reports
+                               for s in m.status), 60)
+    return next({kv.key: kv.value for kv in s.values}['scheduler']
+                for m in reports for s in m.status if s.hardware_id == name)
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(not _may_set_fifo(), reason='SCHED_FIFO not permitted')
+def test_the_default_priority_is_the_loops_in_real_time_as_a_process(
+        ros, executor, sub_env, tmp_path):
+    """
+    thread_priority -1: the loop's priority as a real-time process only.
+
+    A bare real-time plant and feedback_node run under SCHED_FIFO 80 and
+    70; a lockstep plant, the logger and a node in this (the test's)
+    process under the normal scheduler.
+    """
+    from ff_snap_ros.nodes.feedback_node import FeedbackNode
+    probe = Probe(ros[0])
+    executor.add_node(probe)
+    reports = probe.listen(DiagnosticArray, '/diagnostics', 10)
+    runs = [(['plant_simulator_node'], '/plant_simulator_node',
+             'SCHED_FIFO 80'),
+            (['feedback_node'], '/feedback_node', 'SCHED_FIFO 70'),
+            (['plant_simulator_node', '--ros-args', '-p', 'mode:=lockstep',
+              '-r', '__node:=lockstep_plant'], '/lockstep_plant', 'normal'),
+            (['logger_node', '--ros-args', '-p',
+              'output_dir:=%s' % tmp_path], '/logger_node', 'normal')]
+    procs = [subprocess.Popen([bringup.executable(args[0])] + args[1:],
+                              env=sub_env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.STDOUT) for args, _, _ in runs]
+    try:
+        for _, name, want in runs:
+            assert _scheduler_of(executor, probe, reports, name) == want, name
+        node = FeedbackNode(context=ros[0])
+        try:
+            assert node.scheduling['scheduler'] == 'normal'
+        finally:
+            node.destroy_node()
+    finally:
+        codes = [stop_process(p) for p in procs]
+    assert codes == [0] * len(runs)

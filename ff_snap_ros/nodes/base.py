@@ -208,7 +208,10 @@ class LoopNode(Node):
         self.counters = collections.Counter()
         self._warned = {}            # what -> last warning [s, monotonic]
         self.scheduling, refused = scheduling.apply(
-            self.params['thread_priority'], self.params['lock_memory'])
+            scheduling.priority_for(
+                self.NAME, self.params['thread_priority'],
+                self.in_real_time() and not self.on_sim_time),
+            self.params['lock_memory'])
         for text in refused:
             self.get_logger().warn(text)
         scheduling.GC_WATCH.install()
@@ -248,6 +251,10 @@ class LoopNode(Node):
         Returns ``(publishes, subscribes)``, two tuples of topic names.
         """
         raise NotImplementedError
+
+    def in_real_time(self):
+        """Return whether the node runs its loop on the wall clock."""
+        return False
 
     def timing(self):
         """Return what this node's messages say of its ts (and more)."""

@@ -25,7 +25,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes import command_line
-from ff_snap_ros.nodes.scheduling import freeze_startup
+from ff_snap_ros.nodes import scheduling
 
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
            'drain', 'make_executor', 'matched_endpoints', 'result', 'run',
@@ -275,9 +275,10 @@ def run(node_factory, args=None):
     code = 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        scheduling.as_process()
         node = node_factory()
         command_line.check(node, sys.argv if args is None else args)
-        freeze_startup()
+        scheduling.freeze_startup()
         watch.limit = getattr(node, 'STOP_LIMIT', STOP_LIMIT)
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))

@@ -173,6 +173,10 @@ class FeedbackNode(LoopNode):
         self._cancel_wait()
         return 'controller state cleared'
 
+    def in_real_time(self):
+        """Return whether measurements age on the wall clock (real time)."""
+        return self.params['max_measurement_age'] > 0
+
     def peer_rules(self, what, timing):
         """Refuse a lockstep plant's stamps with a max_measurement_age."""
         if what == 'measurement' and timing.get('mode') == 'lockstep' and \

@@ -247,6 +247,10 @@ class FeedforwardNode(LoopNode):
                 % (self.differentiator, list(self.orders), self.ff.preview,
                    self.theta.tolist()))
 
+    def in_real_time(self):
+        """Return whether u_ff goes out on the timer (timed_output)."""
+        return self.params['timed_output']
+
     @classmethod
     def endpoints(cls, params):
         """Publish u_ff (stamped; timed, JTC if enabled); read r(k Ts + D)."""

@@ -259,6 +259,10 @@ class PlantSimulatorNode(LoopNode):
                                % (len(self.joints), self.mode,
                                   self.plants.sims[0].model))
 
+    def in_real_time(self):
+        """Return whether the plant runs on its timer (mode realtime)."""
+        return self.params['mode'] == 'realtime'
+
     def timing(self):
         """Say ts, the mode and D: what the loop's other nodes must fit."""
         return dict(super().timing(), mode=self.params['mode'],

@@ -21,9 +21,15 @@ node of this loop:
 * ``thread_priority`` > 0 puts every thread of the process under
   ``SCHED_FIFO`` at that priority -- the executor's and the middleware's
   receive threads alike, since a sample reaches the callback through both
-  -- and threads created later inherit it.  0 (the default) leaves the
-  normal scheduler.  A refusal (no ``CAP_SYS_NICE`` or ``rtprio`` limit)
-  is logged and reported on ``/diagnostics``; the node runs on.
+  -- and threads created later inherit it.  0 leaves the normal
+  scheduler.  The default, -1, is the loop's own priority
+  (:data:`PRIORITIES`) for a node that runs in real time as its own
+  process (``ros2 run``), as a robot's loop runs: on the normal scheduler
+  a loaded machine delays commands past their instant; 0 in lockstep, on
+  sim time, for the logger and for a node in a process of many
+  (bringup's, a test's), which the node does not own.  A refusal (no
+  ``CAP_SYS_NICE`` or ``rtprio`` limit) is logged and reported on
+  ``/diagnostics``; the node runs on.
 * ``lock_memory`` locks the process's pages in RAM (``mlockall``), so that
   no page fault stalls a period.
 * The cyclic garbage collector: the node runner freezes what exists after
@@ -43,20 +49,55 @@ import time
 
 from ff_snap_ros.nodes.parameters import Param
 
-__all__ = ['GC_WATCH', 'GcWatch', 'SCHEDULING', 'apply', 'freeze_startup']
+__all__ = ['GC_WATCH', 'GcWatch', 'PRIORITIES', 'SCHEDULING', 'apply',
+           'as_process', 'freeze_startup', 'priority_for']
+
+#: ``SCHED_FIFO`` priorities for the loop in real time (the nodes' own
+#: default as processes; ``bringup.node_configs(thread_priority=
+#: PRIORITIES)``; bench/bench_realtime.py), the order measured best on a
+#: 2-core machine (docs/benchmarks.md): the plant highest, since it stands
+#: for hardware that never waits for a computer; then the two short tasks
+#: that at a lower priority were stretched behind the others at each k Ts,
+#: feedforward (about 0.1 ms per sample) and the trajectory's tick;
+#: feedback, the y -> u path, last.  ros2_control's controller manager
+#: takes 50.
+PRIORITIES = {'plant_simulator_node': 80, 'feedforward_node': 75,
+              'trajectory_node': 72, 'feedback_node': 70}
 
 #: The scheduling parameters every node has (ros2_control's names).
 SCHEDULING = (
-    Param('thread_priority', 0, 'SCHED_FIFO priority of every thread of '
-          "the node's process (1-99; 0: the normal scheduler). Needs "
-          'CAP_SYS_NICE or an rtprio limit; refused, it is logged and '
-          'reported on /diagnostics.', low=0, high=99),
+    Param('thread_priority', -1, 'SCHED_FIFO priority of every thread of '
+          "the node's process (1-99; 0: the normal scheduler; -1: the "
+          "loop's own priority, plant 80, feedforward 75, trajectory 72, "
+          'feedback 70, when the node runs in real time as its own process, '
+          'else 0). Needs CAP_SYS_NICE or an rtprio limit; refused, it is '
+          'logged and reported on /diagnostics.', low=-1, high=99),
     Param('lock_memory', False, "Lock the process's memory in RAM "
           '(mlockall) so no page fault stalls a period; needs '
           'CAP_IPC_LOCK or a memlock limit.'),
 )
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+#: Whether this process is one node's own (set by the node runner).
+_OWN_PROCESS = [False]
+
+
+def as_process():
+    """Say that this process runs one node (``ros2 run``; the runner)."""
+    _OWN_PROCESS[0] = True
+
+
+def priority_for(name, requested, realtime):
+    """
+    Return the priority to apply: ``requested``, or the default's (-1).
+
+    The default is :data:`PRIORITIES` of node ``name`` when it runs in
+    real time (``realtime``) in a process of its own, else 0.
+    """
+    if requested >= 0:
+        return requested
+    return PRIORITIES.get(name, 0) if realtime and _OWN_PROCESS[0] else 0
 
 
 def apply(thread_priority, lock_memory):

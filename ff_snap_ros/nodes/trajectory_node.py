@@ -584,6 +584,10 @@ class TrajectoryNode(LoopNode):
                + self.actuation_delay))
         return True
 
+    def in_real_time(self):
+        """Return whether the reference runs on the timer (sync timer)."""
+        return self.params['sync'] == 'timer'
+
     def peer_rules(self, what, timing):
         """Compare the plant's mode and D with this node's sync and D."""
         if what != 'measurement' or 'mode' not in timing:
