@@ -48,13 +48,13 @@ reference that long is.
 Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
 (wall time, or sim time with ``use_sim_time``); the reference starts at the
 first tick once ``reference`` or ``actuation_reference`` has a reader and
-no new one has matched for ``START_SETTLE`` (1 s), or after
-``START_ALONE`` (3 s) with none: at start-up, so that the nodes started
+no new one has matched for ``START_SETTLE`` (2 s), or after
+``START_ALONE`` (5 s) with none: at start-up, so that the nodes started
 just before get the move from its start, not from wherever it is when
-discovery ends; after ``~/reset`` or a plant restart at once, unless a
-reader has joined meanwhile.  ``sync:=measurement``: each measurement y[k] triggers sample k;
-the first after start-up or ``~/reset`` starts the reference; a repeated or
-older one is rejected and counted (only its stamp is read).  Either way,
+discovery ends; after ``~/reset`` or a plant restart at once.
+``sync:=measurement``: each measurement y[k] triggers sample k; the first
+after start-up or ``~/reset`` starts the reference; a repeated or older
+one is rejected and counted (only its stamp is read).  Either way,
 when sample k is due the node has published every sample up to
 ``k + preview`` and the fine grid of period k.
 
@@ -151,10 +151,11 @@ PARAMETERS = ParameterTable(
     PLAN,
 )
 
-#: Timer mode: the reference starts once it has readers and no new one
-#: has matched for this long, or after the second time with none [s, wall].
-START_SETTLE = 1.0
-START_ALONE = 3.0
+#: Timer mode, at start-up: the reference starts once it has readers and
+#: no new one has matched for this long, or after the second time with
+#: none [s, wall].
+START_SETTLE = 2.0
+START_ALONE = 5.0
 
 #: Goals received and not yet planned (they are planned after the next
 #: tick); one more is rejected.
@@ -557,7 +558,7 @@ class TrajectoryNode(LoopNode):
         """Timer mode: sample k is due; its lateness is on the ROS clock."""
         self.deadlines.record(lateness)
         self.deadlines.miss(skipped)
-        if self.epoch is None and not self._readers_settled(k):
+        if self._readers is not None and not self._readers_settled(k):
             return                     # the reference has not started
         self.tick(k)
 
@@ -568,7 +569,7 @@ class TrajectoryNode(LoopNode):
         True once ``reference`` or ``actuation_reference`` has a reader
         and no new one has matched for :data:`START_SETTLE`, or none has
         for :data:`START_ALONE` (the readers are counted while the
-        reference waits to start); said at INFO when it starts.
+        reference waits for its first start); said at INFO then.
         """
         n = self.pub.get_subscription_count() + \
             self.pub_act.get_subscription_count()
@@ -577,6 +578,7 @@ class TrajectoryNode(LoopNode):
             self._readers = (n, now)
         if now - self._readers[1] < (START_SETTLE if n else START_ALONE):
             return False
+        self._readers = None           # started: later restarts at once
         self.get_logger().info(
             'reference starts at sample %d (%d reader(s) of reference and '
             'actuation_reference); its first move after %g s'
