@@ -65,7 +65,8 @@ measurement, or the next tick in timer mode; goals are aborted), and
 what is published from then on carries the measurement's epoch: a
 reference for the plant's new run, which downstream tells from the old
 one.  Before the first change a timer-mode node tags its own epoch, and
-its reference starts at its first tick, whether or not a plant is there.
+its reference starts as said under Timing, whether or not a plant is
+there.
 Timer mode follows plant_simulator_node's epochs only (a ``frame_id``
 that is a loop epoch id): a robot's ``joint_states`` are not read, and
 its frame_id never restarts anything.
