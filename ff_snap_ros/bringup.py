@@ -52,6 +52,7 @@ from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.errors import ConfigurationError
+from ff_snap_ros.nodes import scheduling
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
                                       matched_endpoints, spin_until,
                                       spin_while)
@@ -110,15 +111,8 @@ NODES = {k.exe: k for k in (
 
 
 #: ``SCHED_FIFO`` priorities for the loop in real time (``node_configs(
-#: thread_priority=PRIORITIES)``; bench/bench_realtime.py), the order
-#: measured best on a 2-core machine (docs/realtime.md): the plant
-#: highest, since it stands for hardware that never waits for a computer;
-#: then the two short tasks that at a lower priority were stretched behind
-#: the others at each k Ts, feedforward (about 0.1 ms per sample) and the
-#: trajectory's tick; feedback, the y -> u path, last.  ros2_control's
-#: controller manager takes 50.
-PRIORITIES = {'plant_simulator_node': 80, 'feedforward_node': 75,
-              'trajectory_node': 72, 'feedback_node': 70}
+#: thread_priority=PRIORITIES)``): :data:`.nodes.scheduling.PRIORITIES`.
+PRIORITIES = scheduling.PRIORITIES
 
 
 @dataclass
@@ -332,14 +326,16 @@ def _feedback_params(run):
     from ff_snap_ros.nodes import feedback_node
     # feedback_node gives up on a late input before the plant does, so it
     # still answers sample k itself (with u_ff = 0) rather than be overtaken.
+    # In real time a command for a measurement two periods old would act
+    # later than K's phase margin allows: skipped and counted instead (the
+    # node's default); a lockstep measurement is stamped on the simulated
+    # clock, so its age on the node's clock means nothing: off.
     fb = dict(run.loop('feedback_node'),
               use_feedforward=run.method.feedforward,
               input_timeout=0.0 if run.realtime else float(run.timeout) / 2,
+              max_measurement_age=(feedback_node.STALE_PERIODS * run.setup.ts
+                                   if run.realtime else 0.0),
               **feedback_node.CONTROLLER.values_of(run.setup.controller))
-    if run.realtime:
-        # A command for a measurement two periods old would act later
-        # than K's phase margin allows: skipped and counted instead.
-        fb['max_measurement_age'] = 2 * run.setup.ts
     if run.injection:
         fb['max_effort'] = _INJECTION_EFFORT
         fb['position_limit'] = _INJECTION_POSITION

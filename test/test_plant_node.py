@@ -37,7 +37,8 @@ JOINTS = ['x', 'y']
 # These tests read output_fine message by message: the self-describing
 # layout, one period a message (test_lockstep_matches_offline_model runs the
 # default compact batches too).
-PARAMS = dict(joints=JOINTS, autostart=False, samples=0, input_timeout=5.0,
+PARAMS = dict(joints=JOINTS, mode='lockstep', autostart=False, samples=0,
+              input_timeout=5.0,
               mass_scale=[1.0, 1.2], frequency_scale=[1.0, 0.9],
               initial_position=[0.0, 0.3], fine_layout='trajectory',
               fine_batch=1)
@@ -244,7 +245,7 @@ def test_bad_parameters_exit_nonzero(bad, reason, sub_env, tmp_path):
 @pytest.mark.parametrize('arg', ['model.m:=-1.0', 'ts:=0.0',
                                  'substeps:=0', 'input_timeout:=-1.0',
                                  'thread_priority:=100',
-                                 'thread_priority:=-1'])
+                                 'thread_priority:=-2'])
 def test_out_of_range_parameters_exit_2_without_traceback(arg, sub_env):
     """A value outside its declared range: exit 2, the reason, no trace."""
     proc = subprocess.run([bringup.executable('plant_simulator_node'),

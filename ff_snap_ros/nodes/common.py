@@ -24,7 +24,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
                        ReliabilityPolicy)
 
 from ff_snap_ros.core.errors import ConfigurationError
-from ff_snap_ros.nodes.scheduling import freeze_startup
+from ff_snap_ros.nodes import command_line
+from ff_snap_ros.nodes import scheduling
 
 __all__ = ['DATA_QOS', 'EVENTS_QOS', 'GOAL_QOS', 'INPUT_QOS', 'STATUS_QOS',
            'drain', 'make_executor', 'matched_endpoints', 'result', 'run',
@@ -260,7 +261,8 @@ def run(node_factory, args=None):
     The executor is EventsExecutor unless ``FF_SNAP_EXECUTOR=single``.
 
     A :class:`ff_snap_ros.core.errors.ConfigurationError` at start-up
-    (invalid parameters) is printed with its reason and exits 2; any other
+    (invalid parameters; a params file or a ``-p`` that nothing would read:
+    :mod:`.command_line`) is printed with its reason and exits 2; any other
     exception is a bug and propagates with its traceback.
 
     Stopping.  SIGINT (Ctrl-C) and SIGTERM only set a flag; the spin loop
@@ -286,8 +288,10 @@ def run(node_factory, args=None):
     code = 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        scheduling.as_process()
         node = node_factory()
-        freeze_startup()
+        command_line.check(node, sys.argv if args is None else args)
+        scheduling.freeze_startup()
         watch.limit = getattr(node, 'STOP_LIMIT', STOP_LIMIT)
         executor = make_executor(os.environ.get('FF_SNAP_EXECUTOR',
                                                 'events'))
@@ -303,6 +307,9 @@ def run(node_factory, args=None):
               % (getattr(node_factory, '__name__', 'node'), exc),
               file=sys.stderr)
         code = 2
+        if node is not None:
+            # Built, then refused (the command line): no run, no summary.
+            node.abandon()
     finally:
         _stop(node, executor, watch, previous)
     return code

@@ -64,8 +64,14 @@ from ff_snap_ros.nodes.base import LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable)
+from ff_snap_ros.nodes.peers import Mismatch
 
 CONTROLLER = dataclass_group('controller.', ct.ControllerDesign)
+
+#: The real-time default of ``max_measurement_age``, in periods: a command
+#: for a measurement two periods old would act later than K's phase margin
+#: allows.
+STALE_PERIODS = 2
 
 PARAMETERS = ParameterTable(
     TIMING,
@@ -73,11 +79,13 @@ PARAMETERS = ParameterTable(
     Param('use_feedforward', True, 'Add u_ff[k] from feedforward_stamped.'),
     Param('input_timeout', 0.0, "Wait for a late r[k] or u_ff[k] [s]; keep "
           "it below the plant's input_timeout.", low=0.0, high=3600.0),
-    Param('max_measurement_age', 0.0, 'Real time: a measurement older than'
-          ' this on the ROS clock when it is taken (now - k Ts) is not '
-          'served, its command would act too late; counted as stale and '
-          'missed [s, 0: off, as in lockstep, where every sample waits].',
-          low=0.0, high=3600.0),
+    Param('max_measurement_age', lambda v: STALE_PERIODS * v['ts'],
+          'Real time: a measurement older than this on the ROS clock when '
+          'it is taken (now - k Ts) is not served, its command would act '
+          'later than K\'s phase margin allows; counted as stale and missed '
+          '[s, 0: off, as a lockstep loop needs: its stamps are the '
+          "simulated clock's].", kind=float, low=0.0, high=3600.0,
+          default_text='%d ts' % STALE_PERIODS),
     Param('max_effort', 1e3, 'Command limit |u| [N]: u is clamped to it '
           '(counted), and a u_ff beyond it is rejected.', low=0.0,
           high=1e12),
@@ -114,6 +122,7 @@ class FeedbackNode(LoopNode):
         self.create_values_subscription('joint_states',
                                         self._on_measurement, INPUT_QOS,
                                         'measurement')
+        self._reference_topic = self.resolve_topic_name('reference')
         self.create_raw_subscription(JointTrajectory, 'reference',
                                      self._on_reference, DATA_QOS,
                                      'reference')
@@ -164,7 +173,27 @@ class FeedbackNode(LoopNode):
         self._cancel_wait()
         return 'controller state cleared'
 
+    def in_real_time(self):
+        """Return whether measurements age on the wall clock (real time)."""
+        return self.params['max_measurement_age'] > 0
+
+    def peer_rules(self, what, timing):
+        """Refuse a lockstep plant's stamps with a max_measurement_age."""
+        if what == 'measurement' and timing.get('mode') == 'lockstep' and \
+                self.params['max_measurement_age'] > 0 and \
+                not self.on_sim_time:
+            age = self.params['max_measurement_age']
+            return [Mismatch(
+                'mode', "runs in lockstep (mode 'lockstep': its stamps are "
+                "the simulated clock's), this node drops measurements older "
+                'than max_measurement_age %g s on the wall clock (real '
+                'time): set max_measurement_age:=0 here, or mode:=realtime '
+                'there' % age)]
+        return []
+
     def _on_reference(self, msg):
+        if not self.peer_ok('reference', self._reference_topic, msg):
+            return
         try:
             k0, states = itf.unpack_reference(msg, self.joints, self.ts_ns)
         except itf.InterfaceError as exc:
@@ -381,7 +410,7 @@ class FeedbackNode(LoopNode):
         self.pub.publish(itf.wire_command(self.last_u))
         self.pub_stamped.publish(itf.wire_joint_values(
             self.joints, k, self.ts_ns, self.last_u, field='effort',
-            epoch=self._epoch))
+            epoch=self.frame(self._epoch)))
         # The response time from y[k]'s arrival to u[k] sent.
         self.deadlines.record(time.perf_counter() - self._t_y)
 

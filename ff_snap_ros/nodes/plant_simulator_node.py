@@ -28,23 +28,24 @@ Topics (relative, remappable)
     ``/clock`` (out, rosgraph_msgs/Clock): in lockstep mode only, while it
     has a subscriber.
 
-Lockstep mode (default, :class:`LockstepEngine`).  The simulator owns
-time.  For each sample k it publishes ``/clock = k Ts`` and y[k], then
-waits for the command.  The first valid command received after y[k] is
-u[k]; the plant integrates [k Ts, (k+1) Ts) exactly, publishes the fine
-grid of that period and moves on.  If no command arrives within
-``input_timeout`` seconds (wall time), it holds the last input, counts the
-event in ``missed_inputs``, warns, and moves on: never a hang, never a
-crash (``input_timeout:=0`` waits forever, for debugging).  A run starts
-with ``~/start`` (or, with ``autostart``, once ``effort_command`` has a
-publisher and ``joint_states`` a subscriber) and lasts ``samples`` samples
-(0: forever).  ``~/reset`` stops the run and returns the plant to its
-initial state; sample indices keep counting, so the clock never runs
-backwards.
+Lockstep mode (``mode:=lockstep``, :class:`LockstepEngine`).  The
+simulator owns time.  For each sample k it publishes ``/clock = k Ts``
+and y[k], then waits for the command.  The first valid command received
+after y[k] is u[k]; the plant integrates [k Ts, (k+1) Ts) exactly,
+publishes the fine grid of that period and moves on.  If no command
+arrives within ``input_timeout`` seconds (wall time), it holds the last
+input, counts the event in ``missed_inputs``, warns, and moves on: never
+a hang, never a crash (``input_timeout:=0`` waits forever, for
+debugging).  A run starts with ``~/start`` (or, with ``autostart``,
+once ``effort_command`` has a publisher and ``joint_states`` a
+subscriber) and lasts ``samples`` samples (0: forever).  ``~/reset``
+stops the run and returns the plant to its initial state; sample
+indices keep counting, so the clock never runs backwards.
 
-Real-time mode (:class:`RealtimeEngine`).  A timer at Ts on the ROS clock
-publishes y[k] and every fine-grid period completed before it; an input is
-held from the instant it arrives, and the state is propagated exactly
+Real-time mode (the default, :class:`RealtimeEngine`: a robot computer
+runs on the wall clock).  A timer at Ts on the ROS clock publishes y[k]
+and every fine-grid period completed before it; an input is held from
+the instant it arrives, and the state is propagated exactly
 between input changes by the closed forms of
 :class:`ff_snap_ros.core.realtime.RealtimePlant` (no matrix exponential
 per point).  Coulomb friction and the one-sample delay are lockstep options
@@ -132,7 +133,9 @@ HARDWARE_STATE_QOS = HARDWARE_COMMAND_QOS
 
 PARAMETERS = ParameterTable(
     TIMING, FINE,
-    Param('mode', 'lockstep', "'lockstep' (owns /clock) or 'realtime'."),
+    Param('mode', 'realtime', "'realtime' (a timer at ts on the ROS clock, "
+          "as a robot runs) or 'lockstep' (owns /clock; waits for u[k] "
+          'before it steps: deterministic, faster than real time).'),
     Param('input_timeout', 1.0, 'Lockstep: wait for u[k] this long [s, '
           'wall], then hold the last input (0: wait forever).', low=0.0,
           high=3600.0),
@@ -256,6 +259,16 @@ class PlantSimulatorNode(LoopNode):
                                % (len(self.joints), self.mode,
                                   self.plants.sims[0].model))
 
+    def in_real_time(self):
+        """Return whether the plant runs on its timer (mode realtime)."""
+        return self.params['mode'] == 'realtime'
+
+    def timing(self):
+        """Say ts, the mode and D: what the loop's other nodes must fit."""
+        return dict(super().timing(), mode=self.params['mode'],
+                    actuation_delay=int(round(
+                        self.params['actuation_delay'] * 1e9)))
+
     def _check_loop(self, p):
         """Refuse a D with which the paper's K would not hold this plant."""
         act = self.plants.sims[0].actuation
@@ -310,7 +323,7 @@ class PlantSimulatorNode(LoopNode):
     def publish_y(self, k, y):
         """Publish the measurement of sample k."""
         self.pub_y.publish(itf.wire_joint_values(
-            self.joints, k, self.ts_ns, y, epoch=self.run_epoch))
+            self.joints, k, self.ts_ns, y, epoch=self.frame(self.run_epoch)))
 
     def publish_hardware_state(self, k, position, velocity, effort):
         """Publish the state of sample k for topic-based hardware."""
@@ -321,7 +334,8 @@ class PlantSimulatorNode(LoopNode):
 
     def publish_fine(self, k, values):
         """Publish the true output on the fine grid of period k, (N, J)."""
-        for msg in self.fine_packer.add(k, values, self.run_epoch):
+        for msg in self.fine_packer.add(k, values,
+                                        self.frame(self.run_epoch)):
             self.pub_fine.publish(msg)
 
     def flush_fine(self):

@@ -47,9 +47,14 @@ reference that long is.
 
 Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
 (wall time, or sim time with ``use_sim_time``); the reference starts at the
-first tick.  ``sync:=measurement``: each measurement y[k] triggers sample k;
-the first after start-up or ``~/reset`` starts the reference; a repeated or
-older one is rejected and counted (only its stamp is read).  Either way,
+first tick once ``reference`` or ``actuation_reference`` has a reader and
+no new one has matched for ``START_SETTLE`` (2 s), or after
+``START_ALONE`` (5 s) with none: at start-up, so that the nodes started
+just before get the move from its start, not from wherever it is when
+discovery ends; after ``~/reset`` or a plant restart at once.
+``sync:=measurement``: each measurement y[k] triggers sample k; the first
+after start-up or ``~/reset`` starts the reference; a repeated or older
+one is rejected and counted (only its stamp is read).  Either way,
 when sample k is due the node has published every sample up to
 ``k + preview`` and the fine grid of period k.
 
@@ -60,7 +65,8 @@ measurement, or the next tick in timer mode; goals are aborted), and
 what is published from then on carries the measurement's epoch: a
 reference for the plant's new run, which downstream tells from the old
 one.  Before the first change a timer-mode node tags its own epoch, and
-its reference starts at its first tick, whether or not a plant is there.
+its reference starts as said under Timing, whether or not a plant is
+there.
 Timer mode follows plant_simulator_node's epochs only (a ``frame_id``
 that is a loop epoch id): a robot's ``joint_states`` are not read, and
 its frame_id never restarts anything.
@@ -92,6 +98,7 @@ from ff_snap_ros.nodes.common import (DATA_QOS, EVENTS_QOS, GOAL_QOS,
                                       INPUT_QOS, result, STATUS_QOS)
 from ff_snap_ros.nodes.parameters import (Param, ParameterTable,
                                           per_joint_list)
+from ff_snap_ros.nodes.peers import Mismatch
 
 mv = paper.MOVE
 _BOUND = dict(low=0.0, high=1e15, read_only=False)
@@ -146,6 +153,12 @@ PARAMETERS = ParameterTable(
                    -math.inf, math.inf, read_only=False),
     PLAN,
 )
+
+#: Timer mode, at start-up: the reference starts once it has readers and
+#: no new one has matched for this long, or after the second time with
+#: none [s, wall].
+START_SETTLE = 2.0
+START_ALONE = 5.0
 
 #: Goals received and not yet planned (they are planned after the next
 #: tick); one more is rejected.
@@ -257,6 +270,7 @@ class TrajectoryNode(LoopNode):
         # epoch in timer mode), this process's before.
         self.run_epoch = self.session
         self._plant_frame = None     # timer mode: the plant run followed
+        self._readers = (0, time.monotonic())   # (count, since) before start
         # Volatile: a restarted node must not tick on the history of a
         # transient-local writer, only on live measurements.  In timer mode
         # the measurement only tells when the plant begins a new run.
@@ -265,6 +279,7 @@ class TrajectoryNode(LoopNode):
                                             self._on_measurement, INPUT_QOS,
                                             'measurement')
         else:
+            self._measurement_topic = self.resolve_topic_name('joint_states')
             self.create_raw_subscription(JointState, 'joint_states',
                                          self._follow_plant, INPUT_QOS,
                                          'measurement')
@@ -384,12 +399,13 @@ class TrajectoryNode(LoopNode):
         times += [self.fine_times(kk) for kk in periods]
         x = self.states(np.concatenate(times)) if times else None
         if n_new:
+            frame = self.frame(self.run_epoch)
             msg = itf.wire_reference(self.joints, first, self.ts_ns,
-                                     x[:n_new], self.run_epoch)
+                                     x[:n_new], frame)
             self.pub.publish(msg)
             if self.actuation_delay:
                 msg = itf.wire_reference(self.joints, first, self.ts_ns,
-                                         x[n_new:2 * n_new], self.run_epoch)
+                                         x[n_new:2 * n_new], frame)
             self.pub_act.publish(msg)
             self.published = last
             x = x[2 * n_new:]
@@ -397,7 +413,7 @@ class TrajectoryNode(LoopNode):
         msgs = []
         for i, kk in enumerate(periods):
             msgs += self._fine.add(kk, x[i * n:(i + 1) * n, :, :3],
-                                   self.run_epoch)
+                                   self.frame(self.run_epoch))
         for msg in msgs + self._fine.flush():
             self.pub_fine.publish(msg)
         self._publish_goals(self.goals.advance((k - self.epoch) * self.ts))
@@ -547,10 +563,66 @@ class TrajectoryNode(LoopNode):
         """Timer mode: sample k is due; its lateness is on the ROS clock."""
         self.deadlines.record(lateness)
         self.deadlines.miss(skipped)
+        if self._readers is not None and not self._readers_settled(k):
+            return                     # the reference has not started
         self.tick(k)
+
+    def _readers_settled(self, k):
+        """
+        Return whether the reference may start: its readers are matched.
+
+        True once ``reference`` or ``actuation_reference`` has a reader
+        and no new one has matched for :data:`START_SETTLE`, or none has
+        for :data:`START_ALONE` (the readers are counted while the
+        reference waits for its first start); said at INFO then.
+        """
+        n = self.pub.get_subscription_count() + \
+            self.pub_act.get_subscription_count()
+        now = time.monotonic()
+        if n != self._readers[0]:
+            self._readers = (n, now)
+        if now - self._readers[1] < (START_SETTLE if n else START_ALONE):
+            return False
+        self._readers = None           # started: later restarts at once
+        self.get_logger().info(
+            'reference starts at sample %d (%d reader(s) of reference and '
+            'actuation_reference); its first move after %g s'
+            % (k, n, self.get_parameter('start_delay').value
+               + self.actuation_delay))
+        return True
+
+    def in_real_time(self):
+        """Return whether the reference runs on the timer (sync timer)."""
+        return self.params['sync'] == 'timer'
+
+    def peer_rules(self, what, timing):
+        """Compare the plant's mode and D with this node's sync and D."""
+        if what != 'measurement' or 'mode' not in timing:
+            return []                  # not the simulated plant
+        out = []
+        if timing['mode'] == 'lockstep' and self.sync == 'timer' and \
+                not self.on_sim_time:
+            out.append(Mismatch(
+                'mode', "runs in lockstep (mode 'lockstep': it counts its "
+                'samples on the simulated clock), this node on the wall '
+                "clock (sync 'timer'): set sync:=measurement here, or "
+                'mode:=realtime there'))
+        theirs = timing.get('actuation_delay')
+        mine = int(round(self.actuation_delay * 1e9))
+        if theirs is not None and theirs != mine:
+            out.append(Mismatch(
+                'actuation_delay', 'applies u[k] from k Ts + %g s, this node'
+                ' plans moves and actuation_reference for %g s: set '
+                'actuation_delay:=%g here, or actuation_delay:=%g there '
+                '(docs/actuation.md)' % (theirs * 1e-9, mine * 1e-9,
+                                         theirs * 1e-9, mine * 1e-9),
+                refuse=False))
+        return out
 
     def _follow_plant(self, msg):
         """Timer mode: restart when the simulated plant begins a new run."""
+        if not self.peer_ok('measurement', self._measurement_topic, msg):
+            return
         frame = msg.header.frame_id
         if frame == self._plant_frame or not itf.is_loop_epoch(frame):
             return              # the same run, or not the simulator's
