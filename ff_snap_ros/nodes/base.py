@@ -189,20 +189,7 @@ class LoopNode(Node):
         try:
             self.ts_ns = itf.period_ns(self.ts)
             if 'substeps' in self.params:
-                self.substeps = self.params['substeps']
-                self.h_ns = itf.period_ns(self.ts / self.substeps,
-                                          'ts/substeps')
-                if self.h_ns * self.substeps != self.ts_ns:
-                    raise ValueError('ts must be a whole number of substeps '
-                                     'ns')
-                self.fine_layout = itf.fine_layout(self.params['fine_layout'])
-                if self.params['fine_batch'] > self.params['stamp_window']:
-                    raise ValueError(
-                        'fine_batch (%d) must not exceed stamp_window (%d): '
-                        'a reader refuses a message of more periods'
-                        % (self.params['fine_batch'],
-                           self.params['stamp_window']))
-                self.fine_type = itf.FINE_TYPES[self.fine_layout]
+                self._fine_grid()
         except ValueError as exc:
             raise ConfigurationError(str(exc)) from None
         self.counters = collections.Counter()
@@ -239,6 +226,20 @@ class LoopNode(Node):
         if self.on_sim_time:
             self._clock_watch = self.create_timer(
                 SIM_CLOCK_WAIT, self._check_sim_clock, clock=self._steady)
+
+    def _fine_grid(self):
+        """Check and keep the fine grid's parameters (or raise ValueError)."""
+        self.substeps = self.params['substeps']
+        self.h_ns = itf.period_ns(self.ts / self.substeps, 'ts/substeps')
+        if self.h_ns * self.substeps != self.ts_ns:
+            raise ValueError('ts must be a whole number of substeps ns')
+        self.fine_layout = itf.fine_layout(self.params['fine_layout'])
+        if self.params['fine_batch'] > self.params['stamp_window']:
+            raise ValueError(
+                'fine_batch (%d) must not exceed stamp_window (%d): a reader '
+                'refuses a message of more periods'
+                % (self.params['fine_batch'], self.params['stamp_window']))
+        self.fine_type = itf.FINE_TYPES[self.fine_layout]
 
     # -- the shared contract ---------------------------------------------------
 

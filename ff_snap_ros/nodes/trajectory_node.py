@@ -259,12 +259,7 @@ class TrajectoryNode(LoopNode):
                                                          / self.substeps)
         self._fine = self.fine_packer_for()
         self.next_fine = None        # first period whose fine grid is due
-        self.create_subscription(JointTrajectory, 'goal', self._on_goal,
-                                 GOAL_QOS)
-        self.pub_status = self.create_publisher(GoalStatusArray,
-                                                'goal_status', STATUS_QOS)
-        self.pub_events = self.create_publisher(DiagnosticStatus,
-                                                'goal_events', EVENTS_QOS)
+        self._create_goal_endpoints()
         # The epoch of what is published: the plant's run (from each
         # measurement in lockstep, from the first change of the plant's
         # epoch in timer mode), this process's before.
@@ -293,6 +288,15 @@ class TrajectoryNode(LoopNode):
             self.get_logger().info('moves is empty: no planned motion, the '
                                    'reference holds at start until a goal '
                                    'moves it')
+
+    def _create_goal_endpoints(self):
+        """Goals in; their status array and events out."""
+        self.create_subscription(JointTrajectory, 'goal', self._on_goal,
+                                 GOAL_QOS)
+        self.pub_status = self.create_publisher(GoalStatusArray,
+                                                'goal_status', STATUS_QOS)
+        self.pub_events = self.create_publisher(DiagnosticStatus,
+                                                'goal_events', EVENTS_QOS)
 
     def _create_reference_publishers(self):
         """r(k Ts), r(k Ts + D) with preview, and r(t) on the fine grid."""
