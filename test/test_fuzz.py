@@ -446,7 +446,9 @@ def goal_cases():
         Case('far_future_arrival', edit(point_time(10 ** 18)), 'at most'),
         Case('too_many_points', lambda d, t, k: [d.goal(k, points=1001)],
              'at most 1000'),
-        Case('1e300', positions([1e300, 0.0]), 'at most'),
+        # Beyond the planner's DOMAIN: refused before any planning (it was
+        # planned, then refused as lasting too long).
+        Case('1e300', positions([1e300, 0.0]), 'no plan for distance'),
         Case('burst_10000', times(BURST, lambda m, k: setattr(
             m.points[0], 'positions', [NAN, 0.0])), 'non-finite'),
     ]
