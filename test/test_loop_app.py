@@ -95,6 +95,9 @@ def test_loop_prints_live_lines_and_stops_cleanly_on_sigint(
         assert t_start <= log_time <= t_stop
     for name in ('plant_simulator_node', 'logger_node'):
         assert os.path.exists(out / 'loop_logs' / (name + '.log'))
-    # One run in the output folder: the start-up is recorded apart.
-    assert sorted(os.listdir(out)) == ['loop_logs', 'mr', 'mr.json',
-                                       'mr.png']
+    # One experiment run in the output folder; what the logger recorded
+    # while the processes started is apart, as runs named start-up*.
+    listing = set(os.listdir(out))
+    assert {'loop_logs', 'mr', 'mr.json', 'mr.png'} <= listing
+    assert all(n.startswith('start-up') for n in listing
+               - {'loop_logs', 'mr', 'mr.json', 'mr.png'}), listing

@@ -55,8 +55,15 @@ def realtime_run(setup, domain_id, out):
             reports[st.hardware_id] = {kv.key: kv.value for kv in st.values}
 
     def written():
-        return [f for f in glob.glob(os.path.join(out, 'mr*.json'))
-                if os.path.getmtime(f) >= t0]
+        """Runs written since the reset that hold the whole move."""
+        out_files = []
+        for f in glob.glob(os.path.join(out, 'mr*.json')):
+            if os.path.getmtime(f) < t0:
+                continue
+            with open(f) as fh:
+                if json.load(fh).get('samples') == setup.samples:
+                    out_files.append(f)
+        return out_files
     with b:
         b.watcher.create_subscription(DiagnosticArray, '/diagnostics',
                                       on_report, 10)

@@ -135,32 +135,36 @@ def live_line(t, monitor, cpu):
 #: moment after the loop's reset, before the move (the paper rests 0.05 s).
 START_DELAY = 1.0
 
+#: The logger's run while the processes start (no experiment).
+START_RUN = 'start-up'
 
-def configs(args, scratch):
+
+def configs(args, out):
     """
     Return the node configurations: the paper's loop in real time.
 
-    The logger writes to ``scratch`` until the experiment's run begins
-    (:func:`_begin`): what it records while the processes start is no run.
+    The logger writes into ``out``; what it records while the processes
+    start is the run ``start-up``, no experiment, until :func:`_begin`
+    names the experiment's run.
     """
     from ff_snap_ros import bringup
     setup = experiment.paper_setup(
         n_joints=args.joints, actuation_delay=experiment.realtime_delay(),
         move=dict(repeat=_repeat(args.seconds), start_delay=START_DELAY))
-    cfgs = bringup.node_configs(setup, args.method, output_dir=scratch,
-                                realtime=True,
+    cfgs = bringup.node_configs(setup, args.method, output_dir=out,
+                                run_name=START_RUN, realtime=True,
                                 thread_priority=bringup.PRIORITIES)
     return setup, cfgs
 
 
-def _begin(b, out):
+def _begin(b, name):
     """
-    Begin the experiment: reset the loop, then the logger's run in ``out``.
+    Begin the experiment: reset the loop, then the logger's run ``name``.
 
     The loop's reset (the plant last, :meth:`Bringup.reset`) restarts it
-    from one instant; the logger then closes what it had (the start-up,
-    in the scratch folder) and records the experiment from its next
-    period, in ``out``.  Returns the run's name.
+    from one instant; the logger then closes what it had (the run
+    ``start-up``) and records the experiment from its next period as the
+    run ``name``.  Returns the run's file name.
     """
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
@@ -168,10 +172,10 @@ def _begin(b, out):
     client = AsyncParameterClient(b.watcher, 'logger_node')
     if not b.spin_until(client.services_are_ready, 30.0):
         raise TimeoutError('logger_node has no parameter services')
-    done = client.set_parameters([Parameter('output_dir', value=out)])
+    done = client.set_parameters([Parameter('run_name', value=name)])
     if not b.spin_until(done.done, 30.0) or \
             not done.result().results[0].successful:
-        raise RuntimeError('logger_node refused output_dir %s' % out)
+        raise RuntimeError('logger_node refused run_name %s' % name)
     return b.call('/logger_node/reset').message.rsplit(' ', 1)[-1]
 
 
@@ -210,7 +214,7 @@ def main(argv=None):
     from ff_snap_ros import bringup
     args = parse(argv)
     logs = os.path.join(args.out, 'loop_logs')
-    setup, cfgs = configs(args, os.path.join(logs, 'start-up'))
+    setup, cfgs = configs(args, args.out)
     print('ff_snap_ros loop: %s, %d joint(s), Ts %g ms, D %g ms, real time; '
           'node logs in %s' % (args.method, args.joints, setup.ts * 1e3,
                                setup.actuation_delay * 1e3, logs),
@@ -220,7 +224,7 @@ def main(argv=None):
     try:
         b.start()
         b.wait_for_graph(timeout=120.0)
-        state['run'] = _begin(b, args.out)
+        state['run'] = _begin(b, args.method)
         previous = signal.signal(signal.SIGINT,
                                  lambda *_: state['stop'].append('Ctrl-C'))
         try:
