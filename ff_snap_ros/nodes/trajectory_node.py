@@ -340,7 +340,8 @@ class TrajectoryNode(LoopNode):
         return result(True)
 
     def on_reset(self, reason='~/reset'):
-        """Restart the reference (the accepted new one, if any)."""
+        """Restart the reference (the accepted new one, if any), at once."""
+        self._readers = None         # no more waiting for readers to match
         if self._next_reference is not None:
             self.base = self._next_reference
             self._next_reference = None
