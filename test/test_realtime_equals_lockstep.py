@@ -55,7 +55,7 @@ def realtime_run(setup, domain_id, out):
             reports[st.hardware_id] = {kv.key: kv.value for kv in st.values}
 
     def written():
-        """Runs written since the reset that hold the whole move."""
+        """Return the runs written since the reset that hold the whole move."""
         out_files = []
         for f in glob.glob(os.path.join(out, 'mr*.json')):
             if os.path.getmtime(f) < t0:

@@ -111,6 +111,7 @@ class PeerCheck:
         self.new = set()                        # kinds since last report
         self._verdicts = {}
         self._told = set()
+        self._unnamed = {}           # told key -> messages before a name
 
     def verdict(self, what, topic, msg):
         """
@@ -132,9 +133,15 @@ class PeerCheck:
         for m in found:
             self.counts[m.kind] += 1
             self.new.add(m.kind)
-            if (what, m.kind, m.text) not in self._told:
-                self._told.add((what, m.kind, m.text))
-                self._report(what, topic, m)
+            told = (what, m.kind, m.text)
+            if told not in self._told:
+                # Said once, naming the writer: a message can come before
+                # the graph knows its node; then wait for a few more.
+                writers = _writers(self.node, topic)
+                self._unnamed[told] = self._unnamed.get(told, 0) + 1
+                if writers or self._unnamed[told] > UNNAMED_WAIT:
+                    self._told.add(told)
+                    self._report(topic, m, writers or 'its writer')
         return found
 
     def accept(self, what, topic, msg):
@@ -148,11 +155,11 @@ class PeerCheck:
             out += self.rules(what, timing)
         return out
 
-    def _report(self, what, topic, m):
+    def _report(self, topic, m, writers):
         node = self.node
         text = 'mismatch (%s): %s from %s %s. %s (mismatch.%s on ' \
             '/diagnostics)' % (
-                m.kind, topic, _writers(node, topic), m.text,
+                m.kind, topic, writers, m.text,
                 'Its messages are refused while they differ' if m.refuse
                 else 'The loop runs on', m.kind)
         self.reports.append(text)
@@ -169,6 +176,13 @@ class PeerCheck:
         return kinds
 
 
+#: The name rmw gives a writer whose node the graph does not know yet.
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+
+#: Mismatching messages to wait for the writer's name before saying it.
+UNNAMED_WAIT = 50
+
+
 def _writers(node, topic):
     """Return the nodes that write ``topic``, as the graph has them."""
     try:
@@ -176,5 +190,5 @@ def _writers(node, topic):
     except Exception:            # the graph is a courtesy here, never fatal
         infos = []
     names = sorted({('%s/%s' % (i.node_namespace.rstrip('/'), i.node_name))
-                    for i in infos})
-    return ', '.join(names) if names else 'its writer'
+                    for i in infos if i.node_name != UNKNOWN_NODE})
+    return ', '.join(names)
