@@ -89,13 +89,27 @@ def test_five_bare_ros2_run_commands_track_the_move(ros, executor, sub_env,
     # the run's summary: RMS of e(t) below 1e-4 rad, in the acceleration
     # phases too (mr 6.7e-6 in lockstep, bd 5.7e-4, feedback alone 4.8e-3);
     # the max far below feedback alone's 1.1e-2.
-    assert max(max(m.position) for m in rms) < 1e-4
+    worst = max(rms, key=lambda m: max(m.position))
+    assert max(worst.position) < 1e-4, (
+        'RMS %g at %.3f s of %.3f s; the nodes said %s'
+        % (max(worst.position), stamp(worst) - stamp(rms[0]),
+           stamp(rms[-1]) - stamp(rms[0]), last_reports(reports)))
     assert max(rms[-1].effort) < 1e-3
     with open(os.path.join(tmp_path, 'ff_snap_ros_runs', 'run.json')) as f:
         run = json.load(f)
     assert run['all']['rms'] < 1e-4 and run['all']['max'] < 1e-3, run
     assert run['joints'][0]['rms_acceleration'] < 1e-4, run   # the move
     assert run['samples'] >= 400 and run['gaps'] == 0, run
+
+
+def last_reports(reports):
+    """Return each node's last /diagnostics values but the lateness."""
+    out = {}
+    for m in reports:
+        for st in m.status:
+            out[st.hardware_id] = {kv.key: kv.value for kv in st.values
+                                   if 'lateness' not in kv.key}
+    return out
 
 
 def stamp(msg):

@@ -295,6 +295,12 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
         t = end
         if te is not None:
             u = ue
+    # The node reaches each instant through its own chain of exact steps
+    # (every tick, every arrival), the replay through another: they agree
+    # to rounding, a few ulps of |y| per step of the longer chain.
+    steps = (node.engine.plant.t_ns - node.engine.plant.t0_ns) // H_NS + 1
+    scale = max(np.abs(v).max() for v in expect.values())
+    tol = 4 * np.finfo(float).eps * scale * np.sqrt(steps)
     checked = 0
     for m in fine:
         k, vals = itf.unpack_fine(m, JOINTS, TS_NS, H_NS)
@@ -302,7 +308,7 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
             g = k * TS_NS + i * H_NS
             if g in expect:
                 np.testing.assert_allclose(vals[i], expect[g], rtol=0,
-                                           atol=1e-15)
+                                           atol=tol)
                 checked += 1
     assert checked >= 200
     assert any(np.abs(v).max() > 0 for v in expect.values())
@@ -312,7 +318,7 @@ def test_realtime_mode_holds_inputs_from_arrival(ros, executor):
         k, y = itf.unpack_joint_values(m, JOINTS, TS_NS)
         if k * TS_NS in expect:
             np.testing.assert_allclose(y, expect[k * TS_NS], rtol=0,
-                                       atol=1e-15)
+                                       atol=tol)
             seen += 1
     assert seen >= 10
 

@@ -20,9 +20,10 @@ D)`` whenever it arrives in time, so the real-time loop of processes on
 the wall clock applies the same input sequence to the same exact plant as
 the offline loop with ``Setup.actuation_delay = D``: every metric of the
 logger's run equals the offline one to 1e-9.  A run in which a command was
-late (a loaded machine can stall a process past D) is not such a run; it
-is run again, up to three times, and the count of late commands is kept
-in the failure message.
+late (a loaded machine can stall a process past D), or whose feedback
+went without its u_ff or r (their writers stalled past the preview), is
+not such a run; it is run again, up to three times, and the faults the
+nodes counted are kept in the failure message.
 """
 
 import glob
@@ -43,7 +44,7 @@ DELAY = experiment.realtime_delay()
 
 
 def realtime_run(setup, domain_id, out):
-    """Run the real-time loop once; return the logger's summary, counters."""
+    """Run the loop once: the logger's summary, counters, those before."""
     cfgs = bringup.node_configs(setup, 'mr', output_dir=out, realtime=True,
                                 thread_priority=bringup.PRIORITIES)
     b = bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
@@ -68,6 +69,11 @@ def realtime_run(setup, domain_id, out):
         b.watcher.create_subscription(DiagnosticArray, '/diagnostics',
                                       on_report, 10)
         b.wait_for_graph(60)
+        # The counters so far (start-up) are not the run's: the last
+        # reports before the reset are subtracted (their faults and those
+        # until the reset count against the run).
+        b.spin_until(lambda: all(n in reports for n in FAULTS), 10.0)
+        before = {n: dict(r) for n, r in reports.items()}
         t0 = time.time()
         b.reset(timeout=30.0)
         assert b.spin_until(lambda: written(), 60.0), 'no run was written'
@@ -78,7 +84,24 @@ def realtime_run(setup, domain_id, out):
             >= setup.samples, 10.0)
     with open(max(written(), key=os.path.getmtime)) as f:
         logged = json.load(f)
-    return logged, reports.get('/plant_simulator_node', {})
+    return logged, reports, before
+
+
+#: What makes a run other than lockstep's, per node: a command that acted
+#: late, a sample the plant skipped, and a sample that feedback_node served
+#: without its u_ff or r (its writer stalled past the preview), dropped or
+#: found stale.
+FAULTS = {'/plant_simulator_node': ('commands_late', 'samples_missed'),
+          '/feedback_node': ('late_feedforward', 'late_reference',
+                             'dropped', 'stale')}
+
+
+def faults(reports, before):
+    """Return the timing faults counted since ``before`` (-1: none said)."""
+    def count(r, node, key):
+        return int(float(r.get(node, {}).get(key, -1)))
+    return {key: count(reports, node, key) - max(0, count(before, node, key))
+            for node, keys in FAULTS.items() for key in keys}
 
 
 def test_a_realtime_run_without_late_commands_equals_lockstep(domain_id,
@@ -87,17 +110,18 @@ def test_a_realtime_run_without_late_commands_equals_lockstep(domain_id,
     want = loop.run_method(setup, 'mr').summary()
     tried = []
     for attempt in range(3):
-        logged, plant = realtime_run(setup, domain_id,
-                                     str(tmp_path / ('run%d' % attempt)))
-        late = int(float(plant.get('commands_late', -1)))
-        missed = int(float(plant.get('samples_missed', -1)))
-        tried.append((late, missed, logged.get('samples')))
-        if late == 0 and missed == 0:
+        logged, reports, before = realtime_run(
+            setup, domain_id, str(tmp_path / ('run%d' % attempt)))
+        plant = reports.get('/plant_simulator_node', {})
+        found = faults(reports, before)
+        tried.append((found, logged.get('samples')))
+        if int(float(plant.get('commands_on_time', 0))) >= setup.samples \
+                and not any(found.values()):
             break
     else:
-        pytest.fail('no real-time run without late commands in 3 tries '
-                    '(late, missed, samples): %s' % tried)
+        pytest.fail('no real-time run without a timing fault in 3 tries '
+                    '(faults, samples): %s' % tried)
     assert logged['samples'] == setup.samples
     for key, value in want['all'].items():
-        assert abs(logged['all'][key] - value) <= 1e-9 * abs(value), key
-    assert int(float(plant['commands_on_time'])) >= setup.samples
+        assert abs(logged['all'][key] - value) <= 1e-9 * abs(value), (
+            key, logged['all'], want['all'], reports)

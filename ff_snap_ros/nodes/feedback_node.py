@@ -171,6 +171,10 @@ class FeedbackNode(LoopNode):
         self.last_k = None
         self.last_u[:] = 0.0
         self._cancel_wait()
+        # Until the new run's r and u_ff come, a sample without them waits
+        # for its inputs' first message, as at start-up: not a late input.
+        self._started = {'reference': bool(self.r),
+                         'feedforward': bool(self.u_ff)}
         return 'controller state cleared'
 
     def in_real_time(self):
@@ -419,7 +423,8 @@ class FeedbackNode(LoopNode):
         Count a missing input of sample k; warn once it has streamed.
 
         Before the first message of that input (the loop is starting, the
-        other node is not up yet) it is not a fault: the node says once, at
+        other node is not up yet; or after ``~/reset``, before the new
+        run's first message) it is not a fault: the node says once, at
         INFO, that it waits, and counts the samples as ``waiting``.  Once
         the input has streamed, each miss is counted as late and warned
         (throttled).
