@@ -29,7 +29,10 @@ says of the process (CPU % over the run, RSS at the end).  Lateness is
 against the k Ts grid for timer-driven nodes and the response time for
 event-driven ones (docs/interfaces.md, "Diagnostics").  The tracking RMS
 of the logger's run is printed beside the lockstep (offline) value for the
-same move.
+same move.  After each configuration the rclpy floor runs for up to 60 s
+(bench/rclpy_floor.py: two processes exchanging only y[k] and u[k] at the
+same rate): ``cpu_percent_total`` of the five nodes, ``floor_cpu_percent``
+and their ratio ``cpu_over_floor``.
 
     python bench/bench_realtime.py [--seconds 60] [--json [PATH]]
         [--config 1x5ms 6x5ms 1x1ms] [--stress 20] [--priority 50] [--probe]
@@ -60,6 +63,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from common import json_option, machine, report, result_path  # noqa: E402
 from common import rss_mb  # noqa: E402
 from stall_probe import near, StallProbe  # noqa: E402
+import rclpy_floor  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import numpy as np  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
@@ -246,7 +250,9 @@ def run_config(name, seconds, stress, domain_id, priority=0, probe=False,
               # machine, time no priority can win back.
               'steal_percent': 100.0 * (steal1[0] - steal0[0])
               / max(1, steal1[1] - steal0[1]),
-              'nodes': nodes}
+              'nodes': nodes,
+              'cpu_percent_total': sum(r['cpu_percent']
+                                       for r in nodes.values())}
     if probed is not None:
         stalls = sorted((s for r in probed.values() for s in r['stalls']),
                         key=lambda s: s['t'])
@@ -324,6 +330,12 @@ def table(results):
                                     r['lateness_max_ms'],
                                     r['late_over_warn_percent'],
                                     r['cpu_percent'], r['rss_mb']))
+        if 'floor_cpu_percent' in res:
+            lines.append('%-7s all five nodes %.1f %% of a core; the rclpy '
+                         'floor (y and u between two processes) %.1f %%: '
+                         '%.2fx' % (name, res['cpu_percent_total'],
+                                    res['floor_cpu_percent'],
+                                    res['cpu_over_floor']))
         for m, r in [(res['method'], res)] + sorted(
                 res.get('other_methods', {}).items()):
             lines.append(
@@ -397,6 +409,12 @@ def main(argv=None):
         else:
             first = runs.pop(args.methods[0])
             first['other_methods'] = runs
+            # The rclpy floor, in the same run: y and u alone.
+            first.update(rclpy_floor.measure(
+                CONFIGS[c][1], min(args.seconds, 60.0), args.domain_id + 1,
+                CONFIGS[c][0]))
+            first['cpu_over_floor'] = first['cpu_percent_total'] / \
+                first['floor_cpu_percent']
             for m, r in runs.items():
                 first['tracking_rms_realtime_' + m] = \
                     r['tracking_rms_realtime']

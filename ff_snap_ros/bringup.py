@@ -275,12 +275,13 @@ def _trajectory_params(run, preview, reference_batch):
     """
     Return trajectory_node's parameters (the reference it plays).
 
-    ``reference_batch`` None: 8 in lockstep (an eighth of the reference
-    messages; a goal takes effect up to 7 samples later than with 1), 1 in
-    real time (a goal as soon as the preview allows).
+    ``reference_batch`` None: the node's default, ``paper.BLOCK`` (an
+    eighth of the reference messages, and in real time an eighth of
+    trajectory_node's wakes; a goal takes effect up to 7 samples later
+    than with 1).
     """
     if reference_batch is None:
-        reference_batch = 1 if run.realtime else paper.FINE_BATCH
+        reference_batch = paper.BLOCK
     setup = run.setup
     traj = dict(run.loop('trajectory_node'), **run.fine,
                 actuation_delay=setup.compensation,

@@ -32,8 +32,8 @@ import pytest
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.pop('ROS_LOCALHOST_ONLY', None)
 
-BLOCK = 70           # domain ids per test session (reused after 70 tests)
-BLOCKS = 3           # 1 ... 210; Fast DDS accepts up to 232
+BLOCK = 46           # domain ids per test session (reused after 46 tests)
+BLOCKS = 5           # 1 ... 230: five concurrent sessions; Fast DDS accepts up to 232
 
 
 def _claim_block():

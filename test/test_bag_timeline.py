@@ -70,7 +70,7 @@ def test_a_lockstep_bag_is_on_the_simulated_clock(domain_id, tmp_path):
     msgs, summary = read_raw(os.path.join(tmp_path, 'mr', 'mr_0.mcap'))
     topics = {t for t, *_ in msgs}
     assert {'/joint_states', '/reference_fine', '/output_fine',
-            '/feedforward_stamped', '/effort_command_stamped',
+            '/feedforward_block', '/effort_command_block',
             '/error_fine'} <= topics
     for topic, type_name, log_time, _, msg in msgs:
         assert log_time == sample_ns(type_name, msg, ts_ns), topic

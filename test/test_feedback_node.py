@@ -46,16 +46,17 @@ def feedback_loop(ctx, executor, timeout):
     node = FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
         Parameter('input_timeout', value=timeout),
+        Parameter('stamped_output', value=True),
         Parameter('max_measurement_age', value=0.0)])
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
     cmds = probe.listen(JointState, 'effort_command_stamped')
     ref = probe.publisher(JointTrajectory, 'reference')
-    ff = probe.publisher(JointState, 'feedforward_stamped')
+    ff = probe.publisher(JointTrajectory, 'feedforward_block')
     y = probe.publisher(JointState, 'joint_states')
     spin(executor, lambda: probe.matched('/joint_states', subscribers=1)
-         and probe.matched('/feedforward_stamped', subscribers=1)
+         and probe.matched('/feedforward_block', subscribers=1)
          and probe.matched('/reference', subscribers=1))
     return node, cmds, ref, ff, y
 
@@ -74,7 +75,7 @@ def serve_sample_0(executor, node, cmds, ref, ff, y, x):
     controller K after that sample, to check later ones.
     """
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
-    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1.0, 2.0], 'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 0, TS_NS, [[1.0, 2.0]]))
     spin(executor, lambda: holds(node, 0), 30)
     y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.001, -0.002]))
     spin(executor, lambda: len(cmds) == 1)
@@ -117,14 +118,14 @@ def test_a_non_finite_command_is_held_counted_and_the_next_one_clean(
     k = serve_sample_0(executor, node, cmds, ref, ff, y, x)
     step = node.controller.step
     node.controller.step = lambda e: np.full(len(JOINTS), np.nan)
-    ff.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [1.0, 2.0], 'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 1, TS_NS, [[1.0, 2.0]]))
     spin(executor, lambda: holds(node, 1))
     y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: len(cmds) == 2)
     assert node.diagnostic_values()['non_finite'] == 1
     np.testing.assert_array_equal(cmds[1].effort, cmds[0].effort)
     node.controller.step = step
-    ff.publish(itf.pack_joint_values(JOINTS, 2, TS_NS, [3.0, 4.0], 'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 2, TS_NS, [[3.0, 4.0]]))
     spin(executor, lambda: holds(node, 2))
     y.publish(itf.pack_joint_values(JOINTS, 2, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: len(cmds) == 3)
@@ -143,8 +144,7 @@ def test_feedback_drops_an_overtaken_sample(ros, executor):
     spin(executor, lambda: node.pending is not None)
     y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: node.dropped == 1)
-    ff.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [1.0, 1.0],
-                                     'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 1, TS_NS, [[1.0, 1.0]]))
     spin(executor, lambda: len(cmds) == 1)
     k, _ = itf.unpack_joint_values(cmds[0], JOINTS, TS_NS, 'effort')
     assert k == 1                          # never a late command for 0
@@ -159,15 +159,13 @@ def test_reset_mid_run_never_stalls(ros, executor):
     node, cmds, ref, ff, y = feedback_loop(ctx, executor, 30.0)
     x = reference(30)
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x[:9]))
-    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0],
-                                     'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 0, TS_NS, [[0.0, 0.0]]))
     y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [0.0, 0.0]))
     spin(executor, lambda: len(cmds) == 1)
     node.on_reset()                      # buffered r and u_ff are gone
     # The streams go on past sample 1: r from 9 on, u_ff from 5 on.
     ref.publish(itf.pack_reference(JOINTS, 9, TS_NS, x[9:10]))
-    ff.publish(itf.pack_joint_values(JOINTS, 5, TS_NS, [0.0, 0.0],
-                                     'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 5, TS_NS, [[0.0, 0.0]]))
     y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
     # Served at once (the wait would be 30 s), as a late reference.
     spin(executor, lambda: len(cmds) == 2, timeout=5.0)
@@ -191,8 +189,8 @@ def test_new_plant_epoch_restarts_k_and_refuses_old_inputs(ros, executor):
     x = reference(40)[20:]                   # mid-move: far from the start
     ref.publish(tagged(itf.pack_reference(JOINTS, 0, TS_NS, x[:9]), writer))
     for k in range(2):
-        ff.publish(tagged(itf.pack_joint_values(JOINTS, k, TS_NS, [1.0, 1.0],
-                                                'effort'), writer))
+        ff.publish(tagged(itf.pack_effort_block(
+            JOINTS, k, TS_NS, [[1.0, 1.0]]), writer))
     spin(executor, lambda: holds(node, 0, 1), 30)
     for k in range(2):
         y.publish(tagged(itf.pack_joint_values(JOINTS, k, TS_NS,
@@ -207,15 +205,15 @@ def test_new_plant_epoch_restarts_k_and_refuses_old_inputs(ros, executor):
     # The old streams' rest is refused ...
     rejected = node.rejected
     ref.publish(tagged(itf.pack_reference(JOINTS, 9, TS_NS, x[9:12]), writer))
-    ff.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [1.0, 1.0],
-                                            'effort'), writer))
+    ff.publish(tagged(itf.pack_effort_block(
+        JOINTS, 3, TS_NS, [[1.0, 1.0]]), writer))
     spin(executor, lambda: node.rejected == rejected + 2)
     assert not node.r and not node.u_ff
     # ... the new run's is used, by a K from rest.
     rest = np.zeros((10, 2, 5))
     ref.publish(tagged(itf.pack_reference(JOINTS, 3, TS_NS, rest), plant2))
-    ff.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [0.5, 0.5],
-                                            'effort'), plant2))
+    ff.publish(tagged(itf.pack_effort_block(
+        JOINTS, 3, TS_NS, [[0.5, 0.5]]), plant2))
     spin(executor, lambda: holds(node, 3), 30)
     y.publish(tagged(itf.pack_joint_values(JOINTS, 3, TS_NS, [0.001, 0.0]),
                      plant2))
@@ -253,14 +251,12 @@ def test_huge_values_are_refused_and_never_reach_the_state(ros, executor):
     node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.0)
     x = reference(10)
     ref.publish(itf.pack_reference(JOINTS, 0, TS_NS, x))
-    ff.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1e300, 0.0],
-                                     'effort'))
+    ff.publish(itf.pack_effort_block(JOINTS, 0, TS_NS, [[1e300, 0.0]]))
     spin(executor, lambda: node.counters['feedforward'] == 1)
     y.publish(itf.pack_joint_values(JOINTS, 0, TS_NS, [1e300, 0.0]))
     spin(executor, lambda: node.counters['measurement'] == 1)
     for k in (0, 1, 2):
-        ff.publish(itf.pack_joint_values(JOINTS, k, TS_NS, [0.0, 0.0],
-                                         'effort'))
+        ff.publish(itf.pack_effort_block(JOINTS, k, TS_NS, [[0.0, 0.0]]))
         y.publish(itf.pack_joint_values(JOINTS, k, TS_NS, [0.001, 0.0]))
     spin(executor, lambda: len(cmds) == 3)
     b, a = ct.design(ct.ControllerDesign(), 0.005)
@@ -276,7 +272,8 @@ def real_time_feedback(ctx):
         Parameter('joints', value=JOINTS),
         Parameter('use_feedforward', value=False),
         Parameter('max_measurement_age', value=0.010),
-        Parameter('stamp_window', value=20000)])
+        Parameter('stamp_window', value=20000),
+        Parameter('stamped_output', value=True)])
 
 
 def test_a_stale_measurement_is_skipped_in_real_time(ros, executor):

@@ -44,7 +44,8 @@ def reference(k):
 
 
 def make(ctx, executor, cli_args=None, **params):
-    p = dict(joints=JOINTS, theta=THETA, timed_output=False)
+    p = dict(joints=JOINTS, theta=THETA, timed_output=False,
+             stamped_output=True)
     p.update(params)
     node = FeedforwardNode(context=ctx, cli_args=cli_args,
                            parameter_overrides=[
@@ -53,6 +54,7 @@ def make(ctx, executor, cli_args=None, **params):
     executor.add_node(node)
     executor.add_node(probe)
     out = probe.listen(JointState, 'feedforward_stamped')
+    probe.blocks = probe.listen(JointTrajectory, 'feedforward_block')
     pub = probe.publisher(JointTrajectory, 'actuation_reference')
     spin(executor, lambda: probe.matched('/actuation_reference',
                                          subscribers=1)
@@ -79,6 +81,16 @@ def test_stream_over_ros_equals_batch(ros, executor, diff):
     preview = ffm.preview_samples((1, 2, 4), diff)
     spin(executor, lambda: len(out) >= 150 - preview - 4)
     got = values(out)
+    # The loop's copy, feedforward_block: the same values, those that one
+    # reference message defines in one block (fewer blocks than messages).
+    spin(executor, lambda: sum(len(m.points) for m in probe.blocks)
+         >= len(got))
+    blocks = {}
+    for m in probe.blocks:
+        kb, vb = itf.unpack_effort_block(m, JOINTS, TS_NS)
+        blocks.update((kb + p, v) for p, v in enumerate(vb))
+    assert set(got) <= set(blocks) and len(probe.blocks) <= 50
+    assert all(blocks[k].tolist() == v.tolist() for k, v in got.items())
     batch = ffm.feedforward(np.transpose(x, (1, 0, 2)),
                             np.reshape(THETA, (2, 3)), 0.005,
                             differentiator=diff)

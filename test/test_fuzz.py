@@ -271,17 +271,11 @@ def empty_js(field):
     return fn
 
 
-def reference_cases(back, huge='beyond'):
-    """Return the rows for a ``reference`` input (samples with preview)."""
+def trajectory_cases(back, empty):
+    """Return the rows every JointTrajectory input shares: names, stamps."""
     return [
-        Case('nan', edit(point('positions', 0, NAN)), 'non-finite'),
-        Case('inf', edit(point('effort', 3, INF)), 'non-finite'),
-        Case('wrong_length', edit(truncate('positions', 1)),
-             'expected 2 positions'),
-        Case('wrong_length_effort', edit(truncate('effort', 2)),
-             'expected 2 positions'),
         Case('empty_points', edit(lambda m, k: setattr(m, 'points', [])),
-             'no points'),
+             empty),
         Case('empty_names', edit(names([])), 'do not match'),
         Case('unknown_name', edit(names(['a', 'zz'])), "unknown: ['zz']"),
         Case('duplicate_name', edit(names(['a', 'a'])), 'do not match'),
@@ -297,11 +291,42 @@ def reference_cases(back, huge='beyond'):
              'samples from the stream'),
         Case('far_future_x3', times(3, at(lambda k: k + FAR)),
              'samples from the stream'),
+    ]
+
+
+def reference_cases(back, huge='beyond'):
+    """Return the rows for a ``reference`` input (samples with preview)."""
+    return [
+        Case('nan', edit(point('positions', 0, NAN)), 'non-finite'),
+        Case('inf', edit(point('effort', 3, INF)), 'non-finite'),
+        Case('wrong_length', edit(truncate('positions', 1)),
+             'expected 2 positions'),
+        Case('wrong_length_effort', edit(truncate('effort', 2)),
+             'expected 2 positions'),
+    ] + trajectory_cases(back, 'no points') + [
         Case('too_many_samples', edit(lambda m, k: setattr(
             m, 'points', many_points(m, 201))), 'samples in one message'),
         Case('1e300', edit(point('positions', 1, 1e300)), huge),
         Case('1e300_snap', edit(point('effort', 2, 1e300)), huge),
         Case('burst_10000', times(BURST, point('positions', 0, NAN)),
+             'non-finite'),
+    ]
+
+
+def block_cases(back=5):
+    """Return the rows for an effort block input (u_ff or u)."""
+    return [
+        Case('nan', edit(point('effort', 0, NAN)), 'non-finite'),
+        Case('inf', edit(point('effort', 1, -INF)), 'non-finite'),
+        Case('wrong_length', edit(truncate('effort', 1)),
+             'expected 2 effort'),
+        Case('wrong_length_positions', edit(lambda m, k: setattr(
+            m.points[0], 'positions', [0.0, 0.0])), 'no positions'),
+    ] + trajectory_cases(back, 'at least one') + [
+        Case('too_many_samples', edit(lambda m, k: setattr(
+            m, 'points', many_points(m, 201))), 'at most 200'),
+        Case('1e300', edit(point('effort', 1, 1e300)), 'beyond'),
+        Case('burst_10000', times(BURST, point('effort', 0, NAN)),
              'non-finite'),
     ]
 
@@ -484,7 +509,7 @@ NOT_APPLICABLE.update({
 TABLES = {
     ('feedback', 'joint_states'): joint_state_cases('position'),
     ('feedback', 'reference'): reference_cases(back=10),
-    ('feedback', 'feedforward_stamped'): joint_state_cases('effort'),
+    ('feedback', 'feedforward_block'): block_cases(),
     ('feedforward', 'actuation_reference'): reference_cases(back=5),
     ('plant', 'effort_command'): command_cases(),
     ('plant', '/robot_joint_commands'): hardware_command_cases(),
@@ -495,8 +520,8 @@ TABLES = {
     ('logger', 'reference_fine'): fine_cases(3),
     ('logger', 'output_fine'): fine_cases(1),
     ('logger', 'joint_states'): joint_state_cases('position'),
-    ('logger', 'feedforward_stamped'): joint_state_cases('effort'),
-    ('logger', 'effort_command_stamped'): joint_state_cases('effort'),
+    ('logger', 'feedforward_block'): block_cases(),
+    ('logger', 'effort_command_block'): block_cases(),
 }
 
 
@@ -707,11 +732,13 @@ class FeedbackDriver(Driver):
     PREVIEW = 4
     INPUTS = {'joint_states': (JointState, 'measurement', DATA_QOS),
               'reference': (JointTrajectory, 'reference', DATA_QOS),
-              'feedforward_stamped': (JointState, 'feedforward', DATA_QOS)}
+              'feedforward_block': (JointTrajectory, 'feedforward',
+                                    DATA_QOS)}
 
     def __init__(self, ctx, executor):
         twin = Twin(ctx, executor, FeedbackNode, lambda ns: dict(
-            joints=JOINTS, input_timeout=30.0, max_measurement_age=0.0))
+            joints=JOINTS, input_timeout=30.0, max_measurement_age=0.0,
+            stamped_output=True))
         super().__init__(twin)
         twin.listen(JointState, 'effort_command_stamped')
         twin.listen(Float64MultiArray, 'effort_command')
@@ -721,8 +748,8 @@ class FeedbackDriver(Driver):
         if topic == 'reference':           # sample k + preview
             k += self.PREVIEW
             return itf.pack_reference(JOINTS, k, TS_NS, STATES[k:k + 1])
-        if topic == 'feedforward_stamped':
-            return itf.pack_joint_values(JOINTS, k, TS_NS, u_of(k), 'effort')
+        if topic == 'feedforward_block':
+            return itf.pack_effort_block(JOINTS, k, TS_NS, [u_of(k)])
         return itf.pack_joint_values(JOINTS, k, TS_NS, y_of(k))
 
     def step(self, k, replace=None):
@@ -732,7 +759,7 @@ class FeedbackDriver(Driver):
                 for ns in NS:
                     self.pubs[ns]['reference'].publish(itf.pack_reference(
                         JOINTS, p, TS_NS, STATES[p:p + 1]))
-        for topic in ('reference', 'feedforward_stamped', 'joint_states'):
+        for topic in ('reference', 'feedforward_block', 'joint_states'):
             self.send(topic, k, replace.get(topic))
         got = self.twin.got['effort_command_stamped']
         self.twin.spin(lambda: all(len(got[ns]) > k for ns in NS),
@@ -755,7 +782,7 @@ class FeedforwardDriver(Driver):
         twin = Twin(ctx, executor, FeedforwardNode, lambda ns: dict(
             joints=JOINTS, timed_output=False))
         super().__init__(twin)
-        twin.listen(JointState, 'feedforward_stamped')
+        twin.listen(JointTrajectory, 'feedforward_block')
         twin.matched()
 
     def message(self, topic, k):
@@ -770,10 +797,12 @@ class FeedforwardDriver(Driver):
                        'reference %d not taken by both twins' % k)
 
     def outputs(self, ns):
-        self.twin.spin(lambda: len(self.twin.got['feedforward_stamped'][
-            ns]) >= self.twin.nodes[ns].computed, 'u_ff still on its way')
-        return _bits(self.twin.got['feedforward_stamped'][ns], lambda m: itf.
-                     unpack_joint_values(m, JOINTS, TS_NS, 'effort'))
+        got = self.twin.got['feedforward_block']
+        self.twin.spin(lambda: sum(len(m.points) for m in got[ns])
+                       >= self.twin.nodes[ns].computed,
+                       'u_ff still on its way')
+        return _bits(got[ns], lambda m: itf.unpack_effort_block(
+            m, JOINTS, TS_NS))
 
 
 class PlantDriver(Driver):
@@ -894,11 +923,10 @@ class LoggerDriver(Driver):
                                  DATA_QOS),
               'output_fine': (JointTrajectory, 'output_fine', DATA_QOS),
               'joint_states': (JointState, 'joint_states', DATA_QOS),
-              'feedforward_stamped': (JointState, 'feedforward_stamped',
-                                      DATA_QOS),
-              'effort_command_stamped': (JointState,
-                                         'effort_command_stamped',
-                                         DATA_QOS)}
+              'feedforward_block': (JointTrajectory, 'feedforward_block',
+                                    DATA_QOS),
+              'effort_command_block': (JointTrajectory,
+                                       'effort_command_block', DATA_QOS)}
 
     def __init__(self, ctx, executor, folder):
         twin = Twin(ctx, executor, LoggerNode, lambda ns: dict(
@@ -924,9 +952,8 @@ class LoggerDriver(Driver):
             return itf.pack_fine(JOINTS, k, TS_NS, H_NS, y)
         if topic == 'joint_states':
             return itf.pack_joint_values(JOINTS, k, TS_NS, y_of(k))
-        sign = 1.0 if topic == 'feedforward_stamped' else -1.0
-        return itf.pack_joint_values(JOINTS, k, TS_NS, sign * u_of(k),
-                                     'effort')
+        sign = 1.0 if topic == 'feedforward_block' else -1.0
+        return itf.pack_effort_block(JOINTS, k, TS_NS, [sign * u_of(k)])
 
     def step(self, k, replace=None):
         replace = replace or {}
@@ -959,6 +986,8 @@ def _decoded(topic, msg):
     if topic in ('reference_fine', 'output_fine', 'error_fine'):
         k, v = itf.unpack_fine(msg, JOINTS, TS_NS, H_NS,
                                3 if topic == 'reference_fine' else 1)
+    elif topic in ('feedforward_block', 'effort_command_block'):
+        k, v = itf.unpack_effort_block(msg, JOINTS, TS_NS)
     else:
         k, v = itf.unpack_joint_values(msg, JOINTS, TS_NS, 'position' if
                                        topic == 'joint_states' else 'effort')

@@ -157,7 +157,9 @@ def test_expected_graph_from_the_node_endpoints():
     assert graph['/cmd'] == (1, 1)
     assert graph['/reference'] == (1, 1)               # feedback
     assert graph['/actuation_reference'] == (1, 1)    # feedforward
-    assert graph['/feedforward_stamped'] == (1, 2)
+    assert graph['/feedforward_block'] == (1, 2)        # feedback, logger
+    assert graph['/effort_command_block'] == (1, 1)     # logger
+    assert '/feedforward_stamped' not in graph      # stamped_output is off
     assert '/effort_command' not in graph
     assert '/joint_trajectory' not in graph          # jtc_output is off
     cfgs = [bringup.NodeConfig(c.exe, c.name, dict(c.params, jtc_output=True),

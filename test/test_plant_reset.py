@@ -62,9 +62,9 @@ class Monitor(Node):
         self.diag_ns = {}         # node -> stamp of its last report [ns]
         self.create_subscription(JointState, 'joint_states', self._on_y,
                                  DATA_QOS)
-        self.create_subscription(JointState, 'effort_command_stamped',
+        self.create_subscription(JointTrajectory, 'effort_command_block',
                                  self._on_u, DATA_QOS)
-        self.create_subscription(JointState, 'feedforward_stamped',
+        self.create_subscription(JointTrajectory, 'feedforward_block',
                                  self._on_ff, DATA_QOS)
         self.create_subscription(JointState, 'tracking_error_rms',
                                  self._on_rms, DATA_QOS)
@@ -78,12 +78,13 @@ class Monitor(Node):
         self.y.append((itf.epoch_of(msg), k, float(y[0])))
 
     def _on_u(self, msg):
-        k, u = itf.unpack_joint_values(msg, ['joint1'], TS_NS, 'effort')
-        self.u.append((itf.epoch_of(msg), k, float(u[0])))
+        k0, u = itf.unpack_effort_block(msg, ['joint1'], TS_NS)
+        self.u += [(itf.epoch_of(msg), k0 + p, float(v[0]))
+                   for p, v in enumerate(u)]
 
     def _on_ff(self, msg):
-        k, _ = itf.unpack_joint_values(msg, ['joint1'], TS_NS, 'effort')
-        self.ff.append((itf.epoch_of(msg), k))
+        k0, u = itf.unpack_effort_block(msg, ['joint1'], TS_NS)
+        self.ff += [(itf.epoch_of(msg), k0 + p) for p in range(len(u))]
 
     def _on_rms(self, msg):
         self.rms_k.append(itf.stamp_ns(msg.header.stamp) // TS_NS)

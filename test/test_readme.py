@@ -21,6 +21,7 @@ import shlex
 import subprocess
 import time
 
+from ff_snap_ros.core import paper
 import numpy as np
 import pytest
 
@@ -129,10 +130,11 @@ def test_jtc_example_runs(ros, executor, sub_env, tmp_path):
         assert (stamp - offset) % ts_ns == 0
         assert stamp <= t_rx                      # starts in the past
         ahead.append(stamp + int(times[-1]) - t_rx)
-    # Ends ahead of its arrival: the newest sample at most 7 ahead (mr's
-    # frame completes one sample after it; preview 8), less the latency.
+    # Ends ahead of its arrival: the newest sample at most 7 + 7 ahead
+    # (mr's frame completes one sample after it; preview 8, and blocks of
+    # 8 samples: up to 7 more), less the latency.
     # How many arrive before they end is latency, not structure: a loaded
     # clean-clone CI run once had 9 of 40 held up to 222 ms.  So only one
     # is required to, which no window could without its preview.
-    assert max(ahead) <= 8 * ts_ns + offset
+    assert max(ahead) <= (8 + paper.BLOCK - 1) * ts_ns + offset
     assert max(ahead) > 0, sorted(ahead)

@@ -80,8 +80,10 @@ def loop_messages(run):
         yield '/ns/error_fine', itf.pack_fine(JOINTS, k, TS_NS, H_NS, e)
         yield '/ns/joint_states', itf.pack_joint_values(
             JOINTS, k, TS_NS, run['y'][i])
-        yield '/ns/feedforward_stamped', itf.pack_joint_values(
-            JOINTS, k, TS_NS, run['u_ff'][i], 'effort')
+        # u_ff as the loop sends it, in blocks; u as a bag recorded by an
+        # older logger holds it, stamped per sample: both convert alike.
+        yield '/ns/feedforward_block', itf.pack_effort_block(
+            JOINTS, k, TS_NS, [run['u_ff'][i]])
         yield '/ns/effort_command_stamped', itf.pack_joint_values(
             JOINTS, k, TS_NS, run['u'][i], 'effort')
         yield '/ns/effort_command', itf.pack_command(run['u'][i])

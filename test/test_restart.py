@@ -34,7 +34,7 @@ from ff_snap_ros.nodes.common import DATA_QOS
 import numpy as np
 import pytest
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -48,13 +48,14 @@ class Monitor(Node):
     def __init__(self, context):
         super().__init__('restart_monitor', context=context)
         self.commands = []
-        self.create_subscription(JointState, 'effort_command_stamped',
+        self.create_subscription(JointTrajectory, 'effort_command_block',
                                  self._on_u, DATA_QOS)
 
     def _on_u(self, msg):
         k = (msg.header.stamp.sec * 1_000_000_000
              + msg.header.stamp.nanosec) // 5_000_000
-        self.commands.append((msg.header.frame_id, k))
+        self.commands += [(msg.header.frame_id, k + p)
+                          for p in range(len(msg.points))]
 
 
 def no_command_goes_back(commands):

@@ -36,7 +36,7 @@ TS_NS = 5_000_000
 PARAMS = dict(joints=['a', 'b'], moves=[0.02, -0.02], scale=[1.0, -3.0],
               start=[0.1, 0.0], v=0.5, a=20.0, j=2000.0, d=4e5, dwell=0.05,
               start_delay=0.01, sync='measurement', preview=6,
-              fine_layout='trajectory', fine_batch=1)
+              fine_layout='trajectory', fine_batch=1, reference_batch=1)
 
 
 def planned():

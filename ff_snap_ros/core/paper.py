@@ -56,6 +56,11 @@ PREVIEW = 8
 #: delay for the logger's live error, an eighth of the messages.
 FINE_BATCH = PREVIEW
 
+#: Samples per message of the loop's block streams (the reference, u_ff,
+#: the logger's copy of u): the fine grid's batch, so trajectory_node wakes
+#: once per block for both; only y[k] and u[k] travel once per sample.
+BLOCK = FINE_BATCH
+
 #: The actuation delay D of the real-time loop, in periods: u[k] acts at
 #: k Ts + D, the next sample instant.  Not the paper's (its experiment has
 #: D = 0, and so has the offline setup); the nodes' default in real time,

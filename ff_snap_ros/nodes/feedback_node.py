@@ -18,11 +18,15 @@ feedback_node: the paper's K, ``u[k] = K (r[k] - y[k]) + u_ff[k]``.
 Topics (relative, remappable)
     ``joint_states`` (in, JointState): the measurement y[k] (stamp k Ts).
     ``reference`` (in, JointTrajectory): r[k] from trajectory_node.
-    ``feedforward_stamped`` (in, JointState effort): u_ff[k].
+    ``feedforward_block`` (in, JointTrajectory, the effort block layout):
+    u_ff of consecutive samples, from feedforward_node.
     ``effort_command`` (out, Float64MultiArray): u[k], to the plant (or a
-    ros2_control effort controller's ``~/commands``).
-    ``effort_command_stamped`` (out, JointState effort): u[k] with its
-    stamp, for the logger.
+    ros2_control effort controller's ``~/commands``): the one message
+    per sample.
+    ``effort_command_block`` (out, the effort block layout): the same u[k]
+    again, ``command_block`` samples a message, for the logger.
+    ``effort_command_stamped`` (out, JointState effort; ``stamped_output``,
+    off by default): each u[k] with its stamp.
 
 Rule for missing inputs.  y[k] triggers sample k.  If r[k] or u_ff[k] has
 not arrived, the node waits up to ``input_timeout`` seconds (wall time;
@@ -60,6 +64,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import control as ct
+from ff_snap_ros.core import paper
 from ff_snap_ros.nodes.base import LoopNode, now_ns, TIMING
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
@@ -86,6 +91,13 @@ PARAMETERS = ParameterTable(
           '[s, 0: off, as a lockstep loop needs: its stamps are the '
           "simulated clock's].", kind=float, low=0.0, high=3600.0,
           default_text='%d ts' % STALE_PERIODS),
+    Param('command_block', paper.PREVIEW, 'Commands per '
+          'effort_command_block message (the logger\'s copy of u); a '
+          'shorter block goes out when no sample has come for a period '
+          '[samples].', low=1, high=1000),
+    Param('stamped_output', False, 'Also publish each u[k] as its own '
+          'JointState on effort_command_stamped (for outside readers; the '
+          'logger reads effort_command_block).'),
     Param('max_effort', 1e3, 'Command limit |u| [N]: u is clamped to it '
           '(counted), and a u_ff beyond it is rejected.', low=0.0,
           high=1e12),
@@ -115,7 +127,8 @@ class FeedbackNode(LoopNode):
         self.pub = self.create_publisher(Float64MultiArray, 'effort_command',
                                          DATA_QOS)
         self.pub_stamped = self.create_publisher(
-            JointState, 'effort_command_stamped', DATA_QOS)
+            JointState, 'effort_command_stamped', DATA_QOS) \
+            if self.params['stamped_output'] else None
         # Volatile: a restarted node acts only on live measurements, never
         # on a transient-local writer's history (r and u_ff are data keyed
         # by sample, so their history is welcome).
@@ -127,9 +140,11 @@ class FeedbackNode(LoopNode):
                                      self._on_reference, DATA_QOS,
                                      'reference')
         if self.use_ff:
-            self.create_values_subscription('feedforward_stamped',
-                                            self._on_feedforward, DATA_QOS,
-                                            'feedforward', field='effort')
+            self._ff_topic = self.resolve_topic_name('feedforward_block')
+            self.create_raw_subscription(JointTrajectory, 'feedforward_block',
+                                         self._on_feedforward, DATA_QOS,
+                                         'feedforward')
+        self.blocks = CommandBlocks(self, self.params['command_block'])
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
         self.r = {}
@@ -158,8 +173,11 @@ class FeedbackNode(LoopNode):
         """Publish the command; read y, r and (optionally) u_ff."""
         subs = ('joint_states', 'reference')
         if params['use_feedforward']:
-            subs += ('feedforward_stamped',)
-        return ('effort_command', 'effort_command_stamped'), subs
+            subs += ('feedforward_block',)
+        pubs = ('effort_command', 'effort_command_block')
+        if params['stamped_output']:
+            pubs += ('effort_command_stamped',)
+        return pubs, subs
 
     def on_reset(self, keep_inputs=False):
         """Clear the controller state and the buffered inputs."""
@@ -171,6 +189,7 @@ class FeedbackNode(LoopNode):
         self.last_k = None
         self.last_u[:] = 0.0
         self._cancel_wait()
+        self.blocks.flush()
         # Until the new run's r and u_ff come, a sample without them waits
         # for its inputs' first message, as at start-up: not a late input.
         self._started = {'reference': bool(self.r),
@@ -228,20 +247,32 @@ class FeedbackNode(LoopNode):
         self._trim(self.r)
         self._try()
 
-    def _on_feedforward(self, k, u, epoch, msg):
-        if not self._data(epoch, 'feedforward', self.u_ff):
+    def _on_feedforward(self, msg):
+        if not self.peer_ok('feedforward', self._ff_topic, msg):
             return
-        if not self.plausible('feedforward', k):
+        try:
+            k0, u = itf.unpack_effort_block(msg, self.joints, self.ts_ns,
+                                            self.params['stamp_window'])
+        except itf.InterfaceError as exc:
+            self.reject('feedforward', exc)
+            return
+        if not self._data(itf.epoch_of(msg), 'feedforward', self.u_ff):
+            return
+        if not self.plausible('feedforward', k0, len(u)):
             return
         if not self.within('feedforward', u, 'max_effort'):
             return
-        if (self.last_k is not None and k <= self.last_k) or \
-                np.array_equal(self.u_ff.get(k), u):
-            self.reject('feedforward', 'repeated or old sample %d (served '
-                        'up to %s): ignored' % (k, self.last_k))
+        new = [p for p in range(len(u))
+               if (self.last_k is None or k0 + p > self.last_k)
+               and not np.array_equal(self.u_ff.get(k0 + p), u[p])]
+        if not new:
+            self.reject('feedforward', 'repeated or old samples %d..%d '
+                        '(served up to %s): ignored'
+                        % (k0, k0 + len(u) - 1, self.last_k))
             return
         self._started['feedforward'] = True
-        self.u_ff[k] = u
+        for p in new:
+            self.u_ff[k0 + p] = u[p]
         self._trim(self.u_ff)
         self._try()
 
@@ -412,9 +443,12 @@ class FeedbackNode(LoopNode):
             for old in [kk for kk in buf if kk <= k]:
                 del buf[old]
         self.pub.publish(itf.wire_command(self.last_u))
-        self.pub_stamped.publish(itf.wire_joint_values(
-            self.joints, k, self.ts_ns, self.last_u, field='effort',
-            epoch=self.frame(self._epoch)))
+        frame = self.frame(self._epoch)
+        if self.pub_stamped is not None:
+            self.pub_stamped.publish(itf.wire_joint_values(
+                self.joints, k, self.ts_ns, self.last_u, field='effort',
+                epoch=frame))
+        self.blocks.add(k, self.last_u, frame)
         # The response time from y[k]'s arrival to u[k] sent.
         self.deadlines.record(time.perf_counter() - self._t_y)
 
@@ -455,6 +489,55 @@ class FeedbackNode(LoopNode):
                     non_finite=self.non_finite,
                     measurement_gaps=self.measurement_gaps,
                     stale=self.stale)
+
+
+class CommandBlocks:
+    """
+    The commands sent, again, ``size`` samples a message: the logger's copy.
+
+    A block goes out when it is full, when the next command is not the
+    next sample (a reset, a sample dropped), and when no command has
+    followed for a period of steady time (the run has stopped, or
+    lockstep waits): the logger then has every command sent.
+    """
+
+    def __init__(self, node, size):
+        self.node = node
+        self.size = size
+        self.pub = node.create_publisher(
+            JointTrajectory, 'effort_command_block', DATA_QOS)
+        self.k0 = None
+        self.values = np.empty((size, len(node.joints)))
+        self.count = 0
+        self.frame = ''
+        self._timer = node.create_timer(2 * node.ts, self._idle,
+                                        clock=node._steady)
+        self._timer.cancel()
+
+    def add(self, k, u, frame):
+        """Take u[k]; send the block when it is full."""
+        if self.count and (k != self.k0 + self.count or frame != self.frame):
+            self.flush()
+        if not self.count:
+            self.k0, self.frame = k, frame
+        self.values[self.count] = u
+        self.count += 1
+        if self.count == self.size:
+            self.flush()
+        else:
+            self._timer.reset()
+
+    def _idle(self):
+        self._timer.cancel()
+        self.flush()
+
+    def flush(self):
+        """Send the commands held, if any."""
+        if self.count:
+            self.pub.publish(itf.wire_effort_block(
+                self.node.joints, self.k0, self.node.ts_ns,
+                self.values[:self.count], self.frame))
+            self.count = 0
 
 
 def main(args=None):

@@ -18,9 +18,12 @@ feedforward_node: ``u_ff[k] = Psi[k] theta`` from the reference stream.
 
 Topics (relative, remappable)
     ``reference`` (in, JointTrajectory): from trajectory_node.
-    ``feedforward_stamped`` (out, JointState effort, stamp k Ts): published
-    as soon as ``u_ff[k]`` is defined (``preview`` samples after the
-    reference sample k arrives); what feedback_node consumes.
+    ``feedforward_block`` (out, JointTrajectory, the effort block layout):
+    the u_ff[k] that a reference message defines (``preview`` samples
+    after the reference sample k arrives), all in one message, sent as
+    soon as they are; what feedback_node and logger_node read.
+    ``feedforward_stamped`` (out, JointState effort, stamp k Ts;
+    ``stamped_output``, off by default): each u_ff[k] as its own message.
     ``feedforward`` (out, Float64MultiArray, joint order): published by a
     timer at every control sample k of the ROS clock, carrying
     ``u_ff[k]``; remap it to ``/effort_controller/commands`` to drive a
@@ -135,6 +138,9 @@ PARAMETERS = ParameterTable(
           'paper), not a differentiator output.'),
     Param('timed_output', True, 'Publish feedforward (Float64MultiArray) by'
           ' a timer at each sample of the ROS clock.'),
+    Param('stamped_output', False, 'Also publish each u_ff[k] as its own '
+          'JointState on feedforward_stamped (for outside readers; the loop '
+          'reads feedforward_block).'),
     Param('jtc_output', False, 'Publish the feedforward as '
           'trajectory_msgs/JointTrajectory on joint_trajectory, for a '
           'ros2_control JointTrajectoryController with the effort command '
@@ -196,8 +202,11 @@ class FeedforwardNode(LoopNode):
         self._theta_next = None
         self.add_on_set_parameters_callback(self._on_set)
         self.add_post_set_parameters_callback(self._post_set)
+        self.pub_block = self.create_publisher(
+            JointTrajectory, 'feedforward_block', DATA_QOS)
         self.pub_stamped = self.create_publisher(
-            JointState, 'feedforward_stamped', DATA_QOS)
+            JointState, 'feedforward_stamped', DATA_QOS) \
+            if p['stamped_output'] else None
         self.pub = self.create_publisher(Float64MultiArray, 'feedforward',
                                          DATA_QOS)
         # The reference on the grid where the input acts, k Ts + D.
@@ -254,7 +263,9 @@ class FeedforwardNode(LoopNode):
     @classmethod
     def endpoints(cls, params):
         """Publish u_ff (stamped; timed, JTC if enabled); read r(k Ts + D)."""
-        pubs = ('feedforward_stamped',)
+        pubs = ('feedforward_block',)
+        if params['stamped_output']:
+            pubs += ('feedforward_stamped',)
         if params['timed_output']:
             pubs += ('feedforward',)
         if params['jtc_output']:
@@ -349,6 +360,9 @@ class FeedforwardNode(LoopNode):
             self.jtc.add_reference(k0, states)
         for k, u in emitted:
             self._emit(k, u)
+        for k0, block in itf.consecutive(emitted):
+            self.pub_block.publish(itf.wire_effort_block(
+                self.joints, k0, self.ts_ns, block, self.frame(self._epoch)))
         if self.jtc is not None and emitted:
             self._publish_trajectory()
         if not self.timed:
@@ -362,9 +376,10 @@ class FeedforwardNode(LoopNode):
             self.jtc.add_feedforward(k, u)
         if len(self.values) > 1000:
             self.values.pop(min(self.values))
-        self.pub_stamped.publish(itf.wire_joint_values(
-            self.joints, k, self.ts_ns, u, field='effort',
-            epoch=self.frame(self._epoch)))
+        if self.pub_stamped is not None:
+            self.pub_stamped.publish(itf.wire_joint_values(
+                self.joints, k, self.ts_ns, u, field='effort',
+                epoch=self.frame(self._epoch)))
 
     def _publish_trajectory(self):
         """Publish the newest window on joint_trajectory (jtc_output)."""

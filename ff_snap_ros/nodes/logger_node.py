@@ -22,8 +22,8 @@ Topics (relative, remappable)
     r', r'' on the fine grid.
     ``output_fine`` (in, the fine-grid layout): the plant's true y(t).
     ``joint_states`` (in, JointState): y[k].
-    ``feedforward_stamped``, ``effort_command_stamped`` (in, JointState
-    effort): u_ff[k] and u[k].
+    ``feedforward_block``, ``effort_command_block`` (in, JointTrajectory,
+    the effort block layout): u_ff[k] and u[k], several samples a message.
     ``tracking_error`` (out, the fine-grid layout): e(t), ``fine_batch``
     periods at a time as they are computed (``fine_layout:=trajectory
     fine_batch:=1`` for one self-describing JointTrajectory per period);
@@ -97,6 +97,7 @@ import threading
 import numpy as np
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros.apps import plots
 from ff_snap_ros.core import metrics
@@ -142,7 +143,7 @@ PARAMETERS = ParameterTable(
           'reference_fine [unit/s^n]: a message beyond it is rejected.',
           low=0.0, high=1e18),
     Param('max_effort', 1e12, 'Largest plausible |u_ff| and |u| [N] '
-          '(feedforward_stamped, effort_command_stamped): a message beyond '
+          '(feedforward_block, effort_command_block): a message beyond '
           'it is rejected.', low=0.0, high=1e18),
 )
 
@@ -151,10 +152,10 @@ PARAMETERS = ParameterTable(
 CLOSE_GRACE = 1.0
 
 #: The stamped per-sample inputs: topic, JointState field.
-VALUES = (('joint_states', 'position'),
-          ('feedforward_stamped', 'effort'),
-          ('effort_command_stamped', 'effort'))
-_FIELD = dict(VALUES)
+VALUES = (('joint_states', 'position'),)
+#: The inputs of consecutive samples a message (the effort block layout).
+BLOCKS = ('feedforward_block', 'effort_command_block')
+_FIELD = dict(VALUES, **dict.fromkeys(BLOCKS, 'effort'))
 
 _NAME = re.compile(r'^[A-Za-z0-9_][A-Za-z0-9_.-]*$')
 
@@ -272,6 +273,11 @@ class LoggerNode(LoopNode):
                 topic,
                 fast=lambda data, topic=topic: self._on_known_value(data,
                                                                     topic))
+        for topic in BLOCKS:
+            self._subs[topic] = self.create_raw_subscription(
+                JointTrajectory, topic,
+                lambda m, topic=topic: self._on_block(m, topic), DATA_QOS,
+                topic)
         # The resolved names, as the bag records them (rclpy's topic_name
         # is a call into C each time).
         self._topic_names = {topic: sub.topic_name
@@ -282,7 +288,7 @@ class LoggerNode(LoopNode):
         """Publish the live error; read the fine grids and stamped values."""
         return ('tracking_error', 'tracking_error_rms'), (
             'reference_fine', 'output_fine') + tuple(
-                topic for topic, _ in VALUES)
+                topic for topic in _FIELD)
 
     def _on_set(self, params):
         for p in params:
@@ -674,6 +680,22 @@ class LoggerNode(LoopNode):
             self._streams[topic].learn(raw, field, self._j)
         self._take_value(topic, epoch, k, vals, msg)
 
+    def _on_block(self, msg, topic):
+        """Take a block of u_ff[k] or u[k] (the effort block layout)."""
+        found = self.peers.verdict(topic, self._topic_names[topic], msg)
+        if any(m.refuse for m in found):
+            return
+        epoch = itf.epoch_of(msg)
+        if not self._value_epoch(topic, epoch):
+            return
+        try:
+            k0, vals = itf.unpack_effort_block(msg, self.joints, self.ts_ns,
+                                               self.params['stamp_window'])
+        except itf.InterfaceError as exc:
+            self.reject(topic, exc)
+            return
+        self._take_value(topic, epoch, k0, vals, msg)
+
     def _value_epoch(self, topic, epoch):
         """Follow the epoch of a per-sample value; False: refuse it."""
         if topic == 'joint_states':
@@ -687,17 +709,22 @@ class LoggerNode(LoopNode):
         return True
 
     def _take_value(self, topic, epoch, k, vals, msg):
-        """Check a valid per-sample value (finite, in order) and record it."""
+        """
+        Check valid values (finite, in order) and record them.
+
+        ``vals``: one sample's (J,), or a block's (P, J) from sample k on.
+        """
         limit = 'max_effort' if _FIELD[topic] == 'effort' \
             else 'position_limit'
-        if not self.plausible(topic, k):
+        count = len(vals) if topic in BLOCKS else 1
+        if not self.plausible(topic, k, count):
             return
         # The values are finite: the largest |value| decides (within()
         # says why when it is too large).
-        if max(map(abs, vals)) > self.params[limit] and \
+        if np.max(np.abs(vals)) > self.params[limit] and \
                 not self.within(topic, np.asarray(vals), limit):
             return
-        if not self._fresh(topic, k):
+        if not self._fresh(topic, k, count):
             return
         self._record(topic, msg, epoch, k)
         if self.finished and self.writer is not None and self._values_in():
@@ -782,7 +809,7 @@ class LoggerNode(LoopNode):
     def _values_in(self):
         """Whether every per-sample value up to the last period is in."""
         return all(self._last.get(t, -1) >= self.last
-                   for t, _ in VALUES if t in self._subs)
+                   for t in _FIELD if t in self._subs)
 
     def _end_run(self):
         """Close the finished run (now, or when its grace has run out)."""

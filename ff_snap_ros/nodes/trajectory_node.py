@@ -45,8 +45,10 @@ restarts the planned ``moves``.  A goal whose arrival or motion would end
 more than ``MAX_DURATION`` after its switch is rejected, as a planned
 reference that long is.
 
-Timing.  ``sync:=timer`` (default): a timer at Ts on the node's ROS clock
-(wall time, or sim time with ``use_sim_time``); the reference starts at the
+Timing.  ``sync:=timer`` (default): a timer on the node's ROS clock (wall
+time, or sim time with ``use_sim_time``), once per ``reference_batch``
+samples (each tick sends a block; every sample if ``fine_batch`` is not
+a multiple of it); the reference starts at the
 first tick once ``reference`` or ``actuation_reference`` has a reader and
 no new one has matched for ``START_SETTLE`` (2 s), or after
 ``START_ALONE`` (5 s) with none: at start-up, so that the nodes started
@@ -133,10 +135,11 @@ PARAMETERS = ParameterTable(
     Param('preview', paper.PREVIEW, 'Samples published ahead of the due '
           'sample (>= the highest mr order, 4 by default).', low=0,
           high=1000),
-    Param('reference_batch', 1, 'Samples per reference message: when the '
-          'preview runs short, this many more go out at once (fewer '
-          'messages; a goal takes effect up to this many samples later) '
-          '[samples].', low=1, high=1000),
+    Param('reference_batch', paper.BLOCK, 'Samples per reference message: '
+          'when the preview runs short, this many more go out at once (fewer'
+          ' messages; a goal takes effect up to this many samples later); in'
+          ' timer mode the node then wakes once per this many samples when '
+          'fine_batch is a multiple of it [samples].', low=1, high=1000),
     Param('time_shift', 0.0, 'Reference evaluated at k Ts + shift [s] '
           '(Ts/2: the half-sample baseline).', low=-1.0, high=1.0),
     Param('sync', 'timer', "'timer' (ROS clock) or 'measurement' (lockstep"
@@ -279,7 +282,12 @@ class TrajectoryNode(LoopNode):
                                          self._follow_plant, INPUT_QOS,
                                          'measurement')
         if self.sync != 'measurement':
-            self.timer = PhaseLockedTimer(self, self.ts_ns, self._on_tick)
+            # One wake per block: each tick publishes a block of samples
+            # and the fine grids then final (a fine batch is whole blocks).
+            self.stride = self.reference_batch \
+                if p['fine_batch'] % self.reference_batch == 0 else 1
+            self.timer = PhaseLockedTimer(self, self.stride * self.ts_ns,
+                                          self._on_block_tick)
         self.get_logger().info(
             'reference: %d joints, %.3f s, preview %d, sync %s'
             % (len(self.joints), self.reference.duration, self.preview,
@@ -563,6 +571,10 @@ class TrajectoryNode(LoopNode):
         active = [r for r in self.goals.records if r.state in gl.ACTIVE]
         return {'goals_accepted': self._accepted,
                 'goals_active': len(active)}
+
+    def _on_block_tick(self, block, lateness, skipped):
+        """Timer mode: the first sample of ``block`` (of ``stride``) is due."""
+        self._on_tick(block * self.stride, lateness, skipped * self.stride)
 
     def _on_tick(self, k, lateness, skipped):
         """Timer mode: sample k is due; its lateness is on the ROS clock."""

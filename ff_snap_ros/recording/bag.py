@@ -70,13 +70,15 @@ DEFINITION_SEPARATOR = '=' * 80 + '\n'
 #: ``fine_layout`` 'trajectory'; :func:`loop_topics` gives them for either
 #: layout.  ``error_fine`` is the logger's e(t) = r(t) - y(t) in the
 #: fine-grid layout; the unstamped ``Float64MultiArray`` commands may be
-#: recorded too, but the NPZ schema takes u and u_ff from their stamped
-#: twins.
+#: recorded too, but the NPZ schema takes u and u_ff from their blocks
+#: (or their stamped twins, in bags that have those).
 LOOP_TOPICS = {
     'reference_fine': 'trajectory_msgs/msg/JointTrajectory',
     'output_fine': 'trajectory_msgs/msg/JointTrajectory',
     'error_fine': 'trajectory_msgs/msg/JointTrajectory',
     'joint_states': 'sensor_msgs/msg/JointState',
+    'feedforward_block': 'trajectory_msgs/msg/JointTrajectory',
+    'effort_command_block': 'trajectory_msgs/msg/JointTrajectory',
     'feedforward_stamped': 'sensor_msgs/msg/JointState',
     'effort_command_stamped': 'sensor_msgs/msg/JointState',
     'feedforward': 'std_msgs/msg/Float64MultiArray',

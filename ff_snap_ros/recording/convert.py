@@ -104,7 +104,10 @@ def _fine_grid(msg, joints, ts_ns, n):
 
 #: The topics bag_to_npz reads, by role (a topic's last name component).
 _ROLES = ('reference_fine', 'output_fine', 'joint_states',
+          'feedforward_block', 'effort_command_block',
           'feedforward_stamped', 'effort_command_stamped')
+#: Roles of the effort block layout: the NPZ key of each.
+_BLOCKS = {'feedforward_block': 'u_ff', 'effort_command_block': 'u'}
 #: Per-sample roles: the NPZ key and the JointState field of each.
 _FIELDS = {'joint_states': ('y', 'position'),
            'feedforward_stamped': ('u_ff', 'effort'),
@@ -118,7 +121,8 @@ def bag_to_npz(bag, npz_path=None, block=4096, last=None):
     The arrays are those :meth:`LoggerNode.arrays` builds from the same
     messages: periods with both ``reference_fine`` and ``output_fine``,
     relative to the first; ``y``, ``u``, ``u_ff`` from ``joint_states``,
-    ``feedforward_stamped`` and ``effort_command_stamped`` (nan where
+    ``feedforward_block`` and ``effort_command_block`` (or the stamped
+    ``feedforward_stamped``, ``effort_command_stamped``; nan where
     missing); ``e_fine = r_fine - y_fine``; ``phase`` classified over the
     whole run.  Topics are matched by their last name component.  Joints,
     Ts and N come from the bag's ``custom_data``
@@ -197,6 +201,9 @@ def _unpack_rows(role, msg, joints, ts_ns, n):
     from ff_snap_ros.wire import layouts as itf
     j = len(joints)
     h_ns = ts_ns // n
+    if role in _BLOCKS:
+        k, v = itf.unpack_effort_block(msg, joints, ts_ns)
+        return k, _BLOCKS[role], list(v), (j,)
     if role in _FIELDS:
         key, field = _FIELDS[role]
         k, v = itf.unpack_joint_values(msg, joints, ts_ns, field)

@@ -55,6 +55,12 @@ measurement (sensor_msgs/JointState)
 stamped effort (sensor_msgs/JointState)
     ``header.stamp = k Ts``; ``name``; ``effort`` = the command for sample k
     (``feedforward_stamped``, ``effort_command_stamped``).
+effort block (trajectory_msgs/JointTrajectory)
+    consecutive commands of one stream in one message (``feedforward_block``,
+    ``effort_command_block``): ``header.stamp = k0 Ts``,
+    ``header.frame_id`` = epoch (and timing); ``joint_names``; per point
+    ``time_from_start = p Ts`` and ``effort`` = the J values of sample
+    ``k0 + p``; ``positions``, ``velocities``, ``accelerations`` empty.
 effort command (std_msgs/Float64MultiArray)
     one value per joint in the configured joint order, empty layout: what
     ros2_control's ``effort_controllers/JointGroupEffortController`` (a
@@ -103,7 +109,8 @@ __all__ = [
     'TIMING_KEYS', 'writer_says',
     'fine_layout',
     'fine_periods', 'index_of', 'name_permutation', 'set_epoch',
-    'pack_command', 'pack_controller_trajectory',
+    'pack_command', 'pack_controller_trajectory', 'pack_effort_block',
+    'unpack_effort_block', 'wire_effort_block', 'consecutive',
     'pack_fine', 'pack_hardware_state', 'pack_joint_values', 'pack_reference', 'period_ns',
     'stamp_ns', 'to_time', 'unpack_command', 'unpack_controller_trajectory',
     'unpack_fine',
@@ -912,6 +919,86 @@ def unpack_joint_values(msg, names, ts_ns, field='position'):
     if perm is not None:
         vals = vals[perm]
     return k, vals
+
+
+# -- effort blocks (u_ff, u of consecutive samples) ----------------------------
+
+def pack_effort_block(names, first_index, ts_ns, values, epoch=''):
+    """Pack the efforts of samples k0 .. k0 + P - 1, (P, J), as one message."""
+    values = _block_values(names, values)
+    msg = JointTrajectory()
+    msg.header.stamp = to_time(int(first_index) * ts_ns)
+    msg.header.frame_id = epoch
+    msg.joint_names = list(names)
+    msg.points = [JointTrajectoryPoint(
+        effort=row.tolist(), time_from_start=_to_duration(p * ts_ns))
+        for p, row in enumerate(values)]
+    return msg
+
+
+def wire_effort_block(names, first_index, ts_ns, values, epoch=''):
+    """Return the CDR bytes of :func:`pack_effort_block`, written directly."""
+    values = _block_values(names, values)
+    return cdr.encode_joint_trajectory(
+        int(first_index) * ts_ns, epoch, names,
+        [((), (), (), row, p * ts_ns) for p, row in enumerate(values)])
+
+
+def _block_values(names, values):
+    values = np.asarray(values, dtype=float)
+    if values.ndim != 2 or not len(values) or \
+            values.shape[1] != len(names):
+        raise ValueError('an effort block is (P >= 1, %d) values, got %s'
+                         % (len(names), values.shape))
+    return values
+
+
+def consecutive(samples):
+    """Yield ``(k0, values)`` per run of consecutive ``(k, value)`` pairs."""
+    run = []
+    for k, v in samples:
+        if run and k != run[0][0] + len(run):
+            yield run[0][0], [u for _, u in run]
+            run = []
+        run.append((k, v))
+    if run:
+        yield run[0][0], [u for _, u in run]
+
+
+def unpack_effort_block(msg, names, ts_ns, max_points=None):
+    """
+    Validate an effort block: ``(k0, values (P, J))`` in ``names`` order.
+
+    ``max_points``: the most samples a block may carry, checked before any
+    value is read.  Raises InterfaceError for points off the sample grid,
+    of another length, with positions, velocities or accelerations, or
+    with non-finite values.
+    """
+    perm = name_permutation(msg.joint_names, names)
+    k0 = index_of(stamp_ns(msg.header.stamp), ts_ns)
+    points = msg.points
+    if not points:
+        raise InterfaceError('an effort block must carry at least one '
+                             'sample, got none')
+    if max_points is not None and len(points) > max_points:
+        raise InterfaceError('an effort block may carry at most %d samples '
+                             '(stamp_window), got %d'
+                             % (max_points, len(points)))
+    j = len(names)
+    for p, pt in enumerate(points):
+        if duration_ns(pt.time_from_start) != p * ts_ns:
+            raise InterfaceError('point %d: time_from_start must be %d ns'
+                                 % (p, p * ts_ns))
+        if len(pt.effort) != j or len(pt.positions) or \
+                len(pt.velocities) or len(pt.accelerations):
+            raise InterfaceError('point %d: expected %d effort values and '
+                                 'no positions, velocities or accelerations'
+                                 % (p, j))
+    vals = _finite(np.array([pt.effort for pt in points], dtype=float),
+                   'effort')
+    if perm is not None:
+        vals = vals[:, perm]
+    return k0, vals
 
 
 # -- effort command ------------------------------------------------------------
