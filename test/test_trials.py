@@ -159,3 +159,96 @@ def test_counter_increase():
 def test_rms_ignores_missing_points():
     assert tr.rms([3.0, np.nan, 4.0]) == pytest.approx(np.sqrt(12.5))
     assert np.isnan(tr.rms([np.nan]))
+
+
+def _ilc_trials(setup, plan, g, n, orders=(1, 2, 4)):
+    """Thetas and on-sample errors of n offline ILC trials on the twin."""
+    s, ref = plan.setup, plan.reference
+    learner = ilc.Learner(g)
+    thetas, errors = [s.theta(orders).reshape(-1)], []
+    for _ in range(n):
+        errors.append(ilc.trial_error(loop.run_method(
+            s, 'mr', theta=thetas[-1].reshape(1, -1), orders=orders,
+            reference=ref), on_sample=True))
+        nxt, _ = tr.trust_region(thetas[-1], learner.update(
+            thetas[-1], errors[-1]), g, 0.5, errors[-1])
+        thetas.append(nxt)
+    return thetas, errors
+
+
+def test_a_jump_of_the_rms_is_told_from_learning():
+    """
+    The jump test passes every trial of a mismatched ILC, with noise, and
+    catches a trial 10x worse than the one before (as a disturbed trial
+    on the loaded machine came out, with 1 missed sample).
+    """
+    setup = mismatched()
+    plan = tr.plan_trial(setup)
+    g = ilc.model_gradient(plan.setup, (1, 2, 4), 'mr', True,
+                           reference=plan.reference)
+    thetas, errors = _ilc_trials(setup, plan, g, 6)
+    rng = np.random.default_rng(1)
+    for j in range(5):
+        bound = tr.jump_bound(errors[j], g, thetas[j + 1] - thetas[j])
+        noisy = errors[j + 1] + rng.normal(0, 1e-6, errors[j + 1].shape)
+        assert tr.rms(errors[j + 1]) < bound and tr.rms(noisy) < bound, j
+        if j >= 2:          # converging: the steps are small
+            assert 10 * tr.rms(errors[j]) > bound, j
+    # The bound grows with the step the gradient predicts.
+    step = thetas[1] - thetas[0]
+    assert tr.jump_bound(errors[0], g, 2 * step) > \
+        tr.jump_bound(errors[0], g, step)
+    assert tr.jump_bound(errors[0], g, 0 * step) == pytest.approx(
+        tr.JUMP_FACTOR * tr.rms(errors[0]))
+    with pytest.raises(ConfigurationError):
+        tr.jump_bound(errors[0], g, step, factor=1.0)
+
+
+def test_effort_scale_shrinks_a_step_to_the_limit():
+    u0 = np.array([[0.5, -0.2, 0.0]])
+    u1 = np.array([[1.5, -0.6, 0.1]])
+    assert tr.effort_scale(u0, u1, 2.0) == 1.0
+    s = tr.effort_scale(u0, u1, 1.0)
+    assert s == pytest.approx(0.5)
+    assert np.abs(u0 + s * (u1 - u0)).max() == pytest.approx(1.0)
+    # Negative efforts bound it too, and a start beyond the limit refuses.
+    assert tr.effort_scale(-u0, -u1, 1.0) == pytest.approx(0.5)
+    assert tr.effort_scale(u0, u1, 0.4) is None
+    assert tr.effort_scale(u0, u0, 0.5) == 1.0
+
+
+def test_predicted_effort_is_affine_in_theta_on_the_nominal_model():
+    setup = mismatched()
+    plan = tr.plan_trial(setup)
+    th = setup.theta((1, 2, 4)).reshape(-1)
+    u0, u1, u2 = (tr.predicted_effort(plan, 'mr', k * th, (1, 2, 4))
+                  for k in (1.0, 1.5, 1.25))
+    assert u0.shape == (1, plan.samples)
+    np.testing.assert_allclose(u2, 0.5 * (u0 + u1),
+                               atol=1e-12 * np.abs(u1).max())
+    # On the nominal model: the mismatch of the setup's plant plays no
+    # part (the same with the true plant = nominal).
+    same = tr.predicted_effort(tr.plan_trial(experiment.paper_setup(
+        actuation_delay=DELAY)), 'mr', th, (1, 2, 4))
+    np.testing.assert_allclose(u0, same, atol=1e-15)
+    s = tr.effort_scale(u0, u1, 0.9 * np.abs(u1).max())
+    assert 0.0 < s < 1.0
+
+
+def test_stream_keeps_the_last_samples_in_constant_time():
+    from ff_snap_ros.apps.trials import Stream
+    rows = Stream(keep=10)
+    for k in range(100, 150):
+        if k != 120:                            # a sample that never came
+            rows.put(k, k)
+    assert rows.newest == 149
+    # Each row goes when the one `keep` later comes: 110 stays, as 120
+    # never came, until the rows of such gaps exceed `keep`.
+    assert sorted(rows) == [110] + list(range(140, 150))
+    rows.put(120, 0)                            # an old one: newest stays
+    assert rows.newest == 149
+    for k in range(150, 400, 2):                # every other one missing
+        rows.put(k, k)
+    # Never more than 2 keep rows, and the last keep samples all there.
+    assert len(rows) <= 20 and set(range(390, 399, 2)) <= set(rows)
+    assert rows.newest == 398

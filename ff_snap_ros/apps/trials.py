@@ -40,7 +40,7 @@ import uuid
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 from rclpy.node import Node
-from rclpy.parameter import Parameter
+from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -50,22 +50,47 @@ from ff_snap_ros.nodes.common import (EVENTS_QOS, GOAL_QOS, INPUT_QOS,
                                       spin_until)
 from ff_snap_ros.wire import layouts as itf
 
-__all__ = ['LiveLoop', 'Safety', 'TrialResult', 'Trials']
+__all__ = ['LiveLoop', 'Safety', 'Stream', 'TrialResult', 'Trials']
 
 #: Samples of each stream kept (older ones are dropped): 20 s at 5 ms.
 KEEP = 4000
+
+
+class Stream(dict):
+    """
+    Rows of one stream by sample index: the last :data:`KEEP` kept.
+
+    Adding a row costs O(1), and so does :attr:`newest`, whatever the
+    length: the callbacks and the spin conditions run for every message
+    (an O(KEEP) sweep per message, as here before, took a whole core once
+    the streams were full, and the tuner's node fell behind its topics).
+    """
+
+    def __init__(self, keep=KEEP):
+        super().__init__()
+        self.keep, self.newest = int(keep), None
+
+    def put(self, k, row):
+        """Add the row of sample ``k``; drop the row ``keep`` samples older."""
+        self[k] = row
+        self.pop(k - self.keep, None)
+        if self.newest is None or k > self.newest:
+            self.newest = k
+        if len(self) > 2 * self.keep:     # rows of samples that never came
+            for old in [i for i in self if i <= self.newest - self.keep]:
+                del self[old]
 
 
 class LiveLoop(Node):
     """The tuner's node: the loop's topics and feedforward_node's theta."""
 
     def __init__(self, context, joints, ts, substeps, fine_layout='compact',
-                 feedforward='feedforward_node'):
+                 feedforward='feedforward_node', feedback='feedback_node'):
         super().__init__('ff_snap_ros_tuner', context=context)
         self.joints, self.ts, self.substeps = list(joints), ts, substeps
         self.ts_ns = itf.period_ns(ts)
         self.h_ns = self.ts_ns // substeps
-        self.y, self.r, self.rv, self.fine = {}, {}, {}, {}
+        self.y, self.r, self.rv, self.fine = (Stream() for _ in range(4))
         self.events, self.diag, self.diag_time = {}, {}, {}
         self.bad = 0
         self.create_subscription(JointState, 'joint_states', self._on_y,
@@ -81,11 +106,7 @@ class LiveLoop(Node):
         self.goal_pub = self.create_publisher(JointTrajectory, 'goal',
                                               GOAL_QOS)
         self.params = AsyncParameterClient(self, feedforward)
-
-    def _keep(self, rows, k):
-        if len(rows) > KEEP:
-            for old in [i for i in rows if i < k - KEEP]:
-                del rows[old]
+        self.feedback_params = AsyncParameterClient(self, feedback)
 
     def _on_y(self, msg):
         try:
@@ -93,8 +114,7 @@ class LiveLoop(Node):
         except itf.InterfaceError:
             self.bad += 1
             return
-        self.y[k] = vals
-        self._keep(self.y, k)
+        self.y.put(k, vals)
 
     def _on_r(self, msg):
         try:
@@ -103,10 +123,8 @@ class LiveLoop(Node):
             self.bad += 1
             return
         for p in range(states.shape[0]):
-            self.r[k0 + p] = states[p, :, 0]
-            self.rv[k0 + p] = states[p, :, 1]
-        self._keep(self.r, k0)
-        self._keep(self.rv, k0)
+            self.r.put(k0 + p, states[p, :, 0])
+            self.rv.put(k0 + p, states[p, :, 1])
 
     def _on_fine(self, msg):
         try:
@@ -116,8 +134,7 @@ class LiveLoop(Node):
             return
         n = self.substeps
         for p in range(v.shape[0] // n):
-            self.fine[k0 + p] = v[p * n:(p + 1) * n]
-        self._keep(self.fine, k0)
+            self.fine.put(k0 + p, v[p * n:(p + 1) * n])
 
     def _on_event(self, msg):
         values = {kv.key: kv.value for kv in msg.values}
@@ -151,7 +168,7 @@ class LiveLoop(Node):
         """Return the last ``count`` consecutive rows ending at the newest."""
         if not rows:
             return None
-        k = max(rows)
+        k = rows.newest
         out = [rows.get(i) for i in range(k - count + 1, k + 1)]
         return None if any(v is None for v in out) else np.array(out)
 
@@ -170,7 +187,15 @@ class Safety:
     max_missed : int
         A trial with more missed samples is repeated, never learned from.
     max_repeats : int
-        Repeats of one trial before the tuning gives up.
+        Repeats of one trial before the tuning gives up (aborted).
+    jump_factor : float
+        A trial whose RMS error exceeds this factor times what the trial
+        before and the step allow jumped: it is repeated
+        (:func:`ff_snap_ros.core.trials.jump_bound`).
+    effort_margin : float
+        Share of feedback_node's ``max_effort`` a trial's peak effort may
+        reach on the nominal model; a step beyond it is shrunk, a trial
+        that cannot be brought within it is refused.
     settle_error, settle_velocity : float
         Bounds of :func:`ff_snap_ros.core.trials.settled`.
     settle_samples : int
@@ -184,6 +209,8 @@ class Safety:
     trust_region: float = 0.5
     max_missed: int = 2
     max_repeats: int = 3
+    jump_factor: float = tr.JUMP_FACTOR
+    effort_margin: float = 0.8
     settle_error: float = 2e-6
     settle_velocity: float = 1e-4
     settle_samples: int = 40
@@ -207,6 +234,8 @@ class TrialResult:
     switch_sample: int = None
     seconds: float = 0.0
     repeat: bool = field(default=False)
+    attempt: int = 0                    # 0, then 1, 2, ... for its repeats
+    peak_effort: float = None           # predicted on the nominal model
 
     @property
     def learnable(self):
@@ -221,7 +250,9 @@ class TrialResult:
                     rms_on_sample=_num(self.rms_on_sample),
                     rms_fine=_num(self.rms_fine), missed=int(self.missed),
                     aborted=bool(self.aborted), repeated=bool(self.repeat),
-                    reason=self.reason, switch_sample=self.switch_sample,
+                    attempt=int(self.attempt), reason=self.reason,
+                    predicted_peak_effort=_num(self.peak_effort),
+                    switch_sample=self.switch_sample,
                     seconds=round(float(self.seconds), 3))
 
 
@@ -281,6 +312,18 @@ class Trials:
             if not r.successful:
                 raise ValueError('theta refused: %s' % r.reason)
 
+    def max_effort(self, timeout=5.0):
+        """Return feedback_node's ``max_effort`` (None: no answer)."""
+        client = self.live.feedback_params
+        if not self.spin_until(client.services_are_ready, timeout):
+            return None
+        future = client.get_parameters(['max_effort'])
+        if not self.spin_until(future.done, timeout):
+            return None
+        values = future.result().values
+        return float(parameter_value_to_python(values[0])) if values \
+            else None
+
     # -- goals and settling -------------------------------------------------
 
     def event(self, gid, states, timeout=30.0):
@@ -319,7 +362,7 @@ class Trials:
             y = live.latest(live.y, n)
             if y is None:
                 return False
-            k = max(live.y)
+            k = live.y.newest
             r = [live.r.get(i) for i in range(k - n + 1, k + 1)]
             rv = [live.rv.get(i) for i in range(k - n + 1, k + 1)]
             if any(v is None for v in r + rv):
@@ -345,12 +388,13 @@ class Trials:
 
     # -- one trial ------------------------------------------------------------
 
-    def run(self, theta, kind='ilc'):
+    def run(self, theta, kind='ilc', attempt=0, peak_effort=None):
         """Run one trial with ``theta`` (flat); return its TrialResult."""
         t0 = time.monotonic()
         theta = np.asarray(theta, dtype=float).reshape(-1)
         res = TrialResult(self.count, kind, theta,
-                          error_kind='fine' if self.fine else 'on-sample')
+                          error_kind='fine' if self.fine else 'on-sample',
+                          attempt=attempt, peak_effort=peak_effort)
         self.count += 1
         self.go_to_start()
         self.set_theta(theta)
@@ -383,7 +427,8 @@ class Trials:
 
         def done():
             k = checked[0]
-            newest = min(max(live.y, default=first - 1), last)
+            newest = min(first - 1 if live.y.newest is None
+                         else live.y.newest, last)
             while k <= newest:          # a sample that never came: skipped
                 r, y = live.r.get(k), live.y.get(k)
                 if r is not None and y is not None and \

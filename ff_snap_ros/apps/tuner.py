@@ -406,7 +406,15 @@ def _realtime_arguments(p):
                    help='|e[k]| that aborts a trial [rad]')
     g.add_argument('--max-missed', type=int, default=s.max_missed,
                    help='a trial with more missed samples is repeated')
-    g.add_argument('--max-repeats', type=int, default=s.max_repeats)
+    g.add_argument('--max-repeats', type=int, default=s.max_repeats,
+                   help='repeats of one trial, then the tuning aborts')
+    g.add_argument('--jump-factor', type=float, default=s.jump_factor,
+                   help='a trial whose RMS error exceeds this factor times '
+                   'that of the trial before plus the predicted change is '
+                   'repeated')
+    g.add_argument('--effort-margin', type=float, default=s.effort_margin,
+                   help="share of feedback_node's max_effort a trial's "
+                   'peak effort may reach on the nominal model')
     g.add_argument('--settle-error', type=float, default=s.settle_error,
                    help='settled: RMS e[k] over the last samples [rad]')
     g.add_argument('--settle-velocity', type=float,

@@ -53,6 +53,10 @@ __all__ = ['CommandRelay', 'learn_live', 'run', 'simulated_loop',
            'write_outputs']
 
 
+class Refused(RuntimeError):
+    """A trial the tuner will not run (its effort is beyond the limit)."""
+
+
 def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
                we=1.0, w_theta=0.0, w_delta=0.0, orders=ffm.DEFAULT_ORDERS,
                theta0=None, injection_fraction=0.5, dry_run=False,
@@ -90,22 +94,26 @@ def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
     dict
         ``method``, ``gradient``, ``error`` ('fine' or 'on-sample'),
         ``theta`` (last good), ``theta_next``, ``trials`` (TrialResult),
-        ``status`` ('done', 'aborted', 'interrupted', 'dry-run', or the
-        error), ``radius``.
+        ``status`` ('done', 'aborted', 'interrupted', 'dry-run',
+        'refused: ...' or 'failed: ...'), ``radius``, ``max_effort``.
 
     """
     orders = ffm.check_orders(orders)
     out = dict(method=differentiator, gradient=gradient,
                error='fine' if trials.fine else 'on-sample', trials=[],
-               status='done', theta_next=None, radius=None)
+               status='done', theta_next=None, radius=None, max_effort=None)
     theta = trials.get_theta() if theta0 is None else \
         np.asarray(theta0, dtype=float).reshape(-1)
     trials.good = out['theta'] = theta
     try:
-        _learn(trials, setup, differentiator, orders, n_trials, gradient,
+        guard = _EffortGuard(trials, differentiator, orders, out, say)
+        _learn(trials, guard, setup, orders, n_trials, gradient,
                (we, w_theta, w_delta), injection_fraction, dry_run, out, say)
     except KeyboardInterrupt:
         out['status'] = 'interrupted'
+    except Refused as exc:
+        say('REFUSED: %s' % exc)
+        out['status'] = 'refused: %s' % exc
     except (TimeoutError, ValueError, RuntimeError) as exc:
         out['status'] = 'failed: %s' % exc
     finally:
@@ -114,31 +122,76 @@ def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
     return out
 
 
-def _learn(trials, setup, diff, orders, n_trials, gradient, weights,
+class _EffortGuard:
+    """A trial's peak effort on the nominal model against ``max_effort``."""
+
+    def __init__(self, trials, differentiator, orders, out, say):
+        self.plan, self.diff, self.orders = trials.plan, differentiator, orders
+        self.say = say
+        out['max_effort'] = self.max_effort = max_effort = \
+            trials.max_effort()
+        self.limit = None if max_effort is None else \
+            trials.safety.effort_margin * max_effort
+        if max_effort is None:
+            say('feedback_node does not answer for max_effort: the '
+                'peak-effort check is off')
+
+    def limit_step(self, theta, proposed):
+        """
+        Return ``(theta_next, peak, share)``: the step shrunk to the limit.
+
+        Raises Refused when ``theta`` itself is beyond it or no share of
+        the step is left.
+        """
+        u0 = tr.predicted_effort(self.plan, self.diff, theta, self.orders)
+        u1 = tr.predicted_effort(self.plan, self.diff, proposed, self.orders)
+        if self.limit is None:
+            return proposed, float(np.abs(u1).max()), 1.0
+        share = tr.effort_scale(u0, u1, self.limit)
+        if share is None or (share <= 0.0 and np.any(proposed != theta)):
+            peak = np.abs(u0 if share is None else u1).max()
+            raise Refused(
+                'theta %s needs a peak effort of %.3g on the nominal model, '
+                "beyond %.0f %% of feedback_node's max_effort (%.3g)"
+                % (_text(theta if share is None else proposed), peak,
+                   100 * self.limit / self.max_effort, self.max_effort))
+        if share < 1.0:
+            self.say('  step shrunk to %.3g of itself: peak effort within '
+                     "%.3g (%.0f %% of feedback_node's max_effort)"
+                     % (share, self.limit,
+                        100 * self.limit / self.max_effort))
+        peak = float(np.abs(u0 + share * (u1 - u0)).max())
+        return theta + share * (np.asarray(proposed) - theta), peak, share
+
+
+def _learn(trials, guard, setup, orders, n_trials, gradient, weights,
            fraction, dry_run, out, say):
     """Run the trial sequence of :func:`learn_live` into ``out``."""
     plan, on_sample = trials.plan, not trials.fine
-    g = ilc.model_gradient(plan.setup, orders, diff, on_sample,
+    g = ilc.model_gradient(plan.setup, orders, guard.diff, on_sample,
                            reference=plan.reference)
-    theta = trials.good
-    base = _learnable(trials, theta, 'ilc', out, say)
+    theta, peak, _ = guard.limit_step(trials.good, trials.good)
+    base = res = _learnable(trials, theta, 'ilc', out, say, peak)
     if base.aborted:
         out['status'] = 'aborted'
         return
     trials.good = theta
     if gradient == 'data':
-        g = _data_gradient(trials, setup, orders, g, base, fraction, out,
-                           say)
+        g = _data_gradient(trials, guard, setup, orders, g, base, fraction,
+                           out, say)
+        if g is None:
+            out['status'] = 'aborted'
+            return
     elif gradient != 'model':
         raise ValueError("gradient must be 'model' or 'data', got %r"
                          % (gradient,))
     learner = ilc.Learner(g, we=weights[0], w_theta=weights[1],
                           w_delta=weights[2])
     out['radius'] = learner.radius
-    res = base
     for j in range(n_trials):
         if j > 0:
-            res = _learnable(trials, theta, 'ilc', out, say)
+            res = _learnable(trials, theta, 'ilc', out, say, peak,
+                             (res.error, g, res.theta))
             if res.aborted:
                 out['status'] = 'aborted'
                 return
@@ -146,10 +199,11 @@ def _learn(trials, setup, diff, orders, n_trials, gradient, weights,
         nxt, factor = tr.trust_region(theta, learner.update(theta, res.error),
                                       g, trials.safety.trust_region,
                                       res.error)
-        out['theta_next'] = nxt
         if factor < 1.0:
             say('  step limited to %.3g of the ILC step (trust region)'
                 % factor)
+        nxt, peak, _ = guard.limit_step(theta, nxt)
+        out['theta_next'] = nxt
         if dry_run:
             say('dry run: next theta %s (not set)' % _text(nxt))
             out['status'] = 'dry-run'
@@ -157,20 +211,40 @@ def _learn(trials, setup, diff, orders, n_trials, gradient, weights,
         theta = nxt
 
 
-def _learnable(trials, theta, kind, out, say):
-    """Run a trial until it is learnable (or aborted); log each one."""
-    for _ in range(trials.safety.max_repeats + 1):
-        res = trials.run(theta, kind)
+def _learnable(trials, theta, kind, out, say, peak=None, before=None):
+    """
+    Run a trial until it is learnable; log each one.
+
+    ``before``: ``(error, gradient, theta)`` of the trial this one steps
+    from, for the jump test (:func:`ff_snap_ros.core.trials.jump_bound`).
+    A trial repeated ``max_repeats`` times in a row is aborted (the last
+    good theta set again, the loop sent to the start).
+    """
+    s = trials.safety
+    for attempt in range(s.max_repeats + 1):
+        res = trials.run(theta, kind, attempt, peak)
+        if before is not None and res.learnable:
+            bound = tr.jump_bound(before[0], before[1], theta - before[2],
+                                  s.jump_factor)
+            if tr.rms(res.error) > bound:
+                res.repeat = True
+                res.reason = 'RMS %.3g jumped beyond %.3g' % (
+                    tr.rms(res.error), bound)
+        given_up = res.repeat and attempt == s.max_repeats
+        if given_up:
+            res.aborted = True
+            res.reason = '%d trials in a row to repeat (the last: %s)' % (
+                s.max_repeats + 1, res.reason or 'missed %d' % res.missed)
         out['trials'].append(res)
-        say(_progress(res))
+        say(_progress(res, s.max_repeats))
+        if given_up:
+            trials.abort()
         if res.aborted or not res.repeat:
             return res
-    raise RuntimeError('%d trials in a row missed more than %d samples'
-                       % (trials.safety.max_repeats + 1,
-                          trials.safety.max_missed))
 
 
-def _data_gradient(trials, setup, orders, g_model, base, fraction, out, say):
+def _data_gradient(trials, guard, setup, orders, g_model, base, fraction,
+                   out, say):
     """Measure G on the move: one injection trial per basis function."""
     jj, bb = setup.n_joints, len(orders)
     alpha = tr.injection_sizes(g_model, setup.theta(orders), jj, bb,
@@ -179,10 +253,12 @@ def _data_gradient(trials, setup, orders, g_model, base, fraction, out, say):
     for b in range(bb):
         th = base.theta.reshape(jj, bb).copy()
         th[:, b] += alpha[:, b]
-        res = _learnable(trials, th.reshape(-1), 'injection', out, say)
+        th, peak, share = guard.limit_step(base.theta, th.reshape(-1))
+        alpha[:, b] *= share
+        res = _learnable(trials, th, 'injection', out, say, peak,
+                         (base.error, g_model, base.theta))
         if res.aborted:
-            raise RuntimeError('injection trial %d aborted: %s'
-                               % (b, res.reason))
+            return None
         errors.append(res.error)
     return ilc.model_gradient(
         trials.plan.setup, orders, None, not trials.fine,
@@ -194,16 +270,25 @@ def _text(theta):
     return np.array2string(np.asarray(theta), precision=5)
 
 
-def _progress(res):
+def _progress(res, max_repeats):
     """Return the one line of text a trial reports."""
     fine = '' if res.rms_fine is None else ', e(t) %.4e' % res.rms_fine
-    state = ('ABORTED (%s)' % res.reason if res.aborted else
-             'repeat (missed %d)' % res.missed if res.repeat else
-             'missed %d' % res.missed)
-    return ('trial %d [%s]: theta %s, RMS e[k] %.4e%s, %s, switch %s, '
+    if res.aborted:
+        state = 'ABORTED (%s)' % res.reason
+    elif res.repeat:
+        state = 'repeat %d of at most %d (%s)' % (
+            res.attempt + 1, max_repeats,
+            res.reason or 'missed %d' % res.missed)
+    else:
+        state = 'missed %d' % res.missed
+    if res.attempt and not res.repeat:
+        state += ', attempt %d' % (res.attempt + 1)
+    peak = '' if res.peak_effort is None else \
+        ', peak effort %.3g' % res.peak_effort
+    return ('trial %d [%s]: theta %s, RMS e[k] %.4e%s, %s%s, switch %s, '
             '%.1f s' % (res.index, res.kind, _text(res.theta),
-                        res.rms_on_sample, fine, state, res.switch_sample,
-                        res.seconds))
+                        res.rms_on_sample, fine, state, peak,
+                        res.switch_sample, res.seconds))
 
 
 def write_outputs(out_dir, result, setup, orders=ffm.DEFAULT_ORDERS):
@@ -227,6 +312,7 @@ def write_outputs(out_dir, result, setup, orders=ffm.DEFAULT_ORDERS):
     records.save_json(paths['json'], dict(
         method=name, gradient=result['gradient'], error=result['error'],
         status=result['status'], radius=result['radius'],
+        max_effort=result.get('max_effort'),
         theta=[float(v) for v in result['theta']],
         theta_next=None if nxt is None else [float(v) for v in nxt],
         trials=[t.record() for t in result['trials']]))

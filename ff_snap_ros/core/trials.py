@@ -34,7 +34,11 @@ What is here, all pure numpy:
 * :func:`injection_sizes`, :func:`injection_error`: the data-driven
   gradient from trials on the move (below);
 * :func:`counter_increase`: missed samples and limit hits from two
-  ``/diagnostics`` snapshots.
+  ``/diagnostics`` snapshots;
+* :func:`jump_bound`: the RMS beyond which a trial jumped (repeated, not
+  learned from);
+* :func:`predicted_effort`, :func:`effort_scale`: a trial's peak effort on
+  the nominal model, and the share of a step that keeps it within a limit.
 
 The data-driven gradient in real time.  The lockstep tuner's injection
 trial runs the feedforward of one basis function (theta = unit vector)
@@ -54,11 +58,14 @@ import numpy as np
 
 from . import goals as gl
 from .errors import ConfigurationError
+from .loop import run_method
+from .plant import PlantOptions
 
-__all__ = ['DIAGNOSTIC_LIMITS', 'DIAGNOSTIC_MISSES', 'PRE', 'TAIL',
-           'TrialPlan', 'counter_increase', 'fine_error', 'injection_error',
-           'injection_sizes', 'plan_trial', 'rms', 'sample_error', 'settled',
-           'trust_region', 'window']
+__all__ = ['DIAGNOSTIC_LIMITS', 'DIAGNOSTIC_MISSES', 'JUMP_FACTOR', 'PRE',
+           'TAIL', 'TrialPlan', 'counter_increase', 'effort_scale',
+           'fine_error', 'injection_error', 'injection_sizes', 'jump_bound',
+           'plan_trial', 'predicted_effort', 'rms', 'sample_error',
+           'settled', 'trust_region', 'window']
 
 #: Samples of the window before the switch: a multiple of
 #: trajectory_node's ``goal_frame`` (4), so mr's lifted frames sit where
@@ -72,6 +79,9 @@ TAIL = 60
 #: planned: a node's ``missed`` (deadlines) and the real-time plant's
 #: ``commands_late`` (an input that acted after its instant).
 DIAGNOSTIC_MISSES = ('missed', 'commands_late')
+#: A trial whose RMS error exceeds this factor times what the trial before
+#: it and the step between them allow (:func:`jump_bound`) jumped.
+JUMP_FACTOR = 2.0
 #: Counters that say a limit was hit: feedback_node's ``clamped`` (u at
 #: ``max_effort``) and ``non_finite``.
 DIAGNOSTIC_LIMITS = ('clamped', 'non_finite')
@@ -316,3 +326,59 @@ def counter_increase(before, after, keys):
             prev = int(float(old.get(key, 0)))
             total += new - prev if new >= prev else new
     return total
+
+
+def jump_bound(e_before, gradient, step, factor=JUMP_FACTOR):
+    """
+    Return the RMS error beyond which a trial jumped.
+
+    The trial before had the error ``e_before``; the trial runs theta
+    changed by ``step``, whose change of the error the (nominal or
+    measured) gradient predicts as ``G step``.  Whatever the mismatch of
+    the gradient's direction, a linear loop's error then has an RMS of at
+    most ``rms(e_before) + rms(G step)`` (the triangle inequality), up to
+    the gradient's error in size; ``factor`` times that is a clear jump: a
+    trial disturbed by something the missed-sample count did not see, to
+    be repeated rather than learned from.
+    """
+    if not factor > 1.0:
+        raise ConfigurationError('the jump factor must be > 1, got %r'
+                                 % (factor,))
+    g = np.asarray(gradient, dtype=float)
+    change = g @ np.asarray(step, dtype=float).reshape(-1)
+    return float(factor) * (rms(e_before) + rms(change))
+
+
+def predicted_effort(plan, differentiator, theta, orders):
+    """
+    Return the command u (J, M) of a trial with ``theta`` on the nominal model.
+
+    The trial's offline twin (:func:`plan_trial`) with the nominal model
+    as the plant, no noise: what the trial's efforts are if the model is
+    right.  The loop is linear, so u is affine in theta.
+    """
+    s = plan.setup
+    nominal = replace(s, plant=s.nominal, mass_scale=(), frequency_scale=(),
+                      options=PlantOptions())
+    theta = np.asarray(theta, dtype=float).reshape(s.n_joints, -1)
+    return run_method(nominal, differentiator, theta=theta, orders=orders,
+                      reference=plan.reference).u
+
+
+def effort_scale(u_from, u_to, limit):
+    """
+    Return the share of a step that keeps the peak effort within ``limit``.
+
+    The largest s in [0, 1] with ``max|u_from + s (u_to - u_from)| <=
+    limit``, or None if ``u_from`` itself exceeds it.  ``u_from``,
+    ``u_to``: the efforts of two thetas (the command is affine in theta,
+    :func:`predicted_effort`).
+    """
+    a = np.asarray(u_from, dtype=float).reshape(-1)
+    d = np.asarray(u_to, dtype=float).reshape(-1) - a
+    if np.any(np.abs(a) > limit):
+        return None
+    with np.errstate(divide='ignore', invalid='ignore'):
+        room = np.where(d > 0, (limit - a) / d,
+                        np.where(d < 0, (limit + a) / -d, np.inf))
+    return float(min(1.0, np.min(room))) if room.size else 1.0
