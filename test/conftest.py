@@ -74,6 +74,12 @@ def domain_id():
     return next_domain()
 
 
+@pytest.fixture(scope='module')
+def module_domain_id():
+    """Return a ROS_DOMAIN_ID private to one test module's shared graph."""
+    return next_domain()
+
+
 @pytest.fixture
 def ros(domain_id):
     """Yield an initialised rclpy Context on a private domain, and its id."""

@@ -102,6 +102,41 @@ def test_priority_reaches_every_thread_and_later_ones():
     assert late == got['fifo']
 
 
+WHILE = r'''
+import json, os, threading
+from ff_snap_ros.nodes import scheduling
+ev = threading.Event()
+t = threading.Thread(target=ev.wait, daemon=True)
+t.start()
+os.sched_setscheduler(t.native_id, os.SCHED_FIFO, os.sched_param(3))
+def policies():
+    return sorted({(os.sched_getscheduler(int(tid)),
+                    os.sched_getparam(int(tid)).sched_priority)
+                   for tid in os.listdir('/proc/self/task')})
+with scheduling.while_fifo(20) as problems:
+    inside = policies()
+    late = threading.Thread(target=ev.wait, daemon=True)
+    late.start()                # started under it: back to normal after
+after = policies()
+print(json.dumps(dict(problems=problems, inside=inside, after=after,
+                      late=os.sched_getscheduler(late.native_id),
+                      fifo=os.SCHED_FIFO, other=os.SCHED_OTHER)))
+ev.set()
+'''
+
+
+@pytest.mark.skipif(not _may_set_fifo(), reason='SCHED_FIFO not permitted')
+def test_while_fifo_gives_every_thread_its_policy_back():
+    out = subprocess.run([sys.executable, '-c', WHILE], capture_output=True,
+                         text=True, timeout=60, check=True)
+    got = json.loads(out.stdout)
+    assert got['problems'] == []
+    assert got['inside'] == [[got['fifo'], 20]]
+    # The main thread normal again, the other one FIFO 3 as it was.
+    assert got['after'] == sorted([[got['other'], 0], [got['fifo'], 3]])
+    assert got['late'] == got['other']
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason='needs root to become nobody')
 def test_a_refusal_is_said_and_the_process_runs_on():
     got, _ = _child(20, True, as_nobody=True)

@@ -178,9 +178,11 @@ def _ilc_trials(setup, plan, g, n, orders=(1, 2, 4)):
 
 def test_a_jump_of_the_rms_is_told_from_learning():
     """
-    The jump test passes every trial of a mismatched ILC, with noise, and
-    catches a trial 10x worse than the one before (as a disturbed trial
-    on the loaded machine came out, with 1 missed sample).
+    Pass every trial of a mismatched ILC, catch one 10x worse.
+
+    Every trial of the ILC passes the jump test, with 1 urad of noise as
+    well; a trial 10x worse than the one before (as a disturbed trial on
+    the loaded machine came out, with 1 missed sample) does not.
     """
     setup = mismatched()
     plan = tr.plan_trial(setup)

@@ -229,6 +229,7 @@ class TrialResult:
     rms_on_sample: float = float('nan')
     rms_fine: float = None
     missed: int = 0
+    lost: int = 0                       # of missed: never reached the tuner
     aborted: bool = False
     reason: str = ''
     switch_sample: int = None
@@ -249,6 +250,7 @@ class TrialResult:
                     theta=[float(v) for v in self.theta],
                     rms_on_sample=_num(self.rms_on_sample),
                     rms_fine=_num(self.rms_fine), missed=int(self.missed),
+                    lost=int(self.lost),
                     aborted=bool(self.aborted), repeated=bool(self.repeat),
                     attempt=int(self.attempt), reason=self.reason,
                     predicted_peak_effort=_num(self.peak_effort),
@@ -410,7 +412,7 @@ class Trials:
             # The tuner lost the stream, not the loop its samples: a
             # trial to repeat, never to learn from.
             res.repeat = True
-            res.missed = self.plan.samples
+            res.missed = res.lost = self.plan.samples
         elif not res.reason:
             self._measure(res, first, before)
         if res.reason and not res.repeat:
@@ -465,6 +467,7 @@ class Trials:
             if self.fine:
                 e, gaps = ef, gaps + fine_gaps
         after = self.snapshot()
+        res.lost = gaps
         res.missed = gaps + tr.counter_increase(before, after,
                                                 tr.DIAGNOSTIC_MISSES)
         hits = tr.counter_increase(before, after, tr.DIAGNOSTIC_LIMITS)

@@ -375,6 +375,7 @@ def _parser():
 def _realtime_arguments(p):
     """Add the options of ``--realtime`` (docs/tuning.md)."""
     from ff_snap_ros.apps.trials import Safety
+    from ff_snap_ros.apps.tuner_realtime import TUNER_PRIORITY
     s = Safety()
     g = p.add_argument_group('real time (trials on a live loop)')
     g.add_argument('--realtime', action='store_true',
@@ -390,9 +391,9 @@ def _realtime_arguments(p):
                    default='auto', help='what to learn from: e[k] from '
                    'joint_states and reference, or e(t) from the logger '
                    '(auto: e(t) when a plant sends output_fine)')
-    g.add_argument('--theta0', choices=('current', 'zero'),
+    g.add_argument('--theta0', choices=('current', 'nominal', 'zero'),
                    default='current', help="start from feedforward_node's "
-                   'theta, or from zero')
+                   "theta, the nominal model's physical theta, or zero")
     g.add_argument('--injection-fraction', type=float, default=0.5,
                    help='data gradient: each injection changes the error '
                    "by this fraction of the nominal feedforward's effect")
@@ -412,6 +413,9 @@ def _realtime_arguments(p):
                    help='a trial whose RMS error exceeds this factor times '
                    'that of the trial before plus the predicted change is '
                    'repeated')
+    g.add_argument('--priority', type=int, default=TUNER_PRIORITY,
+                   help='SCHED_FIFO priority of the tuner during the '
+                   'tuning, below the loop nodes (0: the normal scheduler)')
     g.add_argument('--effort-margin', type=float, default=s.effort_margin,
                    help="share of feedback_node's max_effort a trial's "
                    'peak effort may reach on the nominal model')

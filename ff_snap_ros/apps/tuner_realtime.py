@@ -46,6 +46,7 @@ from ff_snap_ros.apps import trials as trl
 from ff_snap_ros.core import experiment, ilc
 from ff_snap_ros.core import feedforward as ffm
 from ff_snap_ros.core import trials as tr
+from ff_snap_ros.nodes import scheduling
 from ff_snap_ros.nodes.common import INPUT_QOS, make_executor
 from ff_snap_ros.recording import records
 
@@ -152,12 +153,12 @@ class _EffortGuard:
             peak = np.abs(u0 if share is None else u1).max()
             raise Refused(
                 'theta %s needs a peak effort of %.3g on the nominal model, '
-                "beyond %.0f %% of feedback_node's max_effort (%.3g)"
+                "beyond %.3g %% of feedback_node's max_effort (%.3g)"
                 % (_text(theta if share is None else proposed), peak,
                    100 * self.limit / self.max_effort, self.max_effort))
         if share < 1.0:
             self.say('  step shrunk to %.3g of itself: peak effort within '
-                     "%.3g (%.0f %% of feedback_node's max_effort)"
+                     "%.3g (%.3g %% of feedback_node's max_effort)"
                      % (share, self.limit,
                         100 * self.limit / self.max_effort))
         peak = float(np.abs(u0 + share * (u1 - u0)).max())
@@ -281,6 +282,8 @@ def _progress(res, max_repeats):
             res.reason or 'missed %d' % res.missed)
     else:
         state = 'missed %d' % res.missed
+    if res.lost and not res.aborted:
+        state += ' (%d never reached the tuner)' % res.lost
     if res.attempt and not res.repeat:
         state += ', attempt %d' % (res.attempt + 1)
     peak = '' if res.peak_effort is None else \
@@ -355,6 +358,10 @@ class CommandRelay(Node):
 #: The relay's SCHED_FIFO priority: just above feedback_node, whose
 #: commands it carries (bringup.PRIORITIES).
 RELAY_PRIORITY = 71
+#: The tuner's own SCHED_FIFO priority (``--priority``): below every loop
+#: node's, above the normal processes of a loaded machine, whose load
+#: otherwise delays the tuner's reading of its topics by seconds.
+TUNER_PRIORITY = 50
 
 
 def start_relay(joints, domain_id=None, workdir='.'):
@@ -381,7 +388,7 @@ def stop_relay(proc):
 
 def _relay_main(joints):
     """Run a CommandRelay under SCHED_FIFO until SIGINT."""
-    from ff_snap_ros.nodes import common, scheduling
+    from ff_snap_ros.nodes import common
     scheduling.apply(RELAY_PRIORITY, False)
     return common.run(lambda: CommandRelay(joints))
 
@@ -463,7 +470,11 @@ def _run_one(args, setup, diff, safety, out, say):
         # would shut the contexts down under them).
         previous = signal.signal(signal.SIGINT, signal.default_int_handler)
         try:
-            return _tune_on(args, setup, diff, safety, ctx, executor, say)
+            with scheduling.while_fifo(args.priority) as problems:
+                for p in problems:
+                    say('tuner: %s; it runs at the normal priority' % p)
+                return _tune_on(args, setup, diff, safety, ctx, executor,
+                                say)
         finally:
             signal.signal(signal.SIGINT, previous)
     finally:
@@ -488,8 +499,8 @@ def _tune_on(args, setup, diff, safety, ctx, executor, say):
             fine = not args.on_sample and live.fine_available()
         plan = tr.plan_trial(setup)
         trials = trl.Trials(live, executor, plan, safety, fine=fine)
-        theta0 = None if args.theta0 == 'current' else \
-            np.zeros(setup.n_joints * len(ffm.DEFAULT_ORDERS))
+        theta0 = dict(current=None, nominal=setup.theta().reshape(-1),
+                      zero=np.zeros(setup.theta().size))[args.theta0]
         return learn_live(trials, setup, diff, args.trials, args.gradient,
                           args.we, args.w_theta, args.w_delta,
                           theta0=theta0, dry_run=args.dry_run,

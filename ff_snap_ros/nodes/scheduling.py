@@ -41,6 +41,7 @@ node of this loop:
 Nothing here is numerics; it is no part of :mod:`ff_snap_ros.core`.
 """
 
+import contextlib
 import ctypes
 import ctypes.util
 import gc
@@ -50,7 +51,7 @@ import time
 from ff_snap_ros.nodes.parameters import Param
 
 __all__ = ['GC_WATCH', 'GcWatch', 'PRIORITIES', 'SCHEDULING', 'apply',
-           'as_process', 'freeze_startup', 'priority_for']
+           'as_process', 'freeze_startup', 'priority_for', 'while_fifo']
 
 #: ``SCHED_FIFO`` priorities for the loop in real time (the nodes' own
 #: default as processes; ``bringup.node_configs(thread_priority=
@@ -138,6 +139,39 @@ def state():
     else:
         scheduler = 'normal'
     return {'scheduler': scheduler, 'memory_locked': _locked_kb() > 0}
+
+
+@contextlib.contextmanager
+def while_fifo(thread_priority):
+    """
+    Run every thread of this process under ``SCHED_FIFO`` for a while.
+
+    For a supervisor that shares its process with others (a test, an
+    application): the threads there on entry, and those started meanwhile
+    (they inherit it), run at ``thread_priority``; on exit each thread
+    gets back the policy it had (a new one the normal scheduler).  Yields
+    the problems of :func:`apply` (empty when it took); 0 does nothing.
+    """
+    before = {}
+    for tid in _threads():
+        try:
+            before[tid] = (os.sched_getscheduler(tid),
+                           os.sched_getparam(tid))
+        except OSError:
+            pass
+    problems = apply(thread_priority, False)[1] if thread_priority > 0 \
+        else []
+    try:
+        yield problems
+    finally:
+        if thread_priority > 0:
+            for tid in _threads():
+                policy, param = before.get(tid, (os.SCHED_OTHER,
+                                                 os.sched_param(0)))
+                try:
+                    os.sched_setscheduler(tid, policy, param)
+                except OSError:
+                    pass              # a thread that ended meanwhile
 
 
 def _threads():
