@@ -23,7 +23,10 @@ output_fine through the logger) is compared with where the lockstep ILC
 converges on the same trial (offline twin, same mismatch, same gradient,
 same error, 20 iterations): the first trial within 1.2x of it (1.5x with
 1 urad of measurement noise) must come within 6 trials.  ``--json
-[PATH]`` records every trial (bench/results/tuner-realtime.json).
+[PATH]`` records every trial (bench/results/tuner-realtime.json), and for
+each configuration the 1-minute load average before and after it and the
+trials it repeated: the machine may be shared, and under load a loop
+misses samples, which the tuner repeats.
 """
 
 import argparse
@@ -115,12 +118,17 @@ def main(argv=None):
         if args.only is not None and i not in args.only:
             continue
         conv, theta = lockstep_converged(diff, gradient, noise)
+        load = os.getloadavg()[0]
         rec = realtime(diff, gradient, noise, args.domain_id,
                        os.path.join(work, str(i)))
         row = dict(method=diff, gradient=gradient, noise_std=noise,
                    ratio=ratio, lockstep_converged_rms_fine=conv,
                    lockstep_theta=theta.tolist(), status=rec['status'],
-                   theta=rec['theta'], **evaluate(rec, conv, ratio))
+                   theta=rec['theta'],
+                   load_average=[round(load, 2),
+                                 round(os.getloadavg()[0], 2)],
+                   lost=sum(t.get('lost', 0) for t in rec['trials']),
+                   **evaluate(rec, conv, ratio))
         rows.append(row)
     report(args.json, dict(configs=rows, trials_budget=TRIALS,
                            mismatch=MISMATCH), _text)
@@ -129,13 +137,17 @@ def main(argv=None):
 
 def _text(payload):
     head = ['method', 'gradient', 'noise', 'lockstep RMS e(t)',
-            'RMS e(t) per trial', 'first within', 'target', 'pass']
+            'RMS e(t) per trial', 'first within', 'target', 'repeated',
+            'status', 'load', 'pass']
     print(md_table(head, [
         [r['method'], r['gradient'], '%g' % r['noise_std'],
          '%.3e' % r['lockstep_converged_rms_fine'],
-         ' '.join('%.2e' % v for v in r['rms_fine']),
+         ' '.join('-' if v is None else '%.2e' % v
+                  for v in r['rms_fine']),
          r['first_within'], '%.1fx in %d' % (r['ratio'],
                                              payload['trials_budget']),
+         r['repeated'], r['status'],
+         '%.1f-%.1f' % tuple(r['load_average']),
          'yes' if r['passed'] else 'NO'] for r in payload['configs']]))
 
 

@@ -95,20 +95,17 @@ def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
     dict
         ``method``, ``gradient``, ``error`` ('fine' or 'on-sample'),
         ``theta`` (last good), ``theta_next``, ``trials`` (TrialResult),
-        ``status`` ('done', 'aborted', 'interrupted', 'dry-run',
-        'refused: ...' or 'failed: ...'), ``radius``, ``max_effort``.
-
+        ``status`` ('done', 'aborted', 'interrupted', 'dry-run', 'refused:
+        ...', 'failed: ...'), ``radius``, ``max_effort``.
     """
-    orders = ffm.check_orders(orders)
     out = dict(method=differentiator, gradient=gradient,
                error='fine' if trials.fine else 'on-sample', trials=[],
                status='done', theta_next=None, radius=None, max_effort=None)
-    theta = trials.get_theta() if theta0 is None else \
-        np.asarray(theta0, dtype=float).reshape(-1)
-    trials.good = out['theta'] = theta
+    trials.good = out['theta'] = trials.get_theta() if theta0 is None \
+        else np.asarray(theta0, dtype=float).reshape(-1)
     try:
         guard = _EffortGuard(trials, differentiator, orders, out, say)
-        _learn(trials, guard, setup, orders, n_trials, gradient,
+        _learn(trials, guard, setup, guard.orders, n_trials, gradient,
                (we, w_theta, w_delta), injection_fraction, dry_run, out, say)
     except KeyboardInterrupt:
         out['status'] = 'interrupted'
@@ -127,7 +124,8 @@ class _EffortGuard:
     """A trial's peak effort on the nominal model against ``max_effort``."""
 
     def __init__(self, trials, differentiator, orders, out, say):
-        self.plan, self.diff, self.orders = trials.plan, differentiator, orders
+        self.plan, self.diff = trials.plan, differentiator
+        self.orders = ffm.check_orders(orders)
         self.say = say
         out['max_effort'] = self.max_effort = max_effort = \
             trials.max_effort()
