@@ -97,6 +97,7 @@ def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
         ``theta`` (last good), ``theta_next``, ``trials`` (TrialResult),
         ``status`` ('done', 'aborted', 'interrupted', 'dry-run', 'refused:
         ...', 'failed: ...'), ``radius``, ``max_effort``.
+
     """
     out = dict(method=differentiator, gradient=gradient,
                error='fine' if trials.fine else 'on-sample', trials=[],
@@ -110,7 +111,6 @@ def learn_live(trials, setup, differentiator, n_trials=6, gradient='model',
     except KeyboardInterrupt:
         out['status'] = 'interrupted'
     except Refused as exc:
-        say('REFUSED: %s' % exc)
         out['status'] = 'refused: %s' % exc
     except (TimeoutError, ValueError, RuntimeError) as exc:
         out['status'] = 'failed: %s' % exc
@@ -149,11 +149,13 @@ class _EffortGuard:
         share = tr.effort_scale(u0, u1, self.limit)
         if share is None or (share <= 0.0 and np.any(proposed != theta)):
             peak = np.abs(u0 if share is None else u1).max()
-            raise Refused(
-                'theta %s needs a peak effort of %.3g on the nominal model, '
-                "beyond %.3g %% of feedback_node's max_effort (%.3g)"
-                % (_text(theta if share is None else proposed), peak,
-                   100 * self.limit / self.max_effort, self.max_effort))
+            why = ('theta %s needs a peak effort of %.3g on the nominal '
+                   "model, beyond %.3g %% of feedback_node's max_effort "
+                   '(%.3g)' % (_text(theta if share is None else proposed),
+                               peak, 100 * self.limit / self.max_effort,
+                               self.max_effort))
+            self.say('REFUSED: %s' % why)
+            raise Refused(why)
         if share < 1.0:
             self.say('  step shrunk to %.3g of itself: peak effort within '
                      "%.3g (%.3g %% of feedback_node's max_effort)"
