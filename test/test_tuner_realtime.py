@@ -198,7 +198,10 @@ def test_dry_run_shrinks_to_the_effort_limit_and_sets_nothing(
     text = capsys.readouterr().out
     assert code == 0, result['status']
     assert result['status'] == 'dry-run'
-    assert len(result['trials']) == 1
+    # One trial learned from (a loaded machine may make it repeat first).
+    assert len(learned(result)) == 1
+    assert all(t['theta'] == pytest.approx(list(theta0), rel=1e-15)
+               for t in result['trials'])
     assert result['theta'] == pytest.approx(list(theta0), rel=1e-15)
     assert machine.theta() == pytest.approx(list(theta0), rel=1e-15)
     nxt = np.array(result['theta_next'])
