@@ -1,0 +1,383 @@
+# Copyright 2026 ff_snap_ros maintainers
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""
+Multi-input feedforward for a coupled stage: theta as a matrix.
+
+Bases.  A basis set is P signals ``Psi (P, K)`` made from the references
+of all J axes: row ``j B + b`` is basis b of axis j's reference
+(:func:`reference_bases`: the package's ``xi_mr`` / ``xi_bd`` bases, or
+:func:`modal_bases`: acceleration and the rational filtered acceleration
+of :mod:`.rational`).  Input i's feedforward is ``u_ff_i = sum_p
+Theta[i, p] Psi_p``: a diagonal Theta is the package's per-joint
+feedforward, a full one lets every input use every axis's reference.
+
+Learning.  The loop (:func:`.loop.run` with :class:`.coupled.CoupledPlants`,
+K on every axis) is linear, so its error is ``e = e_0 - T u_ff`` with
+``T`` the lifted map from the J feedforward sequences to the J fine-grid
+errors, built from one impulse response per input (:class:`LiftedLoop`).
+The gradient of theta is ``T`` applied to the bases; least squares, the
+norm-optimal ILC of :class:`.ilc.Learner` and the free-u_ff lower bound
+all use it.
+
+MIMO PTC (:func:`ptc_inputs`): the multirate inversion of the coupled
+model, lifted over the frame of its largest controllability index (4
+samples for the stage); its desired state comes from the zero dynamics,
+which for the stage are the mode driven by the filtered acceleration
+(``q = k m c' w / (mu w_r^2)``), integrated stably (non-causally) by
+:func:`.rational.filtered_acceleration`.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import loop
+from .coupled import CoupledPlants, CoupledStage
+from .differentiators import differentiator, lift
+from .errors import ConfigurationError
+from .experiment import Setup
+from .feedforward import basis
+from .plant import zoh
+from .rational import filtered_acceleration
+
+__all__ = ['CoupledSetup', 'LiftedLoop', 'coupled_setup', 'ilc_trials',
+           'modal_bases', 'physical_theta', 'ptc_frame', 'ptc_inputs',
+           'reference_bases', 'sampled_rational_psi', 'structure_mask',
+           'trial_gradient', 'fit_denominator']
+
+#: Reference samples past the run that the bases read (one mr frame of 4).
+_TAIL = 8
+
+
+@dataclass(frozen=True)
+class CoupledSetup(Setup):
+    """A :class:`.experiment.Setup` whose plant is a :class:`CoupledStage`."""
+
+    def make_plants(self):
+        """Fresh coupled simulator, at rest at the start positions."""
+        return CoupledPlants(self.plant, self.ts, self.substeps, self.start,
+                             self.actuation_delay)
+
+
+def coupled_setup(stage=None, scale=(1.0, 0.0), **kwargs):
+    """
+    Return the paper's experiment on a coupled stage.
+
+    Axis j moves the paper's move times ``scale[j]`` (default: axis 1
+    moves, axis 2 holds); the paper's K runs on every axis.
+    """
+    stage = stage if stage is not None else CoupledStage()
+    names = tuple('axis%d' % (i + 1) for i in range(stage.n_axes))
+    return CoupledSetup(joints=names, plant=stage, scale=tuple(scale),
+                        **kwargs)
+
+
+def _states(setup, shift=0.0):
+    """Return the reference states the feedforward reads, (J, K + 8, 5)."""
+    return loop.reference_samples(setup.reference, setup.ts,
+                                  setup.samples + _TAIL,
+                                  shift + setup.compensation)
+
+
+def reference_bases(setup, orders, name):
+    """Return the package's bases of every axis's reference, (J B, K)."""
+    psi = basis(_states(setup), setup.ts, orders, name)   # (J, K+, B)
+    kk = setup.samples
+    return np.transpose(psi[:, :kk], (0, 2, 1)).reshape(-1, kk)
+
+
+def modal_bases(setup, a1, a2, velocity=True):
+    """
+    Return the acceleration and filtered-acceleration bases, (J B, K).
+
+    Per axis: (the sampled velocity r'), ``xi_mr^2 r`` and ``xi_mr^2 w``
+    with ``w = r'' / (1 + a1 s + a2 s^2)`` (:mod:`.rational`); ``a1 = a2
+    = 0`` takes ``w = r''``.
+    """
+    ts, kk = setup.ts, setup.samples
+    x = _states(setup)
+    t = (np.arange(kk + _TAIL) * ts + setup.compensation)
+    if a1 == 0 and a2 == 0:
+        xw = x[..., 2:4]
+    else:
+        xw = filtered_acceleration(setup.reference, t, a1, a2)
+    mr = differentiator('mr')
+    cols = [mr.batch(x, 2, ts), mr.batch(xw, 2, ts)]
+    if velocity:
+        cols.insert(0, x[..., 1])
+    psi = np.stack([c[:, :kk] for c in cols], axis=1)     # (J, B, K)
+    return psi.reshape(-1, kk)
+
+
+def physical_theta(stage, layout):
+    """
+    Return the physical Theta (J, J B) of the stage for a basis layout.
+
+    ``layout`` maps a basis position to what it multiplies: 'mass'
+    (``m I``), 'snap' (the snap matrix D), 'viscous' (0).
+    """
+    jj = stage.n_axes
+    nb = len(layout)
+    theta = np.zeros((jj, jj * nb))
+    blocks = dict(mass=stage.m * np.eye(jj), snap=stage.snap_matrix(),
+                  viscous=np.zeros((jj, jj)))
+    for b, what in enumerate(layout):
+        theta[:, b::nb] = blocks[what]
+    return theta
+
+
+def structure_mask(n_axes, n_basis, structure):
+    """
+    Return which Theta entries are free, (J, J B) of bool.
+
+    'diagonal': input i uses axis i's bases; 'full': every axis's.
+    """
+    if structure == 'full':
+        return np.ones((n_axes, n_axes * n_basis), dtype=bool)
+    if structure == 'diagonal':
+        return np.kron(np.eye(n_axes, dtype=bool),
+                       np.ones((1, n_basis), dtype=bool))
+    raise ConfigurationError("structure must be 'diagonal' or 'full', got %r"
+                             % (structure,))
+
+
+class LiftedLoop:
+    """
+    The closed loop's lifted map ``e = e_0 - T u_ff`` (fine grid).
+
+    Parameters
+    ----------
+    setup : CoupledSetup or Setup
+        The loop; its plants are simulated once per input.
+
+    """
+
+    def __init__(self, setup):
+        self.setup = setup
+        jj, kk, nn = setup.n_joints, setup.samples, setup.substeps
+        self.e0 = loop.run(setup).e_fine                     # (J, M)
+        m = self.e0.shape[1]
+        self.t = np.zeros((jj * m, jj * kk))
+        for i in range(jj):
+            imp = np.zeros((jj, kk))
+            imp[i, 0] = 1.0
+            h = -loop.run(setup, loop.ArrayFeedforward(imp),
+                          injection=True).e_fine           # (J, M)
+            for k in range(kk):
+                for j in range(jj):
+                    self.t[j * m + k * nn:(j + 1) * m, i * kk + k] = \
+                        h[j, :m - k * nn]
+
+    def error(self, u_ff):
+        """Return ``e_0 - T u_ff`` (J, M) for u_ff (J, K)."""
+        e = self.e0.reshape(-1) - self.t @ np.asarray(u_ff).reshape(-1)
+        return e.reshape(self.e0.shape)
+
+    def gradient(self, psi, mask):
+        """Return G (J M, free entries): the error per unit Theta entry."""
+        kk = self.setup.samples
+        cols = []
+        for i, p in zip(*np.nonzero(mask)):
+            cols.append(self.t[:, i * kk:(i + 1) * kk] @ psi[p])
+        return np.stack(cols, axis=1)
+
+    def least_squares(self, psi, mask):
+        """Return the Theta (J, P) of least ``||e||`` on the fine grid."""
+        mask = mask & np.any(psi != 0, axis=1)[None, :]
+        g = self.gradient(psi, mask)
+        scale = np.linalg.norm(g, axis=0)
+        th, *_ = np.linalg.lstsq(g / scale, self.e0.reshape(-1), rcond=None)
+        theta = np.zeros(mask.shape)
+        theta[mask] = th / scale
+        return theta
+
+    def lower_bound(self):
+        """Return the free per-sample u_ff (J, K) and its error (J, M)."""
+        u, *_ = np.linalg.lstsq(self.t, self.e0.reshape(-1), rcond=None)
+        u = u.reshape(self.setup.n_joints, -1)
+        return u, self.error(u)
+
+
+def ptc_frame(stage, ts):
+    """
+    Return the shortest frame whose lifted input matrix has full rank.
+
+    ``n / J`` samples are not enough when the controllability indices
+    differ (the stage's: a combination of the inputs with ``c' u = 0``
+    drives only the rigid bodies), so the frame is the largest index and
+    the inputs left free are chosen of least norm (the pseudo-inverse).
+
+    Returns
+    -------
+    frame : int
+    a_l, b_l : ndarray
+        ``Phi^frame`` and ``[Phi^(frame-1) Gamma, ..., Gamma]``.
+
+    """
+    a, b, c = stage.state_space()
+    phi, gam = zoh(a, b, ts)
+    jj, n = b.shape[1], a.shape[0]
+    for frame in range(-(-n // jj), n + 1):
+        a_l, b_l, _, _ = lift(phi, gam, c, np.zeros((jj, jj)), frame)
+        sv = np.linalg.svd(b_l, compute_uv=False)
+        if sv[n - 1] > 1e-9 * sv[0]:
+            return frame, a_l, b_l
+    raise ConfigurationError('the stage is not controllable')
+
+
+def ptc_inputs(setup):
+    """
+    MIMO PTC of the setup's coupled stage: u_ff (J, K).
+
+    Frames of :func:`ptc_frame` samples: ``u = B_l^+ (x_d[i+1] -
+    Phi^frame x_d[i])``, with ``x_d = [r - c q, r' - c q', q, q']``
+    (one mode) and q the zero dynamics' stable solution.
+    """
+    stage = setup.plant
+    jj, n = stage.n_axes, stage.order
+    if stage.modes != 1:
+        raise ConfigurationError('MIMO PTC here takes one mode')
+    frame, a_l, b_l = ptc_frame(stage, setup.ts)
+    kk = setup.samples
+    frames = -(-kk // frame)
+    t = np.arange(frames + 1) * frame * setup.ts + setup.compensation
+    x = setup.reference.evaluate(t)                          # (J, F+1, 5)
+    _, a1, a2 = stage.zero_polynomial()
+    w = filtered_acceleration(setup.reference, t, a1, a2)     # (J, F+1, 2)
+    gain = stage.k[0] * stage.m / (stage.modal_mass[0] * stage.omega[0] ** 2)
+    shape = np.asarray(stage.shape[0])
+    q = gain * np.einsum('j,jfd->fd', shape, w)               # (F+1, 2)
+    xd = np.zeros((frames + 1, n))
+    for j in range(jj):
+        xd[:, 2 * j:2 * j + 2] = x[j, :, :2] - shape[j] * q
+    xd[:, 2 * jj:] = q
+    u = (xd[1:] - xd[:-1] @ a_l.T) @ np.linalg.pinv(b_l).T   # (F, frame J)
+    return u.reshape(-1, jj).T[:, :kk]
+
+
+def ilc_trials(setup, psi, mask, gradient, trials=8, w_delta=0.0,
+               theta0=None):
+    """
+    Norm-optimal ILC of a matrix Theta, trial by trial on the setup's loop.
+
+    Each trial runs the loop (:func:`.loop.run`) with ``u_ff = Theta Psi``
+    and updates the free entries by :class:`.ilc.Learner` (``We = 1``,
+    ``Wt = 0``, relative ``Wd = w_delta``).
+
+    Parameters
+    ----------
+    setup : CoupledSetup
+        The loop the trials run on.
+    psi : ndarray, shape (P, K)
+        The bases (:func:`reference_bases`, :func:`modal_bases`, ...).
+    mask : ndarray of bool, shape (J, P)
+        The free entries (:func:`structure_mask`); entries whose basis is
+        zero on this reference are left out.
+    gradient : callable
+        ``f(psi, mask) -> G``: :meth:`LiftedLoop.gradient` of the nominal
+        loop (model-based) or of the trials' loop (data-driven).
+    trials : int
+        Trials run (the first with ``theta0``).
+    w_delta : float
+        Relative weight of ``||theta - theta_j||^2`` (0: one step).
+    theta0 : ndarray, shape (J, P), optional
+        The first trial's Theta (default 0).
+
+    Returns
+    -------
+    thetas : list of ndarray (J, P)
+        Theta of every trial, the first one included.
+    errors : list of ndarray (J, M)
+        The fine-grid error of every trial.
+
+    """
+    from .ilc import Learner
+    mask = mask & np.any(psi != 0, axis=1)[None, :]
+    learner = Learner(gradient(psi, mask), w_delta=w_delta)
+    theta = np.zeros(mask.shape) if theta0 is None else theta0.copy()
+    thetas, errors = [], []
+    for _ in range(trials):
+        e = loop.run(setup, loop.ArrayFeedforward(theta @ psi)).e_fine
+        thetas.append(theta.copy())
+        errors.append(e)
+        theta = theta.copy()
+        theta[mask] = learner.update(theta[mask], e.reshape(-1))
+    return thetas, errors
+
+
+def trial_gradient(setup):
+    """
+    Return the data-driven gradient: one injection trial per Theta entry.
+
+    ``f(psi, mask) -> G``: for each free entry (i, p) the loop runs with
+    ``Psi_p`` fed forward on input i alone and the feedback's reference at
+    rest (:func:`.loop.run` with ``injection=True``); the column is minus
+    its error, as :meth:`LiftedLoop.gradient` computes from the model.
+    """
+    def gradient(psi, mask):
+        cols = []
+        for i, p in zip(*np.nonzero(mask)):
+            u = np.zeros((setup.n_joints, setup.samples))
+            u[i] = psi[p]
+            cols.append(-loop.run(setup, loop.ArrayFeedforward(u),
+                                  injection=True).e_fine.reshape(-1))
+        return np.stack(cols, axis=1)
+    return gradient
+
+
+def sampled_rational_psi(setup, orders, roots):
+    """Return the sampled-data rational bases of every axis, (J B, K)."""
+    from .rational import sampled_rational_bases
+    r = _states(setup)[..., 0]                               # (J, K+)
+    psi = sampled_rational_bases(r, setup.ts, orders, roots)  # (B, J, K+)
+    kk = setup.samples
+    return np.transpose(psi[..., :kk], (1, 0, 2)).reshape(-1, kk)
+
+
+def fit_denominator(lifted, orders, roots0, structure='full',
+                    iterations=400):
+    """
+    Learn the denominator of the sampled-data rational bases.
+
+    Variable projection: for a denominator ``N~(z)`` (its monic
+    coefficients, Nelder-Mead) theta is the least-squares optimum, and the
+    cost is the fine-grid ``||e||^2`` that remains, all from the lifted
+    loop (measured by impulse trials, or the model's).
+
+    Returns
+    -------
+    roots : ndarray
+        The learned roots of ``N~``.
+    theta : ndarray, shape (J, J B)
+
+    """
+    from scipy.optimize import minimize
+    setup = lifted.setup
+    mask = structure_mask(setup.n_joints, len(orders), structure)
+    coef0 = np.real(np.poly(roots0))[1:]
+
+    def solve(coef):
+        roots = np.roots(np.concatenate([[1.0], coef]))
+        if np.any(np.abs(np.abs(roots) - 1.0) < 1e-6):
+            return None, None, np.inf
+        psi = sampled_rational_psi(setup, orders, roots)
+        theta = lifted.least_squares(psi, mask)
+        return roots, theta, float(np.sum(lifted.error(theta @ psi) ** 2))
+
+    res = minimize(lambda c: solve(c)[2], coef0, method='Nelder-Mead',
+                   options=dict(maxiter=iterations, xatol=1e-10,
+                                fatol=1e-30))
+    roots, theta, _ = solve(res.x)
+    return roots, theta
