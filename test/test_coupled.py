@@ -123,3 +123,20 @@ def test_whole_sample_delay_and_phase_refused():
 def test_bad_parameters(kwargs):
     with pytest.raises(ValueError):
         coupled.CoupledStage(**kwargs)
+
+
+def test_sampled_zeros():
+    """The ZOH zeros: -1 of the rigid direction c' u = 0, and 16.7."""
+    z = STAGE.sampled_zeros(paper.TS)
+    np.testing.assert_allclose(z, [0.06869074, -0.9801608, -1.0,
+                                   16.70066541], rtol=1e-6)
+    a, b, c = STAGE.state_space()
+    phi, gam = pl.zoh(a, b, paper.TS)
+    for zi in z:
+        g = c @ np.linalg.solve(zi * np.eye(6) - phi, gam)
+        assert abs(np.linalg.det(g)) < 1e-8 * np.linalg.norm(g) ** 2
+    # One axis: the roots of the paper's N_d(z).
+    one = coupled.CoupledStage(shape=((1.0,),))
+    np.testing.assert_allclose(one.sampled_zeros(paper.TS),
+                               [-0.11684747, -0.97200108, -7.88110741],
+                               rtol=1e-6)

@@ -117,9 +117,10 @@ def test_ptc_tracks_at_frame_instants_open_loop(stage):
 
 def test_learned_denominator_near_the_bound(one_axis):
     setup, lifted = one_axis
-    roots, theta = mimo.fit_denominator(lifted, (2, 3, 4),
-                                        np.array([-7.0, -0.9, -0.1]),
-                                        iterations=200)
-    psi = mimo.sampled_rational_psi(setup, (2, 3, 4), roots)
+    start = np.poly([-7.0, -0.9, -0.1])[1:]
+    coef, theta = mimo.fit_denominator(
+        lifted, mimo.sampled_denominator(setup, (2, 3, 4)), start, 3,
+        iterations=200)
+    psi = mimo.sampled_rational_psi(setup, (2, 3, 4), mimo.roots_of(coef))
     bound = _rms(lifted.lower_bound()[1])
     assert _rms(lifted.error(theta @ psi)) < 1.5 * bound

@@ -206,6 +206,26 @@ class CoupledStage:
             return np.array([-1.0 / a[1]])
         return np.roots(a[::-1])
 
+    def sampled_zeros(self, ts):
+        """
+        Return the transmission zeros of the ZOH model ``G_d(z)``.
+
+        The finite generalised eigenvalues of the Rosenbrock pencil
+        ``[[Phi - z I, Gamma], [C, 0]]``, sorted by modulus (the sampled
+        images of the zeros of G, and the sampling zeros).
+        """
+        from scipy.linalg import eigvals
+        a, b, c = self.state_space()
+        phi, gam = zoh(a, b, number('ts', ts, positive=True))
+        n, jj = b.shape
+        big = np.block([[phi, gam], [c, np.zeros((jj, jj))]])
+        eye = np.zeros_like(big)
+        eye[:n, :n] = np.eye(n)
+        z = eigvals(big, eye)
+        z = z[np.isfinite(z)]
+        z = np.real_if_close(z, tol=1e6)
+        return z[np.argsort(np.abs(z))]
+
     def rest_state(self, positions):
         """Return the state at rest at ``positions`` (J,): the rigid bodies."""
         p = np.asarray(positions, dtype=float).reshape(-1)

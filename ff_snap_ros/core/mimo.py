@@ -55,7 +55,8 @@ from .rational import filtered_acceleration
 __all__ = ['CoupledSetup', 'LiftedLoop', 'coupled_setup', 'ilc_trials',
            'modal_bases', 'physical_theta', 'ptc_frame', 'ptc_inputs',
            'reference_bases', 'sampled_rational_psi', 'structure_mask',
-           'trial_gradient', 'fit_denominator']
+           'trial_gradient', 'fit_denominator', 'sampled_denominator',
+           'continuous_denominator', 'roots_of']
 
 #: Reference samples past the run that the bases read (one mr frame of 4).
 _TAIL = 8
@@ -346,38 +347,83 @@ def sampled_rational_psi(setup, orders, roots):
     return np.transpose(psi[..., :kk], (1, 0, 2)).reshape(-1, kk)
 
 
-def fit_denominator(lifted, orders, roots0, structure='full',
+def fit_denominator(lifted, bases, x0, n_basis, structure='full',
                     iterations=400):
     """
-    Learn the denominator of the sampled-data rational bases.
+    Learn the denominator of rational bases (variable projection).
 
-    Variable projection: for a denominator ``N~(z)`` (its monic
-    coefficients, Nelder-Mead) theta is the least-squares optimum, and the
-    cost is the fine-grid ``||e||^2`` that remains, all from the lifted
-    loop (measured by impulse trials, or the model's).
+    For a denominator ``x`` (Nelder-Mead) Theta is the least-squares
+    optimum, and the cost is the fine-grid ``||e||^2`` that remains, all
+    from the lifted loop (measured by impulse trials, or the model's).
+
+    Parameters
+    ----------
+    lifted : LiftedLoop
+    bases : callable
+        ``f(x) -> Psi (J B, K)``, or None where x is not admissible
+        (:func:`sampled_denominator`, :func:`continuous_denominator`).
+    x0 : array_like
+        The first denominator.
+    n_basis : int
+        Bases per axis B.
+    structure : str
+        Theta's structure (:func:`structure_mask`).
+    iterations : int
+        Most Nelder-Mead iterations.
 
     Returns
     -------
-    roots : ndarray
-        The learned roots of ``N~``.
+    x : ndarray
+        The learned denominator.
     theta : ndarray, shape (J, J B)
 
     """
     from scipy.optimize import minimize
-    setup = lifted.setup
-    mask = structure_mask(setup.n_joints, len(orders), structure)
-    coef0 = np.real(np.poly(roots0))[1:]
+    mask = structure_mask(lifted.setup.n_joints, n_basis, structure)
 
-    def solve(coef):
-        roots = np.roots(np.concatenate([[1.0], coef]))
-        if np.any(np.abs(np.abs(roots) - 1.0) < 1e-6):
-            return None, None, np.inf
-        psi = sampled_rational_psi(setup, orders, roots)
+    def solve(x):
+        psi = bases(x)
+        if psi is None:
+            return None, np.inf
         theta = lifted.least_squares(psi, mask)
-        return roots, theta, float(np.sum(lifted.error(theta @ psi) ** 2))
+        return theta, float(np.sum(lifted.error(theta @ psi) ** 2))
 
-    res = minimize(lambda c: solve(c)[2], coef0, method='Nelder-Mead',
+    res = minimize(lambda x: solve(x)[1], np.asarray(x0, dtype=float),
+                   method='Nelder-Mead',
                    options=dict(maxiter=iterations, xatol=1e-10,
                                 fatol=1e-30))
-    roots, theta, _ = solve(res.x)
-    return roots, theta
+    return res.x, solve(res.x)[0]
+
+
+def sampled_denominator(setup, orders):
+    """
+    Return ``x -> Psi`` of the sampled-data rational bases.
+
+    x holds the monic coefficients of ``N~(z)`` after the leading 1
+    (:func:`roots_of`); a root within 1e-6 of the unit circle is refused.
+    """
+    def bases(coef):
+        roots = roots_of(coef)
+        if np.any(np.abs(np.abs(roots) - 1.0) < 1e-6):
+            return None
+        return sampled_rational_psi(setup, orders, roots)
+    return bases
+
+
+def roots_of(coef):
+    """Return the roots of the monic ``z^n + coef[0] z^(n-1) + ...``."""
+    return np.roots(np.concatenate([[1.0], coef]))
+
+
+def continuous_denominator(setup, scale, velocity=True):
+    """
+    Return ``x -> Psi`` of :func:`modal_bases` with ``q~ = 1 + a1 s + a2 s^2``.
+
+    ``x = (a1 / scale, a2 / scale^2)``: a time scale [s] (e.g. ``1 / w``)
+    keeps the two coordinates of one size for the search.
+    """
+    def bases(x):
+        if x[0] == 0 and x[1] == 0:
+            return None
+        return modal_bases(setup, x[0] * scale, x[1] * scale ** 2, velocity)
+    return bases
