@@ -52,11 +52,11 @@ from .feedforward import basis
 from .plant import zoh
 from .rational import filtered_acceleration
 
-__all__ = ['CoupledSetup', 'LiftedLoop', 'coupled_setup', 'ilc_trials',
+__all__ = ['CoupledSetup', 'LiftedLoop', 'continuous_denominator',
+           'coupled_setup', 'fit_denominator', 'ilc_trials', 'least_squares',
            'modal_bases', 'physical_theta', 'ptc_frame', 'ptc_inputs',
-           'reference_bases', 'sampled_rational_psi', 'structure_mask',
-           'trial_gradient', 'fit_denominator', 'sampled_denominator',
-           'continuous_denominator', 'roots_of']
+           'reference_bases', 'roots_of', 'sampled_denominator',
+           'sampled_rational_psi', 'structure_mask', 'trial_gradient']
 
 #: Reference samples past the run that the bases read (one mr frame of 4).
 _TAIL = 8
@@ -196,19 +196,35 @@ class LiftedLoop:
 
     def least_squares(self, psi, mask):
         """Return the Theta (J, P) of least ``||e||`` on the fine grid."""
-        mask = mask & np.any(psi != 0, axis=1)[None, :]
-        g = self.gradient(psi, mask)
-        scale = np.linalg.norm(g, axis=0)
-        th, *_ = np.linalg.lstsq(g / scale, self.e0.reshape(-1), rcond=None)
-        theta = np.zeros(mask.shape)
-        theta[mask] = th / scale
-        return theta
+        return least_squares([(self, psi)], mask)
 
     def lower_bound(self):
         """Return the free per-sample u_ff (J, K) and its error (J, M)."""
         u, *_ = np.linalg.lstsq(self.t, self.e0.reshape(-1), rcond=None)
         u = u.reshape(self.setup.n_joints, -1)
         return u, self.error(u)
+
+
+def least_squares(trials, mask):
+    """
+    Return the Theta (J, P) of least summed ``||e||^2`` over several moves.
+
+    ``trials`` is a list of ``(LiftedLoop, Psi)``: one Theta for all (a
+    move where the axes' references are proportional, as the diagonal
+    one, cannot tell the axes' columns apart; two moves of one axis each
+    can).  Entries whose basis is zero on every move stay 0; the minimum
+    norm solution where the moves leave Theta undetermined.
+    """
+    mask = mask & np.any([np.any(psi != 0, axis=1) for _, psi in trials],
+                         axis=0)[None, :]
+    g = np.concatenate([lifted.gradient(psi, mask)
+                        for lifted, psi in trials])
+    e0 = np.concatenate([lifted.e0.reshape(-1) for lifted, _ in trials])
+    scale = np.linalg.norm(g, axis=0)
+    th, *_ = np.linalg.lstsq(g / scale, e0, rcond=None)
+    theta = np.zeros(mask.shape)
+    theta[mask] = th / scale
+    return theta
 
 
 def ptc_frame(stage, ts):
@@ -269,7 +285,7 @@ def ptc_inputs(setup):
 
 
 def ilc_trials(setup, psi, mask, gradient, trials=8, w_delta=0.0,
-               theta0=None):
+               w_theta=0.0, theta0=None):
     """
     Norm-optimal ILC of a matrix Theta, trial by trial on the setup's loop.
 
@@ -293,6 +309,10 @@ def ilc_trials(setup, psi, mask, gradient, trials=8, w_delta=0.0,
         Trials run (the first with ``theta0``).
     w_delta : float
         Relative weight of ``||theta - theta_j||^2`` (0: one step).
+    w_theta : float
+        Relative weight of ``||theta||^2``: > 0 where the move leaves
+        Theta undetermined (proportional references), else the iteration
+        has a direction that does not converge.
     theta0 : ndarray, shape (J, P), optional
         The first trial's Theta (default 0).
 
@@ -306,7 +326,8 @@ def ilc_trials(setup, psi, mask, gradient, trials=8, w_delta=0.0,
     """
     from .ilc import Learner
     mask = mask & np.any(psi != 0, axis=1)[None, :]
-    learner = Learner(gradient(psi, mask), w_delta=w_delta)
+    learner = Learner(gradient(psi, mask), w_theta=w_theta,
+                      w_delta=w_delta)
     theta = np.zeros(mask.shape) if theta0 is None else theta0.copy()
     thetas, errors = [], []
     for _ in range(trials):

@@ -32,15 +32,17 @@ integrators).
 
 Exactness.  ``1/q~`` is split into first-order terms ``R_i / (s - p_i)``.
 Each state ``x_i' = p_i x_i + r''`` is integrated exactly between the
-reference's snap switches (r'' is a quadratic there) by the matrix
-exponential of ``[x_i, r'', r''', r'''']``; a stable root forward in time
-from rest, a root in the right half plane backward from the end of the
-reference (the stable, non-causal inverse: with a zero at ``+p`` the
-filter needs a preview of a few ``1/p``, 2 ms for the coupled stage's).
+reference's snap switches (r'' is a quadratic there) by the map of
+``[x_i, r'', r''', r'''']`` (the matrix exponential, in closed form by the
+phi functions): a stable root forward in time from rest, a root in the
+right half plane backward from the end of the reference (the stable,
+non-causal inverse: with a zero at ``+p`` the filter needs a preview of a
+few ``1/p``, 2 ms for the coupled stage's).
 """
 
+import math
+
 import numpy as np
-from scipy.linalg import expm
 
 from .errors import ConfigurationError
 
@@ -65,14 +67,26 @@ def partial_fractions(a1, a2):
     return p, res
 
 
-def _piece_map(p, h):
-    """Map of ``[x, r'', r''', r'''']`` over h for ``x' = p x + r''``."""
-    a = np.zeros((4, 4), dtype=complex)
-    a[0, 0] = p
-    a[0, 1] = 1.0
-    a[1, 2] = 1.0
-    a[2, 3] = 1.0
-    return expm(a * h)
+def _phi(z, k):
+    """Return ``phi_k(z) = sum_i z^i / (i + k)!`` (``phi_0 = e^z``)."""
+    if abs(z) < 0.5:
+        return sum(z ** i / math.factorial(i + k) for i in range(18))
+    out = np.exp(z)
+    for j in range(1, k + 1):
+        out = (out - 1.0 / math.factorial(j - 1)) / z
+    return out
+
+
+def _piece_row(p, h):
+    """
+    Return the map of ``[x, r'', r''', r'''']`` to x over h, (4,).
+
+    ``x' = p x + r''`` with r'' a quadratic: ``x(h) = e^{p h} x(0) +
+    sum_j h^(j+1) phi_(j+1)(p h) r^(j+2)(0)`` (h < 0: backward).
+    """
+    z = p * h
+    return np.array([_phi(z, 0), h * _phi(z, 1), h ** 2 * _phi(z, 2),
+                     h ** 3 * _phi(z, 3)])
 
 
 def _grid(sequence, times):
@@ -91,11 +105,11 @@ def _first_order_states(sequence, times, p):
     if p.real < 0:
         for g in range(grid.size - 1):
             v = np.array([x[g], st[g, 2], st[g, 3], mids[g]])
-            x[g + 1] = (_piece_map(p, grid[g + 1] - grid[g]) @ v)[0]
+            x[g + 1] = _piece_row(p, grid[g + 1] - grid[g]) @ v
     else:
         for g in range(grid.size - 1, 0, -1):
             v = np.array([x[g], st[g, 2], st[g, 3], mids[g - 1]])
-            x[g - 1] = (_piece_map(p, grid[g - 1] - grid[g]) @ v)[0]
+            x[g - 1] = _piece_row(p, grid[g - 1] - grid[g]) @ v
     return x[np.searchsorted(grid, times)], st[np.searchsorted(grid, times)]
 
 
