@@ -62,13 +62,14 @@ BENCH_2H_ARGS ?=
 bench-twohosts: setup
 	$(ENV) python bench/bench_twohosts.py $(BENCH_2H_ARGS)
 
-# The tables of docs/evidence.md, offline, about a minute: printed as
+# The tables of docs/evidence.md, offline, about three minutes: printed as
 # markdown and recorded with machine, date, commit and command in
-# bench/results/{baselines,modes,flex}.json.
+# bench/results/{baselines,modes,flex,coupled}.json.
 evidence: setup
 	$(ENV) python bench/bench_baselines.py --json
 	$(ENV) python bench/bench_modes.py --json
 	$(ENV) python bench/bench_flex.py --json
+	$(ENV) python bench/bench_coupled.py --json
 
 # Task flexibility through the ROS loop (docs/evidence.md section 5): theta
 # learned by ILC over ROS on the paper's move, run unchanged on 9 unseen

@@ -34,6 +34,8 @@ Coupled axes and rational bases: the paper's future work, offline.
    denominator) and the sampled-data form (the ZOH sampling zeros in the
    denominator), physical and learned; where the error of each lies
    (on the samples or between them; per position in mr's 4-sample frame).
+4. The sampled-data rational bases under model mismatch (+20 % mass,
+   -10 % frequency): nominal, re-learned theta, re-learned denominator.
 
 ``--json [PATH]`` writes every number with the machine, date, commit and
 command (bench/results/coupled.json).
@@ -128,8 +130,8 @@ def coupled_rows(lifted):
     rows['sampled-data rational, G_d\'s zeros, full theta (LS)'] = _ls(
         lifted, sampled, len(SAMPLED_ORDERS))[0]
     rows['free per-sample u_ff lower bound'] = _rms(lifted.lower_bound()[1])
-    return rows, dict(learned_q=[x[0] / STAGE.omega[0],
-                                 x[1] / STAGE.omega[0] ** 2],
+    return rows, dict(learned_q=[float(x[0]) / STAGE.omega[0],
+                                 float(x[1]) / STAGE.omega[0] ** 2],
                       model_q=q[1:].tolist(),
                       ilc_trials=[_rms(e) for e in errors])
 
@@ -175,6 +177,11 @@ def _split(setup, e):
                 slots=slots)
 
 
+def _pairs(z):
+    """Complex numbers as [re, im] pairs, for the JSON file."""
+    return [[float(np.real(v)), float(np.imag(v))] for v in z]
+
+
 def plant_rows(model):
     """Rational bases on one single-axis plant, with the decomposition."""
     setup = experiment.paper_setup(plant=model)
@@ -217,8 +224,42 @@ def plant_rows(model):
     put('free u_ff, on-sample error only', lifted.error(u_on[None]))
     put('free u_ff lower bound (fine grid)', lifted.lower_bound()[1])
     return dict(rms=rows, split=splits, physical_theta=theta.tolist(),
-                model_zeros=[complex(z) for z in zeros],
-                learned_zeros=[complex(z) for z in mimo.roots_of(coef)])
+                model_zeros=_pairs(zeros),
+                learned_zeros=_pairs(mimo.roots_of(coef)))
+
+
+MISMATCH = {'+20 % mass': (1.2, 1.0), '-10 % frequency': (1.0, 0.9),
+            'both': (1.2, 0.9)}
+
+
+def mismatch_rows():
+    """The paper's plant mismatched, the nominal model unchanged."""
+    out = {}
+    orders = (2, 3, 4)
+    for name, (ms, fs) in MISMATCH.items():
+        setup = experiment.paper_setup(mass_scale=(ms,), frequency_scale=(fs,))
+        lifted = mimo.LiftedLoop(setup)
+        mr = mimo.reference_bases(setup, (1, 2, 4), 'mr')
+        theta, zeros = rational.sampled_theta(setup.nominal, setup.ts, orders)
+        psi = mimo.sampled_rational_psi(setup, orders, zeros)
+        coef, learned = mimo.fit_denominator(
+            lifted, mimo.sampled_denominator(setup, orders),
+            np.poly(zeros).real[1:], len(orders), iterations=300)
+        row = {
+            'mr (1, 2, 4), nominal physical theta': lifted.error(
+                setup.theta((1, 2, 4)) @ mr),
+            'mr (1, 2, 4), least squares on the plant': lifted.error(
+                _ls(lifted, mr, 3)[1] @ mr),
+            'sampled-data rational, nominal N_d and theta': lifted.error(
+                theta[None] @ psi),
+            'sampled-data rational, nominal N_d, least squares':
+                lifted.error(_ls(lifted, psi, 3)[1] @ psi),
+            'sampled-data rational, N~ and theta learned': lifted.error(
+                learned @ mimo.sampled_rational_psi(
+                    setup, orders, mimo.roots_of(coef))),
+            'free u_ff lower bound': lifted.lower_bound()[1]}
+        out[name] = {k: _rms(v)[0] for k, v in row.items()}
+    return out
 
 
 def _fmt(v):
@@ -237,6 +278,7 @@ def main(argv=None):
         res['coupled'][name], res['notes'][name] = coupled_rows(lifted)
     res['transfer'] = transfer_rows()
     res['plants'] = {n: plant_rows(m) for n, m in PLANTS.items()}
+    res['mismatch'] = mismatch_rows()
     res['seconds'] = time.perf_counter() - t0
     print(machine(), '\n')
     print('1. Coupled stage, RMS e(t) [rad], axis 1 / axis 2 '
@@ -264,6 +306,12 @@ def main(argv=None):
                 for k, v in r['rms'].items()]
         print(md_table(['feedforward', 'RMS', 'x bound', 'on / between',
                         'slots'], rows))
+    print('\n4. The paper\'s plant mismatched (nominal model unchanged): '
+          'RMS e(t) [rad]\n')
+    cases = list(res['mismatch'])
+    rows = [[k] + ['%.3g' % res['mismatch'][c][k] for c in cases]
+            for k in res['mismatch'][cases[0]]]
+    print(md_table(['feedforward'] + cases, rows))
     print('\n(%.0f s)' % res['seconds'])
     if args.json:
         write_result(args.json, res)
