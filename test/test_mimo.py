@@ -124,3 +124,55 @@ def test_learned_denominator_near_the_bound(one_axis):
     psi = mimo.sampled_rational_psi(setup, (2, 3, 4), mimo.roots_of(coef))
     bound = _rms(lifted.lower_bound()[1])
     assert _rms(lifted.error(theta @ psi)) < 1.5 * bound
+
+
+@pytest.mark.parametrize('name', ['mr', 'bd'])
+def test_matrix_stream_equals_the_batch(stage, name):
+    """The streaming matrix feedforward in the loop = Theta Psi (batch)."""
+    setup, lifted = stage
+    rng = np.random.default_rng(2)
+    psi = mimo.reference_bases(setup, (1, 2, 4), name)
+    theta = mimo.physical_theta(STAGE, LAYOUT) * (
+        1 + 0.1 * rng.standard_normal((2, 6)))
+    ff = mimo.MatrixFeedforwardStream(2, setup.ts, theta, (1, 2, 4), name)
+    res = loop.run(setup, ff)
+    batch = theta @ psi
+    np.testing.assert_allclose(res.u_ff, batch, rtol=0,
+                               atol=1e-12 * np.abs(batch).max())
+    np.testing.assert_allclose(res.e_fine, lifted.error(theta @ psi),
+                               atol=1e-15)
+
+
+def test_matrix_stream_diagonal_is_the_package_stream():
+    setup = experiment.paper_setup(2, scale=(1.0, 0.5))
+    theta = setup.theta()
+    diag = np.zeros((2, 6))
+    diag[0, :3], diag[1, 3:] = theta[0], theta[1]
+    ff = mimo.MatrixFeedforwardStream(2, setup.ts, diag)
+    expect = loop.run_method(setup, 'mr').u_ff
+    np.testing.assert_allclose(loop.run(setup, ff).u_ff, expect, rtol=0,
+                               atol=1e-13 * np.abs(expect).max())
+
+
+def test_matrix_stream_switches_theta_on_a_superframe():
+    setup = mimo.coupled_setup(STAGE)
+    a = mimo.physical_theta(STAGE, LAYOUT)
+    ff = mimo.MatrixFeedforwardStream(2, setup.ts, a)
+    x = loop.reference_samples(setup.reference, setup.ts, 40)
+    out = {}
+    for k in range(40):
+        if k == 14:
+            ff.set_theta(2 * a)
+        first, vals = ff.push(x[:, k])
+        for c in range(vals.shape[1]):
+            out[first + c] = vals[:, c]
+    psi = mimo.reference_bases(setup, (1, 2, 4), 'mr')
+    switch = min(i for i in out if not np.allclose(
+        out[i], a @ psi[:, i], rtol=1e-9, atol=1e-12))
+    assert switch % ff.superframe == 0
+    scale = np.abs(a @ psi).max()
+    for i, v in out.items():
+        np.testing.assert_allclose(v, (2 * a if i >= switch else a)
+                                   @ psi[:, i], rtol=0, atol=1e-12 * scale)
+    with pytest.raises(ValueError, match='theta'):
+        ff.set_theta(np.ones(5))

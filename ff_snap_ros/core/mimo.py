@@ -52,7 +52,8 @@ from .feedforward import basis
 from .plant import zoh
 from .rational import filtered_acceleration
 
-__all__ = ['CoupledSetup', 'LiftedLoop', 'continuous_denominator',
+__all__ = ['CoupledSetup', 'LiftedLoop', 'MatrixFeedforwardStream',
+           'continuous_denominator',
            'coupled_setup', 'fit_denominator', 'ilc_trials', 'least_squares',
            'modal_bases', 'physical_theta', 'ptc_frame', 'ptc_inputs',
            'reference_bases', 'roots_of', 'sampled_denominator',
@@ -448,3 +449,75 @@ def continuous_denominator(setup, scale, velocity=True):
             return None
         return modal_bases(setup, x[0] * scale, x[1] * scale ** 2, velocity)
     return bases
+
+
+class MatrixFeedforwardStream:
+    """
+    Streaming ``u_ff = Theta Psi`` with a matrix Theta (J, J B).
+
+    The streaming form of :func:`reference_bases` times Theta, with the
+    interface of :class:`.feedforward.FeedforwardStream` (``push(x) ->
+    (first, u_ff)``, ``preview``, ``set_theta`` at the next super-frame
+    boundary), for a node to run: the basis functions of every axis come
+    from one :class:`.feedforward.FeedforwardStream` over the J B pairs
+    (axis, basis), each with a unit theta, so that they are the package's
+    basis functions exactly.
+
+    Parameters
+    ----------
+    n_joints : int
+    ts : float
+        Sampling time [s].
+    theta : array_like, shape (J, J B)
+        Row i: input i's weights of basis b of axis j at column ``j B + b``.
+    orders, differentiator, sampled_velocity
+        As :class:`.feedforward.FeedforwardStream`.
+
+    """
+
+    def __init__(self, n_joints, ts, theta, orders=(1, 2, 4),
+                 differentiator='mr', sampled_velocity=True):
+        from .feedforward import FeedforwardStream, check_orders
+        self.orders = check_orders(orders)
+        self.n_joints = int(n_joints)
+        nb = len(self.orders)
+        self.theta = self._check(theta)
+        self._pending = None
+        unit = np.kron(np.eye(nb), np.ones((self.n_joints, 1)))
+        self._basis = FeedforwardStream(self.n_joints * nb, ts, unit,
+                                        self.orders, differentiator,
+                                        sampled_velocity)
+        self.preview = self._basis.preview
+        self.width = self._basis.width
+        self.superframe = self._basis.superframe
+        # basis row b J + j -> Psi row j B + b
+        self._order = np.arange(self.n_joints * nb).reshape(
+            nb, self.n_joints).T.reshape(-1)
+
+    def _check(self, theta):
+        shape = (self.n_joints, self.n_joints * len(self.orders))
+        theta = np.asarray(theta, dtype=float)
+        if theta.size == shape[0] * shape[1]:
+            theta = theta.reshape(shape)
+        if theta.shape != shape or not np.all(np.isfinite(theta)):
+            raise ConfigurationError(
+                'theta must be %d x %d finite values (inputs x axes * '
+                'bases), got shape %s' % (shape + (theta.shape,)))
+        return theta.copy()
+
+    def set_theta(self, theta):
+        """Schedule a new Theta for the next super-frame boundary."""
+        self._pending = self._check(theta)
+
+    def push(self, x):
+        """Consume the reference sample of every axis, (J, m)."""
+        x = np.asarray(x, dtype=float).reshape(self.n_joints, -1)
+        first, psi = self._basis.push(np.tile(x, (len(self.orders), 1)))
+        psi = psi[self._order]
+        out = np.empty((self.n_joints, psi.shape[1]))
+        for c in range(psi.shape[1]):
+            boundary = (first + c) % self.superframe == 0
+            if boundary and self._pending is not None:
+                self.theta, self._pending = self._pending, None
+            out[:, c] = self.theta @ psi[:, c]
+        return first, out
