@@ -233,7 +233,7 @@ MISMATCH = {'+20 % mass': (1.2, 1.0), '-10 % frequency': (1.0, 0.9),
 
 
 def mismatch_rows():
-    """The paper's plant mismatched, the nominal model unchanged."""
+    """Run the paper's plant mismatched, the nominal model unchanged."""
     out = {}
     orders = (2, 3, 4)
     for name, (ms, fs) in MISMATCH.items():

@@ -381,6 +381,7 @@ def fit_denominator(lifted, bases, x0, n_basis, structure='full',
     Parameters
     ----------
     lifted : LiftedLoop
+        The loop whose fine-grid error is minimised.
     bases : callable
         ``f(x) -> Psi (J B, K)``, or None where x is not admissible
         (:func:`sampled_denominator`, :func:`continuous_denominator`).
