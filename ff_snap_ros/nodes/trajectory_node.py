@@ -269,6 +269,18 @@ class TrajectoryNode(LoopNode):
         self.run_epoch = self.session
         self._plant_frame = None     # timer mode: the plant run followed
         self._readers = (0, time.monotonic())   # (count, since) before start
+        self._create_timing(p)
+        self.get_logger().info(
+            'reference: %d joints, %.3f s, preview %d, sync %s'
+            % (len(self.joints), self.reference.duration, self.preview,
+               self.sync))
+        if not p['moves']:
+            self.get_logger().info('moves is empty: no planned motion, the '
+                                   'reference holds at start until a goal '
+                                   'moves it')
+
+    def _create_timing(self, p):
+        """Subscribe to the measurement; in timer mode, start the timer."""
         # Volatile: a restarted node must not tick on the history of a
         # transient-local writer, only on live measurements.  In timer mode
         # the measurement only tells when the plant begins a new run.
@@ -288,14 +300,6 @@ class TrajectoryNode(LoopNode):
                 if p['fine_batch'] % self.reference_batch == 0 else 1
             self.timer = PhaseLockedTimer(self, self.stride * self.ts_ns,
                                           self._on_block_tick)
-        self.get_logger().info(
-            'reference: %d joints, %.3f s, preview %d, sync %s'
-            % (len(self.joints), self.reference.duration, self.preview,
-               self.sync))
-        if not p['moves']:
-            self.get_logger().info('moves is empty: no planned motion, the '
-                                   'reference holds at start until a goal '
-                                   'moves it')
 
     def _create_goal_endpoints(self):
         """Goals in; their status array and events out."""
