@@ -16,13 +16,17 @@
 Many stops in a row: every stop bounded, its exit code truthful.
 
 Each round starts plant_simulator_node (real time) and feedback_node as
-processes on one domain, lets them exchange measurements and commands
-for ``--run`` seconds, sends both SIGINT and records how long each took
-to exit and with which code.  A stop that hangs is ended by the stop
-watchdog (``nodes.common._StopWatch``) within its limit plus the backstop;
-its stderr holds the stacks.
+processes on one domain, waits until both are on the graph, lets them
+exchange measurements and commands for ``--run`` seconds, sends both
+SIGINT and records how long each took to exit and with which code.  A
+stop that hangs is ended by the stop watchdog (``nodes.common._StopWatch``)
+within its limit plus the backstop; its stderr holds the stacks.  Each
+stop is counted as ``orderly`` (exit 0), ``forced`` (ended by the
+watchdog, exit 1 or 3, or by the backstop, killed by SIGALRM; with the
+stacks), ``hung`` (still alive ``HUNG`` seconds after the signal:
+killed) or ``other`` (any other exit).
 
-    python bench/bench_stops.py [--count 200] [--run 1.0] [--json [PATH]]
+    python bench/bench_stops.py [--count 200] [--run 3.0] [--json [PATH]]
 """
 
 import argparse
@@ -36,19 +40,52 @@ import time
 sys.path.insert(0, os.path.dirname(__file__))
 from common import json_option, machine, report  # noqa: E402
 from ff_snap_ros import bringup  # noqa: E402
+import rclpy  # noqa: E402
 
 NODES = (('plant_simulator_node', ['-p', 'mode:=realtime']),
          ('feedback_node', []))
 
+#: A node still alive this long after the signal hung [s]: it is killed.
+HUNG = 60.0
 
-def one_round(domain_id, run_s):
-    """Start, run, SIGINT; return {node: (exit code, stop seconds, hung)}."""
+
+def kind(code, err):
+    """Return what one stop was: orderly, forced, hung or other."""
+    if code is None:
+        return 'hung'
+    if code == 0:
+        return 'orderly'
+    if code in (1, 3) and 'stop did not finish' in err or \
+            code == -signal.SIGALRM and 'most recent call first' in err:
+        return 'forced'
+    return 'other'
+
+
+#: A round whose nodes are not on the graph this long after their start
+#: is signalled anyway [s] (a machine so loaded that start-up takes that).
+START_LIMIT = 120.0
+
+
+def wait_for_nodes(probe, names):
+    """Return once every node of ``names`` is on the graph (or the limit)."""
+    end = time.monotonic() + START_LIMIT
+    while time.monotonic() < end and \
+            not set(names) <= set(probe.get_node_names()):
+        time.sleep(0.05)
+
+
+def one_round(probe, domain_id, run_s):
+    """Start, run, SIGINT; return {node: (exit code, stop seconds, kind)}."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     procs = {name: subprocess.Popen(
         [bringup.executable(name), '--ros-args'] + args, env=env,
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         for name, args in NODES}
+    # The stop of running nodes: the signal once both are up (a signal in
+    # a node's first moments, before its package is imported, is Python's
+    # KeyboardInterrupt), then the run.
+    wait_for_nodes(probe, procs)
     time.sleep(run_s)
     t0 = time.monotonic()
     for p in procs.values():
@@ -56,14 +93,19 @@ def one_round(domain_id, run_s):
     out = {}
     for name, p in procs.items():
         try:
-            _, err = p.communicate(timeout=60)
+            _, err = p.communicate(timeout=HUNG)
         except subprocess.TimeoutExpired:
             p.kill()
             _, err = p.communicate()
-            out[name] = (None, time.monotonic() - t0, True)
+            out[name] = (None, time.monotonic() - t0, 'hung')
             continue
         out[name] = (p.returncode, time.monotonic() - t0,
-                     'stop did not finish' in err or 'Timeout (' in err)
+                     kind(p.returncode, err))
+        if out[name][2] != 'orderly':
+            # The stacks and the stage, for the record.
+            print('--- %s: %s, exit %s ---\n%s' % (name, out[name][2],
+                                                   p.returncode, err[-4000:]),
+                  file=sys.stderr, flush=True)
     return out
 
 
@@ -71,28 +113,37 @@ def main(argv=None):
     """Run the rounds; print the counts and record them."""
     p = argparse.ArgumentParser(prog='bench_stops')
     p.add_argument('--count', type=int, default=200)
-    p.add_argument('--run', type=float, default=1.0)
+    p.add_argument('--run', type=float, default=3.0,
+                   help='seconds the nodes run before the signal (long '
+                   'enough that both are up on a loaded machine)')
     p.add_argument('--domain-id', type=int, default=88)
     json_option(p, 'stops')
     args = p.parse_args(argv)
     codes = collections.Counter()
-    hung = collections.Counter()
+    kinds = collections.Counter()
     worst = collections.defaultdict(float)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init(domain_id=args.domain_id)
+    probe = rclpy.create_node('bench_stops_probe')
     for _ in range(args.count):
-        stops = one_round(args.domain_id, args.run)
-        for name, (code, took, h) in stops.items():
+        stops = one_round(probe, args.domain_id, args.run)
+        for name, (code, took, what) in stops.items():
             codes[(name, code)] += 1
-            hung[name] += int(h)
+            kinds[what] += 1
             worst[name] = max(worst[name], took)
-    res = {'machine': machine(), 'count': args.count,
+    res = {'machine': machine(), 'count': args.count, 'run_s': args.run,
+           'stops': dict((k, kinds[k]) for k in ('orderly', 'forced',
+                                                 'hung', 'other')),
            'exit_codes': {'%s=%s' % k: v
                           for k, v in sorted(codes.items(), key=str)},
-           'hung': dict(hung), 'slowest_stop_s': dict(worst)}
+           'slowest_stop_s': dict(worst)}
+    probe.destroy_node()
+    rclpy.try_shutdown()
     report(args.json, res, lambda r: print(
-        '%s\n%d rounds: exit codes %s; stops that hung and were ended: %s; '
-        'slowest stop [s]: %s' % (r['machine'], r['count'], r['exit_codes'],
-                                  r['hung'], {k: round(v, 2) for k, v in
-                                              r['slowest_stop_s'].items()})))
+        '%s\n%d rounds, %d stops: %s; exit codes %s; slowest stop [s]: %s'
+        % (r['machine'], r['count'], sum(r['stops'].values()), r['stops'],
+           r['exit_codes'], {k: round(v, 2) for k, v in
+                             r['slowest_stop_s'].items()})))
     return 0
 
 

@@ -97,7 +97,7 @@ def test_every_node_stops_cleanly_mid_run(domain_id, tmp_path, executor,
 
 @pytest.mark.parametrize('flushed', [True, False])
 def test_a_stop_that_hangs_is_ended_with_its_stacks(flushed):
-    """The stop watchdog: stacks, the stage, and 0 only once flushed."""
+    """The stop watchdog: stacks, the stage, and a code that says forced."""
     code = ('from ff_snap_ros.nodes.common import _StopWatch\n'
             'import time\n'
             'w = _StopWatch(0.5)\n'
@@ -109,7 +109,7 @@ def test_a_stop_that_hangs_is_ended_with_its_stacks(flushed):
     out = subprocess.run([sys.executable, '-c', code], capture_output=True,
                          text=True, timeout=20)
     assert time.monotonic() - t0 < 15
-    assert out.returncode == (0 if flushed else 1), out.stderr
+    assert out.returncode == (3 if flushed else 1), out.stderr
     assert 'hung in teardown (destroy_node)' in out.stderr
     assert 'most recent call first' in out.stderr      # the stacks
     assert 'time.sleep' in out.stderr or '<string>' in out.stderr
@@ -119,9 +119,10 @@ def test_a_stop_that_hangs_holding_the_interpreter_lock_is_ended():
     """
     A teardown stuck in C code with the interpreter lock held still ends.
 
-    The Python watchdog cannot run then; the faulthandler backstop (a C
-    thread) prints the stacks and exits with 1 shortly after the limit.
-    A catastrophic regular expression keeps the lock as rclpy's
+    The Python watchdog cannot run then; the backstop (the kernel's timer
+    and faulthandler's C handler of its signal) prints the stacks and
+    ends the process, killed by SIGALRM, shortly after the limit.  A
+    catastrophic regular expression keeps the lock as rclpy's
     destroy_node was seen to.
     """
     code = ('from ff_snap_ros.nodes.common import _StopWatch\n'
@@ -134,9 +135,108 @@ def test_a_stop_that_hangs_holding_the_interpreter_lock_is_ended():
     out = subprocess.run([sys.executable, '-c', code], capture_output=True,
                          text=True, timeout=60)
     took = time.monotonic() - t0
-    assert out.returncode == 1, out.stderr
+    assert out.returncode == -signal.SIGALRM, out.stderr
     assert took < 0.5 + 2.0 + 10.0, took
-    assert 'Timeout' in out.stderr and 'most recent call first' in out.stderr
+    assert 'most recent call first' in out.stderr and 're/' in out.stderr
+
+
+def _signal_while_blocked(block):
+    """
+    Run a stop watch (limit 0.5 s) whose main thread then runs ``block``.
+
+    SIGINT goes to the process once ``block`` is about to run; returns the
+    exit code, stderr and the seconds from the signal to the exit.
+    """
+    code = ('from ff_snap_ros.nodes.common import _StopWatch\n'
+            'import os, re\n'
+            'w = _StopWatch(0.5)\n'
+            'w.listen()\n'
+            'print("blocked", flush=True)\n' + block)
+    proc = subprocess.Popen([sys.executable, '-c', code],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline() == 'blocked\n'
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    return proc.returncode, err, time.monotonic() - t0
+
+
+def test_a_signal_reaches_the_stop_while_the_main_thread_is_in_c():
+    """
+    A main thread blocked in C code, never back in Python: SIGINT still stops.
+
+    A Python signal handler runs only when the main thread runs Python;
+    the watch's own thread takes the signal (it is blocked in the others),
+    begins the stop and ends the process at the limit: stacks, the stage,
+    exit 1 (forced, nothing flushed).
+    """
+    code, err, took = _signal_while_blocked('r, _ = os.pipe()\n'
+                                            'os.read(r, 1)\n')
+    assert code == 1, err
+    assert took < 0.5 + 10.0
+    assert 'hung in spin' in err and 'most recent call first' in err
+
+
+def test_the_interpreter_lock_held_before_the_signal_still_ends():
+    """
+    C code that keeps the interpreter lock from before the stop signal on.
+
+    No Python thread can run, so none could arm anything at the signal:
+    the backstop, re-armed by the signal thread while the node runs, ends
+    the process within ``limit + STOP_BACKSTOP`` of the last time Python
+    ran, with every stack, killed by SIGALRM.
+    """
+    code, err, took = _signal_while_blocked(
+        're.match(r"(a+)+$", "a" * 64 + "b")\n')
+    assert code == -signal.SIGALRM, err
+    assert took < 0.5 + 2.0 + 10.0
+    assert 'most recent call first' in err and 're/' in err
+
+
+def test_an_orderly_stop_exits_0_and_a_second_signal_is_ignored(
+        domain_id):
+    """SIGINT, then SIGTERM during the stop: an orderly stop, exit 0."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([bringup.executable('feedback_node')], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    assert 'K:' in proc.stdout.readline()
+    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0, out
+    assert 'samples,' in out and 'Traceback' not in out
+
+
+def _blocks_sigint(pid):
+    """Return whether process ``pid``'s main thread blocks SIGINT."""
+    with open('/proc/%d/status' % pid) as f:
+        mask = next(line for line in f if line.startswith('SigBlk:'))
+    return bool(int(mask.split()[1], 16) >> (signal.SIGINT - 1) & 1)
+
+
+def test_a_signal_while_the_node_loads_is_an_orderly_stop(domain_id):
+    """
+    SIGINT while the node's modules still load: held, then served, exit 0.
+
+    The signal comes once the import holds it, long before the node is
+    built; Python's own handler would have raised KeyboardInterrupt in
+    the import (lost, when in a callback whose exceptions it ignores).
+    """
+    from ff_snap_ros import nodes
+    assert set(nodes.NODE_SCRIPTS) == set(bringup.NODES)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id))
+    proc = subprocess.Popen([bringup.executable('feedback_node')], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    end = time.monotonic() + 30
+    while not _blocks_sigint(proc.pid) and time.monotonic() < end:
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 0, out
+    assert 'KeyboardInterrupt' not in out and 'samples,' in out
 
 
 @pytest.mark.parametrize('executor', ['events', 'single'])

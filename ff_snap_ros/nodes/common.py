@@ -15,6 +15,7 @@
 """Shared glue of the nodes: parameters, QoS, executors and ``main()``."""
 
 import os
+import signal
 import sys
 
 import rclpy
@@ -194,64 +195,155 @@ STOP_LIMIT = 10.0
 #: backstop that needs no interpreter lock ends the process [s].
 STOP_BACKSTOP = 2.0
 
+#: How often the signal thread re-arms the backstop while the node runs [s].
+STOP_REARM = 1.0
+
+#: Exit code of a stop the watchdog forced before the node had flushed its
+#: data.
+STOP_FORCED = 1
+
+#: Exit code of a stop the watchdog forced in rclpy's teardown, after the
+#: node had flushed its data and printed its summary.
+STOP_FORCED_FLUSHED = 3
+
+#: The backstop's signal: the process ends killed by it (exit status
+#: 128 + 14 = 142 in a shell, -14 for Python's subprocess).
+STOP_BACKSTOP_SIGNAL = signal.SIGALRM
+
+#: The stop signals.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
 
 class _StopWatch:
     """
-    Bound the time from the stop signal to the end of the process.
+    Take the stop signals and bound the time from one to the process's end.
 
-    The runner names each stage of its stop (``spin``, ``drain``,
-    ``flush``, ``teardown``).  If the stop takes longer than ``limit``
-    seconds, every thread's stack is printed, then one line says in which
-    stage it hung, and the process ends: with code 0 if the node had
-    already flushed its data and printed its summary (only rclpy's own
-    teardown hung), else 1.  A stop that never ends is worse than either.
-    It is a Python thread, so a hang inside C code that keeps the
-    interpreter lock (seen in rclpy's destroy_node, about one stop in 20)
-    holds it off too.  For that case faulthandler's own watchdog, a C
-    thread that needs no interpreter lock, is armed as well:
-    :data:`STOP_BACKSTOP` seconds after the limit it prints every stack
-    and ends the process with code 1 (the stop did not complete; whether
-    the data was flushed, the node's summary line above says).
+    The signals are taken by a thread of their own (:meth:`listen`: they
+    are blocked in every other thread, and this one waits for them with
+    ``sigtimedwait``), not by a Python handler, which runs only when the
+    main thread runs Python: a main thread blocked in C code (an executor
+    that never returns) would never see the signal, and the process would
+    live on.  The runner names each stage of its stop (``spin``,
+    ``drain``, ``flush``, ``teardown``).  If the stop takes longer than
+    ``limit`` seconds, every thread's stack is printed, then one line says
+    in which stage it hung, and the process ends: with
+    :data:`STOP_FORCED_FLUSHED` (3) if the node had already flushed its
+    data and printed its summary (only rclpy's own teardown hung), else
+    :data:`STOP_FORCED` (1); an orderly stop exits 0.  A stop that never
+    ends is worse than either.
+
+    That thread needs the interpreter lock, and C code that keeps it (seen
+    in rclpy's destroy_node, about one stop in 20) holds it off.  So a
+    backstop needs none: a real-time interval timer of the kernel
+    (``setitimer``), whose signal (:data:`STOP_BACKSTOP_SIGNAL`) prints
+    every thread's stack from faulthandler's C handler and then ends the
+    process with the signal's default action.  At the stop it is set to
+    ``limit + STOP_BACKSTOP`` seconds; while the node runs, the signal
+    thread sets it to that bound every :data:`STOP_REARM` seconds (a
+    system call, about 2 us), so that also a lock held since before the
+    signal (when no Python runs, nothing could be armed at the signal)
+    ends the process that long after Python last ran: a process in which
+    no Python thread has run for ``limit + STOP_BACKSTOP`` seconds is
+    ended with its stacks, at a stop or not.  So is one frozen that long
+    by ``SIGSTOP`` or a debugger, when it resumes; Ctrl-Z (``SIGTSTP``)
+    is taken by the thread, which disarms the timer while the process is
+    stopped.
     """
 
     def __init__(self, limit):
+        import faulthandler
         import threading
+        faulthandler.register(STOP_BACKSTOP_SIGNAL, all_threads=True,
+                              chain=True)
         self.limit = limit
         self.stage = 'spin'
         self.flushed = False
-        self._done = threading.Event()
+        self.stop = threading.Event()         # the stop has begun
+        self._done = threading.Event()        # ... and ended in time
+        self._lock = threading.Lock()
+        self._deadline = None
         self._thread = None
+        self._mask = None
+
+    def listen(self):
+        """
+        Take the stop signals in a thread of their own, from now on.
+
+        Call it from the main thread before any other thread runs Python
+        or exists (before ``rclpy.init``): the threads made later inherit
+        the blocked signals.
+        """
+        import threading
+        self._mask = signal.pthread_sigmask(signal.SIG_BLOCK, _WATCHED)
+        self._arm(self.limit + STOP_BACKSTOP)
+        self._thread = threading.Thread(target=self._listen, daemon=True,
+                                        name='ff_snap_stop_watch')
+        self._thread.start()
 
     def start(self):
-        """Start counting (at the stop signal; idempotent)."""
+        """Begin the stop (at the stop signal; idempotent): bound it."""
         import threading
-        import faulthandler
+        import time
+        with self._lock:
+            if self.stop.is_set():
+                return
+            self.stop.set()
+            self._deadline = time.monotonic() + self.limit
+            self._arm(self.limit + STOP_BACKSTOP)
         if self._thread is None:
+            # No signal thread (a watch made without listen()).
             self._thread = threading.Thread(target=self._watch, daemon=True,
                                             name='ff_snap_stop_watch')
             self._thread.start()
-            faulthandler.dump_traceback_later(self.limit + STOP_BACKSTOP,
-                                              exit=True)
 
     def done(self):
-        """Say that the stop finished in time."""
-        import faulthandler
+        """Say that the stop finished in time; give the signals back."""
         self._done.set()
-        faulthandler.cancel_dump_traceback_later()
+        self._arm(0.0)
+        if self._mask is not None:
+            # A signal that came during the stop is ignored.
+            while signal.sigtimedwait(STOP_SIGNALS, 0) is not None:
+                pass
+            signal.pthread_sigmask(signal.SIG_SETMASK, self._mask)
+            self._mask = None
+
+    @staticmethod
+    def _arm(seconds):
+        """Set the backstop to end the process in ``seconds`` (0: off)."""
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+
+    def _listen(self):
+        while not self.stop.is_set():
+            got = signal.sigtimedwait(_WATCHED, STOP_REARM)
+            with self._lock:
+                if self.stop.is_set():
+                    break
+                if got is not None and got.si_signo == signal.SIGTSTP:
+                    self._arm(0.0)
+                    os.kill(os.getpid(), signal.SIGSTOP)
+                self._arm(self.limit + STOP_BACKSTOP)
+            if got is not None and got.si_signo in STOP_SIGNALS:
+                self.start()
+        self._watch()
 
     def _watch(self):
         import faulthandler
-        if self._done.wait(self.limit):
+        import time
+        if self._done.wait(max(0.0, self._deadline - time.monotonic())):
             return
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-        code = 0 if self.flushed else 1
+        code = STOP_FORCED_FLUSHED if self.flushed else STOP_FORCED
         print('[%s] stop did not finish within %.0f s: hung in %s (stacks '
               'above); %s; exiting with code %d'
-              % ('WARN' if code == 0 else 'ERROR', self.limit, self.stage,
+              % ('WARN' if self.flushed else 'ERROR', self.limit, self.stage,
                  'the node had flushed its data and printed its summary'
                  if self.flushed else 'its data may not have been flushed',
                  code), file=sys.stderr, flush=True)
         os._exit(code)
+
+
+#: What the signal thread takes: the stop signals and Ctrl-Z.
+_WATCHED = STOP_SIGNALS + (signal.SIGTSTP,)
 
 
 def run(node_factory, args=None):
@@ -271,18 +363,21 @@ def run(node_factory, args=None):
     destroyed and rclpy shut down: exit code 0, no callback ever runs on a
     context that is going away.  (rclpy's own signal handler shuts the
     context down under the executor, which made callbacks fail with FATAL
-    lines and tracebacks.)  A second signal during the stop is ignored.
-    The stop is bounded: after :data:`STOP_LIMIT` seconds a watchdog
-    prints the stacks and ends the process (:class:`_StopWatch`).
+    lines and tracebacks.)  The signals are taken by a thread of their
+    own, so that a main thread blocked in C code sees the stop too.  A
+    second signal during the stop is ignored.  The stop is bounded: after
+    :data:`STOP_LIMIT` seconds a watchdog prints the stacks and ends the
+    process, with a code that says the stop was forced, 1 or 3
+    (:class:`_StopWatch`); an orderly stop exits 0.
 
     ``kill -USR1 <pid>`` prints every thread's Python stack to stderr and
     the node runs on: the way to see where a node that seems stuck is.
     """
-    import threading
     from rclpy.signals import SignalHandlerOptions
-    stop = threading.Event()
     watch = _StopWatch(STOP_LIMIT)
-    previous = _catch_signals(stop, watch)
+    previous = _catch_signals(watch)
+    watch.listen()
+    stop = watch.stop
     node = None
     executor = None
     code = 0
@@ -315,27 +410,26 @@ def run(node_factory, args=None):
     return code
 
 
-def _catch_signals(stop, watch):
+def _catch_signals(watch):
     """
-    Make SIGINT and SIGTERM set ``stop``, SIGUSR1 print the stacks.
+    Make SIGINT and SIGTERM begin the stop, SIGUSR1 print the stacks.
 
-    Returns the handlers replaced, for :func:`_stop` to put back.
+    The handler is for a thread that does not block the stop signals (one
+    made before :meth:`_StopWatch.listen`); the others leave them to the
+    watch's own thread.  Returns the handlers replaced, for :func:`_stop`
+    to put back.
     """
     import faulthandler
-    import signal
 
     def on_signal(signum, frame):
-        stop.set()
         watch.start()
-    previous = {sig: signal.signal(sig, on_signal)
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     return previous
 
 
 def _stop(node, executor, watch, previous):
     """Flush and tear down a node of :func:`run`, bounded by ``watch``."""
-    import signal
     for sig in previous:
         signal.signal(sig, signal.SIG_IGN)
     watch.start()                 # the stop is bounded from here on
