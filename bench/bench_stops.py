@@ -26,7 +26,7 @@ watchdog, exit 1 or 3, or by the backstop, killed by SIGALRM; with the
 stacks), ``hung`` (still alive ``HUNG`` seconds after the signal:
 killed) or ``other`` (any other exit).
 
-    python bench/bench_stops.py [--count 200] [--run 3.0] [--json [PATH]]
+    python bench/bench_stops.py [--count 100] [--run 3.0] [--json [PATH]]
 """
 
 import argparse
@@ -66,26 +66,30 @@ def kind(code, err):
 START_LIMIT = 120.0
 
 
-def wait_for_nodes(probe, names):
+def wait_for_nodes(probe, names, namespace):
     """Return once every node of ``names`` is on the graph (or the limit)."""
+    want = {(name, namespace) for name in names}
     end = time.monotonic() + START_LIMIT
     while time.monotonic() < end and \
-            not set(names) <= set(probe.get_node_names()):
+            not want <= set(probe.get_node_names_and_namespaces()):
         time.sleep(0.05)
 
 
-def one_round(probe, domain_id, run_s):
+def one_round(probe, domain_id, run_s, n):
     """Start, run, SIGINT; return {node: (exit code, stop seconds, kind)}."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    # A namespace of its own per round: the graph still lists the nodes
+    # of the rounds before for a while (until their leases run out).
+    ns = '/round_%d' % n
     procs = {name: subprocess.Popen(
-        [bringup.executable(name), '--ros-args'] + args, env=env,
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        for name, args in NODES}
+        [bringup.executable(name), '--ros-args', '-r', '__ns:=' + ns] + args,
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        text=True) for name, args in NODES}
     # The stop of running nodes: the signal once both are up (a signal in
     # a node's first moments, before its package is imported, is Python's
     # KeyboardInterrupt), then the run.
-    wait_for_nodes(probe, procs)
+    wait_for_nodes(probe, procs, ns)
     time.sleep(run_s)
     t0 = time.monotonic()
     for p in procs.values():
@@ -112,7 +116,8 @@ def one_round(probe, domain_id, run_s):
 def main(argv=None):
     """Run the rounds; print the counts and record them."""
     p = argparse.ArgumentParser(prog='bench_stops')
-    p.add_argument('--count', type=int, default=200)
+    p.add_argument('--count', type=int, default=100,
+                   help='rounds (two stops each)')
     p.add_argument('--run', type=float, default=3.0,
                    help='seconds the nodes run before the signal (long '
                    'enough that both are up on a loaded machine)')
@@ -125,8 +130,8 @@ def main(argv=None):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     rclpy.init(domain_id=args.domain_id)
     probe = rclpy.create_node('bench_stops_probe')
-    for _ in range(args.count):
-        stops = one_round(probe, args.domain_id, args.run)
+    for n in range(args.count):
+        stops = one_round(probe, args.domain_id, args.run, n)
         for name, (code, took, what) in stops.items():
             codes[(name, code)] += 1
             kinds[what] += 1
