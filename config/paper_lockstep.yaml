@@ -40,6 +40,7 @@
     fine_batch: 8
     mode: 'lockstep'
     input_timeout: 10.0
+    lockstep_wait_limit: 60.0
     samples: 186
     autostart: true
     command_transient_local: false
@@ -74,6 +75,7 @@
     controller.notch_zeta_pole: 0.5
     use_feedforward: true
     input_timeout: 5.0
+    lockstep_wait_limit: 30.0
     max_measurement_age: 0.0
 /**/logger_node:
   ros__parameters:

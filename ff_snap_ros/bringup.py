@@ -53,6 +53,7 @@ from ff_snap_ros.core import methods as mth
 from ff_snap_ros.core import paper
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.nodes import scheduling
+from ff_snap_ros.nodes.base import WAIT_LIMIT
 from ff_snap_ros.nodes.common import (DATA_QOS, make_executor,
                                       matched_endpoints, spin_until,
                                       spin_while)
@@ -149,7 +150,7 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
                  preview=paper.PREVIEW, timeout=10.0, injection=False,
                  realtime=False, fine_layout='compact',
                  fine_batch=paper.FINE_BATCH, reference_batch=None,
-                 thread_priority=0, actuation='synchronous'):
+                 thread_priority=0, actuation='synchronous', wait_limit=WAIT_LIMIT.default):
     """
     Return the :class:`NodeConfig` list that runs ``method`` on ``setup``.
 
@@ -170,8 +171,9 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         Basis derivative orders.
     output_dir, run_name : str
         Where the logger writes (run_name defaults to the method).
-    preview, timeout : int, float
-        trajectory_node's preview [samples]; lockstep waits [s, wall].
+    preview, timeout, wait_limit : int, float, float
+        trajectory_node's preview [samples]; lockstep: the plant's waits
+        before it says so, and gives up [s] (feedback's: half; LockstepWait).
     injection : bool
         The data-driven ILC trial: feedback and logger see the reference at
         rest, while a second trajectory node feeds the real reference to
@@ -183,21 +185,20 @@ def node_configs(setup, method, theta=None, orders=ffm.DEFAULT_ORDERS,
         The fine-grid topics' layout and periods per message, for the three
         nodes that write or read them (docs/interfaces.md).
     reference_batch : int, optional
-        trajectory_node's samples per reference message; default 8 in
-        lockstep, 1 in real time.
+        trajectory_node's samples per reference message (8 lockstep, 1 RT).
     thread_priority : int or dict
         ``SCHED_FIFO`` priority of the four loop nodes (0: the normal
         scheduler), or ``{exe: priority}`` such as :data:`PRIORITIES`; the
         logger keeps the normal scheduler.
 
     """
-    run = _Run.of(setup, method, orders, realtime, timeout, injection,
-                  thread_priority, fine_layout, fine_batch, actuation)
+    run = _Run.of(setup, method, orders, realtime, (timeout, wait_limit),
+                  injection, thread_priority, fine_layout, fine_batch, actuation)
     traj = _trajectory_params(run, preview, reference_batch)
     plant, fb = _plant_params(run), _feedback_params(run)
     logger = _logger_params(run, output_dir, run_name)
-    nodes = [NodeConfig('trajectory_node', 'trajectory_node',
-                        dict(traj, moves=[0.0]) if injection else traj),
+    nodes = [NodeConfig('trajectory_node', 'trajectory_node', dict(
+        traj, moves=[0.0]) if injection else traj),
              NodeConfig('plant_simulator_node', 'plant_simulator_node', plant),
              NodeConfig('feedback_node', 'feedback_node', fb),
              NodeConfig('logger_node', 'logger_node', logger)]
@@ -214,7 +215,7 @@ class _Run:
     method: mth.Method
     orders: tuple
     realtime: bool
-    timeout: float          # as given: converted where it is used
+    timeout: tuple          # (input_timeout, lockstep_wait_limit), as given
     injection: bool
     priorities: dict
     fine: dict              # the fine-grid topics' substeps, layout, batch
@@ -300,7 +301,9 @@ def _plant_params(run):
                  mode='realtime' if run.realtime else 'lockstep',
                  actuation_delay=setup.actuation_delay,
                  actuation=run.actuation,
-                 input_timeout=float(run.timeout), samples=int(setup.samples),
+                 input_timeout=float(run.timeout[0]),
+                 lockstep_wait_limit=float(run.timeout[1]),
+                 samples=int(setup.samples),
                  autostart=False, command_transient_local=False,
                  mass_scale=list(setup.mass_scale),
                  frequency_scale=list(setup.frequency_scale),
@@ -324,15 +327,17 @@ _INJECTION_POSITION = 1e15
 def _feedback_params(run):
     """Return feedback_node's parameters (controller, waits, limits)."""
     from ff_snap_ros.nodes import feedback_node
-    # feedback_node gives up on a late input before the plant does, so it
-    # still answers sample k itself (with u_ff = 0) rather than be overtaken.
+    # feedback_node gives up on a late input (lockstep: only after the wait
+    # limit) before the plant does, so it still answers sample k itself
+    # (with u_ff = 0) rather than be overtaken.
     # In real time a command for a measurement two periods old would act
     # later than K's phase margin allows: skipped and counted instead (the
     # node's default); a lockstep measurement is stamped on the simulated
     # clock, so its age on the node's clock means nothing: off.
     fb = dict(run.loop('feedback_node'),
               use_feedforward=run.method.feedforward,
-              input_timeout=0.0 if run.realtime else float(run.timeout) / 2,
+              input_timeout=0.0 if run.realtime else float(run.timeout[0]) / 2,
+              lockstep_wait_limit=float(run.timeout[1]) / 2,
               max_measurement_age=(feedback_node.STALE_PERIODS * run.setup.ts
                                    if run.realtime else 0.0),
               **feedback_node.CONTROLLER.values_of(run.setup.controller))

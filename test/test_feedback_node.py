@@ -39,14 +39,15 @@ def reference(k):
     return np.transpose(ref.evaluate(np.arange(k) * 0.005), (1, 0, 2))
 
 
-def feedback_loop(ctx, executor, timeout):
+def feedback_loop(ctx, executor, timeout, **params):
     """Start feedback_node and a probe that feeds it and records commands."""
     # Stamped k Ts from k = 0, as a lockstep plant stamps its samples:
     # their age on the node's clock means nothing (max_measurement_age 0).
+    params = dict(dict(max_measurement_age=0.0), **params)
     node = FeedbackNode(context=ctx, parameter_overrides=[
         Parameter('joints', value=JOINTS),
-        Parameter('input_timeout', value=timeout),
-        Parameter('max_measurement_age', value=0.0)])
+        Parameter('input_timeout', value=timeout)] + [
+        Parameter(k, value=v) for k, v in params.items()])
     probe = Probe(ctx)
     executor.add_node(node)
     executor.add_node(probe)
@@ -424,3 +425,106 @@ def test_values_subscription_fast_path_gives_what_the_full_path_gives(ros):
             np.testing.assert_array_equal(gv, vals)
     finally:
         node.destroy_node()
+
+
+def diagnostic_values(node):
+    """Return the node's /diagnostics values, as strings by key."""
+    return {v.key: v.value for v in node.diagnostic_status().values}
+
+
+@pytest.mark.parametrize('lockstep', [True, False])
+def test_a_late_feedforward_is_waited_for_in_lockstep_only(
+        ros, executor, lockstep):
+    """
+    u_ff[2] is refused (1e300); the good value follows 1.5 s later.
+
+    Lockstep (max_measurement_age 0), input_timeout 0.3 s: no wall-clock
+    timeout may change a value, so the node waits, says so (a warning,
+    ``lockstep_waiting.inputs`` = 2 on /diagnostics with the seconds so
+    far) and serves sample 2 with the good u_ff when it comes: every
+    command equals the undisturbed run's exactly.  Real time keeps its
+    fallback: after 0.3 s sample 2 gets feedback only (counted), and the
+    good value, then old, is refused.
+    """
+    ctx, _ = ros
+    now_k = time.time_ns() // TS_NS + 6000       # fresh for 30 s
+    k0 = 0 if lockstep else now_k
+    node, cmds, ref, ff, y = feedback_loop(
+        ctx, executor, 0.3, stamp_window=20000,
+        max_measurement_age=0.0 if lockstep else 100.0)
+    assert node.in_lockstep() == lockstep
+    x = reference(6)
+    ref.publish(itf.pack_reference(JOINTS, k0, TS_NS, x))
+    spin(executor, lambda: k0 + 5 in node.r, 30)
+    rng = np.random.default_rng(7)
+    u_ff, ys = rng.normal(size=(5, 2)), 1e-3 * rng.normal(size=(5, 2))
+    for k in range(5):
+        if k == 2:
+            ff.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS,
+                                             [1e300, 0.0], 'effort'))
+            spin(executor, lambda: node.counters['feedforward'] == 1)
+        else:
+            ff.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS, u_ff[k],
+                                             'effort'))
+            spin(executor, lambda k=k: k0 + k in node.u_ff)
+        y.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS, ys[k]))
+        if k == 2:
+            spin_for(executor, 1.5)
+            values = diagnostic_values(node)
+            if lockstep:
+                assert len(cmds) == 2 and node.pending is not None
+                assert values['lockstep_waiting.inputs'] == str(k0 + 2)
+                assert float(values['lockstep_waiting_s.inputs']) >= 1.0
+            ff.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS, u_ff[k],
+                                             'effort'))
+        spin(executor, lambda k=k: len(cmds) == k + 1)
+    b, a = ct.design(ct.ControllerDesign(), 0.005)
+    k_ref = ct.Controller(b, a, 2)
+    for k in range(5):
+        late = k == 2 and not lockstep
+        want = k_ref.step(x[k, :, 0] - ys[k]) + (0.0 if late else u_ff[k])
+        np.testing.assert_array_equal(cmds[k].effort, want)
+    values = diagnostic_values(node)
+    if lockstep:
+        assert values['lockstep_waiting.inputs'] == '-1'
+        assert values['wait_failures.inputs'] == '0'
+    else:
+        assert 'lockstep_waiting.inputs' not in values
+    assert node.late_feedforward == (0 if lockstep else 1)
+    spin(executor, lambda: node.counters['feedforward'] == (
+        1 if lockstep else 2))          # real time: the good one, old
+
+
+def test_a_lockstep_input_missing_past_the_limit_fails_loudly(ros,
+                                                              executor):
+    """
+    u_ff[1] never comes: after lockstep_wait_limit, an ERROR, the run marked.
+
+    The sample is served as in real time (feedback only), counted
+    (``wait_failures.inputs``), and the node's /diagnostics report says,
+    at level ERROR, that the run is incomplete.
+    """
+    ctx, _ = ros
+    node, cmds, ref, ff, y = feedback_loop(ctx, executor, 0.1,
+                                           lockstep_wait_limit=0.5)
+    errors = []
+    logger = node.get_logger()
+
+    class Logger:
+        def __getattr__(self, name):
+            return getattr(logger, name)
+
+        def error(self, text, **kw):
+            errors.append(text)
+            return logger.error(text, **kw)
+    node.get_logger = Logger
+    serve_sample_0(executor, node, cmds, ref, ff, y, reference(10))
+    y.publish(itf.pack_joint_values(JOINTS, 1, TS_NS, [0.0, 0.0]))
+    spin(executor, lambda: len(cmds) == 2)
+    status = node.diagnostic_status()
+    values = {v.key: v.value for v in status.values}
+    assert values['wait_failures.inputs'] == '1'
+    assert status.level == bytes([2])               # ERROR
+    assert status.message.startswith('run incomplete: 1 lockstep input')
+    assert len(errors) == 1 and 'given up on' in errors[0]
+    assert 'lockstep inputs given up on 1' in node.shutdown_summary()

@@ -68,7 +68,8 @@ def test_a_lockstep_plant_against_real_time_nodes(ros, executor):
     """The measured first hour: a plant in lockstep, the rest bare."""
     ctx, _ = ros
     plant = make(ctx, executor, PlantSimulatorNode, mode='lockstep',
-                 autostart=False, input_timeout=0.02)
+                 autostart=False, input_timeout=0.01,
+                 lockstep_wait_limit=0.02)
     traj = make(ctx, executor, TrajectoryNode)
     fb = make(ctx, executor, FeedbackNode, use_feedforward=False)
     probe = Probe(ctx)

@@ -154,15 +154,17 @@ def test_bad_commands_are_rejected_and_loop_goes_on(ros, executor):
 
 def test_missing_input_holds_last_after_timeout(ros, executor):
     """
-    Samples 5 and 6 get no input: each is held after the timeout.
+    Samples 5 and 6 get no input: each is held after the wait limit.
 
-    The timeout (2 s) is far above a normal round trip, even on a loaded
-    machine: only the two skipped samples may time out (with 0.2 s a
-    slow answer could count as missed too).
+    The limit (2 s) is far above a normal round trip, even on a loaded
+    machine: only the two skipped samples may be given up on (with 0.2 s
+    a slow answer could count as missed too).  Each is warned as awaited
+    after input_timeout (0.5 s), then given up on, loudly.
     """
     ctx, _ = ros
     node, probe = bring_up(ctx, executor, dict(PARAMS, samples=12,
-                                               input_timeout=2.0))
+                                               input_timeout=0.5,
+                                               lockstep_wait_limit=2.0))
     drv = Driver(probe, skip=(5, 6))
     probe.create_subscription(JointState, 'joint_states', drv, 200)
     fine = probe.listen(JointTrajectory, 'output_fine')
@@ -170,6 +172,10 @@ def test_missing_input_holds_last_after_timeout(ros, executor):
     start(executor, probe)
     spin(executor, lambda: len(fine) >= 12, 60)
     assert node.engine.missed_inputs == 2
+    status = node.diagnostic_status()
+    values = {v.key: v.value for v in status.values}
+    assert values['wait_failures.command'] == '2'
+    assert status.message.startswith('run incomplete: 2 lockstep input(s)')
     # Offline: samples 5 and 6 hold u[4]; then the script goes on.
     sims = [pl.PlantSimulator(pl.ModalModel().scaled(mass=ms, frequency=fs),
                               5e-3, 20, x0=[p0, 0, 0, 0])
@@ -184,6 +190,40 @@ def test_missing_input_holds_last_after_timeout(ros, executor):
         expect.append(plants.step(u).T.copy())
     np.testing.assert_allclose(fine_values(fine), np.array(expect), rtol=0,
                                atol=1e-12)
+
+
+def test_lockstep_waits_for_a_late_command_and_equals_offline(ros,
+                                                              executor):
+    """
+    u[5] comes 1.5 s late (input_timeout 0.3 s): waited for, not replaced.
+
+    Lockstep: no wall-clock timeout may change a value.  The wait is
+    warned and shown on /diagnostics (``lockstep_waiting.command`` = 5 and
+    its seconds); nothing is missed, and the run equals the offline model
+    as if u[5] had come at once.
+    """
+    ctx, _ = ros
+    node, probe = bring_up(ctx, executor, dict(PARAMS, samples=12,
+                                               input_timeout=0.3))
+    drv = Driver(probe, skip=(5,))
+    probe.create_subscription(JointState, 'joint_states', drv, 200)
+    fine = probe.listen(JointTrajectory, 'output_fine')
+    spin(executor, lambda: probe.matched('/effort_command', subscribers=1))
+    start(executor, probe)
+    spin(executor, lambda: 5 in drv.y, 60)
+    spin_for(executor, 1.5)
+    values = {v.key: v.value for v in node.diagnostic_status().values}
+    assert values['lockstep_waiting.command'] == '5'
+    assert float(values['lockstep_waiting_s.command']) >= 1.0
+    assert len(fine) == 5 and node.engine.k == 5
+    drv.pub.publish(itf.pack_command(scripted(5)))
+    spin(executor, lambda: len(fine) >= 12, 60)
+    assert node.engine.missed_inputs == 0
+    values = {v.key: v.value for v in node.diagnostic_status().values}
+    assert values['lockstep_waiting.command'] == '-1'
+    assert values['wait_failures.command'] == '0'
+    _, expect = offline(12)
+    np.testing.assert_array_equal(fine_values(fine), expect)
 
 
 def test_reset_and_restart(ros, executor):

@@ -70,8 +70,10 @@ def no_command_goes_back(commands):
                                     'plant_simulator_node'])
 def test_kill_and_restart_a_node_mid_run(victim, domain_id, tmp_path):
     setup = experiment.paper_setup(move=dict(repeat=3), samples=SAMPLES)
+    # A killed node's last sample is lost for good: the lockstep plant
+    # (or feedback_node) gives it up after the wait limit, not 60 s.
     cfgs = bringup.node_configs(setup, 'mr', output_dir=str(tmp_path),
-                                timeout=1.0)
+                                timeout=1.0, wait_limit=2.0)
     with bringup.Bringup(cfgs, processes=True, domain_id=domain_id,
                          workdir=str(tmp_path / 'work')) as b:
         mon = Monitor(b.context)

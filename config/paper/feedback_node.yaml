@@ -19,4 +19,5 @@
     controller.notch_zeta_pole: 0.5
     use_feedforward: true
     input_timeout: 5.0
+    lockstep_wait_limit: 30.0
     max_measurement_age: 0.0

@@ -13,6 +13,7 @@
     fine_batch: 8
     mode: 'lockstep'
     input_timeout: 10.0
+    lockstep_wait_limit: 60.0
     samples: 186
     autostart: true
     command_transient_local: false

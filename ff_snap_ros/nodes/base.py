@@ -66,8 +66,8 @@ from ff_snap_ros.nodes.common import matched_endpoints, run
 from ff_snap_ros.nodes.parameters import Param
 from ff_snap_ros.nodes.peers import PeerCheck
 
-__all__ = ['DIAGNOSTICS_PERIOD', 'FINE', 'LoopNode', 'PhaseLockedTimer',
-           'TIMING']
+__all__ = ['DIAGNOSTICS_PERIOD', 'FINE', 'LockstepWait', 'LoopNode',
+           'PhaseLockedTimer', 'TIMING', 'WAIT_LIMIT']
 
 #: Period of the /diagnostics report [s, steady clock].
 DIAGNOSTICS_PERIOD = 1.0
@@ -104,6 +104,19 @@ ACTUATION_DELAY = Param(
     'trajectory_node must agree (docs/actuation.md).', kind=float, low=0.0,
     high=10.0, default_text='%d period(s), ts, in real time (mode:=realtime, '
     'sync:=timer), 0 in lockstep' % paper.ACTUATION_DELAY_PERIODS)
+
+#: Lockstep: how long a node waits for a missing input before it fails
+#: loudly (plant_simulator_node for u[k], feedback_node for r[k], u_ff[k]).
+WAIT_LIMIT = Param(
+    'lockstep_wait_limit', 60.0, 'Lockstep: an input of sample k still '
+    'missing this long [s, wall] after its wait began is given up on: an '
+    'ERROR, counted (wait_failures on /diagnostics, whose report then says '
+    'the run is incomplete), and the node goes on as in real time.  Until '
+    'then it waits, whatever the wall clock says, so that the result never '
+    'depends on how long an input took; after input_timeout the wait is '
+    'warned (throttled) and on /diagnostics (lockstep_waiting.<input>: the '
+    'sample, lockstep_waiting_s.<input>: how long) [s, 0: wait for ever].',
+    low=0.0, high=1e6)
 
 #: The fine grid, for the nodes that publish or record it.
 FINE = (
@@ -212,6 +225,8 @@ class LoopNode(Node):
         # plant samples left before it is taken as not following].
         self._previous_run = {}
         self.deadlines = DeadlineMonitor(self.ts)
+        #: The node's :class:`LockstepWait` s (their failures mark the run).
+        self.lockstep_waits = []
         self.peers = PeerCheck(self, self.peer_rules)
         self._frame_tail = itf.loop_frame('', self.timing())
         self.create_service(Trigger, '~/reset', self._on_reset_service)
@@ -256,6 +271,15 @@ class LoopNode(Node):
     def in_real_time(self):
         """Return whether the node runs its loop on the wall clock."""
         return False
+
+    def in_lockstep(self):
+        """
+        Return whether the loop runs in lockstep: no wall clock in a value.
+
+        A node on sim time (``/clock``, the lockstep plant's), or one whose
+        own parameters say it does not run on the wall clock.
+        """
+        return self.on_sim_time or not self.in_real_time()
 
     def timing(self):
         """Return what this node's messages say of its ts (and more)."""
@@ -560,8 +584,16 @@ class LoopNode(Node):
                       for k, v in sorted(self.epoch_changes.items()))
         values.update(self.peers.values())
         values.update(self.diagnostic_values())
+        for wait in self.lockstep_waits:
+            values.update(wait.values())
         values.update(self.scheduling)
         values.update(scheduling.GC_WATCH.values())
+        given_up = sum(w.failed_in_run for w in self.lockstep_waits)
+        if given_up:
+            # A lockstep input given up on: the run is not the experiment.
+            level = DiagnosticStatus.ERROR[0]
+            message = 'run incomplete: %d lockstep input(s) given up on ' \
+                '(lockstep_wait_limit; see the log): %s' % (given_up, message)
         kinds = self.peers.since_last()
         if kinds:
             # A peer that does not fit: the loop is not the experiment.
@@ -594,6 +626,10 @@ class LoopNode(Node):
                  % (self.scheduling['scheduler'], gc_.over_1ms, gc_.max_ms)]
         if self.peers.counts:
             parts.append('mismatch %s' % dict(self.peers.counts))
+        given_up = sum(w.failures for w in self.lockstep_waits)
+        if given_up:
+            parts.append('lockstep inputs given up on %d (a run incomplete)'
+                         % given_up)
         if extra:
             parts.append(', '.join('%s %s' % (k, _fmt(v))
                                    for k, v in extra.items()))
@@ -648,6 +684,94 @@ class LoopNode(Node):
     def main(cls, args=None):
         """Run the node with the Jazzy idiom; return the exit code."""
         return run(cls, args)
+
+
+class LockstepWait:
+    """
+    Lockstep's wait for one input of one sample: waited for, never replaced.
+
+    In lockstep no wall-clock timeout may change a value: a node that
+    replaced a late input (feedback with u_ff = 0, the plant holding its
+    last input) would make the result depend on how loaded the machine
+    or how lossy the link was.  So the node waits.  Its timer, due at the
+    node's ``input_timeout``, calls :meth:`overdue`: the wait is warned
+    (throttled) and shown on ``/diagnostics`` (:meth:`values`: the sample
+    and the seconds so far), and the timer is due again a second later;
+    only after ``lockstep_wait_limit`` (:data:`WAIT_LIMIT`) is the input
+    given up on, loudly: an ERROR, counted (``wait_failures.<input>``),
+    and the node's report says that the run is incomplete
+    (:meth:`LoopNode.diagnostic_status`) until the next run begins
+    (:meth:`new_run`).
+    """
+
+    def __init__(self, node, what):
+        self.node = node
+        self.what = what
+        self.limit = node.params['lockstep_wait_limit']
+        self.k = None                 # the sample waited on
+        self.late = False             # ... past input_timeout
+        self._t0 = None
+        self.failures = 0             # inputs given up on, all runs
+        self.failed_in_run = 0        # ... in the current run
+
+    def begin(self, k):
+        """Begin the wait for sample ``k``'s input (its clock starts)."""
+        self.k, self._t0, self.late = k, time.monotonic(), False
+
+    def end(self):
+        """End the wait: the input came, or the sample went."""
+        self.k, self.late = None, False
+
+    def new_run(self):
+        """Begin a new run: none of its inputs given up on yet."""
+        self.failed_in_run = 0
+
+    def waited(self):
+        """Return how long the current wait has lasted [s, wall]; 0: none."""
+        return 0.0 if self.k is None else time.monotonic() - self._t0
+
+    def overdue(self, action):
+        """
+        Say that the input is late; return the seconds to wait on, or None.
+
+        None: the limit has run out, the input is given up on (ERROR,
+        counted) and the caller does ``action`` (it says what, in the
+        ERROR), as in real time.
+        """
+        waited = self.waited()
+        if self.limit and waited >= self.limit:
+            k = self.k
+            self.failures += 1
+            self.failed_in_run += 1
+            self.end()
+            self.node.warn_throttled('wait_failed.' + self.what, lambda: (
+                'lockstep: %s of sample %d still missing after %.1f s '
+                '(lockstep_wait_limit): given up on, %s; the run is '
+                'incomplete (%d given up on so far)'
+                % (self.what, k, waited, action, self.failures)),
+                level='error')
+            return None
+        self.late = True
+        self.node.warn_throttled('waiting.' + self.what, lambda: (
+            'lockstep: %s of sample %d not here after %.1f s: waiting for '
+            'it (a replacement would make the result depend on the wall '
+            'clock); given up on after lockstep_wait_limit %g s'
+            % (self.what, self.k, waited, self.limit)))
+        return 1.0 if not self.limit else min(1.0, self.limit - waited)
+
+    def values(self):
+        """
+        Return the wait's figures for /diagnostics.
+
+        The sample waited on and for how long, once past input_timeout
+        (-1 and 0 otherwise: a lockstep node waits a little at every
+        sample), and the inputs given up on.
+        """
+        late = self.late and self.k is not None
+        return {'lockstep_waiting.%s' % self.what: self.k if late else -1,
+                'lockstep_waiting_s.%s' % self.what:
+                    self.waited() if late else 0.0,
+                'wait_failures.%s' % self.what: self.failures}
 
 
 def _fmt(v):

@@ -25,11 +25,16 @@ Topics (relative, remappable)
     stamp, for the logger.
 
 Rule for missing inputs.  y[k] triggers sample k.  If r[k] or u_ff[k] has
-not arrived, the node waits up to ``input_timeout`` seconds (wall time;
-lockstep runs use a long timeout so that the result is deterministic, real
-time runs 0).  After that it uses ``u_ff[k] = 0`` (counted in
-``late_feedforward``); with r[k] missing it repeats its last command
-(counted in ``late_reference``).  It does not wait for an input that can
+not arrived, the node waits (``input_timeout`` > 0; real time runs 0, no
+wait).  In real time it waits up to ``input_timeout`` seconds (wall time);
+after that it uses ``u_ff[k] = 0`` (counted in ``late_feedforward``); with
+r[k] missing it repeats its last command (counted in ``late_reference``).
+In lockstep (``max_measurement_age`` 0, or sim time) no wall-clock timeout
+may change a value: after ``input_timeout`` the wait is warned and shown
+on /diagnostics, and it goes on; only after ``lockstep_wait_limit`` is the
+input given up on, loudly (an ERROR, ``wait_failures.inputs``, the run
+reported incomplete), and served as in real time
+(:class:`.base.LockstepWait`).  It does not wait for an input that can
 no longer come: once a later sample's r (or u_ff) has arrived, the stream
 has passed sample k (after a ``~/reset``, which clears the buffered inputs
 with the controller state, the next ``preview`` samples are served this
@@ -60,7 +65,8 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ff_snap_ros.wire import layouts as itf
 from ff_snap_ros.core import control as ct
-from ff_snap_ros.nodes.base import LoopNode, now_ns, TIMING
+from ff_snap_ros.nodes.base import (LockstepWait, LoopNode, now_ns, TIMING,
+                                    WAIT_LIMIT)
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable)
@@ -77,8 +83,13 @@ PARAMETERS = ParameterTable(
     TIMING,
     CONTROLLER,
     Param('use_feedforward', True, 'Add u_ff[k] from feedforward_stamped.'),
-    Param('input_timeout', 0.0, "Wait for a late r[k] or u_ff[k] [s]; keep "
-          "it below the plant's input_timeout.", low=0.0, high=3600.0),
+    Param('input_timeout', 0.0, 'Wait for a late r[k] or u_ff[k] [s, '
+          'wall; 0: no wait, what is held is used at once].  Real time: '
+          'then u_ff = 0 (or, r[k] missing, the last command).  Lockstep: '
+          'then the wait is reported and goes on, up to '
+          "lockstep_wait_limit; keep that below the plant's.", low=0.0,
+          high=3600.0),
+    WAIT_LIMIT,
     Param('max_measurement_age', lambda v: STALE_PERIODS * v['ts'],
           'Real time: a measurement older than this on the ROS clock when '
           'it is taken (now - k Ts) is not served, its command would act '
@@ -132,6 +143,10 @@ class FeedbackNode(LoopNode):
                                             'feedforward', field='effort')
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
+        self._lockstep = self.in_lockstep()
+        self._wait = LockstepWait(self, 'inputs')
+        if self._lockstep:
+            self.lockstep_waits.append(self._wait)
         self.r = {}
         self.u_ff = {}
         self.pending = None          # (k, y) waiting for inputs
@@ -253,6 +268,7 @@ class FeedbackNode(LoopNode):
                 if self._data_epoch[what] != epoch:
                     buf.clear()
             self.plant_began_run(epoch, ('reference', 'feedforward'))
+            self._wait.new_run()
         self.plant_sample()
         self._epoch = epoch
         if not self.plausible('measurement', k):
@@ -358,15 +374,30 @@ class FeedbackNode(LoopNode):
 
     def _arm_wait(self):
         self._cancel_wait()
-        self._wait_timer = self.create_timer(
-            self.timeout, self._on_wait_timeout, clock=self._steady)
+        self._wait.begin(self.pending[0])
+        self._set_timer(self.timeout)
+
+    def _set_timer(self, seconds):
+        if self._wait_timer is None:
+            self._wait_timer = self.create_timer(
+                seconds, self._on_wait_timeout, clock=self._steady)
+        else:
+            self._wait_timer.timer_period_ns = int(seconds * 1e9)
+            self._wait_timer.reset()
 
     def _cancel_wait(self):
         if self._wait_timer is not None:
             self.destroy_timer(self._wait_timer)
             self._wait_timer = None
+        self._wait.end()
 
     def _on_wait_timeout(self):
+        if self.pending is not None and self._lockstep:
+            # Lockstep: wait on (reported) until the limit, never replace.
+            left = self._wait.overdue('served as in real time')
+            if left is not None:
+                self._set_timer(left)
+                return
         self._cancel_wait()
         if self.pending is not None:
             self._finish()

@@ -32,13 +32,18 @@ Lockstep mode (``mode:=lockstep``, :class:`LockstepEngine`).  The
 simulator owns time.  For each sample k it publishes ``/clock = k Ts``
 and y[k], then waits for the command.  The first valid command received
 after y[k] is u[k]; the plant integrates [k Ts, (k+1) Ts) exactly,
-publishes the fine grid of that period and moves on.  If no command
-arrives within ``input_timeout`` seconds (wall time), it holds the last
-input, counts the event in ``missed_inputs``, warns, and moves on: never
-a hang, never a crash (``input_timeout:=0`` waits forever, for
-debugging).  A run starts with ``~/start`` (or, with ``autostart``,
-once ``effort_command`` has a publisher and ``joint_states`` a
-subscriber) and lasts ``samples`` samples (0: forever).  ``~/reset``
+publishes the fine grid of that period and moves on.  It waits for u[k]
+whatever the wall clock says: no timeout may change a value (a held input
+would make the result depend on how loaded the machine or how lossy the
+link was).  A command not here after ``input_timeout`` seconds (wall
+time) is warned as awaited and shown on /diagnostics; only after
+``lockstep_wait_limit`` is it given up on, loudly: an ERROR, counted in
+``missed_inputs``, the run reported incomplete, and the plant holds the
+last input and moves on: never a hang, never a crash
+(``input_timeout:=0`` waits forever, unreported, for debugging).  A run
+starts with ``~/start`` (or, with ``autostart``, once ``effort_command``
+has a publisher and ``joint_states`` a subscriber) and lasts ``samples``
+samples (0: forever).  ``~/reset``
 stops the run and returns the plant to its initial state; sample
 indices keep counting, so the clock never runs backwards.
 
@@ -104,8 +109,8 @@ from ff_snap_ros.core.deadlines import DeadlineMonitor
 from ff_snap_ros.core.errors import ConfigurationError
 from ff_snap_ros.core.realtime import RealtimePlant
 from ff_snap_ros.core.stamps import ArrivalStampCheck
-from ff_snap_ros.nodes.base import ACTUATION_DELAY, FINE, LoopNode, now_ns, \
-    PhaseLockedTimer, TIMING
+from ff_snap_ros.nodes.base import ACTUATION_DELAY, FINE, LockstepWait, \
+    LoopNode, now_ns, PhaseLockedTimer, TIMING, WAIT_LIMIT
 from ff_snap_ros.nodes.common import DATA_QOS, INPUT_QOS
 from ff_snap_ros.nodes.parameters import (dataclass_group, Param,
                                           ParameterTable, per_joint_list,
@@ -136,9 +141,12 @@ PARAMETERS = ParameterTable(
     Param('mode', 'realtime', "'realtime' (a timer at ts on the ROS clock, "
           "as a robot runs) or 'lockstep' (owns /clock; waits for u[k] "
           'before it steps: deterministic, faster than real time).'),
-    Param('input_timeout', 1.0, 'Lockstep: wait for u[k] this long [s, '
-          'wall], then hold the last input (0: wait forever).', low=0.0,
-          high=3600.0),
+    Param('input_timeout', 1.0, 'Lockstep: u[k] not here this long [s, '
+          'wall] after y[k] is warned as awaited and shown on /diagnostics; '
+          'the plant waits on, up to lockstep_wait_limit, then holds the '
+          'last input (0: no report and no limit, it waits for ever).',
+          low=0.0, high=3600.0),
+    WAIT_LIMIT,
     Param('samples', 0, 'Run length [samples] (0: forever).', low=0,
           high=2 ** 31 - 1),
     Param('autostart', True, 'Start when effort_command has a publisher '
@@ -452,7 +460,10 @@ class LockstepEngine:
         self.running = False
         self.waiting = False
         self.missed_inputs = 0
+        self.wait = LockstepWait(node, 'command')
+        node.lockstep_waits.append(self.wait)
         self._timeout_timer = None
+        self._rearmed = False        # the timer's period is not timeout
         # y[k] published -> u[k] received [s], for the log and benchmarks.
         self.latencies = collections.deque(maxlen=100000)
         self._t_y = None
@@ -506,6 +517,7 @@ class LockstepEngine:
         self.node.plants.reset()
         self.u = [0.0] * len(self.node.joints)
         self.node.begin_run()
+        self.wait.new_run()
         self.run_start = self.k
         self.running = True
         self._publish_sample()
@@ -526,27 +538,41 @@ class LockstepEngine:
         self._t_y = time.perf_counter()
         self.waiting = True
         if self.timeout > 0:
-            # One timer for the whole run, re-armed per sample (cheaper
-            # than creating one per sample on the hot path).
-            if self._timeout_timer is None:
-                self._timeout_timer = self.node.create_timer(
-                    self.timeout, self._on_timeout, clock=self.steady)
-            else:
-                self._timeout_timer.reset()
+            self.wait.begin(self.k)
+            self._arm(self.timeout)
+
+    def _arm(self, seconds):
+        """Arm the wait's timer: ``seconds`` from now."""
+        # One timer for the whole run, re-armed per sample (cheaper than
+        # creating one per sample on the hot path); its period is only
+        # exchanged when a late command's wait goes on.
+        if self._timeout_timer is None:
+            self._timeout_timer = self.node.create_timer(
+                seconds, self._on_timeout, clock=self.steady)
+            return
+        if self._rearmed or seconds != self.timeout:
+            self._timeout_timer.timer_period_ns = int(round(seconds * 1e9))
+            self._rearmed = seconds != self.timeout
+        self._timeout_timer.reset()
 
     def _cancel_timeout(self):
         if self._timeout_timer is not None:
             self._timeout_timer.cancel()
+        self.wait.end()
 
     def _on_timeout(self):
-        self._cancel_timeout()
         if not (self.running and self.waiting):
+            self._cancel_timeout()
             return
+        # No timeout changes a value: the wait goes on (reported) up to
+        # lockstep_wait_limit; then the input is given up on, loudly.
+        left = self.wait.overdue('held the last input')
+        if left is not None:
+            self._arm(left)
+            return
+        self._cancel_timeout()
         self.missed_inputs += 1
         self.node.deadlines.miss()
-        self.node.warn_throttled('missed_inputs', lambda: (
-            'no command for sample %d within %.3f s: held the last input (%d'
-            ' missed)' % (self.k, self.timeout, self.missed_inputs)))
         self._advance()
 
     def _advance(self):
@@ -561,10 +587,16 @@ class LockstepEngine:
             self.stop()
             lat = sorted(self.latencies)
             med = lat[len(lat) // 2] * 1e6 if lat else math.nan
-            node.get_logger().info(
-                'run complete: %d samples, %d missed inputs, median y -> u '
-                'round trip %.0f us' % (self.samples, self.missed_inputs,
-                                        med))
+            text = 'run complete: %d samples, %d missed inputs, median y ' \
+                '-> u round trip %.0f us' % (self.samples, self.missed_inputs,
+                                             med)
+            if self.wait.failed_in_run:
+                node.get_logger().error(
+                    '%s; INCOMPLETE: %d command(s) given up on after '
+                    'lockstep_wait_limit, the last input held instead'
+                    % (text, self.wait.failed_in_run))
+            else:
+                node.get_logger().info(text)
             return
         self._publish_sample()
 
