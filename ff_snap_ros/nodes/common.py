@@ -363,12 +363,10 @@ def run(node_factory, args=None):
     destroyed and rclpy shut down: exit code 0, no callback ever runs on a
     context that is going away.  (rclpy's own signal handler shuts the
     context down under the executor, which made callbacks fail with FATAL
-    lines and tracebacks.)  The signals are taken by a thread of their
-    own, so that a main thread blocked in C code sees the stop too.  A
-    second signal during the stop is ignored.  The stop is bounded: after
-    :data:`STOP_LIMIT` seconds a watchdog prints the stacks and ends the
-    process, with a code that says the stop was forced, 1 or 3
-    (:class:`_StopWatch`); an orderly stop exits 0.
+    lines and tracebacks.)  A thread of its own takes the signals, so a
+    main thread blocked in C code stops too; a second one is ignored.
+    After :data:`STOP_LIMIT` seconds a watchdog prints the stacks and
+    ends the process with 1 or 3, a forced stop (:class:`_StopWatch`).
 
     ``kill -USR1 <pid>`` prints every thread's Python stack to stderr and
     the node runs on: the way to see where a node that seems stuck is.
