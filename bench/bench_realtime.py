@@ -40,7 +40,7 @@ and their ratio ``cpu_over_floor``.
 ``--stress S`` runs two bounded busy processes (one per core) for S
 seconds in the middle of each run.  The loop's nodes run under
 ``SCHED_FIFO``, as a robot computer runs its control loop, at
-``bringup.PRIORITIES`` (plant 80, feedforward 75, trajectory 72, feedback
+``bringup.PRIORITIES`` (plant 80, feedback 75, feedforward 72, trajectory
 70; the logger normal); ``--priority P`` gives all four P instead, 0 the
 normal scheduler.  ``--json`` records the result in
 bench/results/realtime-<seconds>s[-normal][-probe][-stress].json

@@ -20,7 +20,7 @@ process publishes y[k] (``sensor_msgs/JointState``, the bytes the plant
 sends) on a timer at Ts and takes u[k] (``std_msgs/Float64MultiArray``);
 a "controller" process answers each y[k] with u[k].  Both use the
 EventsExecutor, the loop's QoS and its SCHED_FIFO priorities (plant 80,
-feedback 70; refused without the right, then the normal scheduler).
+feedback 75; refused without the right, then the normal scheduler).
 :func:`measure` returns their CPU over the run and the reply time.
 """
 
@@ -42,7 +42,7 @@ def _side(role, ts, joints, seconds, domain_id, out):
     os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(
-            80 if role == 'plant' else 70))
+            80 if role == 'plant' else 75))
     except OSError:
         pass
     import rclpy

@@ -55,22 +55,23 @@ __all__ = ['GC_WATCH', 'GcWatch', 'PRIORITIES', 'SCHEDULING', 'apply',
 
 #: ``SCHED_FIFO`` priorities for the loop in real time (the nodes' own
 #: default as processes; ``bringup.node_configs(thread_priority=
-#: PRIORITIES)``; bench/bench_realtime.py), the order measured best on a
-#: 2-core machine (docs/realtime.md): the plant highest, since it stands
-#: for hardware that never waits for a computer; then the two short tasks
-#: that at a lower priority were stretched behind the others at each k Ts,
-#: feedforward (about 0.1 ms per sample) and the trajectory's tick;
-#: feedback, the y -> u path, last.  ros2_control's controller manager
-#: takes 50.
-PRIORITIES = {'plant_simulator_node': 80, 'feedforward_node': 75,
-              'trajectory_node': 72, 'feedback_node': 70}
+#: PRIORITIES)``; bench/bench_realtime.py): the plant highest, since it
+#: stands for hardware that never waits for a computer; then feedback, the
+#: y -> u path, the one deadline of a sample; then feedforward and the
+#: trajectory, which send blocks ahead of need (the preview) and can wait.
+#: With feedforward above feedback, a block's burst of work (PTC: eight
+#: samples' matrix exponentials at once) held feedback past D: 0.8 % late
+#: commands at 1 joint; below it, none (docs/realtime.md).  ros2_control's
+#: controller manager takes 50.
+PRIORITIES = {'plant_simulator_node': 80, 'feedback_node': 75,
+              'feedforward_node': 72, 'trajectory_node': 70}
 
 #: The scheduling parameters every node has (ros2_control's names).
 SCHEDULING = (
     Param('thread_priority', -1, 'SCHED_FIFO priority of every thread of '
           "the node's process (1-99; 0: the normal scheduler; -1: the "
-          "loop's own priority, plant 80, feedforward 75, trajectory 72, "
-          'feedback 70, when the node runs in real time as its own process, '
+          "loop's own priority, plant 80, feedback 75, feedforward 72, "
+          'trajectory 70, when the node runs in real time as its own process, '
           'else 0). Needs CAP_SYS_NICE or an rtprio limit; refused, it is '
           'logged and reported on /diagnostics.', low=-1, high=99),
     Param('lock_memory', False, "Lock the process's memory in RAM "
