@@ -457,12 +457,12 @@ def test_a_late_feedforward_is_waited_for_in_lockstep_only(
     u_ff, ys = rng.normal(size=(5, 2)), 1e-3 * rng.normal(size=(5, 2))
     for k in range(5):
         if k == 2:
-            ff.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS,
-                                             [1e300, 0.0], 'effort'))
+            ff.publish(itf.pack_effort_block(JOINTS, k0 + k, TS_NS,
+                                             [[1e300, 0.0]]))
             spin(executor, lambda: node.counters['feedforward'] == 1)
         else:
-            ff.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS, u_ff[k],
-                                             'effort'))
+            ff.publish(itf.pack_effort_block(JOINTS, k0 + k, TS_NS,
+                                             [u_ff[k]]))
             spin(executor, lambda k=k: k0 + k in node.u_ff)
         y.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS, ys[k]))
         if k == 2:
@@ -472,8 +472,8 @@ def test_a_late_feedforward_is_waited_for_in_lockstep_only(
                 assert len(cmds) == 2 and node.pending is not None
                 assert values['lockstep_waiting.inputs'] == str(k0 + 2)
                 assert float(values['lockstep_waiting_s.inputs']) >= 1.0
-            ff.publish(itf.pack_joint_values(JOINTS, k0 + k, TS_NS, u_ff[k],
-                                             'effort'))
+            ff.publish(itf.pack_effort_block(JOINTS, k0 + k, TS_NS,
+                                             [u_ff[k]]))
         spin(executor, lambda k=k: len(cmds) == k + 1)
     b, a = ct.design(ct.ControllerDesign(), 0.005)
     k_ref = ct.Controller(b, a, 2)

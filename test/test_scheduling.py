@@ -202,7 +202,7 @@ def test_the_default_priority_is_the_loops_in_real_time_as_a_process(
     thread_priority -1: the loop's priority as a real-time process only.
 
     A bare real-time plant and feedback_node run under SCHED_FIFO 80 and
-    70; a lockstep plant, the logger and a node in this (the test's)
+    75; a lockstep plant, the logger and a node in this (the test's)
     process under the normal scheduler.
     """
     from ff_snap_ros.nodes.feedback_node import FeedbackNode
@@ -211,7 +211,7 @@ def test_the_default_priority_is_the_loops_in_real_time_as_a_process(
     reports = probe.listen(DiagnosticArray, '/diagnostics', 10)
     runs = [(['plant_simulator_node'], '/plant_simulator_node',
              'SCHED_FIFO 80'),
-            (['feedback_node'], '/feedback_node', 'SCHED_FIFO 70'),
+            (['feedback_node'], '/feedback_node', 'SCHED_FIFO 75'),
             (['plant_simulator_node', '--ros-args', '-p', 'mode:=lockstep',
               '-r', '__node:=lockstep_plant'], '/lockstep_plant', 'normal'),
             (['logger_node', '--ros-args', '-p',

@@ -302,6 +302,7 @@ class FeedbackNode(LoopNode):
                               ('feedforward', self.u_ff)):
                 if self._data_epoch[what] != epoch:
                     buf.clear()
+                    self._started[what] = False  # the new run's, waited for
             self.plant_began_run(epoch, ('reference', 'feedforward'))
             self._wait.new_run()
         self.plant_sample()

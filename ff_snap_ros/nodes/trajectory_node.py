@@ -49,9 +49,10 @@ Timing.  ``sync:=timer`` (default): a timer on the node's ROS clock (wall
 time, or sim time with ``use_sim_time``), once per ``reference_batch``
 samples (each tick sends a block; every sample if ``fine_batch`` is not
 a multiple of it); the reference starts at the
-first tick once ``reference`` or ``actuation_reference`` has a reader and
-no new one has matched for ``START_SETTLE`` (2 s), or after
-``START_ALONE`` (5 s) with none: at start-up, so that the nodes started
+first tick once ``reference`` and ``actuation_reference`` both have a
+reader and no new one has matched for ``START_SETTLE`` (2 s), or once no
+new one has matched for ``START_ALONE`` (5 s): at start-up, so that the
+nodes started
 just before get the move from its start, not from wherever it is when
 discovery ends; after ``~/reset`` or a plant restart at once.
 ``sync:=measurement``: each measurement y[k] triggers sample k; the first
@@ -592,17 +593,21 @@ class TrajectoryNode(LoopNode):
         """
         Return whether the reference may start: its readers are matched.
 
-        True once ``reference`` or ``actuation_reference`` has a reader
-        and no new one has matched for :data:`START_SETTLE`, or none has
-        for :data:`START_ALONE` (the readers are counted while the
-        reference waits for its first start); said at INFO then.
+        True once ``reference`` and ``actuation_reference`` both have a
+        reader (feedback's and feedforward's) and no new one has matched
+        for :data:`START_SETTLE`, or once no new one has matched for
+        :data:`START_ALONE` (a loop without one of them: JTC's path has no
+        feedback_node); the readers are counted while the reference waits
+        for its first start; said at INFO then.
         """
-        n = self.pub.get_subscription_count() + \
-            self.pub_act.get_subscription_count()
+        ref = self.pub.get_subscription_count()
+        act = self.pub_act.get_subscription_count()
+        n = ref + act
         now = time.monotonic()
         if n != self._readers[0]:
             self._readers = (n, now)
-        if now - self._readers[1] < (START_SETTLE if n else START_ALONE):
+        if now - self._readers[1] < (START_SETTLE if ref and act
+                                     else START_ALONE):
             return False
         self._readers = None           # started: later restarts at once
         self.get_logger().info(
