@@ -62,7 +62,6 @@ the old one's inputs (docs/interfaces.md, "Restarts").
 import time
 
 import numpy as np
-from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import JointTrajectory
@@ -156,7 +155,6 @@ class FeedbackNode(LoopNode):
                                          self._on_feedforward, DATA_QOS,
                                          'feedforward')
         self.blocks = CommandBlocks(self, self.params['command_block'])
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait_timer = None
         self._lockstep = self.in_lockstep()
         self._wait = LockstepWait(self, 'inputs')

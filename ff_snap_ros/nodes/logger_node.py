@@ -721,7 +721,8 @@ class LoggerNode(LoopNode):
             return
         # The values are finite: the largest |value| decides (within()
         # says why when it is too large).
-        if np.max(np.abs(vals)) > self.params[limit] and \
+        peak = np.abs(vals).max() if topic in BLOCKS else max(map(abs, vals))
+        if peak > self.params[limit] and \
                 not self.within(topic, np.asarray(vals), limit):
             return
         if not self._fresh(topic, k, count):
